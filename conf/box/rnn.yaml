@@ -1,0 +1,2 @@
+# box stream: rnn (uncertainty, prior and sizes are set by experiments and the profile)
+stream: rnn

@@ -1,0 +1,2 @@
+# ego stream: rnn (uncertainty, prior and sizes are set by experiments and the profile)
+stream: rnn

@@ -1,0 +1,30 @@
+"""``python -m nemo_lab +experiment=rnn_ae``: train and test one row of the paper's tables."""
+
+from __future__ import annotations
+
+import logging
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from nemo_lab.config import register_configs
+from nemo_lab.paths import CONFIG_DIR
+
+register_configs()
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
+def main(cfg: DictConfig) -> None:
+    from nemo_lab.train import format_metrics, run
+
+    # Lightning's start-up banners (accelerators, tips) otherwise print twice through Hydra.
+    logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)
+    hydra_cfg = HydraConfig.get()
+    experiment = hydra_cfg.runtime.choices.get("experiment")
+    payload = run(cfg, hydra_cfg.runtime.output_dir, experiment=experiment)
+    print(format_metrics(payload))
+
+
+if __name__ == "__main__":
+    main()

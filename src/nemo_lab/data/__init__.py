@@ -1,0 +1,1 @@
+"""Data: source adapters -> canonical ``Recording`` -> windows -> batches."""

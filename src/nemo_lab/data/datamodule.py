@@ -1,0 +1,173 @@
+"""LightningDataModules over the canonical windows; every batch is a dict of tensors.
+
+Batch contract (physical units; models normalise with statistics fitted on train):
+- ego task: ``ego_past`` (B, t_obs, D), ``ego_future`` (B, t_pred, D); D = 2 (IMU: speed m/s,
+  yaw rate rad/s) or 3 (ORB: yaw change, unit x, z).
+- box task: ``box_past`` (B, t_obs, 4), ``box_future`` (B, t_pred, 4) xyxy px, ``flow_past``
+  (B, t_obs, 50) px/frame when the data has flow, and ``ego_past`` / ``ego_future`` of the same
+  frames when the row has an ego stream.
+Windows are turned into tensors once in ``setup``; a batch is one tensor index per key, so no
+per-sample Python work runs in the training loop.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from typing import Any
+
+import lightning as L
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.data import DataLoader, Dataset
+
+from nemo_lab.data.sources import LoadedData, load_data
+from nemo_lab.data.windows import (
+    BoxWindows,
+    EgoWindows,
+    WindowSpec,
+    cut_box_windows,
+    cut_ego_windows,
+)
+from nemo_lab.errors import DataError
+
+log = logging.getLogger(__name__)
+SPLITS = ("train", "val", "test")
+
+
+class TensorWindows(Dataset):
+    """A dict of equally long tensors, fetched a whole batch of indices at a time."""
+
+    def __init__(self, tensors: dict[str, torch.Tensor]):
+        lengths = {k: v.shape[0] for k, v in tensors.items()}
+        if len(set(lengths.values())) != 1:
+            raise ValueError(f"tensors disagree in length: {lengths}")
+        self.tensors = tensors
+        self._length = next(iter(lengths.values()))
+
+    def __len__(self) -> int:
+        return self._length
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        return {k: v[index] for k, v in self.tensors.items()}
+
+    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        index = torch.as_tensor(indices, dtype=torch.long)
+        return {k: v.index_select(0, index) for k, v in self.tensors.items()}
+
+
+def _whole_batch(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return batch
+
+
+def ego_tensors(windows: EgoWindows, spec: WindowSpec, source: str) -> dict[str, torch.Tensor]:
+    seq = torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
+    return {"ego_past": seq[:, : spec.t_obs], "ego_future": seq[:, spec.t_obs :]}
+
+
+def box_tensors(
+    windows: BoxWindows, spec: WindowSpec, source: str | None, use_flow: bool
+) -> dict[str, torch.Tensor]:
+    boxes = torch.as_tensor(windows.boxes, dtype=torch.float32)
+    out = {"box_past": boxes[:, : spec.t_obs], "box_future": boxes[:, spec.t_obs :]}
+    if use_flow:
+        flow = torch.as_tensor(windows.flow, dtype=torch.float32)
+        out["flow_past"] = flow[:, : spec.t_obs].reshape(flow.shape[0], spec.t_obs, -1)
+    if source is not None:
+        seq = torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
+        out["ego_past"], out["ego_future"] = seq[:, : spec.t_obs], seq[:, spec.t_obs :]
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _load_cached(data_yaml: str) -> LoadedData:
+    return load_data(OmegaConf.create(data_yaml))
+
+
+def load_data_cached(cfg: DictConfig) -> LoadedData:
+    """``load_data`` once per process and config (both training stages share one read)."""
+    return _load_cached(OmegaConf.to_yaml(cfg, resolve=True))
+
+
+class WindowDataModule(L.LightningDataModule):
+    """Ego windows (``task='ego'``) or box windows (``task='box'``) of the configured data."""
+
+    def __init__(
+        self,
+        cfg: DictConfig,
+        task: str,
+        ego_source: str | None = "imu",
+        use_flow: bool = True,
+        seed: int = 0,
+    ):
+        super().__init__()
+        if task not in ("ego", "box"):
+            raise ValueError(f"task must be 'ego' or 'box', got {task!r}")
+        self.cfg = cfg
+        self.task = task
+        self.ego_source = ego_source
+        self.want_flow = use_flow
+        self.seed = seed
+        self.spec = WindowSpec(
+            cfg.t_obs, cfg.t_pred, cfg.ego_stride if task == "ego" else cfg.box_stride
+        )
+        self.data: LoadedData | None = None
+        self.sets: dict[str, TensorWindows] = {}
+
+    @property
+    def use_flow(self) -> bool:
+        return self.want_flow and self.data is not None and self.data.has_flow
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.sets:
+            return
+        self.data = load_data_cached(self.cfg)
+        for split in SPLITS:
+            videos = self.data.splits[split]
+            if self.task == "ego":
+                tensors = ego_tensors(
+                    cut_ego_windows(self.data.recordings, videos, self.spec),
+                    self.spec,
+                    self.ego_source or "imu",
+                )
+            else:
+                windows = cut_box_windows(self.data.recordings, videos, self.spec, self.use_flow)
+                tensors = box_tensors(windows, self.spec, self.ego_source, self.use_flow)
+            count = next(iter(tensors.values())).shape[0]
+            if count == 0:
+                raise DataError(
+                    self.data.description.get("root", "data"),
+                    f"{split} split",
+                    f"no {self.task} window of {self.spec.length} consecutive frames",
+                    "tracks/videos at least t_obs + t_pred frames long",
+                )
+            self.sets[split] = TensorWindows(tensors)
+        log.info("%s windows: %s", self.task, {k: len(v) for k, v in self.sets.items()})
+
+    def summary(self) -> dict[str, Any]:
+        self.setup()
+        return {
+            "task": self.task,
+            **{f"{k}_windows": len(v) for k, v in self.sets.items()},
+            "videos": {k: len(v) for k, v in self.data.splits.items()},
+        }
+
+    def _loader(self, split: str, train: bool) -> DataLoader:
+        generator = torch.Generator().manual_seed(self.seed)
+        return DataLoader(
+            self.sets[split],
+            batch_size=self.cfg.batch_size if train else self.cfg.eval_batch_size,
+            shuffle=train,
+            drop_last=False,
+            collate_fn=_whole_batch,
+            generator=generator if train else None,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", False)

@@ -1,0 +1,132 @@
+"""From a data config to recordings and a split: the one place that knows every source."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from nemo_lab.data.recording import Recording
+from nemo_lab.data.store import read_dataset
+from nemo_lab.data.synthetic import CameraConfig, WorldConfig, write_world
+from nemo_lab.data.windows import split_videos
+from nemo_lab.errors import DataError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LoadedData:
+    """Recordings of one source with their split by video and what describes them."""
+
+    recordings: tuple[Recording, ...]
+    splits: dict[str, list[int]]
+    image_size: tuple[int, int]
+    dt: float
+    has_flow: bool
+    description: dict[str, Any]
+
+
+def world_config(cfg: DictConfig) -> WorldConfig:
+    """The synthetic world's settings as the generator's own dataclass."""
+    raw = OmegaConf.to_container(cfg.synthetic, resolve=True)
+    camera = CameraConfig(**raw.pop("camera"))
+    return WorldConfig(**raw, camera=camera)
+
+
+def synthetic_root(cfg: DictConfig) -> Path:
+    """Cache folder of the synthetic world for these settings (generated there on first use)."""
+    world = OmegaConf.to_container(cfg.synthetic, resolve=True)
+    key = hashlib.sha256(json.dumps(world, sort_keys=True).encode()).hexdigest()[:12]
+    return Path(cfg.cache_dir).expanduser().resolve() / f"synthetic-{key}"
+
+
+def _ensure_synthetic(cfg: DictConfig) -> Path:
+    root = synthetic_root(cfg)
+    if not (root / "manifest.json").is_file():
+        log.info("generating the synthetic world into %s", root)
+        write_world(world_config(cfg), root)
+    return root
+
+
+def _split_by_sequences(
+    recordings: tuple[Recording, ...], cfg: DictConfig, root: str
+) -> dict[str, list[int]]:
+    by_number = {}
+    for i, rec in enumerate(recordings):
+        try:
+            by_number[int(rec.video_id)] = i
+        except ValueError:
+            continue
+    splits = {}
+    test = cfg.sequences.test if cfg.sequences.test is not None else cfg.sequences.val
+    for name, numbers in (
+        ("train", cfg.sequences.train),
+        ("val", cfg.sequences.val),
+        ("test", test),
+    ):
+        missing = [n for n in numbers if n not in by_number]
+        if missing:
+            raise DataError(
+                root,
+                f"data.sequences.{name}",
+                f"sequences {missing} not found",
+                f"sequences present in the root: {sorted(by_number)}",
+            )
+        if not numbers:
+            raise DataError(root, f"data.sequences.{name}", "empty", "at least one sequence")
+        splits[name] = [by_number[n] for n in numbers]
+    return splits
+
+
+def load_data(cfg: DictConfig) -> LoadedData:
+    """Read (or generate) the data of ``cfg`` (the ``data`` node) and split it by video."""
+    source = str(cfg.source.value if hasattr(cfg.source, "value") else cfg.source)
+    drop = str(getattr(cfg.bad_tracks, "value", cfg.bad_tracks)) == "drop"
+    if source in ("synthetic", "folder"):
+        root = _ensure_synthetic(cfg) if source == "synthetic" else Path(cfg.root)
+        dataset = read_dataset(root, drop_bad_tracks=drop)
+        recordings = dataset.recordings
+        description = {
+            "source": source,
+            "root": str(root),
+            "generator": dataset.manifest.get("generator", {}),
+            "counts": dataset.manifest.get("counts", {}),
+            "dropped_tracks": len(dataset.dropped),
+        }
+    elif source == "kitti":
+        from nemo_lab.data.kitti import read_kitti
+
+        recordings = read_kitti(cfg.root, cfg.kitti)
+        description = {"source": "kitti", "root": str(cfg.root)}
+    elif source == "hevi":
+        from nemo_lab.data.hevi import read_hevi
+
+        recordings = read_hevi(cfg.root, cfg.hevi, drop_bad_tracks=drop)
+        description = {"source": "hevi", "root": str(cfg.root)}
+    else:
+        raise DataError("config", "data.source", f"{source!r}", "synthetic, folder, kitti or hevi")
+    if not recordings:
+        raise DataError(str(cfg.root), "videos", "no recordings found")
+    if cfg.sequences is not None:
+        splits = _split_by_sequences(recordings, cfg, str(cfg.root))
+    else:
+        splits = split_videos(
+            len(recordings), cfg.split.val_fraction, cfg.split.test_fraction, cfg.split.seed
+        )
+    description.setdefault("videos", len(recordings))
+    description.setdefault("tracks", sum(len(r.tracks) for r in recordings))
+    has_flow = all(r.has_flow for r in recordings if r.tracks)
+    return LoadedData(
+        recordings,
+        splits,
+        tuple(recordings[0].image_size),
+        float(recordings[0].dt),
+        has_flow,
+        description,
+    )

@@ -1,0 +1,153 @@
+"""The one window cutter: observe ``t_obs`` frames, predict ``t_pred``, consecutive frames only.
+
+Ego windows (Table I) are cut from each video's ego odometry; box windows (Table II) from each
+track, with the ego odometry of the same frames attached.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from nemo_lab.data.recording import Recording
+
+
+@dataclass(frozen=True)
+class WindowSpec:
+    t_obs: int = 10
+    t_pred: int = 20
+    stride: int = 1
+
+    @property
+    def length(self) -> int:
+        return self.t_obs + self.t_pred
+
+
+def window_rows(frame_ids: np.ndarray, spec: WindowSpec) -> np.ndarray:
+    """Row indices (N, length) of every window of consecutive frames, starts on a stride grid.
+
+    A start is kept when the window's frames are consecutive and its first frame id is a multiple
+    of ``stride`` away from the sequence's first frame, so gaps never shift the grid.
+    """
+    n = frame_ids.shape[0]
+    if n < spec.length:
+        return np.zeros((0, spec.length), dtype=np.int64)
+    starts = np.arange(n - spec.length + 1)
+    consecutive = frame_ids[starts + spec.length - 1] - frame_ids[starts] == spec.length - 1
+    on_grid = (frame_ids[starts] - frame_ids[0]) % spec.stride == 0
+    starts = starts[consecutive & on_grid]
+    return starts[:, None] + np.arange(spec.length)[None, :]
+
+
+@dataclass(frozen=True)
+class EgoWindows:
+    imu: np.ndarray  # (N, L, 2)
+    orb: np.ndarray  # (N, L, 3)
+    video: np.ndarray  # (N,) index into the recordings
+    start_frame: np.ndarray  # (N,)
+
+    def __len__(self) -> int:
+        return int(self.video.shape[0])
+
+
+@dataclass(frozen=True)
+class BoxWindows:
+    boxes: np.ndarray  # (N, L, 4) xyxy px
+    flow: np.ndarray | None  # (N, L, 5, 5, 2)
+    imu: np.ndarray  # (N, L, 2) ego odometry of the same frames
+    orb: np.ndarray  # (N, L, 3)
+    video: np.ndarray  # (N,)
+    track: np.ndarray  # (N,) index of the track inside its video
+    start_frame: np.ndarray  # (N,)
+
+    def __len__(self) -> int:
+        return int(self.video.shape[0])
+
+
+def cut_ego_windows(
+    recordings: Sequence[Recording], indices: Sequence[int], spec: WindowSpec
+) -> EgoWindows:
+    imu, orb, video, start = [], [], [], []
+    for i in indices:
+        rec = recordings[i]
+        rows = window_rows(rec.frame_ids, spec)
+        imu.append(rec.ego_imu[rows])
+        orb.append(rec.ego_orb[rows])
+        video.append(np.full(rows.shape[0], i))
+        start.append(rec.frame_ids[rows[:, 0]] if rows.size else np.zeros(0, np.int64))
+    if not imu:
+        return EgoWindows(
+            np.zeros((0, spec.length, 2)),
+            np.zeros((0, spec.length, 3)),
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+        )
+    return EgoWindows(
+        np.concatenate(imu),
+        np.concatenate(orb),
+        np.concatenate(video).astype(np.int64),
+        np.concatenate(start).astype(np.int64),
+    )
+
+
+def cut_box_windows(
+    recordings: Sequence[Recording],
+    indices: Sequence[int],
+    spec: WindowSpec,
+    with_flow: bool = True,
+) -> BoxWindows:
+    boxes, flow, imu, orb, video, track, start = [], [], [], [], [], [], []
+    for i in indices:
+        rec = recordings[i]
+        for j, trk in enumerate(rec.tracks):
+            rows = window_rows(trk.frame_ids, spec)
+            if not rows.size:
+                continue
+            ego_rows = np.searchsorted(rec.frame_ids, trk.frame_ids)[rows]
+            boxes.append(trk.boxes[rows])
+            if with_flow:
+                flow.append(trk.flow[rows])
+            imu.append(rec.ego_imu[ego_rows])
+            orb.append(rec.ego_orb[ego_rows])
+            video.append(np.full(rows.shape[0], i))
+            track.append(np.full(rows.shape[0], j))
+            start.append(trk.frame_ids[rows[:, 0]])
+    L = spec.length
+    if not boxes:
+        empty = np.zeros(0, np.int64)
+        return BoxWindows(
+            np.zeros((0, L, 4)),
+            np.zeros((0, L, 5, 5, 2), np.float32) if with_flow else None,
+            np.zeros((0, L, 2)),
+            np.zeros((0, L, 3)),
+            empty,
+            empty,
+            empty,
+        )
+    return BoxWindows(
+        boxes=np.concatenate(boxes),
+        flow=np.concatenate(flow) if with_flow else None,
+        imu=np.concatenate(imu),
+        orb=np.concatenate(orb),
+        video=np.concatenate(video).astype(np.int64),
+        track=np.concatenate(track).astype(np.int64),
+        start_frame=np.concatenate(start).astype(np.int64),
+    )
+
+
+def split_videos(
+    n_videos: int, val_fraction: float, test_fraction: float, seed: int
+) -> dict[str, list[int]]:
+    """Split video indices (never windows) into train/val/test, seeded; each split non-empty."""
+    if n_videos < 3:
+        raise ValueError(f"need at least 3 videos to split into train/val/test, got {n_videos}")
+    order = np.random.default_rng(seed).permutation(n_videos)
+    n_test = max(1, round(test_fraction * n_videos))
+    n_val = max(1, round(val_fraction * n_videos))
+    return {
+        "test": sorted(order[:n_test].tolist()),
+        "val": sorted(order[n_test : n_test + n_val].tolist()),
+        "train": sorted(order[n_test + n_val :].tolist()),
+    }

@@ -1,0 +1,110 @@
+"""The one bivariate Gaussian: parameters, NLL with correlation, sampling, and Eq. 4.
+
+A head emits five raw numbers per pair ``(mu_1, mu_2, s_1, s_2, r)``: sigma = exp(s) with s
+clamped to [LOG_SIGMA_MIN, LOG_SIGMA_MAX], rho = RHO_MAX * tanh(r), so the NLL stays finite
+however the raw numbers drift. Eq. 2 of the paper with the correlation term:
+
+    NLL = log(2 pi) + log s1 + log s2 + 0.5 log(1 - rho^2)
+          + (z1^2 - 2 rho z1 z2 + z2^2) / (2 (1 - rho^2)),   z_i = (y_i - mu_i) / s_i
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+LOG_SIGMA_MIN = -7.0
+LOG_SIGMA_MAX = 7.0
+RHO_MAX = 0.99
+RAW_SIZE = 5
+
+
+@dataclass(frozen=True)
+class Bivariate:
+    """Per-element bivariate normal: ``mu`` (..., 2), ``sigma`` (..., 2), ``rho`` (...)."""
+
+    mu: torch.Tensor
+    sigma: torch.Tensor
+    rho: torch.Tensor
+
+    @classmethod
+    def from_raw(cls, raw: torch.Tensor) -> Bivariate:
+        """Raw head output (..., 5) -> distribution, clamped as the module docstring says."""
+        if raw.shape[-1] != RAW_SIZE:
+            raise ValueError(f"raw Gaussian parameters need a last dimension of 5, got {raw.shape}")
+        log_sigma = raw[..., 2:4].clamp(LOG_SIGMA_MIN, LOG_SIGMA_MAX)
+        return cls(raw[..., 0:2], torch.exp(log_sigma), RHO_MAX * torch.tanh(raw[..., 4]))
+
+    def nll(self, y: torch.Tensor) -> torch.Tensor:
+        """Negative log-likelihood of ``y`` (..., 2), elementwise (...)."""
+        z = (y - self.mu) / self.sigma
+        one_minus = 1.0 - self.rho**2
+        quad = (z[..., 0] ** 2 - 2 * self.rho * z[..., 0] * z[..., 1] + z[..., 1] ** 2) / one_minus
+        return (
+            math.log(2 * math.pi)
+            + torch.log(self.sigma).sum(-1)
+            + 0.5 * torch.log(one_minus)
+            + 0.5 * quad
+        )
+
+    def covariance(self) -> torch.Tensor:
+        """(..., 2, 2) covariance matrices."""
+        s1, s2 = self.sigma[..., 0], self.sigma[..., 1]
+        off = self.rho * s1 * s2
+        return torch.stack([torch.stack([s1**2, off], -1), torch.stack([off, s2**2], -1)], -2)
+
+    def sample(self, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Reparameterised draw (..., 2); differentiable in mu, sigma and rho."""
+        eps = torch.randn_like(self.mu) if noise is None else noise
+        s1, s2 = self.sigma[..., 0], self.sigma[..., 1]
+        x1 = self.mu[..., 0] + s1 * eps[..., 0]
+        x2 = self.mu[..., 1] + s2 * (
+            self.rho * eps[..., 0] + torch.sqrt(1 - self.rho**2) * eps[..., 1]
+        )
+        return torch.stack([x1, x2], -1)
+
+    def affine(self, scale: torch.Tensor, shift: torch.Tensor) -> Bivariate:
+        """The distribution of ``y * scale + shift`` for a per-axis positive ``scale`` (2,)."""
+        return Bivariate(self.mu * scale + shift, self.sigma * scale, self.rho)
+
+
+def mixture_moments(
+    means: torch.Tensor, covs: torch.Tensor | None, dim: int = 1
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 4: mean and total covariance over N samples along ``dim``.
+
+    ``means`` (..., N, ..., 2) are the N dropout samples' predictions and ``covs`` their
+    aleatoric covariances (..., N, ..., 2, 2) or None for point predictions. Returns the mean
+    and ``E[y y^T] - mu mu^T + E[Sigma]`` (the epistemic spread plus the mean aleatoric part).
+    """
+    mu = means.mean(dim)
+    outer = (means.unsqueeze(-1) * means.unsqueeze(-2)).mean(dim)
+    total = outer - mu.unsqueeze(-1) * mu.unsqueeze(-2)
+    if covs is not None:
+        total = total + covs.mean(dim)
+    return mu, total
+
+
+def mahalanobis_sq(
+    mean: torch.Tensor, cov: torch.Tensor, y: torch.Tensor, min_variance: float = 1e-9
+) -> torch.Tensor:
+    """Squared Mahalanobis distance of ``y`` (..., 2) under N(mean, cov) (..., 2, 2)."""
+    a, b, d = cov[..., 0, 0] + min_variance, cov[..., 0, 1], cov[..., 1, 1] + min_variance
+    det = (a * d - b * b).clamp_min(min_variance**2)
+    r = y - mean
+    return (d * r[..., 0] ** 2 - 2 * b * r[..., 0] * r[..., 1] + a * r[..., 1] ** 2) / det
+
+
+def gaussian_nll(
+    mean: torch.Tensor, cov: torch.Tensor, y: torch.Tensor, min_variance: float = 1e-9
+) -> torch.Tensor:
+    """NLL of ``y`` under a full-covariance 2-D normal; the variance floor keeps it finite."""
+    a, b, d = cov[..., 0, 0] + min_variance, cov[..., 0, 1], cov[..., 1, 1] + min_variance
+    det = (a * d - b * b).clamp_min(min_variance**2)
+    return (
+        math.log(2 * math.pi)
+        + 0.5 * torch.log(det)
+        + 0.5 * mahalanobis_sq(mean, cov, y, min_variance)
+    )

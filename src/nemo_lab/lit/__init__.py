@@ -1,0 +1,1 @@
+"""LightningModules: each owns its models, losses, optimiser schedule and metric objects."""

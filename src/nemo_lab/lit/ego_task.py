@@ -1,0 +1,113 @@
+"""Table I: future ego-motion prediction (speed and yaw rate; ADE/FDE in metres via Eq. 7)."""
+
+from __future__ import annotations
+
+import lightning as L
+import torch
+
+from nemo_lab.geometry import path_from_speed_yaw_rate
+from nemo_lab.lit.common import check_finite, step_schedule
+from nemo_lab.metrics import BestOfK, GaussianCalibration
+from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
+from nemo_lab.models.forecast import Forecast
+
+# Variance floor of the predicted (speed, yaw rate) distribution when scoring it: (0.01 m/s)^2
+# and (0.01 rad/s)^2, below what a vehicle's odometry resolves.
+EGO_MIN_VARIANCE = 1e-4
+
+
+class EgoTask(L.LightningModule):
+    """Trains an ``EgoMotionNet`` (NLL or MSE) and evaluates best-of-K in metres.
+
+    ``aleatoric``: modes feed back Gaussian draws; ``epistemic``: the model's dropout stays on
+    at test (set on the model). ``in_metres`` is False for ORB odometry (no metric scale), where
+    only the loss is reported.
+    """
+
+    def __init__(
+        self,
+        model: EgoMotionNet | ConstVelEgo,
+        *,
+        k: int,
+        dt: float,
+        aleatoric: bool,
+        epistemic: bool,
+        in_metres: bool = True,
+        lr: float = 1e-3,
+        lr_step_epochs: int = 20,
+        lr_gamma: float = 0.5,
+    ):
+        super().__init__()
+        self.model = model
+        self.k, self.dt = k, dt
+        self.aleatoric, self.epistemic, self.in_metres = aleatoric, epistemic, in_metres
+        self.lr, self.lr_step_epochs, self.lr_gamma = lr, lr_step_epochs, lr_gamma
+        self.val_error = BestOfK()
+        self.test_error = BestOfK()
+        self.test_calibration = GaussianCalibration(min_variance=EGO_MIN_VARIANCE)
+
+    @property
+    def stochastic(self) -> bool:
+        return self.aleatoric or self.epistemic
+
+    def forecast(self, past: torch.Tensor) -> Forecast:
+        if isinstance(self.model, ConstVelEgo):
+            return self.model(past)
+        modes = self.k if self.stochastic else 1
+        return self.model.forecast(self.model(past, modes, sample=self.aleatoric), self.stochastic)
+
+    def path(self, speed_yaw_rate: torch.Tensor) -> torch.Tensor:
+        return path_from_speed_yaw_rate(speed_yaw_rate[..., 0], speed_yaw_rate[..., 1], self.dt)
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        loss = self.model.loss(self.model(batch["ego_past"]), batch["ego_future"])
+        check_finite(loss, "ego loss", self.current_epoch, self.global_step)
+        self.log("train/loss", loss, prog_bar=True, batch_size=batch["ego_past"].shape[0])
+        return loss
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        past, future = batch["ego_past"], batch["ego_future"]
+        loss = self.model.loss(self.model(past), future)
+        self.log("val/loss", loss, prog_bar=True, batch_size=past.shape[0], sync_dist=True)
+        if self.in_metres:
+            self.val_error.update(self.path(self.forecast(past).values), self.path(future))
+
+    def on_validation_epoch_end(self) -> None:
+        if self.in_metres:
+            errors = self.val_error.compute()
+            self.log("val/ade_m", errors["ade"], prog_bar=True)
+            self.log("val/fde_m", errors["fde"])
+            self.val_error.reset()
+
+    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        past, future = batch["ego_past"], batch["ego_future"]
+        if not self.in_metres:
+            return
+        forecast = self.forecast(past)
+        self.test_error.update(self.path(forecast.values), self.path(future))
+        predictive = forecast.predictive(0)
+        if predictive is not None:
+            self.test_calibration.update(*predictive, future)
+
+    def test_results(self) -> dict[str, float | None]:
+        """``ade_m, fde_m, nll, coverage_1sigma, coverage_2sigma`` (None where undefined)."""
+        out: dict[str, float | None] = dict.fromkeys(
+            ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
+        )
+        if not self.in_metres:
+            return out
+        errors = self.test_error.compute()
+        out["ade_m"], out["fde_m"] = float(errors["ade"]), float(errors["fde"])
+        if self.test_calibration.update_called:
+            out.update({k: float(v) for k, v in self.test_calibration.compute().items()})
+        return out
+
+    def configure_optimizers(self):
+        optimizer = torch.optim.RMSprop(self.model.parameters(), lr=self.lr)
+        schedule = torch.optim.lr_scheduler.LambdaLR(
+            optimizer, step_schedule(self.lr_step_epochs, self.lr_gamma)
+        )
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": schedule, "interval": "epoch"},
+        }

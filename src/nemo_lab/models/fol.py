@@ -1,0 +1,177 @@
+"""Future object localisation: ``FOLNet`` (box + flow encoders, ego-conditioned decoder) and the
+``ConstVelBox`` baseline. Boxes are forecast as centre x, centre y, width, height in pixels."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from nemo_lab.gaussian import RAW_SIZE, Bivariate
+from nemo_lab.geometry import xyxy_to_cxcywh
+from nemo_lab.models.ego import StreamOutput
+from nemo_lab.models.forecast import Forecast
+from nemo_lab.models.layers import ModeDropout, Standardizer, embedding
+
+BOX_FEATURES = 8  # normalised cx, cy, w, h and their change since the previous frame
+
+
+class FOLNet(nn.Module):
+    """GRU box encoder (+ GRU flow encoder), concatenated -> GRU decoder of box offsets.
+
+    At each future step the decoder's input holds the embedding of its own previous output
+    and, with an ego prior, the embedding of that step of one sampled ego future (mode k of the
+    ego stream conditions mode k of the boxes). Outputs are offsets from the last observed box,
+    normalised by image size and by their training-split scale. Head: 4 numbers (MSE) or two
+    bivariate Gaussians, centre and size (10 numbers, NLL).
+    """
+
+    def __init__(
+        self,
+        image_size: tuple[int, int],
+        t_pred: int,
+        embed_dim: int,
+        hidden_dim: int,
+        gaussian: bool,
+        dropout: float,
+        mc_dropout: bool,
+        flow_dim: int = 0,
+        ego_dim: int = 0,
+    ):
+        super().__init__()
+        self.t_pred, self.gaussian = t_pred, gaussian
+        self.flow_dim, self.ego_dim = flow_dim, ego_dim
+        width, height = image_size
+        self.register_buffer(
+            "image_scale", torch.tensor([width, height, width, height], dtype=torch.float32)
+        )
+        self.box_norm = Standardizer(BOX_FEATURES)
+        self.offset_norm = Standardizer(4)
+        self.box_embed = embedding(BOX_FEATURES, embed_dim)
+        self.box_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
+        decoder_hidden = hidden_dim
+        if flow_dim:
+            self.flow_norm = Standardizer(flow_dim)
+            self.flow_embed = embedding(flow_dim, embed_dim)
+            self.flow_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
+            decoder_hidden += hidden_dim
+        self.out_embed = embedding(4, embed_dim)
+        decoder_in = embed_dim
+        if ego_dim:
+            self.ego_embed = embedding(ego_dim, embed_dim)
+            decoder_in += embed_dim
+        self.decoder = nn.GRUCell(decoder_in, decoder_hidden)
+        self.dropout = ModeDropout(dropout, mc_dropout)
+        self.head = nn.Linear(decoder_hidden, 2 * RAW_SIZE if gaussian else 4)
+
+    def box_features(self, box_past: torch.Tensor) -> torch.Tensor:
+        """(B, T, 4) xyxy px -> (B, T, 8) normalised boxes and their per-frame change."""
+        boxes = xyxy_to_cxcywh(box_past) / self.image_scale
+        change = torch.cat([torch.zeros_like(boxes[:, :1]), boxes[:, 1:] - boxes[:, :-1]], 1)
+        return torch.cat([boxes, change], -1)
+
+    def offsets(self, box_past: torch.Tensor, box_future: torch.Tensor) -> torch.Tensor:
+        """Targets: future cxcywh minus the last observed one, over the image size."""
+        last = xyxy_to_cxcywh(box_past[:, -1:]) / self.image_scale
+        return xyxy_to_cxcywh(box_future) / self.image_scale - last
+
+    def fit_normalisation(self, batch: dict[str, torch.Tensor]) -> None:
+        """Fit every normaliser on the training split's tensors."""
+        self.box_norm.fit(self.box_features(batch["box_past"]))
+        self.offset_norm.fit(self.offsets(batch["box_past"], batch["box_future"]), center=False)
+        if self.flow_dim:
+            self.flow_norm.fit(batch["flow_past"])
+
+    def forward(
+        self,
+        box_past: torch.Tensor,
+        flow_past: torch.Tensor | None = None,
+        ego_prior: torch.Tensor | None = None,
+        modes: int = 1,
+        sample: bool = False,
+    ) -> StreamOutput:
+        """``ego_prior`` (B * modes, T_pred, ego_dim) is the ego stream's normalised output."""
+        _, h = self.box_encoder(self.box_embed(self.box_norm(self.box_features(box_past))))
+        h = h[-1]
+        if self.flow_dim:
+            if flow_past is None:
+                raise ValueError("this FOLNet has a flow encoder: pass flow_past")
+            _, hf = self.flow_encoder(self.flow_embed(self.flow_norm(flow_past)))
+            h = torch.cat([h, hf[-1]], -1)
+        if self.ego_dim and (ego_prior is None or ego_prior.shape[0] != h.shape[0] * modes):
+            raise ValueError(
+                "this FOLNet is conditioned on the ego stream: pass one ego future per mode"
+            )
+        h = h.repeat_interleave(modes, 0)
+        prev = torch.zeros(h.shape[0], 4, dtype=h.dtype, device=h.device)
+        mask = self.dropout.mask(h)
+        values, means, raws = [], [], []
+        for t in range(self.t_pred):
+            inp = self.out_embed(prev)
+            if self.ego_dim:
+                inp = torch.cat([inp, self.ego_embed(ego_prior[:, t])], -1)
+            h = self.decoder(inp, h)
+            raw = self.head(self.dropout(h, mask))
+            if self.gaussian:
+                centre, size = (
+                    Bivariate.from_raw(raw[:, :RAW_SIZE]),
+                    Bivariate.from_raw(raw[:, RAW_SIZE:]),
+                )
+                mean = torch.cat([centre.mu, size.mu], -1)
+                prev = torch.cat([centre.sample(), size.sample()], -1) if sample else mean
+                raws.append(raw)
+            else:
+                mean = prev = raw
+            values.append(prev)
+            means.append(mean)
+        dists = None
+        if self.gaussian:
+            raw = torch.stack(raws, 1)
+            dists = (
+                Bivariate.from_raw(raw[..., :RAW_SIZE]),
+                Bivariate.from_raw(raw[..., RAW_SIZE:]),
+            )
+        return StreamOutput(torch.stack(values, 1), torch.stack(means, 1), dists, modes)
+
+    def loss(
+        self, out: StreamOutput, box_past: torch.Tensor, box_future: torch.Tensor
+    ) -> torch.Tensor:
+        target = self.offset_norm(self.offsets(box_past, box_future)).repeat_interleave(
+            out.modes, 0
+        )
+        if out.dists is not None:
+            centre, size = out.dists
+            return (centre.nll(target[..., :2]) + size.nll(target[..., 2:])).mean()
+        return (out.means - target).pow(2).mean()
+
+    def forecast(self, out: StreamOutput, box_past: torch.Tensor, stochastic: bool) -> Forecast:
+        """Modes as centre x, centre y, width, height in pixels: (B, K, T, 4)."""
+        scale = self.offset_norm.std * self.image_scale
+        last = xyxy_to_cxcywh(box_past[:, -1:]).repeat_interleave(out.modes, 0)
+        unfold = lambda t: t.reshape(-1, out.modes, *t.shape[1:])  # noqa: E731
+        values = unfold(out.values * scale + last)
+        means = unfold(out.means * scale + last)
+        covs = None
+        if out.dists is not None:
+            centre = out.dists[0].affine(scale[:2], last[..., :2]).covariance()
+            size = out.dists[1].affine(scale[2:], last[..., 2:]).covariance()
+            covs = unfold(torch.stack([centre, size], 2))
+        return Forecast(values, means, covs, stochastic)
+
+
+class ConstVelBox(nn.Module):
+    """Move the centre by its last observed step; with ``scaling`` also width and height
+    (floored at 1 px), else keep the last size."""
+
+    def __init__(self, t_pred: int, scaling: bool):
+        super().__init__()
+        self.t_pred, self.scaling = t_pred, scaling
+
+    def forward(self, box_past: torch.Tensor) -> Forecast:
+        last = xyxy_to_cxcywh(box_past[:, -1])
+        step = last - xyxy_to_cxcywh(box_past[:, -2])
+        if not self.scaling:
+            step = torch.cat([step[:, :2], torch.zeros_like(step[:, 2:])], -1)
+        ahead = torch.arange(1, self.t_pred + 1, dtype=last.dtype, device=last.device)
+        values = last[:, None] + ahead[None, :, None] * step[:, None]
+        values = torch.cat([values[..., :2], values[..., 2:].clamp_min(1.0)], -1).unsqueeze(1)
+        return Forecast(values, values, None, stochastic=False)

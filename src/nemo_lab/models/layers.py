@@ -1,0 +1,65 @@
+"""Small building blocks the two streams share."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class Standardizer(nn.Module):
+    """Per-feature ``(x - mean) / std`` with statistics fitted on the training split.
+
+    The statistics are buffers, so they travel with the checkpoint.
+    """
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def fit(self, samples: torch.Tensor, center: bool = True) -> Standardizer:
+        flat = samples.reshape(-1, samples.shape[-1]).double()
+        self.mean.copy_(flat.mean(0).float() if center else torch.zeros_like(self.mean))
+        std = flat.std(0).float() if center else flat.pow(2).mean(0).sqrt().float()
+        self.std.copy_(std.clamp_min(1e-6))
+        return self
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+    def inverse(self, z: torch.Tensor) -> torch.Tensor:
+        return z * self.std + self.mean
+
+
+class ModeDropout(nn.Module):
+    """Dropout with one mask per trajectory, reused at every decoder step.
+
+    A mode is one dropout mask: the same units stay dropped for all future steps of a sampled
+    trajectory (Gal's variational dropout). Active while training, and at inference too when
+    ``mc`` (the epistemic rows, MC dropout); otherwise the identity.
+    """
+
+    def __init__(self, p: float, mc: bool):
+        super().__init__()
+        if not 0.0 <= p < 1.0:
+            raise ValueError(f"dropout probability must be in [0, 1), got {p}")
+        self.p = p
+        self.mc = mc
+
+    @property
+    def active(self) -> bool:
+        return self.p > 0 and (self.training or self.mc)
+
+    def mask(self, like: torch.Tensor) -> torch.Tensor | None:
+        if not self.active:
+            return None
+        keep = torch.rand_like(like) >= self.p
+        return keep.to(like.dtype) / (1.0 - self.p)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        return x if mask is None else x * mask
+
+
+def embedding(in_dim: int, out_dim: int) -> nn.Sequential:
+    """The MLP that turns an input vector into a GRU input."""
+    return nn.Sequential(nn.Linear(in_dim, out_dim), nn.ReLU())

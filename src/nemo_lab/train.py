@@ -1,0 +1,287 @@
+"""One row of a paper table, end to end: data -> (ego pre-training) -> (joint training) -> test
+-> ``metrics.json`` in the run folder. Nothing Hydra-specific below ``run``'s signature."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+from omegaconf import DictConfig, OmegaConf
+
+from nemo_lab.config import Odometry, Prior, Stream, Uncertainty
+from nemo_lab.data.datamodule import WindowDataModule
+from nemo_lab.io import atomic_write_json
+from nemo_lab.lit.box_task import BoxTask
+from nemo_lab.lit.ego_task import EgoTask
+from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
+from nemo_lab.models.fol import ConstVelBox, FOLNet
+from nemo_lab.paths import CONFIG_DIR
+
+log = logging.getLogger(__name__)
+EGO_KEYS = ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
+
+
+def git_revision() -> str | None:
+    """The repository's HEAD commit, suffixed ``-dirty`` when tracked files changed."""
+    repo = CONFIG_DIR.parent
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=repo,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return rev + ("-dirty" if dirty else "")
+
+
+def _enum(value: Any, kind: type) -> Any:
+    return value if isinstance(value, kind) else kind(str(value))
+
+
+def _trainer(
+    cfg: DictConfig, output_dir: Path, stage: str, max_epochs: int, monitor: str | None
+) -> tuple[L.Trainer, ModelCheckpoint | None]:
+    loggers = []
+    if cfg.logger.csv:
+        loggers.append(CSVLogger(save_dir=str(output_dir), name="csv", version=stage))
+    if cfg.logger.tensorboard:
+        loggers.append(
+            TensorBoardLogger(save_dir=str(output_dir), name="tensorboard", version=stage)
+        )
+    callbacks = []
+    checkpoint = None
+    if monitor is not None:
+        checkpoint = ModelCheckpoint(
+            dirpath=str(output_dir / "checkpoints" / stage),
+            monitor=monitor,
+            mode="min",
+            save_top_k=1,
+            save_last=True,
+            filename="best-{epoch:03d}",
+        )
+        callbacks.append(checkpoint)
+    options = OmegaConf.to_container(cfg.trainer, resolve=True)
+    options["max_epochs"] = max_epochs
+    trainer = L.Trainer(
+        **options,
+        logger=loggers or False,
+        callbacks=callbacks,
+        default_root_dir=str(output_dir),
+        enable_model_summary=False,
+    )
+    return trainer, checkpoint
+
+
+def _resume_path(cfg: DictConfig, output_dir: Path, stage: str) -> str | None:
+    """``ckpt_path=last`` resumes each stage from this run folder's own last checkpoint."""
+    if cfg.ckpt_path is None:
+        return None
+    if str(cfg.ckpt_path) == "last":
+        last = output_dir / "checkpoints" / stage / "last.ckpt"
+        return str(last) if last.is_file() else None
+    return str(cfg.ckpt_path)
+
+
+def _fit(
+    cfg: DictConfig,
+    task: L.LightningModule,
+    datamodule: WindowDataModule,
+    output_dir: Path,
+    stage: str,
+    epochs: int,
+) -> None:
+    trainer, checkpoint = _trainer(cfg, output_dir, stage, epochs, monitor="val/loss")
+    trainer.fit(task, datamodule=datamodule, ckpt_path=_resume_path(cfg, output_dir, stage))
+    if checkpoint is not None and checkpoint.best_model_path:
+        state = torch.load(checkpoint.best_model_path, map_location="cpu", weights_only=True)
+        task.load_state_dict(state["state_dict"])
+        log.info("%s: restored best checkpoint %s", stage, checkpoint.best_model_path)
+
+
+def _test(
+    cfg: DictConfig,
+    task: L.LightningModule,
+    datamodule: WindowDataModule,
+    output_dir: Path,
+    stage: str,
+) -> None:
+    trainer, _ = _trainer(cfg, output_dir, stage, 1, monitor=None)
+    trainer.test(task, datamodule=datamodule, verbose=False)
+
+
+def build_ego(cfg: DictConfig, datamodule: WindowDataModule) -> EgoMotionNet:
+    """An ``EgoMotionNet`` for the configured source and uncertainty, normalised on train."""
+    uncertainty = _enum(cfg.ego.uncertainty, Uncertainty)
+    dim = 2 if _enum(cfg.ego.source, Odometry) is Odometry.imu else 3
+    net = EgoMotionNet(
+        dim,
+        cfg.data.t_pred,
+        cfg.ego.embed_dim,
+        cfg.ego.hidden_dim,
+        gaussian=uncertainty.has_aleatoric,
+        dropout=cfg.ego.dropout if uncertainty.has_epistemic else 0.0,
+        mc_dropout=uncertainty.has_epistemic,
+    )
+    train = datamodule.sets["train"].tensors
+    net.norm.fit(torch.cat([train["ego_past"], train["ego_future"]], 1))
+    return net
+
+
+def build_box(cfg: DictConfig, datamodule: WindowDataModule, ego_dim: int) -> FOLNet:
+    uncertainty = _enum(cfg.box.uncertainty, Uncertainty)
+    flow_dim = datamodule.sets["train"].tensors["flow_past"].shape[-1] if datamodule.use_flow else 0
+    net = FOLNet(
+        datamodule.data.image_size,
+        cfg.data.t_pred,
+        cfg.box.embed_dim,
+        cfg.box.hidden_dim,
+        gaussian=uncertainty.has_aleatoric,
+        dropout=cfg.box.dropout if uncertainty.has_epistemic else 0.0,
+        mc_dropout=uncertainty.has_epistemic,
+        flow_dim=flow_dim,
+        ego_dim=ego_dim,
+    )
+    net.fit_normalisation(datamodule.sets["train"].tensors)
+    return net
+
+
+def _ego_task(cfg: DictConfig, model: EgoMotionNet | ConstVelEgo, dt: float) -> EgoTask:
+    uncertainty = _enum(cfg.ego.uncertainty, Uncertainty)
+    return EgoTask(
+        model,
+        k=cfg.k,
+        dt=dt,
+        aleatoric=uncertainty.has_aleatoric,
+        epistemic=uncertainty.has_epistemic,
+        in_metres=_enum(cfg.ego.source, Odometry) is Odometry.imu,
+        lr=cfg.ego.lr,
+        lr_step_epochs=cfg.ego.lr_step_epochs,
+        lr_gamma=cfg.ego.lr_gamma,
+    )
+
+
+def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) -> dict[str, Any]:
+    """Train and test the row ``cfg`` describes; write and return its ``metrics.json`` payload."""
+    started = time.perf_counter()
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    ego_stream, box_stream = _enum(cfg.ego.stream, Stream), _enum(cfg.box.stream, Stream)
+    if ego_stream is Stream.none and box_stream is Stream.none:
+        raise ValueError(
+            "the config has neither an ego nor a box stream: pick +experiment=NAME "
+            "(see conf/experiment/)"
+        )
+    with_prior = box_stream is Stream.rnn and _enum(cfg.box.prior, Prior) is Prior.ego
+    if with_prior and ego_stream is not Stream.rnn:
+        raise ValueError("box.prior=ego needs ego.stream=rnn")
+    source = _enum(cfg.ego.source, Odometry).value
+    results: dict[str, Any] = {}
+
+    ego_dm = None
+    ego_model: EgoMotionNet | ConstVelEgo | None = None
+    if ego_stream is not Stream.none:
+        ego_dm = WindowDataModule(cfg.data, "ego", source, seed=cfg.seed)
+        ego_dm.setup()
+        if ego_stream is Stream.const_vel:
+            ego_model = ConstVelEgo(cfg.data.t_pred)
+        else:
+            ego_model = build_ego(cfg, ego_dm)
+            ego_task = _ego_task(cfg, ego_model, ego_dm.data.dt)
+            _fit(cfg, ego_task, ego_dm, output_dir, "ego", cfg.ego.epochs)
+
+    if box_stream is not Stream.none:
+        box_dm = WindowDataModule(
+            cfg.data, "box", source if with_prior else None, use_flow=cfg.box.flow, seed=cfg.seed
+        )
+        box_dm.setup()
+        if box_stream is Stream.const_vel:
+            box_task = BoxTask(
+                ConstVelBox(cfg.data.t_pred, cfg.box.scaling),
+                k=cfg.k,
+                box_aleatoric=False,
+                box_epistemic=False,
+            )
+        else:
+            ego_net = ego_model if with_prior else None
+            box_unc = _enum(cfg.box.uncertainty, Uncertainty)
+            ego_unc = _enum(cfg.ego.uncertainty, Uncertainty)
+            box_net = build_box(cfg, box_dm, ego_net.dim if ego_net is not None else 0)
+            box_task = BoxTask(
+                box_net,
+                ego_net,
+                k=cfg.k,
+                box_aleatoric=box_unc.has_aleatoric,
+                box_epistemic=box_unc.has_epistemic,
+                ego_aleatoric=ego_unc.has_aleatoric,
+                ego_epistemic=ego_unc.has_epistemic,
+                box_lr=cfg.box.lr,
+                box_lr_step_epochs=cfg.box.lr_step_epochs,
+                box_lr_gamma=cfg.box.lr_gamma,
+                ego_lr=cfg.ego.lr,
+                ego_lr_step_epochs=cfg.ego.lr_step_epochs,
+                ego_lr_gamma=cfg.ego.lr_gamma,
+                ego_weight=cfg.box.ego_loss_weight,
+                box_weight=cfg.box.box_loss_weight,
+            )
+            _fit(
+                cfg,
+                box_task,
+                box_dm,
+                output_dir,
+                "joint" if ego_net is not None else "box",
+                cfg.trainer.max_epochs,
+            )
+        _test(cfg, box_task, box_dm, output_dir, "test_box")
+        results["box"] = box_task.test_results()
+        results["box"]["flow"] = box_dm.use_flow
+    if ego_dm is not None:
+        ego_task = _ego_task(cfg, ego_model, ego_dm.data.dt)
+        _test(cfg, ego_task, ego_dm, output_dir, "test_ego")
+        results["ego"] = ego_task.test_results()
+
+    data = (ego_dm or box_dm).data.description
+    payload = {
+        "experiment": experiment or cfg.task_name,
+        "seed": int(cfg.seed),
+        "data": data,
+        "k": int(cfg.k),
+        "git_rev": git_revision(),
+        "runtime_s": round(time.perf_counter() - started, 2),
+        **{key: results[key] for key in ("ego", "box") if key in results},
+    }
+    atomic_write_json(output_dir / "metrics.json", payload)
+    log.info("wrote %s", output_dir / "metrics.json")
+    return payload
+
+
+def format_metrics(payload: dict[str, Any]) -> str:
+    """The metrics as a small text table (what the CLI prints)."""
+    lines = [
+        f"{payload['experiment']} (seed {payload['seed']}, K={payload['k']}, "
+        f"{payload['runtime_s']:.1f} s)"
+    ]
+    for stream in ("ego", "box"):
+        if stream not in payload:
+            continue
+        cells = [
+            f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
+            for k, v in payload[stream].items()
+        ]
+        lines.append(f"  {stream:<4} " + "  ".join(cells))
+    return "\n".join(lines)

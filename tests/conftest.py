@@ -1,0 +1,36 @@
+"""Shared fixtures: a per-session dataset cache, composed configs, and a tiny synthetic world."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+_CACHE = Path(tempfile.mkdtemp(prefix="nemo_lab_test_cache_"))
+os.environ["NEMO_LAB_CACHE"] = str(_CACHE)
+
+from hydra import compose, initialize_config_dir  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from nemo_lab.config import register_configs  # noqa: E402
+from nemo_lab.data.synthetic import WorldConfig, generate_world  # noqa: E402
+from nemo_lab.paths import CONFIG_DIR  # noqa: E402
+
+register_configs()
+SHARED_KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti_tracking"
+
+
+def compose_config(*overrides: str) -> DictConfig:
+    """The training config as ``python -m nemo_lab OVERRIDES`` would see it."""
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("train", overrides=list(overrides))
+
+
+TINY_WORLD = WorldConfig(videos=6, min_frames=50, max_frames=60, agents_per_video=8, seed=3)
+
+
+@pytest.fixture(scope="session")
+def tiny_recordings():
+    return generate_world(TINY_WORLD)

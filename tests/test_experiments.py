@@ -1,0 +1,91 @@
+"""Every experiment config (every row of Tables I and II) runs end to end with debug=smoke."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from nemo_lab.paths import CONFIG_DIR
+from nemo_lab.train import run
+from tests.conftest import compose_config
+
+EXPERIMENTS = sorted(
+    str(p.relative_to(CONFIG_DIR / "experiment").with_suffix(""))
+    for p in (CONFIG_DIR / "experiment").rglob("*.yaml")
+)
+TABLE_ROWS = [
+    "ego/const_vel",
+    "ego/rnn",
+    "ego/rnn_e",
+    "ego/rnn_a",
+    "ego/rnn_ae",
+    "const_vel",
+    "const_vel_scaled",
+    "rnn_np",
+    "rnn_p_orb",
+    "rnn_p_imu",
+    "rnn_ap",
+    "rnn_ep",
+    "rnn_a",
+    "rnn_e",
+    "rnn_ae",
+]
+
+
+def test_every_table_row_has_an_experiment():
+    assert sorted(TABLE_ROWS) == EXPERIMENTS
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
+    cfg = compose_config(f"+experiment={experiment}", "debug=smoke", "logger.tensorboard=false")
+    payload = run(cfg, tmp_path, experiment=experiment)
+    written = json.loads((tmp_path / "metrics.json").read_text())
+    assert written == json.loads(json.dumps(payload))
+    has_ego = cfg.ego.stream != "none"
+    has_box = cfg.box.stream != "none"
+    assert ("ego" in written) == has_ego and ("box" in written) == has_box
+    if has_box:
+        box = written["box"]
+        assert all(math.isfinite(box[k]) for k in ("ade_px", "fde_px", "fiou"))
+        stochastic = cfg.box.uncertainty != "none" or (
+            cfg.box.prior == "ego" and cfg.ego.uncertainty != "none"
+        )
+        assert (box["nll"] is not None) == stochastic
+    if has_ego and cfg.ego.source == "imu":
+        assert math.isfinite(written["ego"]["ade_m"])
+    if cfg.ego.stream == "rnn" or cfg.box.stream == "rnn":
+        assert list(tmp_path.glob("checkpoints/*/last.ckpt"))
+        assert list(tmp_path.glob("csv/*/metrics.csv"))
+
+
+def test_cli_entry_point_writes_metrics_and_prints_table(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nemo_lab",
+            "+experiment=rnn_ae",
+            "debug=smoke",
+            f"hydra.run.dir={out}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["experiment"] == "rnn_ae" and set(metrics) >= {
+        "ego",
+        "box",
+        "git_rev",
+        "runtime_s",
+    }
+    assert "ade_px=" in proc.stdout and "ade_m=" in proc.stdout
+    assert (out / ".hydra" / "config.yaml").is_file()
+    assert list((out / "tensorboard").rglob("events.out.tfevents.*"))

@@ -1,0 +1,139 @@
+"""Model contracts: where dropout is on, batched modes equal a per-agent loop, a tiny model
+overfits a tiny batch, and the Const-Vel baselines do what the paper says."""
+
+from __future__ import annotations
+
+import torch
+
+from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
+from nemo_lab.models.fol import ConstVelBox, FOLNet
+
+
+def _boxes(batch: int, steps: int, generator: torch.Generator) -> torch.Tensor:
+    corner = torch.rand(batch, 1, 2, generator=generator) * 500 + 100
+    drift = torch.randn(batch, 1, 2, generator=generator) * 3
+    size = torch.rand(batch, 1, 2, generator=generator) * 80 + 20
+    t = torch.arange(steps, dtype=torch.float32)[None, :, None]
+    x1y1 = corner + drift * t
+    return torch.cat([x1y1, x1y1 + size + 0.5 * t], -1)
+
+
+def _nets(epistemic: bool, aleatoric: bool):
+    torch.manual_seed(0)
+    ego = EgoMotionNet(
+        2, 20, 8, 16, gaussian=aleatoric, dropout=0.3 if epistemic else 0.0, mc_dropout=epistemic
+    )
+    box = FOLNet(
+        (1920, 1200),
+        20,
+        8,
+        16,
+        gaussian=aleatoric,
+        dropout=0.3 if epistemic else 0.0,
+        mc_dropout=epistemic,
+        flow_dim=50,
+        ego_dim=2,
+    )
+    return ego, box
+
+
+def test_dropout_is_on_at_eval_only_for_epistemic_rows():
+    past = torch.randn(4, 10, 2)
+    for epistemic in (False, True):
+        ego, _ = _nets(epistemic, aleatoric=False)
+        ego.eval()
+        out = ego(past, modes=5).values.reshape(4, 5, 20, 2)
+        spread = (out - out[:, :1]).abs().max().item()
+        assert (spread > 1e-4) == epistemic
+        torch.manual_seed(1)
+        a = ego(past).values
+        torch.manual_seed(2)
+        b = ego(past).values
+        assert torch.equal(a, b) != epistemic
+    ego, _ = _nets(epistemic=False, aleatoric=False)
+    ego.train()
+    assert not ego.dropout.active  # p = 0: deterministic rows have no dropout at all
+
+
+def test_batched_modes_equal_a_loop_over_agents_and_modes():
+    """Folding K modes and all agents into one batch changes nothing about any single one."""
+    ego, box = _nets(epistemic=True, aleatoric=True)
+    ego.eval()
+    box.eval()
+    g = torch.Generator().manual_seed(0)
+    boxes = _boxes(3, 10, g)
+    flow = torch.randn(3, 10, 50, generator=g)
+    past = torch.randn(3, 10, 2, generator=g)
+    torch.manual_seed(7)
+    ego_out = ego(past, modes=4, sample=True)
+    box_out = box(boxes, flow, ego_out.values, modes=4, sample=True)
+    modes = box.forecast(box_out, boxes, stochastic=True).values
+    assert modes.shape == (3, 4, 20, 4)
+    assert (modes[:, 1:] - modes[:, :1]).abs().amax() > 0  # the modes differ
+    # Without sampling and dropout, batched and looped outputs are identical.
+    ego_d, box_d = _nets(epistemic=False, aleatoric=False)
+    ego_d.eval()
+    box_d.eval()
+    prior = ego_d(past, modes=2).values
+    joint = box_d(boxes, flow, prior, modes=2).values
+    for agent in range(3):
+        for mode in range(2):
+            row = agent * 2 + mode
+            alone = box_d(
+                boxes[agent : agent + 1],
+                flow[agent : agent + 1],
+                ego_d(past[agent : agent + 1]).values,
+                modes=1,
+            ).values
+            torch.testing.assert_close(joint[row : row + 1], alone, rtol=1e-5, atol=1e-6)
+
+
+def test_tiny_model_overfits_a_tiny_batch():
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    boxes = _boxes(8, 30, g)
+    flow = torch.randn(8, 10, 50, generator=g)
+    ego = EgoMotionNet(2, 20, 16, 32, gaussian=True, dropout=0.0, mc_dropout=False)
+    box = FOLNet(
+        (1920, 1200),
+        20,
+        16,
+        32,
+        gaussian=False,
+        dropout=0.0,
+        mc_dropout=False,
+        flow_dim=50,
+        ego_dim=2,
+    )
+    box.fit_normalisation(
+        {"box_past": boxes[:, :10], "box_future": boxes[:, 10:], "flow_past": flow}
+    )
+    past, future = torch.randn(8, 10, 2), torch.randn(8, 20, 2)
+    opt = torch.optim.Adam(list(ego.parameters()) + list(box.parameters()), lr=1e-2)
+    first = None
+    for _ in range(300):
+        eo = ego(past)
+        bo = box(boxes[:, :10], flow, eo.values)
+        box_loss = box.loss(bo, boxes[:, :10], boxes[:, 10:])
+        loss = box_loss + 0.2 * ego.loss(eo, future)
+        first = first if first is not None else box_loss.item()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert box_loss.item() < 0.02 * first, (first, box_loss.item())
+
+
+def test_const_vel_baselines():
+    past = torch.tensor([[[1.0, 0.1], [2.0, 0.2]]])
+    out = ConstVelEgo(3)(past)
+    assert out.values.shape == (1, 1, 3, 2)
+    torch.testing.assert_close(out.values[0, 0], torch.tensor([[2.0, 0.2]] * 3))
+    boxes = torch.tensor([[[0.0, 0.0, 10.0, 10.0], [2.0, 1.0, 14.0, 13.0]]])
+    fixed = ConstVelBox(2, scaling=False)(boxes).values[0, 0]
+    scaled = ConstVelBox(2, scaling=True)(boxes).values[0, 0]
+    torch.testing.assert_close(
+        fixed, torch.tensor([[11.0, 9.0, 12.0, 12.0], [14.0, 11.0, 12.0, 12.0]])
+    )
+    torch.testing.assert_close(
+        scaled, torch.tensor([[11.0, 9.0, 14.0, 14.0], [14.0, 11.0, 16.0, 16.0]])
+    )

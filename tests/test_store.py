@@ -1,0 +1,180 @@
+"""The on-disk layout: round trip, and every kind of bad input named by file and field."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nemo_lab.data.recording import Recording, Track, check_recording
+from nemo_lab.data.store import read_dataset, write_dataset
+from nemo_lab.data.validate import main as validate_main
+from nemo_lab.errors import DataError
+
+
+def _small_recording() -> Recording:
+    frames = np.arange(40)
+    boxes = np.column_stack(
+        [100 + frames, 200 + 0 * frames, 150 + frames, 260 + 0 * frames]
+    ).astype(float)
+    track = Track("t0", frames[5:], boxes[5:], np.zeros((35, 5, 5, 2), np.float32))
+    return Recording("v0", frames, np.ones((40, 2)), np.zeros((40, 3)), (640, 480), 0.1, (track,))
+
+
+def test_round_trip_preserves_every_array(tmp_path, tiny_recordings):
+    root = write_dataset(tmp_path / "ds", tiny_recordings, generator={"seed": 3})
+    back = read_dataset(root)
+    assert [r.video_id for r in back.recordings] == sorted(r.video_id for r in tiny_recordings)
+    original = {r.video_id: r for r in tiny_recordings}
+    for rec in back.recordings:
+        src = original[rec.video_id]
+        np.testing.assert_array_equal(rec.ego_imu, src.ego_imu)
+        np.testing.assert_array_equal(rec.ego_orb, src.ego_orb)
+        by_id = {t.track_id: t for t in src.tracks}
+        assert len(rec.tracks) == len(src.tracks)
+        for trk in rec.tracks:
+            np.testing.assert_array_equal(trk.boxes, by_id[trk.track_id].boxes)
+            np.testing.assert_array_equal(trk.flow, by_id[trk.track_id].flow)
+    manifest = json.loads((root / "manifest.json").read_text())
+    assert manifest["counts"]["videos"] == len(tiny_recordings)
+    assert manifest["generator"] == {"seed": 3}
+
+
+def _corrupt(tmp_path: Path, change) -> Path:
+    root = write_dataset(tmp_path / "ds", [_small_recording()])
+    change(root)
+    return root
+
+
+def _rewrite_track(**arrays):
+    def change(root: Path) -> None:
+        path = root / "v0" / "tracks" / "t0.npz"
+        with np.load(path) as data:
+            current = {k: data[k] for k in data.files}
+        current.update(arrays)
+        current = {k: v for k, v in current.items() if v is not None}
+        np.savez(path, **current)
+
+    return change
+
+
+def _rewrite_ego(**arrays):
+    def change(root: Path) -> None:
+        path = root / "v0" / "ego.npz"
+        with np.load(path) as data:
+            current = {k: data[k] for k in data.files}
+        current.update(arrays)
+        np.savez(path, **current)
+
+    return change
+
+
+base = _small_recording()
+nan_boxes = base.tracks[0].boxes.copy()
+nan_boxes[3, 1] = np.nan
+flipped = base.tracks[0].boxes.copy()
+flipped[4, 2] = flipped[4, 0] - 1
+dup_frames = base.tracks[0].frame_ids.copy()
+dup_frames[6] = dup_frames[5]
+nan_imu = base.ego_imu.copy()
+nan_imu[2, 0] = np.inf
+nan_orb = base.ego_orb.copy()
+nan_orb[1, 2] = np.nan
+nan_flow = base.tracks[0].flow.copy()
+nan_flow[0, 1, 1, 0] = np.nan
+
+BAD_INPUTS = {
+    "nan box": (_rewrite_track(bbox=nan_boxes), "t0.npz", "bbox", "non-finite"),
+    "x2 <= x1": (_rewrite_track(bbox=flipped), "t0.npz", "bbox", "x2 > x1"),
+    "duplicated frame id": (
+        _rewrite_track(frame_id=dup_frames),
+        "t0.npz",
+        "frame_id",
+        "increasing",
+    ),
+    "decreasing frame ids": (
+        _rewrite_track(frame_id=dup_frames[::-1].copy()),
+        "t0.npz",
+        "frame_id",
+        "increasing",
+    ),
+    "box length disagrees": (
+        _rewrite_track(bbox=base.tracks[0].boxes[:-1]),
+        "t0.npz",
+        "bbox",
+        "shape",
+    ),
+    "flow wrong shape": (_rewrite_track(flow=np.zeros((35, 4, 4, 2))), "t0.npz", "flow", "shape"),
+    "nan flow": (_rewrite_track(flow=nan_flow), "t0.npz", "flow", "non-finite"),
+    "inf imu": (_rewrite_ego(imu=nan_imu), "ego.npz", "imu", "non-finite"),
+    "nan orb": (_rewrite_ego(orb=nan_orb), "ego.npz", "orb", "non-finite"),
+    "imu shorter than frames": (_rewrite_ego(imu=base.ego_imu[:30]), "ego.npz", "imu", "shape"),
+    "track beyond the video": (
+        _rewrite_track(frame_id=base.tracks[0].frame_ids + 10),
+        "t0.npz",
+        "frame_id",
+        "no ego odometry",
+    ),
+    "truncated npz": (
+        lambda root: (root / "v0/tracks/t0.npz").write_bytes(
+            (root / "v0/tracks/t0.npz").read_bytes()[:100]
+        ),
+        "t0.npz",
+        "file",
+        "truncated",
+    ),
+    "missing key": (_rewrite_track(bbox=None), "t0.npz", "bbox", "missing"),
+    "corrupt manifest": (
+        lambda root: (root / "manifest.json").write_text("{not json"),
+        "manifest.json",
+        "file",
+        "JSON",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_bad_input_is_rejected_naming_file_and_field(tmp_path, case, capsys):
+    change, file_name, field, problem = BAD_INPUTS[case]
+    root = _corrupt(tmp_path, change)
+    with pytest.raises(DataError) as err:
+        read_dataset(root)
+    message = str(err.value)
+    assert file_name in message and f": {field}:" in message and problem in message, message
+    assert validate_main([str(root)]) == 1
+    assert file_name in capsys.readouterr().err
+
+
+def test_missing_root_and_empty_folder(tmp_path):
+    with pytest.raises(DataError, match="no such folder"):
+        read_dataset(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match=r"manifest\.json: file: missing"):
+        read_dataset(tmp_path / "empty")
+
+
+def test_drop_policy_counts_bad_tracks_instead_of_failing(tmp_path):
+    rec = _small_recording()
+    good = replace(rec.tracks[0], track_id="t1")
+    root = write_dataset(tmp_path / "ds", [replace(rec, tracks=(rec.tracks[0], good))])
+    _rewrite_track(bbox=flipped)(root)
+    dataset = read_dataset(root, drop_bad_tracks=True)
+    assert [t.track_id for t in dataset.recordings[0].tracks] == ["t1"]
+    assert len(dataset.dropped) == 1 and "t0.npz: bbox" in dataset.dropped[0]
+
+
+def test_check_recording_rejects_bad_dt_and_image_size():
+    with pytest.raises(DataError, match="dt"):
+        check_recording(replace(_small_recording(), dt=0.0))
+    with pytest.raises(DataError, match="image_size"):
+        check_recording(replace(_small_recording(), image_size=(0, 480)))
+
+
+def test_validate_prints_summary(tmp_path, tiny_recordings, capsys):
+    root = write_dataset(tmp_path / "ds", tiny_recordings)
+    assert validate_main([str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "videos        6" in out and "box_windows" in out

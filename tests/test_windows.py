@@ -1,0 +1,66 @@
+"""The one window cutter and the split by video."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nemo_lab.data.windows import (
+    WindowSpec,
+    cut_box_windows,
+    cut_ego_windows,
+    split_videos,
+    window_rows,
+)
+
+
+def test_windows_only_span_consecutive_frames():
+    frames = np.array([0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 11])
+    rows = window_rows(frames, WindowSpec(2, 2, 1))
+    assert [frames[r].tolist() for r in rows] == [
+        [0, 1, 2, 3],
+        [1, 2, 3, 4],
+        [6, 7, 8, 9],
+        [7, 8, 9, 10],
+        [8, 9, 10, 11],
+    ]
+
+
+def test_stride_grid_does_not_shift_with_gaps():
+    frames = np.concatenate([np.arange(0, 10), np.arange(13, 30)])
+    rows = window_rows(frames, WindowSpec(2, 3, 4))
+    starts = frames[rows[:, 0]]
+    assert np.all(starts % 4 == 0) and starts.tolist() == [0, 4, 16, 20, 24]
+
+
+def test_too_short_gives_no_window():
+    assert window_rows(np.arange(29), WindowSpec(10, 20, 1)).shape == (0, 30)
+
+
+def test_box_windows_carry_the_ego_of_the_same_frames(tiny_recordings):
+    spec = WindowSpec(10, 20, 5)
+    windows = cut_box_windows(tiny_recordings, range(len(tiny_recordings)), spec)
+    assert len(windows) > 0
+    for i in range(0, len(windows), 7):
+        rec = tiny_recordings[windows.video[i]]
+        trk = rec.tracks[windows.track[i]]
+        start = windows.start_frame[i]
+        at = int(np.flatnonzero(trk.frame_ids == start)[0])
+        np.testing.assert_array_equal(windows.boxes[i], trk.boxes[at : at + 30])
+        ego_at = int(np.flatnonzero(rec.frame_ids == start)[0])
+        np.testing.assert_array_equal(windows.imu[i], rec.ego_imu[ego_at : ego_at + 30])
+
+
+def test_ego_windows_per_video(tiny_recordings):
+    spec = WindowSpec(10, 20, 1)
+    windows = cut_ego_windows(tiny_recordings, [0, 2], spec)
+    expected = sum(tiny_recordings[i].frame_ids.size - 29 for i in (0, 2))
+    assert len(windows) == expected and set(windows.video.tolist()) == {0, 2}
+
+
+def test_split_is_by_video_disjoint_and_seeded():
+    a = split_videos(50, 0.2, 0.2, seed=1)
+    b = split_videos(50, 0.2, 0.2, seed=1)
+    c = split_videos(50, 0.2, 0.2, seed=2)
+    assert a == b and a != c
+    assert sorted(a["train"] + a["val"] + a["test"]) == list(range(50))
+    assert len(a["test"]) == 10 and len(a["val"]) == 10
