@@ -103,7 +103,7 @@ def _fit(
     stage: str,
     epochs: int,
 ) -> None:
-    trainer, checkpoint = _trainer(cfg, output_dir, stage, epochs, monitor="val/loss")
+    trainer, checkpoint = _trainer(cfg, output_dir, stage, epochs, monitor=task.monitor)
     trainer.fit(task, datamodule=datamodule, ckpt_path=_resume_path(cfg, output_dir, stage))
     if checkpoint is not None and checkpoint.best_model_path:
         state = torch.load(checkpoint.best_model_path, map_location="cpu", weights_only=True)

@@ -46,6 +46,9 @@ class Recording:
     image_size: tuple[int, int]
     dt: float
     tracks: tuple[Track, ...] = field(default_factory=tuple)
+    ego_valid: np.ndarray | None = None
+    """Per frame, False where the odometry is filled in rather than measured (frame 0 of
+    differenced poses); ego windows never include such frames. None means all measured."""
 
     @property
     def has_flow(self) -> bool:
@@ -120,6 +123,10 @@ def check_recording(rec: Recording, source: str | None = None) -> None:
     _finite(source, "imu", rec.ego_imu)
     _shape(source, "orb", rec.ego_orb, (n, 3))
     _finite(source, "orb", rec.ego_orb)
+    if rec.ego_valid is not None:
+        _shape(source, "valid", rec.ego_valid, (n,))
+        if rec.ego_valid.dtype != np.bool_:
+            raise DataError(source, "valid", f"dtype {rec.ego_valid.dtype}", "booleans")
     width, height = rec.image_size
     if width <= 0 or height <= 0:
         raise DataError(source, "image_size", f"{rec.image_size}", "positive width and height")

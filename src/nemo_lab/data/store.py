@@ -75,9 +75,10 @@ def write_dataset(
             check_recording(rec)
             video_dir = tmp / rec.video_id
             (video_dir / TRACK_DIR).mkdir(parents=True)
-            _save_npz(
-                video_dir / EGO_FILE, frame_id=rec.frame_ids, imu=rec.ego_imu, orb=rec.ego_orb
-            )
+            ego = {"frame_id": rec.frame_ids, "imu": rec.ego_imu, "orb": rec.ego_orb}
+            if rec.ego_valid is not None:
+                ego["valid"] = rec.ego_valid
+            _save_npz(video_dir / EGO_FILE, **ego)
             index = {int(f): i for i, f in enumerate(rec.frame_ids)}
             for track in rec.tracks:
                 rows = np.array([index[int(f)] for f in track.frame_ids], dtype=np.int64)
@@ -169,6 +170,7 @@ def read_recording(
         ego_orb=_require(ego_path, ego, "orb", np.float64),
         image_size=image_size,
         dt=dt,
+        ego_valid=ego["valid"].astype(bool) if "valid" in ego else None,
     )
     check_recording(video, source=str(ego_path))
     tracks = []

@@ -72,7 +72,11 @@ def cut_ego_windows(
     imu, orb, video, start = [], [], [], []
     for i in indices:
         rec = recordings[i]
-        rows = window_rows(rec.frame_ids, spec)
+        if rec.ego_valid is None:
+            rows = window_rows(rec.frame_ids, spec)
+        else:
+            measured = np.flatnonzero(rec.ego_valid)
+            rows = measured[window_rows(rec.frame_ids[measured], spec)]
         imu.append(rec.ego_imu[rows])
         orb.append(rec.ego_orb[rows])
         video.append(np.full(rows.shape[0], i))

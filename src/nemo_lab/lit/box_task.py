@@ -56,6 +56,8 @@ class BoxTask(L.LightningModule):
         self.test_centre = GaussianCalibration(min_variance=BOX_MIN_VARIANCE_PX2)
         self.test_size = GaussianCalibration(min_variance=BOX_MIN_VARIANCE_PX2)
 
+    monitor = "val/ade_px"  # what picks the best checkpoint: the paper's first metric
+
     @property
     def stochastic(self) -> bool:
         ego = self.ego is not None and (self.ego_aleatoric or self.ego_epistemic)

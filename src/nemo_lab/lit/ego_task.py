@@ -47,6 +47,11 @@ class EgoTask(L.LightningModule):
         self.test_calibration = GaussianCalibration(min_variance=EGO_MIN_VARIANCE)
 
     @property
+    def monitor(self) -> str:
+        """What picks the best checkpoint: the paper's metric where it exists."""
+        return "val/ade_m" if self.in_metres else "val/loss"
+
+    @property
     def stochastic(self) -> bool:
         return self.aleatoric or self.epistemic
 

@@ -1,0 +1,134 @@
+"""HEV-I in the public FOL code's layout, plus the per-video IMU odometry NEMO added.
+
+::
+
+    ROOT/<video>/imu.csv            header ``frame_id,speed_mps,yaw_rate_rps``; one row per frame
+    ROOT/<video>/tracks/<id>.pkl    dict: frame_id (T,), bbox (T, 4) normalised [cx, cy, w, h],
+                                    flow (T, 5, 5, 2) px/frame, ego_motion (T, 3) ORB-SLAM2
+                                    [yaw, x, z] pose of each frame (monocular, up to scale)
+
+Pickles are read through the restricted unpickler (no code runs). The image size is not in the
+files: it comes from config (1280 x 640 in the public FOL code, 1920 x 1200 in the paper).
+ORB odometry becomes per-step (yaw change, unit translation in the previous camera frame) from
+the absolute poses; video frames that no track covers have no ORB pose and hold zeros there.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nemo_lab.data.recording import Recording, Track, check_track
+from nemo_lab.data.safe_pickle import load_restricted_pickle
+from nemo_lab.errors import DataError
+from nemo_lab.geometry import cxcywh_to_xyxy
+
+IMU_HEADER = ["frame_id", "speed_mps", "yaw_rate_rps"]
+
+
+def read_imu_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Frame ids (F,) and (speed, yaw rate) (F, 2) from an IMU CSV, validated."""
+    if not path.is_file():
+        raise DataError(str(path), "file", "missing", "per-video IMU odometry CSV")
+    try:
+        with path.open(newline="") as handle:
+            rows = list(csv.reader(handle))
+    except (OSError, UnicodeDecodeError) as err:
+        raise DataError(str(path), "file", f"unreadable ({err})") from err
+    if not rows or [c.strip() for c in rows[0]] != IMU_HEADER:
+        raise DataError(
+            str(path), "header", f"{rows[0] if rows else 'empty file'}", ",".join(IMU_HEADER)
+        )
+    values = []
+    for line_no, row in enumerate(rows[1:], 2):
+        if len(row) != 3:
+            raise DataError(f"{path}:{line_no}", "row", f"{len(row)} fields", "3")
+        try:
+            values.append([float(v) for v in row])
+        except ValueError as err:
+            raise DataError(f"{path}:{line_no}", "row", f"not numbers: {row}") from err
+    if not values:
+        raise DataError(str(path), "rows", "no data rows", "one row per frame")
+    table = np.asarray(values)
+    if not np.all(np.isfinite(table)):
+        bad = int(np.argwhere(~np.isfinite(table))[0][0]) + 2
+        raise DataError(f"{path}:{bad}", "imu", "non-finite value", "finite numbers")
+    return table[:, 0].astype(np.int64), table[:, 1:]
+
+
+def _orb_steps(poses: np.ndarray) -> np.ndarray:
+    """Absolute [yaw, x, z] poses (N, 3) -> per-step (d_yaw, unit x, unit z) (N, 3)."""
+    d_yaw = np.diff(poses[:, 0])
+    d_yaw = (d_yaw + np.pi) % (2 * np.pi) - np.pi
+    step = np.diff(poses[:, 1:], axis=0)
+    yaw = poses[:-1, 0]
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.column_stack([c * step[:, 0] - s * step[:, 1], s * step[:, 0] + c * step[:, 1]])
+    norm = np.linalg.norm(local, axis=1, keepdims=True)
+    local = np.where(norm > 1e-9, local / np.maximum(norm, 1e-9), 0.0)
+    return np.vstack([np.zeros((1, 3)), np.column_stack([d_yaw, local])])
+
+
+def read_hevi_video(
+    video_dir: Path, image_size: tuple[int, int], dt: float, drop_bad_tracks: bool = False
+) -> Recording:
+    frame_ids, imu = read_imu_csv(video_dir / "imu.csv")
+    width, height = image_size
+    scale = np.array([width, height, width, height], dtype=np.float64)
+    orb_pose = np.full((frame_ids.size, 3), np.nan)
+    tracks = []
+    for path in sorted((video_dir / "tracks").glob("*.pkl")):
+        try:
+            payload = load_restricted_pickle(path)
+            if not isinstance(payload, dict):
+                raise DataError(str(path), "pickle", f"holds a {type(payload).__name__}", "a dict")
+            for key in ("frame_id", "bbox"):
+                if key not in payload:
+                    raise DataError(str(path), key, "missing", "FOL keys frame_id, bbox, flow")
+            frames = np.asarray(payload["frame_id"]).astype(np.int64).reshape(-1)
+            bbox = np.asarray(payload["bbox"], dtype=np.float64)
+            if bbox.ndim != 2 or bbox.shape[1] != 4:
+                raise DataError(str(path), "bbox", f"shape {bbox.shape}", "(T, 4) [cx, cy, w, h]")
+            flow = payload.get("flow")
+            flow = None if flow is None else np.asarray(flow, dtype=np.float32)
+            track = Track(path.stem, frames, cxcywh_to_xyxy(bbox * scale), flow)
+            check_track(track, frame_ids, str(path))
+        except DataError:
+            if drop_bad_tracks:
+                continue
+            raise
+        if "ego_motion" in payload:
+            motion = np.asarray(payload["ego_motion"], dtype=np.float64)
+            if motion.shape != (frames.size, 3) or not np.all(np.isfinite(motion)):
+                raise DataError(
+                    str(path),
+                    "ego_motion",
+                    f"shape {motion.shape} or non-finite",
+                    f"({frames.size}, 3) finite [yaw, x, z]",
+                )
+            orb_pose[np.searchsorted(frame_ids, frames)] = motion
+        tracks.append(track)
+    covered = ~np.isnan(orb_pose[:, 0])
+    orb = np.zeros_like(orb_pose)
+    if covered.any():
+        # Per-step odometry on the covered frames; a gap restarts the differencing.
+        idx = np.flatnonzero(covered)
+        orb[idx] = _orb_steps(orb_pose[idx])
+        restart = idx[1:][np.diff(idx) > 1]
+        orb[restart] = 0.0
+    return Recording(video_dir.name, frame_ids, imu, orb, image_size, dt, tuple(tracks))
+
+
+def read_hevi(root: str | Path, cfg: Any, drop_bad_tracks: bool = False) -> tuple[Recording, ...]:
+    """Every video folder under ``root``; ``cfg`` holds image_width, image_height, dt."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DataError(str(root), "data.root", "no such folder", "an HEV-I folder")
+    videos = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+    if not videos:
+        raise DataError(str(root), "videos", "the folder holds no video folders")
+    size = (int(cfg.image_width), int(cfg.image_height))
+    return tuple(read_hevi_video(v, size, float(cfg.dt), drop_bad_tracks) for v in videos)
