@@ -30,3 +30,6 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:
+    failed_jobs:  # a failed job is recorded in its folder; the sweep goes on, then exits non-zero
+      _target_: nemo_lab.sweep.ReportFailedJobs

@@ -89,3 +89,33 @@ def test_cli_entry_point_writes_metrics_and_prints_table(tmp_path):
     assert "ade_px=" in proc.stdout and "ade_m=" in proc.stdout
     assert (out / ".hydra" / "config.yaml").is_file()
     assert list((out / "tensorboard").rglob("events.out.tfevents.*"))
+
+
+def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
+    """rnn_p_orb with an aleatoric ego head is invalid (ORB odometry has 3 dims): that job
+    fails, the other two still finish, the command exits non-zero, the report marks the row."""
+    sweep = tmp_path / "sweep"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nemo_lab",
+            "-m",
+            "+experiment=const_vel,rnn_p_orb,ego/const_vel",
+            "ego.uncertainty=aleatoric",
+            "debug=smoke",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode != 0
+    assert "1 job(s) of the sweep" in proc.stderr
+    assert (sweep / "0" / "metrics.json").is_file() and (sweep / "2" / "metrics.json").is_file()
+    assert "dim must be 2" in json.loads((sweep / "1" / "error.json").read_text())["error"]
+    from nemo_lab.report import main as report_main
+
+    assert report_main([str(sweep), "--table", "2", "--out", str(tmp_path / "report")]) == 0
+    md = (tmp_path / "report" / "results.md").read_text()
+    assert "RNN-P (ORB) **FAILED**" in md and "dim must be 2" in md

@@ -6,10 +6,12 @@ import logging
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from nemo_lab.config import register_configs
 from nemo_lab.paths import CONFIG_DIR
+from nemo_lab.sweep import record_failure
 
 register_configs()
 
@@ -22,7 +24,14 @@ def main(cfg: DictConfig) -> None:
     logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)
     hydra_cfg = HydraConfig.get()
     experiment = hydra_cfg.runtime.choices.get("experiment")
-    payload = run(cfg, hydra_cfg.runtime.output_dir, experiment=experiment)
+    try:
+        payload = run(cfg, hydra_cfg.runtime.output_dir, experiment=experiment)
+    except Exception as error:
+        if hydra_cfg.mode != RunMode.MULTIRUN:
+            raise
+        # One failed job must not stop the sweep: record it, let the others run.
+        record_failure(hydra_cfg.runtime.output_dir, experiment, cfg.seed, error)
+        return
     print(format_metrics(payload))
 
 

@@ -121,6 +121,7 @@ class EgoConfig:
     lr_step_epochs: int = 20
     lr_gamma: float = 0.5
     epochs: int = 10  # the ego stream's own training: Table I rows, stage 1 of Table II rows
+    teacher_forcing: bool = False  # Gaussian head: feed the true previous step while training
 
 
 @dataclass
@@ -140,6 +141,7 @@ class BoxConfig:
     lr_gamma: float = 0.2
     ego_loss_weight: float = 0.2
     box_loss_weight: float = 1.0
+    teacher_forcing: bool = False  # Gaussian head: feed the true previous offset while training
 
 
 @dataclass

@@ -159,7 +159,10 @@ def build_box(cfg: DictConfig, datamodule: WindowDataModule, ego_dim: int) -> FO
 
 
 def _ego_task(cfg: DictConfig, model: EgoMotionNet | ConstVelEgo, dt: float) -> EgoTask:
+    """Const-Vel has no uncertainty whatever the config says: it is one deterministic guess."""
     uncertainty = _enum(cfg.ego.uncertainty, Uncertainty)
+    if isinstance(model, ConstVelEgo):
+        uncertainty = Uncertainty.none
     return EgoTask(
         model,
         k=cfg.k,
@@ -170,6 +173,7 @@ def _ego_task(cfg: DictConfig, model: EgoMotionNet | ConstVelEgo, dt: float) -> 
         lr=cfg.ego.lr,
         lr_step_epochs=cfg.ego.lr_step_epochs,
         lr_gamma=cfg.ego.lr_gamma,
+        teacher_forcing=cfg.ego.teacher_forcing,
     )
 
 
@@ -192,8 +196,9 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         raise ValueError("box.prior=ego needs ego.stream=rnn")
     source = _enum(cfg.ego.source, Odometry).value
     results: dict[str, Any] = {}
+    curves: dict[str, dict[str, list[float]] | None] = {}
 
-    ego_dm = None
+    ego_dm = box_dm = None
     ego_model: EgoMotionNet | ConstVelEgo | None = None
     if ego_stream is not Stream.none:
         ego_dm = WindowDataModule(cfg.data, "ego", source, seed=cfg.seed)
@@ -238,6 +243,8 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
                 ego_lr_gamma=cfg.ego.lr_gamma,
                 ego_weight=cfg.box.ego_loss_weight,
                 box_weight=cfg.box.box_loss_weight,
+                box_teacher_forcing=cfg.box.teacher_forcing,
+                ego_teacher_forcing=cfg.ego.teacher_forcing,
             )
             _fit(
                 cfg,
@@ -250,10 +257,22 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         _test(cfg, box_task, box_dm, output_dir, "test_box")
         results["box"] = box_task.test_results()
         results["box"]["flow"] = box_dm.use_flow
+        curves["box"] = box_task.test_curve_results()
     if ego_dm is not None:
         ego_task = _ego_task(cfg, ego_model, ego_dm.data.dt)
         _test(cfg, ego_task, ego_dm, output_dir, "test_ego")
         results["ego"] = ego_task.test_results()
+        curves["ego"] = ego_task.test_curve_results()
+    if cfg.figures:
+        _write_figures(
+            output_dir / "figures",
+            experiment or cfg.task_name,
+            ego_task if ego_dm is not None else None,
+            ego_dm,
+            box_task if box_dm is not None else None,
+            box_dm,
+            curves,
+        )
 
     data = (ego_dm or box_dm).data.description
     payload = {
@@ -264,10 +283,75 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         "git_rev": git_revision(),
         "runtime_s": round(time.perf_counter() - started, 2),
         **{key: results[key] for key in ("ego", "box") if key in results},
+        "min_error_vs_k": {k: v for k, v in curves.items() if v is not None},
     }
     atomic_write_json(output_dir / "metrics.json", payload)
     log.info("wrote %s", output_dir / "metrics.json")
     return payload
+
+
+def _examples(score: torch.Tensor, count: int = 3) -> torch.Tensor:
+    """Indices of the most interesting windows: the highest, a middle and the lowest score."""
+    order = torch.argsort(score, descending=True)
+    return order[torch.tensor([0, len(order) // 2, len(order) - 1])][:count]
+
+
+@torch.no_grad()
+def _write_figures(
+    folder: Path,
+    name: str,
+    ego_task: EgoTask | None,
+    ego_dm: WindowDataModule | None,
+    box_task: BoxTask | None,
+    box_dm: WindowDataModule | None,
+    curves: dict[str, Any],
+) -> None:
+    """The run's figures: ego forecasts with +-1 sigma, box modes on the canvas, min error vs K."""
+    from nemo_lab.figures import box_forecast_figure, ego_forecast_figure, min_error_vs_k_figure
+    from nemo_lab.geometry import xyxy_to_cxcywh
+
+    if ego_task is not None and ego_task.in_metres:
+        ego_task.eval()
+        test = ego_dm.sets["test"].tensors
+        past, future = test["ego_past"], test["ego_future"]
+        pick = _examples(future[..., 1].abs().sum(1) + (future[:, -1, 0] - past[:, -1, 0]).abs())
+        lines = {"Const-Vel": (ConstVelEgo(future.shape[1])(past[pick]).values[:, 0].numpy(), None)}
+        forecast = ego_task.forecast(past[pick])
+        predictive = forecast.predictive(0)
+        if predictive is None:
+            lines[name] = (forecast.values[:, 0].numpy(), None)
+        else:
+            mean, cov = predictive
+            std = torch.sqrt(torch.diagonal(cov, dim1=-2, dim2=-1).clamp_min(0))
+            lines[name] = (mean.numpy(), std.numpy())
+        ego_forecast_figure(
+            folder / "ego_forecast.png",
+            ego_task.dt,
+            past[pick].numpy(),
+            future[pick].numpy(),
+            lines,
+        )
+    if box_task is not None:
+        box_task.eval()
+        test = box_dm.sets["test"].tensors
+        target = xyxy_to_cxcywh(test["box_future"])
+        motion = torch.linalg.vector_norm(target[:, -1, :2] - target[:, 0, :2], dim=-1)
+        pick = _examples(motion)
+        batch = {key: value[pick] for key, value in test.items()}
+        modes = box_task.forecast(batch).values
+        box_forecast_figure(
+            folder / "box_forecast.png",
+            box_dm.data.image_size,
+            xyxy_to_cxcywh(batch["box_past"]).numpy(),
+            target[pick].numpy(),
+            modes.numpy(),
+            name,
+        )
+    for stream, unit in (("box", "px"), ("ego", "m")):
+        if curves.get(stream):
+            min_error_vs_k_figure(
+                folder / f"min_error_vs_k_{stream}.png", {name: curves[stream]}, unit
+            )
 
 
 def format_metrics(payload: dict[str, Any]) -> str:

@@ -7,7 +7,8 @@ import torch
 
 from nemo_lab.geometry import xyxy_to_cxcywh
 from nemo_lab.lit.common import check_finite, step_schedule
-from nemo_lab.metrics import BestOfK, GaussianCalibration
+from nemo_lab.lit.ego_task import CURVE_MAX_K
+from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import ConstVelBox, FOLNet
 from nemo_lab.models.forecast import Forecast
@@ -40,6 +41,8 @@ class BoxTask(L.LightningModule):
         ego_lr_gamma: float = 0.5,
         ego_weight: float = 0.2,
         box_weight: float = 1.0,
+        box_teacher_forcing: bool = False,
+        ego_teacher_forcing: bool = False,
     ):
         super().__init__()
         self.box, self.ego = box, ego
@@ -51,10 +54,13 @@ class BoxTask(L.LightningModule):
             "ego": (ego_lr, ego_lr_step_epochs, ego_lr_gamma),
         }
         self.ego_weight, self.box_weight = ego_weight, box_weight
+        self.box_teacher_forcing = box_teacher_forcing and getattr(box, "gaussian", False)
+        self.ego_teacher_forcing = ego_teacher_forcing and ego is not None and ego.gaussian
         self.val_error = BestOfK(with_iou=True)
         self.test_error = BestOfK(with_iou=True)
         self.test_centre = GaussianCalibration(min_variance=BOX_MIN_VARIANCE_PX2)
         self.test_size = GaussianCalibration(min_variance=BOX_MIN_VARIANCE_PX2)
+        self.test_curve = MinErrorCurve(CURVE_MAX_K)
 
     monitor = "val/ade_px"  # what picks the best checkpoint: the paper's first metric
 
@@ -63,36 +69,37 @@ class BoxTask(L.LightningModule):
         ego = self.ego is not None and (self.ego_aleatoric or self.ego_epistemic)
         return ego or self.box_aleatoric or self.box_epistemic
 
-    def _outputs(
-        self, batch: dict[str, torch.Tensor], modes: int, sample_ego: bool, sample_box: bool
-    ):
-        ego_out = None
-        if self.ego is not None:
-            ego_out = self.ego(batch["ego_past"], modes, sample=sample_ego and self.ego_aleatoric)
-        box_out = self.box(
-            batch["box_past"],
-            batch.get("flow_past"),
-            None if ego_out is None else ego_out.values,
-            modes,
-            sample=sample_box and self.box_aleatoric,
-        )
-        return ego_out, box_out
-
-    def forecast(self, batch: dict[str, torch.Tensor]) -> Forecast:
-        """K modes of boxes (B, K, T, 4) as centre x, centre y, width, height in pixels."""
+    def forecast(self, batch: dict[str, torch.Tensor], modes: int | None = None) -> Forecast:
+        """K (or ``modes``) modes of boxes (B, K, T, 4): centre x, centre y, width, height px."""
         if isinstance(self.box, ConstVelBox):
             return self.box(batch["box_past"])
-        modes = self.k if self.stochastic else 1
-        _, box_out = self._outputs(batch, modes, sample_ego=True, sample_box=True)
-        return self.box.forecast(box_out, batch["box_past"], self.stochastic)
+        modes = (modes or self.k) if self.stochastic else 1
+        prior = None
+        if self.ego is not None:
+            prior = self.ego(batch["ego_past"], modes, sample=self.ego_aleatoric).values
+        out = self.box(
+            batch["box_past"], batch.get("flow_past"), prior, modes, sample=self.box_aleatoric
+        )
+        return self.box.forecast(out, batch["box_past"], self.stochastic)
 
     def _loss(self, batch: dict[str, torch.Tensor], noisy_prior: bool) -> torch.Tensor:
-        """Joint loss; with ``noisy_prior`` the box decoder sees a sampled ego future (aleatoric
-        ego rows), while its own decoding feeds back its mean."""
-        ego_out, box_out = self._outputs(batch, 1, sample_ego=noisy_prior, sample_box=False)
-        loss = self.box_weight * self.box.loss(box_out, batch["box_past"], batch["box_future"])
-        if ego_out is not None:
-            loss = loss + self.ego_weight * self.ego.loss(ego_out, batch["ego_future"])
+        """Joint loss, decoding free-running (Gaussian heads optionally teacher-forced); with
+        ``noisy_prior`` the box decoder is conditioned on a sampled ego future (aleatoric ego)."""
+        prior, ego_loss = None, None
+        if self.ego is not None:
+            past, future = batch["ego_past"], batch["ego_future"]
+            if self.ego_teacher_forcing:
+                ego_loss = self.ego.loss(self.ego(past, teacher=self.ego.norm(future)), future)
+                prior = self.ego(past, sample=noisy_prior and self.ego_aleatoric).values
+            else:
+                ego_out = self.ego(past, sample=noisy_prior and self.ego_aleatoric)
+                ego_loss, prior = self.ego.loss(ego_out, future), ego_out.values
+        box_past, box_future = batch["box_past"], batch["box_future"]
+        teacher = self.box.targets(box_past, box_future) if self.box_teacher_forcing else None
+        box_out = self.box(box_past, batch.get("flow_past"), prior, teacher=teacher)
+        loss = self.box_weight * self.box.loss(box_out, box_past, box_future)
+        if ego_loss is not None:
+            loss = loss + self.ego_weight * ego_loss
         return loss
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
@@ -131,6 +138,9 @@ class BoxTask(L.LightningModule):
             self.test_centre.update(*centre, target[..., :2])
             size = forecast.predictive(1)
             self.test_size.update(*size, target[..., 2:])
+        if self.stochastic:
+            curve = self.forecast(batch, CURVE_MAX_K).values[..., :2]
+            self.test_curve.update(curve, target[..., :2])
 
     def test_results(self) -> dict[str, float | None]:
         """``ade_px, fde_px, fiou, nll, coverage_1sigma, coverage_2sigma``.
@@ -152,6 +162,12 @@ class BoxTask(L.LightningModule):
             out["coverage_1sigma"] = float(centre["coverage_1sigma"])
             out["coverage_2sigma"] = float(centre["coverage_2sigma"])
         return out
+
+    def test_curve_results(self) -> dict[str, list[float]] | None:
+        """minADE / minFDE (px) for K = 1 .. 20, or None for deterministic rows."""
+        if not self.test_curve.update_called:
+            return None
+        return {k: [round(float(x), 3) for x in v] for k, v in self.test_curve.compute().items()}
 
     def configure_optimizers(self):
         groups, schedules = [], []

@@ -7,21 +7,23 @@ import torch
 
 from nemo_lab.geometry import path_from_speed_yaw_rate
 from nemo_lab.lit.common import check_finite, step_schedule
-from nemo_lab.metrics import BestOfK, GaussianCalibration
+from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
 from nemo_lab.models.forecast import Forecast
 
 # Variance floor of the predicted (speed, yaw rate) distribution when scoring it: (0.01 m/s)^2
 # and (0.01 rad/s)^2, below what a vehicle's odometry resolves.
 EGO_MIN_VARIANCE = 1e-4
+CURVE_MAX_K = 20  # minADE / minFDE are also reported for K = 1 .. 20 (stochastic rows)
 
 
 class EgoTask(L.LightningModule):
     """Trains an ``EgoMotionNet`` (NLL or MSE) and evaluates best-of-K in metres.
 
     ``aleatoric``: modes feed back Gaussian draws; ``epistemic``: the model's dropout stays on
-    at test (set on the model). ``in_metres`` is False for ORB odometry (no metric scale), where
-    only the loss is reported.
+    at test (set on the model). Training decodes free-running (each step is fed the previous
+    step's mean), unless ``teacher_forcing`` (Gaussian heads only) feeds the true previous
+    step. ``in_metres`` is False for ORB odometry (no metric scale): only the loss is reported.
     """
 
     def __init__(
@@ -36,15 +38,18 @@ class EgoTask(L.LightningModule):
         lr: float = 1e-3,
         lr_step_epochs: int = 20,
         lr_gamma: float = 0.5,
+        teacher_forcing: bool = False,
     ):
         super().__init__()
         self.model = model
         self.k, self.dt = k, dt
         self.aleatoric, self.epistemic, self.in_metres = aleatoric, epistemic, in_metres
         self.lr, self.lr_step_epochs, self.lr_gamma = lr, lr_step_epochs, lr_gamma
+        self.teacher_forcing = teacher_forcing and getattr(model, "gaussian", False)
         self.val_error = BestOfK()
         self.test_error = BestOfK()
         self.test_calibration = GaussianCalibration(min_variance=EGO_MIN_VARIANCE)
+        self.test_curve = MinErrorCurve(CURVE_MAX_K)
 
     @property
     def monitor(self) -> str:
@@ -55,24 +60,29 @@ class EgoTask(L.LightningModule):
     def stochastic(self) -> bool:
         return self.aleatoric or self.epistemic
 
-    def forecast(self, past: torch.Tensor) -> Forecast:
+    def forecast(self, past: torch.Tensor, modes: int | None = None) -> Forecast:
+        """K modes (or ``modes``) for stochastic rows, one trajectory for deterministic ones."""
         if isinstance(self.model, ConstVelEgo):
             return self.model(past)
-        modes = self.k if self.stochastic else 1
+        modes = (modes or self.k) if self.stochastic else 1
         return self.model.forecast(self.model(past, modes, sample=self.aleatoric), self.stochastic)
 
     def path(self, speed_yaw_rate: torch.Tensor) -> torch.Tensor:
         return path_from_speed_yaw_rate(speed_yaw_rate[..., 0], speed_yaw_rate[..., 1], self.dt)
 
+    def _loss(self, past: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
+        teacher = self.model.norm(future) if self.teacher_forcing else None
+        return self.model.loss(self.model(past, teacher=teacher), future)
+
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        loss = self.model.loss(self.model(batch["ego_past"]), batch["ego_future"])
+        loss = self._loss(batch["ego_past"], batch["ego_future"])
         check_finite(loss, "ego loss", self.current_epoch, self.global_step)
         self.log("train/loss", loss, prog_bar=True, batch_size=batch["ego_past"].shape[0])
         return loss
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         past, future = batch["ego_past"], batch["ego_future"]
-        loss = self.model.loss(self.model(past), future)
+        loss = self._loss(past, future)
         self.log("val/loss", loss, prog_bar=True, batch_size=past.shape[0], sync_dist=True)
         if self.in_metres:
             self.val_error.update(self.path(self.forecast(past).values), self.path(future))
@@ -93,6 +103,10 @@ class EgoTask(L.LightningModule):
         predictive = forecast.predictive(0)
         if predictive is not None:
             self.test_calibration.update(*predictive, future)
+        if self.stochastic:
+            self.test_curve.update(
+                self.path(self.forecast(past, CURVE_MAX_K).values), self.path(future)
+            )
 
     def test_results(self) -> dict[str, float | None]:
         """``ade_m, fde_m, nll, coverage_1sigma, coverage_2sigma`` (None where undefined)."""
@@ -106,6 +120,12 @@ class EgoTask(L.LightningModule):
         if self.test_calibration.update_called:
             out.update({k: float(v) for k, v in self.test_calibration.compute().items()})
         return out
+
+    def test_curve_results(self) -> dict[str, list[float]] | None:
+        """minADE / minFDE (m) for K = 1 .. 20, or None for deterministic rows."""
+        if not self.test_curve.update_called:
+            return None
+        return {k: [round(float(x), 5) for x in v] for k, v in self.test_curve.compute().items()}
 
     def configure_optimizers(self):
         optimizer = torch.optim.RMSprop(self.model.parameters(), lr=self.lr)

@@ -106,3 +106,40 @@ class GaussianCalibration(Metric):
             "coverage_1sigma": self.in1_sum / n,
             "coverage_2sigma": self.in2_sum / n,
         }
+
+
+class MinErrorCurve(Metric):
+    """minADE and minFDE as a function of K: best of the first k of K exchangeable samples.
+
+    ``update(trajectories (B, K, T, 2), target (B, T, 2))``; ``compute()`` ->
+    ``{"ade": (K,), "fde": (K,)}``, entry k-1 being best-of-k.
+    """
+
+    is_differentiable = False
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(self, max_k: int, **kwargs):
+        super().__init__(**kwargs)
+        if max_k < 1:
+            raise ValueError(f"max_k must be at least 1, got {max_k}")
+        self.max_k = max_k
+        zeros = torch.zeros(max_k, dtype=torch.float64)
+        self.add_state("ade_sum", default=zeros.clone(), dist_reduce_fx="sum")
+        self.add_state("fde_sum", default=zeros.clone(), dist_reduce_fx="sum")
+        self.add_state(
+            "count", default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum"
+        )
+
+    def update(self, trajectories: torch.Tensor, target: torch.Tensor) -> None:
+        if trajectories.shape[1] != self.max_k:
+            raise ValueError(f"expected {self.max_k} samples, got {trajectories.shape[1]}")
+        for k in range(1, self.max_k + 1):
+            ade, fde, _ = best_of_k(trajectories[:, :k], target)
+            self.ade_sum[k - 1] += ade.double().sum()
+            self.fde_sum[k - 1] += fde.double().sum()
+        self.count += target.shape[0]
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        n = self.count.clamp_min(1)
+        return {"ade": self.ade_sum / n, "fde": self.fde_sum / n}

@@ -55,14 +55,23 @@ class EgoMotionNet(nn.Module):
         self.dropout = ModeDropout(dropout, mc_dropout)
         self.head = nn.Linear(hidden_dim, RAW_SIZE if gaussian else dim)
 
-    def forward(self, past: torch.Tensor, modes: int = 1, sample: bool = False) -> StreamOutput:
+    def forward(
+        self,
+        past: torch.Tensor,
+        modes: int = 1,
+        sample: bool = False,
+        teacher: torch.Tensor | None = None,
+    ) -> StreamOutput:
+        """Decode ``modes`` futures per agent; ``teacher`` (B, T_pred, D), the normalised true
+        future, replaces the fed-back output (teacher forcing: Gaussian heads learn the
+        one-step conditional that ancestral sampling at test then chains)."""
         x = self.norm(past)
         _, h = self.encoder(self.embed(x))
         h = h[-1].repeat_interleave(modes, 0)
         prev = x[:, -1].repeat_interleave(modes, 0)
         mask = self.dropout.mask(h)
         values, means, raws = [], [], []
-        for _ in range(self.t_pred):
+        for t in range(self.t_pred):
             h = self.decoder(self.embed(prev), h)
             raw = self.head(self.dropout(h, mask))
             if self.gaussian:
@@ -74,6 +83,8 @@ class EgoMotionNet(nn.Module):
                 mean = prev = raw
             values.append(prev)
             means.append(mean)
+            if teacher is not None:
+                prev = teacher[:, t]
         dists = (Bivariate.from_raw(torch.stack(raws, 1)),) if self.gaussian else None
         return StreamOutput(torch.stack(values, 1), torch.stack(means, 1), dists, modes)
 

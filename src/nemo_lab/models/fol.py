@@ -74,6 +74,10 @@ class FOLNet(nn.Module):
         last = xyxy_to_cxcywh(box_past[:, -1:]) / self.image_scale
         return xyxy_to_cxcywh(box_future) / self.image_scale - last
 
+    def targets(self, box_past: torch.Tensor, box_future: torch.Tensor) -> torch.Tensor:
+        """What the decoder predicts: normalised offsets from the last observed box."""
+        return self.offset_norm(self.offsets(box_past, box_future))
+
     def fit_normalisation(self, batch: dict[str, torch.Tensor]) -> None:
         """Fit every normaliser on the training split's tensors."""
         self.box_norm.fit(self.box_features(batch["box_past"]))
@@ -88,8 +92,11 @@ class FOLNet(nn.Module):
         ego_prior: torch.Tensor | None = None,
         modes: int = 1,
         sample: bool = False,
+        teacher: torch.Tensor | None = None,
     ) -> StreamOutput:
-        """``ego_prior`` (B * modes, T_pred, ego_dim) is the ego stream's normalised output."""
+        """``ego_prior`` (B * modes, T_pred, ego_dim) is the ego stream's normalised output;
+        ``teacher`` (B, T_pred, 4), the normalised true offsets, replaces the fed-back output
+        (teacher forcing, for Gaussian heads)."""
         _, h = self.box_encoder(self.box_embed(self.box_norm(self.box_features(box_past))))
         h = h[-1]
         if self.flow_dim:
@@ -123,6 +130,8 @@ class FOLNet(nn.Module):
                 mean = prev = raw
             values.append(prev)
             means.append(mean)
+            if teacher is not None:
+                prev = teacher[:, t]
         dists = None
         if self.gaussian:
             raw = torch.stack(raws, 1)
@@ -135,9 +144,7 @@ class FOLNet(nn.Module):
     def loss(
         self, out: StreamOutput, box_past: torch.Tensor, box_future: torch.Tensor
     ) -> torch.Tensor:
-        target = self.offset_norm(self.offsets(box_past, box_future)).repeat_interleave(
-            out.modes, 0
-        )
+        target = self.targets(box_past, box_future).repeat_interleave(out.modes, 0)
         if out.dists is not None:
             centre, size = out.dists
             return (centre.nll(target[..., :2]) + size.nll(target[..., 2:])).mean()

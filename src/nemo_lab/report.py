@@ -1,0 +1,326 @@
+"""``python -m nemo_lab.report RUN_OR_MULTIRUN_DIR... [--table 1|2] [--out DIR]``.
+
+Reads only ``metrics.json`` and ``.hydra/config.yaml`` of each run folder (and, for a failed
+job, the ``error.json`` the sweep left there) and writes
+``results.md`` and ``results.csv``: the paper's rows in the paper's order with its reported
+values (Malla et al., Tables I and II), ours as mean +- std over seeds, the number of seeds, the
+ratio to Const-Vel, rows whose runs failed or are missing marked as such, and whether each of
+the paper's claims holds on our runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import statistics
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from nemo_lab.io import atomic_write_text
+from nemo_lab.sweep import ERROR_FILE
+
+
+@dataclass(frozen=True)
+class Row:
+    experiment: str  # conf/experiment name
+    task_name: str  # what the experiment sets as task_name (how a run folder names its row)
+    label: str  # the paper's name for the row
+    paper: tuple[float, ...]  # the paper's reported values, in the table's metric order
+
+
+TABLE1_METRICS = (("ade_m", "ADE (m)", False), ("fde_m", "FDE (m)", False))
+TABLE2_METRICS = (
+    ("ade_px", "ADE (px)", False),
+    ("fde_px", "FDE (px)", False),
+    ("fiou", "FIOU", True),
+)
+TABLES = {
+    1: (
+        "ego",
+        TABLE1_METRICS,
+        (
+            Row("ego/const_vel", "ego_const_vel", "Const-Vel", (0.3089, 0.8386)),
+            Row("ego/rnn", "ego_rnn", "RNN", (0.1824, 0.4275)),
+            Row("ego/rnn_e", "ego_rnn_e", "RNN-E", (0.1530, 0.3907)),
+            Row("ego/rnn_a", "ego_rnn_a", "RNN-A", (0.1501, 0.3279)),
+            Row("ego/rnn_ae", "ego_rnn_ae", "RNN-AE (Ours)", (0.1324, 0.3031)),
+        ),
+    ),
+    2: (
+        "box",
+        TABLE2_METRICS,
+        (
+            Row("const_vel", "const_vel", "Const-Vel (w/o scaling)", (92.27, 203.84, 0.2660)),
+            Row(
+                "const_vel_scaled",
+                "const_vel_scaled",
+                "Const-Vel (w/ scaling)",
+                (92.27, 203.84, 0.2999),
+            ),
+            Row("rnn_np", "rnn_np", "RNN-NP", (70.97, 146.23, 0.2703)),
+            Row("rnn_p_orb", "rnn_p_orb", "RNN-P (ORB)", (59.06, 123.81, 0.2985)),
+            Row("rnn_p_imu", "rnn_p_imu", "RNN-P (IMU)", (54.81, 113.35, 0.3544)),
+            Row("rnn_ap", "rnn_ap", "RNN-AP", (51.00, 107.2, 0.4009)),
+            Row("rnn_ep", "rnn_ep", "RNN-EP", (51.81, 108.7, 0.4282)),
+            Row("rnn_a", "rnn_a", "RNN-A", (49.86, 105.3, 0.4652)),
+            Row("rnn_e", "rnn_e", "RNN-E", (49.91, 106.02, 0.4803)),
+            Row("rnn_ae", "rnn_ae", "RNN-AE (Ours)", (49.02, 100.26, 0.5194)),
+        ),
+    ),
+}
+# The paper's claims, as (better row, worse row, what the paper says).
+CLAIMS = {
+    1: (
+        ("ego/rnn", "ego/const_vel", "RNN improves on Const-Vel"),
+        (
+            "ego/rnn_e",
+            "ego/rnn",
+            "epistemic uncertainty improves on its counterpart (RNN-E vs RNN)",
+        ),
+        (
+            "ego/rnn_a",
+            "ego/rnn",
+            "aleatoric uncertainty improves on its counterpart (RNN-A vs RNN)",
+        ),
+        ("ego/rnn_ae", "ego/rnn_e", "RNN-AE improves on RNN-E"),
+        ("ego/rnn_ae", "ego/rnn_a", "RNN-AE improves on RNN-A"),
+    ),
+    2: (
+        ("const_vel_scaled", "const_vel", "linear box scaling improves Const-Vel's FIOU", "fiou"),
+        ("rnn_np", "const_vel", "RNN-NP improves ADE and FDE on Const-Vel", ("ade_px", "fde_px")),
+        ("rnn_p_imu", "rnn_np", "an ego prior is better than none (RNN-P (IMU) vs RNN-NP)"),
+        ("rnn_p_imu", "rnn_p_orb", "the IMU prior is better than the ORB prior"),
+        (
+            "rnn_ap",
+            "rnn_p_imu",
+            "an aleatoric ego prior improves on the deterministic one (RNN-AP)",
+        ),
+        (
+            "rnn_ep",
+            "rnn_p_imu",
+            "an epistemic ego prior improves on the deterministic one (RNN-EP)",
+        ),
+        ("rnn_a", "rnn_ap", "aleatoric uncertainty in both streams improves on RNN-AP"),
+        ("rnn_e", "rnn_ep", "epistemic uncertainty in both streams improves on RNN-EP"),
+    ),
+}
+
+
+@dataclass
+class RowResult:
+    row: Row
+    values: dict[str, list[float]] = field(default_factory=dict)
+    seeds: list[int] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    flow: set[bool] = field(default_factory=set)
+    data: set[str] = field(default_factory=set)
+
+    def mean(self, key: str) -> float | None:
+        vals = self.values.get(key, [])
+        return statistics.fmean(vals) if vals else None
+
+    def std(self, key: str) -> float | None:
+        vals = self.values.get(key, [])
+        return statistics.stdev(vals) if len(vals) > 1 else (0.0 if vals else None)
+
+
+def find_run_folders(paths: Iterable[str | Path]) -> list[Path]:
+    """Every folder at or below ``paths`` that holds ``.hydra/config.yaml``."""
+    found = []
+    for path in paths:
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such run or multirun folder")
+        found += sorted(p.parent.parent for p in path.rglob(".hydra/config.yaml"))
+    return sorted(set(found))
+
+
+def collect(table: int, folders: Iterable[Path]) -> list[RowResult]:
+    stream, metrics, rows = TABLES[table]
+    by_task = {row.task_name: RowResult(row) for row in rows}
+    for folder in folders:
+        config = OmegaConf.load(folder / ".hydra" / "config.yaml")
+        result = by_task.get(config.get("task_name"))
+        if result is None:
+            continue
+        metrics_path = folder / "metrics.json"
+        if not metrics_path.is_file():
+            error_path = folder / ERROR_FILE
+            why = (
+                json.loads(error_path.read_text())["error"]
+                if error_path.is_file()
+                else "no metrics.json (killed, or still running)"
+            )
+            result.failed.append(f"{folder} (seed {config.get('seed')}): {why}")
+            continue
+        payload = json.loads(metrics_path.read_text())
+        part = payload.get(stream)
+        if part is None or any(part.get(k) is None for k, _, _ in metrics):
+            result.failed.append(f"{folder}: metrics.json lacks {stream} metrics")
+            continue
+        result.seeds.append(int(payload["seed"]))
+        for key, _, _ in metrics:
+            result.values.setdefault(key, []).append(float(part[key]))
+        for key in ("nll", "coverage_1sigma", "coverage_2sigma"):
+            if part.get(key) is not None:
+                result.values.setdefault(key, []).append(float(part[key]))
+        if "flow" in part:
+            result.flow.add(bool(part["flow"]))
+        result.data.add(str(payload.get("data", {}).get("source", "?")))
+    return [by_task[row.task_name] for row in rows]
+
+
+def _fmt(value: float | None, digits: int) -> str:
+    return "-" if value is None or math.isnan(value) else f"{value:.{digits}f}"
+
+
+def _claim_holds(
+    results: dict[str, RowResult],
+    better: str,
+    worse: str,
+    metrics: tuple,
+    only: tuple[str, ...] | None,
+) -> tuple[str, str]:
+    a, b = results[better], results[worse]
+    keys = [(k, hib) for k, _, hib in metrics if only is None or k in only]
+    if not a.seeds or not b.seeds:
+        return "unknown", "a row has no successful run"
+    details, verdicts = [], []
+    for key, higher_is_better in keys:
+        x, y = a.mean(key), b.mean(key)
+        ok = x > y if higher_is_better else x < y
+        verdicts.append(ok)
+        details.append(f"{key} {x:.4g} vs {y:.4g}")
+    verdict = "holds" if all(verdicts) else ("partly" if any(verdicts) else "does not hold")
+    return verdict, "; ".join(details)
+
+
+def render(table: int, results: list[RowResult]) -> tuple[str, str]:
+    """``results.md`` and ``results.csv`` text for one table."""
+    _, metrics, _ = TABLES[table]
+    digits = 4 if table == 1 else 2
+    baseline = results[0]
+    by_exp = {r.row.experiment: r for r in results}
+    header = ["row", "experiment", "seeds", "status"]
+    for _, name, _ in metrics:
+        header += [
+            f"paper {name}",
+            f"ours {name} mean",
+            f"ours {name} std",
+            f"paper {name} / Const-Vel",
+            f"ours {name} / Const-Vel",
+        ]
+    extra = ("nll", "coverage_1sigma", "coverage_2sigma")
+    header += [f"ours {k}" for k in extra]
+    out_csv = io.StringIO()
+    writer = csv.writer(out_csv)
+    writer.writerow(header)
+    md = [
+        f"# Table {'I' if table == 1 else 'II'}: "
+        f"{'future ego-motion prediction' if table == 1 else 'future object localisation'}",
+        "",
+        "Paper = Malla et al., NEMO, Table "
+        + ("I" if table == 1 else "II")
+        + " (HEV-I). Ours = mean +- std over seeds on the data named below; ratio = row / "
+        "Const-Vel of the same source. Best-of-K (K=10) errors; lower is better except FIOU.",
+        "",
+    ]
+    cols = ["Row", "Seeds"] + [f"{n} paper | ours (ratio paper, ours)" for _, n, _ in metrics]
+    cols += ["NLL", "cov 1σ", "cov 2σ"]
+    md += ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for res in results:
+        status = "ok" if res.seeds else ("FAILED" if res.failed else "MISSING")
+        if res.seeds and res.failed:
+            status = f"ok, {len(res.failed)} run(s) FAILED"
+        cells = [res.row.label + ("" if res.seeds else f" **{status}**"), str(len(res.seeds))]
+        line = [res.row.label, res.row.experiment, len(res.seeds), status]
+        for i, (key, _, _) in enumerate(metrics):
+            paper = res.row.paper[i]
+            paper_ratio = paper / baseline.row.paper[i]
+            mean, std = res.mean(key), res.std(key)
+            base = baseline.mean(key)
+            ratio = None if mean is None or not base else mean / base
+            cells.append(
+                f"{paper:.{digits}f} \\| {_fmt(mean, digits)} ± {_fmt(std, digits)} "
+                f"({paper_ratio:.2f}, {_fmt(ratio, 2)})"
+            )
+            line += [
+                paper,
+                mean,
+                std,
+                round(paper_ratio, 4),
+                None if ratio is None else round(ratio, 4),
+            ]
+        for key in extra:
+            cells.append(_fmt(res.mean(key), 3))
+            line.append(res.mean(key))
+        md.append("| " + " | ".join(cells) + " |")
+        writer.writerow(["" if v is None else v for v in line])
+    md += ["", "## The paper's claims on our runs", ""]
+    rows_claims = list(CLAIMS[table])
+    for better, worse, text, *only in rows_claims:
+        keys = None if not only else ((only[0],) if isinstance(only[0], str) else only[0])
+        verdict, detail = _claim_holds(by_exp, better, worse, metrics, keys)
+        md.append(f"- {text}: **{verdict}** ({detail})")
+    best = by_exp[results[-1].row.experiment]
+    if best.seeds:
+        trained = [r for r in results if r.seeds]
+        wins = []
+        for key, _, hib in metrics:
+            values = {r.row.experiment: r.mean(key) for r in trained}
+            winner = (max if hib else min)(values, key=values.get)
+            wins.append((key, winner == best.row.experiment, winner))
+        verdict = "holds" if all(w for _, w, _ in wins) else "does not hold"
+        detail = "; ".join(f"{k}: best is {w}" for k, _, w in wins)
+        md.append(f"- RNN-AE is best on every metric: **{verdict}** ({detail})")
+    failed = [f for r in results for f in r.failed]
+    if failed:
+        md += ["", "## Failed runs", ""] + [f"- {f}" for f in failed]
+    missing = [r.row.label for r in results if not r.seeds and not r.failed]
+    if missing:
+        md += ["", "## Missing rows", "", "- " + ", ".join(missing)]
+    sources = sorted({d for r in results for d in r.data})
+    flows = {f for r in results for f in r.flow}
+    md += [
+        "",
+        f"Data: {', '.join(sources) or '?'}"
+        + ("; box stream without flow (no flow)" if flows == {False} else ""),
+    ]
+    return "\n".join(md) + "\n", out_csv.getvalue()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Tabulate run folders against the paper.")
+    parser.add_argument("paths", nargs="+", help="run or multirun folders")
+    parser.add_argument(
+        "--table",
+        type=int,
+        choices=(1, 2),
+        action="append",
+        help="which table (default: both that have runs)",
+    )
+    parser.add_argument("--out", default=".", help="folder for results.md / results.csv")
+    args = parser.parse_args(argv)
+    folders = find_run_folders(args.paths)
+    tables = args.table or [1, 2]
+    out = Path(args.out)
+    for table in tables:
+        results = collect(table, folders)
+        if not any(r.seeds or r.failed for r in results) and not args.table:
+            continue
+        md, table_csv = render(table, results)
+        suffix = "" if len(tables) == 1 else f"_table{table}"
+        atomic_write_text(out / f"results{suffix}.md", md)
+        atomic_write_text(out / f"results{suffix}.csv", table_csv)
+        print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
