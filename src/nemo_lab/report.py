@@ -22,7 +22,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from nemo_lab.io import atomic_write_text
+from nemo_lab.io import atomic_write, atomic_write_text
 from nemo_lab.sweep import ERROR_FILE
 
 
@@ -120,6 +120,9 @@ class RowResult:
     failed: list[str] = field(default_factory=list)
     flow: set[bool] = field(default_factory=set)
     data: set[str] = field(default_factory=set)
+    git_revs: set[str] = field(default_factory=set)
+    datasets: set[str] = field(default_factory=set)
+    runtime_s: float = 0.0
 
     def mean(self, key: str) -> float | None:
         vals = self.values.get(key, [])
@@ -172,7 +175,22 @@ def collect(table: int, folders: Iterable[Path]) -> list[RowResult]:
                 result.values.setdefault(key, []).append(float(part[key]))
         if "flow" in part:
             result.flow.add(bool(part["flow"]))
-        result.data.add(str(payload.get("data", {}).get("source", "?")))
+        data = payload.get("data", {})
+        result.data.add(str(data.get("source", "?")))
+        result.git_revs.add(str(payload.get("git_rev")))
+        generator = data.get("generator", {})
+        result.datasets.add(
+            json.dumps(
+                {
+                    "source": data.get("source"),
+                    "videos": data.get("videos"),
+                    "tracks": data.get("tracks"),
+                    "generator_seed": generator.get("seed"),
+                },
+                sort_keys=True,
+            )
+        )
+        result.runtime_s += float(payload.get("runtime_s", 0.0))
     return [by_task[row.task_name] for row in rows]
 
 
@@ -201,7 +219,13 @@ def _claim_holds(
     return verdict, "; ".join(details)
 
 
-def render(table: int, results: list[RowResult]) -> tuple[str, str]:
+def render(
+    table: int,
+    results: list[RowResult],
+    command: str | None = None,
+    wall_time_s: float | None = None,
+    figures: dict[str, str] | None = None,
+) -> tuple[str, str]:
     """``results.md`` and ``results.csv`` text for one table."""
     _, metrics, _ = TABLES[table]
     digits = 4 if table == 1 else 2
@@ -231,7 +255,9 @@ def render(table: int, results: list[RowResult]) -> tuple[str, str]:
         "Const-Vel of the same source. Best-of-K (K=10) errors; lower is better except FIOU.",
         "",
     ]
-    cols = ["Row", "Seeds"] + [f"{n} paper | ours (ratio paper, ours)" for _, n, _ in metrics]
+    cols = ["Row", "Seeds"]
+    for _, name, _ in metrics:
+        cols += [f"{name} paper", f"{name} ours", f"{name} / Const-Vel: paper, ours"]
     cols += ["NLL", "cov 1σ", "cov 2σ"]
     md += ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for res in results:
@@ -246,10 +272,11 @@ def render(table: int, results: list[RowResult]) -> tuple[str, str]:
             mean, std = res.mean(key), res.std(key)
             base = baseline.mean(key)
             ratio = None if mean is None or not base else mean / base
-            cells.append(
-                f"{paper:.{digits}f} \\| {_fmt(mean, digits)} ± {_fmt(std, digits)} "
-                f"({paper_ratio:.2f}, {_fmt(ratio, 2)})"
-            )
+            cells += [
+                f"{paper:.{digits}f}",
+                f"{_fmt(mean, digits)} ± {_fmt(std, digits)}",
+                f"{paper_ratio:.2f}, {_fmt(ratio, 2)}",
+            ]
             line += [
                 paper,
                 mean,
@@ -285,14 +312,62 @@ def render(table: int, results: list[RowResult]) -> tuple[str, str]:
     missing = [r.row.label for r in results if not r.seeds and not r.failed]
     if missing:
         md += ["", "## Missing rows", "", "- " + ", ".join(missing)]
-    sources = sorted({d for r in results for d in r.data})
     flows = {f for r in results for f in r.flow}
-    md += [
-        "",
-        f"Data: {', '.join(sources) or '?'}"
-        + ("; box stream without flow (no flow)" if flows == {False} else ""),
-    ]
+    md += ["", "## How these numbers were produced", ""]
+    if command:
+        md.append(f"- command: `{command}`")
+    md.append(f"- git revision(s): {', '.join(sorted({g for r in results for g in r.git_revs}))}")
+    for dataset in sorted({d for r in results for d in r.datasets}):
+        md.append(
+            f"- data: {dataset}"
+            + (" (box stream without flow: no flow)" if flows == {False} else "")
+        )
+    total = sum(r.runtime_s for r in results)
+    md.append(
+        f"- summed run time of the jobs: {total / 60:.1f} min"
+        + (f"; wall clock of the sweep: {wall_time_s / 60:.1f} min" if wall_time_s else "")
+    )
+    if figures:
+        md += ["", "## Figures", ""]
+        md += [f"![{name}]({path})" for name, path in figures.items()]
     return "\n".join(md) + "\n", out_csv.getvalue()
+
+
+def copy_figures(results: list[RowResult], folders: list[Path], out: Path) -> dict[str, str]:
+    """Copy each row's figures from its lowest-seed run folder into ``out/figures``; also draw
+    minADE / minFDE against K for every stochastic row (from the metrics.json curves)."""
+    from nemo_lab.figures import min_error_vs_k_figure
+
+    copied: dict[str, str] = {}
+    curves: dict[str, dict[str, dict]] = {"ego": {}, "box": {}}
+    by_task: dict[str, list[tuple[int, Path]]] = {}
+    for folder in folders:
+        if (folder / "metrics.json").is_file():
+            payload = json.loads((folder / "metrics.json").read_text())
+            config = OmegaConf.load(folder / ".hydra" / "config.yaml")
+            by_task.setdefault(config.task_name, []).append((int(payload["seed"]), folder))
+    for res in results:
+        runs = sorted(by_task.get(res.row.task_name, []))
+        if not runs:
+            continue
+        folder = runs[0][1]
+        for png in sorted((folder / "figures").glob("*.png")):
+            if png.name.startswith("min_error_vs_k"):
+                continue
+            target = out / "figures" / f"{res.row.task_name}_{png.name}"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(target, lambda handle, png=png: handle.write(png.read_bytes()))
+            copied[f"{res.row.label}: {png.stem}"] = f"figures/{target.name}"
+        payload = json.loads((folder / "metrics.json").read_text())
+        for stream, curve in payload.get("min_error_vs_k", {}).items():
+            curves[stream][res.row.label] = curve
+    for stream, unit in (("ego", "m"), ("box", "px")):
+        if curves[stream]:
+            path = min_error_vs_k_figure(
+                out / "figures" / f"min_error_vs_k_{stream}.png", curves[stream], unit
+            )
+            copied[f"min error vs K ({stream})"] = f"figures/{path.name}"
+    return copied
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -306,6 +381,8 @@ def main(argv: list[str] | None = None) -> int:
         help="which table (default: both that have runs)",
     )
     parser.add_argument("--out", default=".", help="folder for results.md / results.csv")
+    parser.add_argument("--command", help="the command that produced the runs (recorded)")
+    parser.add_argument("--wall-time-s", type=float, help="the sweep's wall clock (recorded)")
     args = parser.parse_args(argv)
     folders = find_run_folders(args.paths)
     tables = args.table or [1, 2]
@@ -314,7 +391,8 @@ def main(argv: list[str] | None = None) -> int:
         results = collect(table, folders)
         if not any(r.seeds or r.failed for r in results) and not args.table:
             continue
-        md, table_csv = render(table, results)
+        figures = copy_figures(results, folders, out)
+        md, table_csv = render(table, results, args.command, args.wall_time_s, figures)
         suffix = "" if len(tables) == 1 else f"_table{table}"
         atomic_write_text(out / f"results{suffix}.md", md)
         atomic_write_text(out / f"results{suffix}.csv", table_csv)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import subprocess
 import time
@@ -11,6 +12,7 @@ from typing import Any
 
 import lightning as L
 import torch
+from lightning.fabric.utilities.rank_zero import rank_zero_only
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
@@ -51,6 +53,23 @@ def _enum(value: Any, kind: type) -> Any:
     return value if isinstance(value, kind) else kind(str(value))
 
 
+def seed_for(seed: int, *tags: object) -> int:
+    """A seed that depends only on the run's seed and where it is used (stage, epoch, ...)."""
+    digest = hashlib.sha256(repr((seed, *tags)).encode()).digest()
+    return int.from_bytes(digest[:4], "little")
+
+
+class EpochSeed(L.Callback):
+    """Reseed torch at every epoch start from (seed, stage, epoch): dropout masks and sampled
+    noise of an epoch do not depend on what ran before, so a resumed run replays it exactly."""
+
+    def __init__(self, seed: int, stage: str):
+        self.seed, self.stage = seed, stage
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        torch.manual_seed(seed_for(self.seed, self.stage, trainer.current_epoch))
+
+
 def _trainer(
     cfg: DictConfig, output_dir: Path, stage: str, max_epochs: int, monitor: str | None
 ) -> tuple[L.Trainer, ModelCheckpoint | None]:
@@ -61,7 +80,7 @@ def _trainer(
         loggers.append(
             TensorBoardLogger(save_dir=str(output_dir), name="tensorboard", version=stage)
         )
-    callbacks = []
+    callbacks: list[L.Callback] = [EpochSeed(int(cfg.seed), stage)]
     checkpoint = None
     if monitor is not None:
         checkpoint = ModelCheckpoint(
@@ -79,6 +98,7 @@ def _trainer(
         **options,
         logger=loggers or False,
         callbacks=callbacks,
+        use_distributed_sampler=False,  # our samplers shard by rank without padding
         default_root_dir=str(output_dir),
         enable_model_summary=False,
     )
@@ -119,6 +139,7 @@ def _test(
     stage: str,
 ) -> None:
     trainer, _ = _trainer(cfg, output_dir, stage, 1, monitor=None)
+    torch.manual_seed(seed_for(int(cfg.seed), stage))
     trainer.test(task, datamodule=datamodule, verbose=False)
 
 
@@ -206,6 +227,7 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         if ego_stream is Stream.const_vel:
             ego_model = ConstVelEgo(cfg.data.t_pred)
         else:
+            torch.manual_seed(seed_for(int(cfg.seed), "init ego"))
             ego_model = build_ego(cfg, ego_dm)
             ego_task = _ego_task(cfg, ego_model, ego_dm.data.dt)
             _fit(cfg, ego_task, ego_dm, output_dir, "ego", cfg.ego.epochs)
@@ -226,6 +248,7 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
             ego_net = ego_model if with_prior else None
             box_unc = _enum(cfg.box.uncertainty, Uncertainty)
             ego_unc = _enum(cfg.ego.uncertainty, Uncertainty)
+            torch.manual_seed(seed_for(int(cfg.seed), "init box"))
             box_net = build_box(cfg, box_dm, ego_net.dim if ego_net is not None else 0)
             box_task = BoxTask(
                 box_net,
@@ -263,7 +286,7 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         _test(cfg, ego_task, ego_dm, output_dir, "test_ego")
         results["ego"] = ego_task.test_results()
         curves["ego"] = ego_task.test_curve_results()
-    if cfg.figures:
+    if cfg.figures and rank_zero_only.rank == 0:
         _write_figures(
             output_dir / "figures",
             experiment or cfg.task_name,
@@ -285,8 +308,9 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         **{key: results[key] for key in ("ego", "box") if key in results},
         "min_error_vs_k": {k: v for k, v in curves.items() if v is not None},
     }
-    atomic_write_json(output_dir / "metrics.json", payload)
-    log.info("wrote %s", output_dir / "metrics.json")
+    if rank_zero_only.rank == 0:  # under DDP every process has the synchronised numbers
+        atomic_write_json(output_dir / "metrics.json", payload)
+        log.info("wrote %s", output_dir / "metrics.json")
     return payload
 
 

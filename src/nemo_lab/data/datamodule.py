@@ -19,7 +19,7 @@ from typing import Any
 import lightning as L
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from nemo_lab.data.sources import LoadedData, load_data
 from nemo_lab.data.windows import (
@@ -58,6 +58,52 @@ class TensorWindows(Dataset):
 
 def _whole_batch(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return batch
+
+
+def _rank_and_world() -> tuple[int, int]:
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return 0, 1
+
+
+class EpochShuffle(Sampler[int]):
+    """A fresh permutation every epoch that depends only on (seed, epoch).
+
+    Lightning calls ``set_epoch`` before each epoch, so a run resumed from a checkpoint sees
+    exactly the batches the uninterrupted run saw. Under DDP each process takes every
+    world-th index of the permutation, cut to equal length (every process steps alike).
+    """
+
+    def __init__(self, size: int, seed: int):
+        self.size, self.seed, self.epoch = size, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.size // _rank_and_world()[1]
+
+    def __iter__(self):
+        rank, world = _rank_and_world()
+        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        order = torch.randperm(self.size, generator=generator)[rank::world]
+        return iter(order[: len(self)].tolist())
+
+
+class RankShard(Sampler[int]):
+    """Evaluation order: every window exactly once over all processes (no padding), so summed
+    metric states equal the single-process result."""
+
+    def __init__(self, size: int):
+        self.size = size
+
+    def __len__(self) -> int:
+        rank, world = _rank_and_world()
+        return len(range(rank, self.size, world))
+
+    def __iter__(self):
+        rank, world = _rank_and_world()
+        return iter(range(rank, self.size, world))
 
 
 def ego_tensors(windows: EgoWindows, spec: WindowSpec, source: str) -> dict[str, torch.Tensor]:
@@ -153,14 +199,13 @@ class WindowDataModule(L.LightningDataModule):
         }
 
     def _loader(self, split: str, train: bool) -> DataLoader:
-        generator = torch.Generator().manual_seed(self.seed)
+        data = self.sets[split]
         return DataLoader(
-            self.sets[split],
+            data,
             batch_size=self.cfg.batch_size if train else self.cfg.eval_batch_size,
-            shuffle=train,
+            sampler=EpochShuffle(len(data), self.seed) if train else RankShard(len(data)),
             drop_last=False,
             collate_fn=_whole_batch,
-            generator=generator if train else None,
         )
 
     def train_dataloader(self) -> DataLoader:

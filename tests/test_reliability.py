@@ -1,0 +1,106 @@
+"""Determinism, divergence guard, crash-and-resume, atomic writes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from nemo_lab.errors import TrainingDivergedError
+from nemo_lab.io import atomic_write_json
+from nemo_lab.train import run
+from tests.conftest import compose_config
+
+SMOKE = ("debug=smoke", "logger.tensorboard=false")
+
+
+def _numbers(payload: dict) -> dict:
+    return {k: payload[k] for k in ("ego", "box", "min_error_vs_k") if k in payload}
+
+
+def test_same_seed_same_numbers_other_seed_other_numbers(tmp_path):
+    first = run(compose_config("+experiment=rnn_ae", *SMOKE), tmp_path / "a")
+    again = run(compose_config("+experiment=rnn_ae", *SMOKE), tmp_path / "b")
+    other = run(compose_config("+experiment=rnn_ae", *SMOKE, "seed=1"), tmp_path / "c")
+    assert _numbers(first) == _numbers(again)
+    assert first["box"]["ade_px"] != other["box"]["ade_px"]
+    assert first["ego"]["ade_m"] != other["ego"]["ade_m"]
+
+
+def test_diverging_loss_stops_the_run_naming_the_step(tmp_path):
+    cfg = compose_config(
+        "+experiment=ego/rnn",
+        *SMOKE,
+        "ego.lr=1e30",
+        "ego.epochs=3",
+        "trainer.gradient_clip_val=null",
+    )
+    with pytest.raises(
+        TrainingDivergedError, match=r"ego loss became (nan|inf) at epoch \d+, global step \d+"
+    ):
+        run(cfg, tmp_path)
+    assert not (tmp_path / "metrics.json").exists()
+
+
+def test_atomic_write_leaves_old_file_when_writing_fails(tmp_path):
+    path = tmp_path / "metrics.json"
+    atomic_write_json(path, {"ok": 1})
+
+    class Unserialisable:
+        pass
+
+    with pytest.raises(TypeError):
+        atomic_write_json(path, {"bad": Unserialisable()})
+    assert json.loads(path.read_text()) == {"ok": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["metrics.json"]
+
+
+RESUME_ARGS = [
+    "+experiment=rnn_p_imu",
+    "debug=smoke",
+    "logger.tensorboard=false",
+    "data.synthetic.videos=30",
+    "data.box_stride=1",
+    "data.batch_size=16",
+    "ego.epochs=2",
+    "trainer.max_epochs=4",
+]
+
+
+def _cli(run_dir: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "nemo_lab", *RESUME_ARGS, f"hydra.run.dir={run_dir}", *extra],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+@pytest.mark.slow
+def test_sigkill_mid_epoch_then_resume_gives_identical_metrics(tmp_path):
+    whole = _cli(tmp_path / "whole")
+    assert whole.wait(timeout=600) == 0, whole.stderr.read()[-2000:]
+    expected = json.loads((tmp_path / "whole" / "metrics.json").read_text())
+
+    crashed = tmp_path / "crashed"
+    proc = _cli(crashed)
+    first_epoch = crashed / "checkpoints" / "joint" / "last.ckpt"
+    deadline = time.time() + 600
+    while not first_epoch.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)  # into the next epoch
+    assert proc.poll() is None, "the run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (crashed / "metrics.json").exists()
+
+    resumed = _cli(crashed, "ckpt_path=last")
+    assert resumed.wait(timeout=600) == 0, resumed.stderr.read()[-2000:]
+    got = json.loads((crashed / "metrics.json").read_text())
+    assert _numbers(got) == _numbers(expected)

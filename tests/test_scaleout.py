@@ -1,0 +1,53 @@
+"""Scale-out: DDP on 2 CPU processes (gloo) gives the single-process metrics; the local
+submitit launcher runs a sweep; joblib runs jobs in parallel."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def _cli(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_ddp_two_cpu_processes_match_single_process(tmp_path):
+    common = ["+experiment=const_vel_scaled", "debug=smoke", "logger.tensorboard=false"]
+    single = _cli(*common, f"hydra.run.dir={tmp_path / 'single'}")
+    assert single.returncode == 0, single.stderr[-2000:]
+    ddp = _cli(
+        *common,
+        "trainer=ddp",
+        "trainer.accelerator=cpu",
+        "trainer.devices=2",
+        f"hydra.run.dir={tmp_path / 'ddp'}",
+    )
+    assert ddp.returncode == 0, ddp.stderr[-3000:]
+    one = json.loads((tmp_path / "single" / "metrics.json").read_text())["box"]
+    two = json.loads((tmp_path / "ddp" / "metrics.json").read_text())["box"]
+    for key in ("ade_px", "fde_px", "fiou"):
+        assert two[key] == pytest.approx(one[key], rel=1e-12, abs=1e-12), key
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_sweep_launchers_run_every_job(tmp_path, launcher):
+    extra = (
+        ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else ["hydra.launcher.timeout_min=10"]
+    )
+    proc = _cli(
+        "-m",
+        "+experiment=const_vel,ego/const_vel",
+        "debug=smoke",
+        "seed=0,1",
+        f"hydra/launcher={launcher}",
+        *extra,
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    found = sorted(p.parent.name for p in tmp_path.rglob("metrics.json"))
+    assert len(found) == 4, found
