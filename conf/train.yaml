@@ -10,6 +10,7 @@ defaults:
   - profile: cpu          # model sizes, epochs, batch: cpu (this 2-core machine) | paper
   - trainer: cpu          # cpu | gpu | ddp
   - debug: null           # smoke: tiny data and one epoch, for tests
+  - hparams_search: null  # optuna: search hidden size, dropout, lr of the chosen row (with -m)
 
 task_name: train          # names the output folder: outputs/<task_name>/<time>
 seed: 0                   # seeds data split shuffling, model init, dropout and sampling

@@ -141,5 +141,5 @@ def test_hevi_bad_imu_csv_names_file_and_line(tmp_path):
     lines = csv.read_text().splitlines()
     lines[5] = "4,nan,0.0"
     csv.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DataError, match=r"imu\.csv:6: imu: non-finite"):
+    with pytest.raises(DataError, match=r"imu\.csv:6: row: non-finite"):
         read_hevi(tmp_path / "hevi", SimpleNamespace(image_width=1280, image_height=640, dt=0.1))

@@ -51,3 +51,17 @@ def test_sweep_launchers_run_every_job(tmp_path, launcher):
     assert proc.returncode == 0, proc.stderr[-3000:]
     found = sorted(p.parent.name for p in tmp_path.rglob("metrics.json"))
     assert len(found) == 4, found
+
+
+def test_optuna_search_runs_trials_and_reports_the_best(tmp_path):
+    proc = _cli(
+        "-m",
+        "hparams_search=optuna",
+        "+experiment=rnn_np",
+        "debug=smoke",
+        "hydra.sweeper.n_trials=2",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    best = (tmp_path / "optimization_results.yaml").read_text()
+    assert "best_params" in best and "box.hidden_dim" in best

@@ -17,7 +17,8 @@ register_configs()
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
-def main(cfg: DictConfig) -> None:
+def main(cfg: DictConfig) -> float | None:
+    """Run one row; return its best validation score (what hparams_search=optuna minimises)."""
     from nemo_lab.train import format_metrics, run
 
     # Lightning's start-up banners (accelerators, tips) otherwise print twice through Hydra.
@@ -31,8 +32,10 @@ def main(cfg: DictConfig) -> None:
             raise
         # One failed job must not stop the sweep: record it, let the others run.
         record_failure(hydra_cfg.runtime.output_dir, experiment, cfg.seed, error)
-        return
+        return None
     print(format_metrics(payload))
+    best = payload.get("best_val") or {}
+    return best.get("value")
 
 
 if __name__ == "__main__":

@@ -73,17 +73,17 @@ def _inputs(agents: int, t_obs: int = 10) -> dict[str, torch.Tensor]:
 
 @torch.no_grad()
 def forecast_batched(
-    ego: EgoMotionNet, box: FOLNet, inputs: dict[str, torch.Tensor], k: int
+    ego: EgoMotionNet, box: FOLNet, inputs: dict[str, torch.Tensor], k: int, sample: bool = True
 ) -> torch.Tensor:
     """All agents and modes in one call per stream: (B, K, T, 4) boxes."""
-    prior = ego(inputs["ego_past"], k, sample=True).values
-    out = box(inputs["box_past"], inputs["flow_past"], prior, k, sample=True)
+    prior = ego(inputs["ego_past"], k, sample=sample).values
+    out = box(inputs["box_past"], inputs["flow_past"], prior, k, sample=sample)
     return box.forecast(out, inputs["box_past"], stochastic=True).values
 
 
 @torch.no_grad()
 def forecast_reference(
-    ego: EgoMotionNet, box: FOLNet, inputs: dict[str, torch.Tensor], k: int
+    ego: EgoMotionNet, box: FOLNet, inputs: dict[str, torch.Tensor], k: int, sample: bool = True
 ) -> torch.Tensor:
     """The straightforward way: a Python loop over agents and modes, batch size 1."""
     rows = []
@@ -91,7 +91,7 @@ def forecast_reference(
         modes = []
         for _ in range(k):
             one = {key: value[a : a + 1] for key, value in inputs.items()}
-            modes.append(forecast_batched(ego, box, one, 1)[:, 0])
+            modes.append(forecast_batched(ego, box, one, 1, sample)[:, 0])
         rows.append(torch.stack(modes, 1))
     return torch.cat(rows)
 

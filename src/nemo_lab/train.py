@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.config import Odometry, Prior, Stream, Uncertainty
 from nemo_lab.data.datamodule import WindowDataModule
-from nemo_lab.io import atomic_write_json
+from nemo_lab.io import atomic_write_json, atomic_write_text
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
@@ -122,13 +122,17 @@ def _fit(
     output_dir: Path,
     stage: str,
     epochs: int,
-) -> None:
+) -> dict[str, Any]:
+    """Train one stage; restore its best checkpoint; return the best validation score."""
     trainer, checkpoint = _trainer(cfg, output_dir, stage, epochs, monitor=task.monitor)
     trainer.fit(task, datamodule=datamodule, ckpt_path=_resume_path(cfg, output_dir, stage))
+    best = {"stage": stage, "monitor": task.monitor, "value": None}
     if checkpoint is not None and checkpoint.best_model_path:
         state = torch.load(checkpoint.best_model_path, map_location="cpu", weights_only=True)
         task.load_state_dict(state["state_dict"])
         log.info("%s: restored best checkpoint %s", stage, checkpoint.best_model_path)
+        best["value"] = float(checkpoint.best_model_score)
+    return best
 
 
 def _test(
@@ -203,6 +207,9 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
     started = time.perf_counter()
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
+    saved = output_dir / ".hydra" / "config.yaml"
+    if not saved.is_file():  # called without Hydra (tests, notebooks): keep the config anyway
+        atomic_write_text(saved, OmegaConf.to_yaml(cfg, resolve=True))
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -217,6 +224,7 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         raise ValueError("box.prior=ego needs ego.stream=rnn")
     source = _enum(cfg.ego.source, Odometry).value
     results: dict[str, Any] = {}
+    best_val: dict[str, Any] | None = None  # best validation score of the last trained stage
     curves: dict[str, dict[str, list[float]] | None] = {}
 
     ego_dm = box_dm = None
@@ -230,7 +238,7 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
             torch.manual_seed(seed_for(int(cfg.seed), "init ego"))
             ego_model = build_ego(cfg, ego_dm)
             ego_task = _ego_task(cfg, ego_model, ego_dm.data.dt)
-            _fit(cfg, ego_task, ego_dm, output_dir, "ego", cfg.ego.epochs)
+            best_val = _fit(cfg, ego_task, ego_dm, output_dir, "ego", cfg.ego.epochs)
 
     if box_stream is not Stream.none:
         box_dm = WindowDataModule(
@@ -269,7 +277,7 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
                 box_teacher_forcing=cfg.box.teacher_forcing,
                 ego_teacher_forcing=cfg.ego.teacher_forcing,
             )
-            _fit(
+            best_val = _fit(
                 cfg,
                 box_task,
                 box_dm,
@@ -307,6 +315,7 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         "runtime_s": round(time.perf_counter() - started, 2),
         **{key: results[key] for key in ("ego", "box") if key in results},
         "min_error_vs_k": {k: v for k, v in curves.items() if v is not None},
+        "best_val": best_val,
     }
     if rank_zero_only.rank == 0:  # under DDP every process has the synchronised numbers
         atomic_write_json(output_dir / "metrics.json", payload)

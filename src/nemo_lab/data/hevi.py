@@ -15,7 +15,6 @@ the absolute poses; video frames that no track covers have no ORB pose and hold 
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Any
 
@@ -23,40 +22,9 @@ import numpy as np
 
 from nemo_lab.data.recording import Recording, Track, check_track
 from nemo_lab.data.safe_pickle import load_restricted_pickle
+from nemo_lab.data.tables import read_imu_csv
 from nemo_lab.errors import DataError
 from nemo_lab.geometry import cxcywh_to_xyxy
-
-IMU_HEADER = ["frame_id", "speed_mps", "yaw_rate_rps"]
-
-
-def read_imu_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Frame ids (F,) and (speed, yaw rate) (F, 2) from an IMU CSV, validated."""
-    if not path.is_file():
-        raise DataError(str(path), "file", "missing", "per-video IMU odometry CSV")
-    try:
-        with path.open(newline="") as handle:
-            rows = list(csv.reader(handle))
-    except (OSError, UnicodeDecodeError) as err:
-        raise DataError(str(path), "file", f"unreadable ({err})") from err
-    if not rows or [c.strip() for c in rows[0]] != IMU_HEADER:
-        raise DataError(
-            str(path), "header", f"{rows[0] if rows else 'empty file'}", ",".join(IMU_HEADER)
-        )
-    values = []
-    for line_no, row in enumerate(rows[1:], 2):
-        if len(row) != 3:
-            raise DataError(f"{path}:{line_no}", "row", f"{len(row)} fields", "3")
-        try:
-            values.append([float(v) for v in row])
-        except ValueError as err:
-            raise DataError(f"{path}:{line_no}", "row", f"not numbers: {row}") from err
-    if not values:
-        raise DataError(str(path), "rows", "no data rows", "one row per frame")
-    table = np.asarray(values)
-    if not np.all(np.isfinite(table)):
-        bad = int(np.argwhere(~np.isfinite(table))[0][0]) + 2
-        raise DataError(f"{path}:{bad}", "imu", "non-finite value", "finite numbers")
-    return table[:, 0].astype(np.int64), table[:, 1:]
 
 
 def _orb_steps(poses: np.ndarray) -> np.ndarray:

@@ -67,6 +67,8 @@ class WorldConfig:
     min_box_height_px: float = 18.0
     max_distance_m: float = 90.0
     min_track_frames: int = 30
+    flow: str = "analytic"  # analytic motion field, or "rendered": OpenCV flow on rendered frames
+    render_scale: float = 0.25  # rendered frames are this fraction of the camera resolution
     camera: CameraConfig = field(default_factory=CameraConfig)
 
 
@@ -392,8 +394,29 @@ def _odometry(
     return imu, orb
 
 
+@dataclass
+class Scene:
+    """The simulated world before it is turned into recordings (the renderer draws from it)."""
+
+    cfg: WorldConfig
+    lengths: np.ndarray  # (V,) frames per video
+    ego: _Ego
+    agents: _Agents
+    raw_boxes: np.ndarray  # (V, A, S, 4) projected box bounds, unclipped, px
+    in_front: np.ndarray  # (V, A, S) every corner at least 3 m in front of the camera
+
+
 def generate_world(cfg: WorldConfig) -> list[Recording]:
     """Generate every video of the world; deterministic for a given config (seed included)."""
+    return _generate(cfg)[0]
+
+
+def simulate(cfg: WorldConfig) -> Scene:
+    """The world's scene (ego and agents over time), deterministic for ``cfg``."""
+    return _generate(cfg)[1]
+
+
+def _generate(cfg: WorldConfig) -> tuple[list[Recording], Scene]:
     rng = np.random.default_rng(cfg.seed)
     cam = cfg.camera
     steps = cfg.max_frames
@@ -466,7 +489,14 @@ def generate_world(cfg: WorldConfig) -> list[Recording]:
                 tracks=tuple(tracks),
             )
         )
-    return recordings
+    scene = Scene(cfg, lengths, ego, agents, raw, in_front)
+    if cfg.flow == "rendered":
+        from nemo_lab.data.render import with_rendered_flow
+
+        recordings = with_rendered_flow(scene, recordings)
+    elif cfg.flow != "analytic":
+        raise ValueError(f"data.synthetic.flow must be 'analytic' or 'rendered', got {cfg.flow!r}")
+    return recordings, scene
 
 
 def write_world(cfg: WorldConfig, out: str | Path) -> Path:

@@ -1,0 +1,181 @@
+"""Optical flow from video with OpenCV, and ROI pooling of it to 5 x 5 x 2 per box.
+
+Dense flow between consecutive frames (DIS with a preset, or Farneback), optionally computed
+on downscaled frames and rescaled to full-resolution pixels; then each box's region is cut
+into a 5 x 5 grid and the flow averaged per cell (summed-area table, vectorised over boxes).
+``flow[t]`` is the motion from frame t-1 to frame t, as everywhere in nemo_lab.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from nemo_lab.data.recording import FLOW_GRID
+from nemo_lab.errors import DataError
+
+DIS_PRESETS = {
+    "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+    "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+    "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+}
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+
+
+@dataclass
+class FlowConfig:
+    method: str = "dis"  # dis | farneback
+    dis_preset: str = "fast"  # ultrafast | fast | medium
+    downscale: float = 0.5  # flow is computed on frames resized by this factor (0 < s <= 1)
+
+
+class DenseFlow:
+    """Dense flow between consecutive grey frames, in full-resolution pixels per frame."""
+
+    def __init__(self, cfg: FlowConfig):
+        if not 0 < cfg.downscale <= 1:
+            raise ValueError(f"flow downscale must be in (0, 1], got {cfg.downscale}")
+        if cfg.method == "dis":
+            if cfg.dis_preset not in DIS_PRESETS:
+                raise ValueError(
+                    f"unknown DIS preset {cfg.dis_preset!r}; one of {list(DIS_PRESETS)}"
+                )
+            self._dis = cv2.DISOpticalFlow_create(DIS_PRESETS[cfg.dis_preset])
+        elif cfg.method != "farneback":
+            raise ValueError(f"unknown flow method {cfg.method!r}: dis or farneback")
+        self.cfg = cfg
+
+    def _prepare(self, frame: np.ndarray) -> np.ndarray:
+        grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if self.cfg.downscale < 1:
+            grey = cv2.resize(
+                grey,
+                None,
+                fx=self.cfg.downscale,
+                fy=self.cfg.downscale,
+                interpolation=cv2.INTER_AREA,
+            )
+        return np.ascontiguousarray(grey)
+
+    def __call__(self, previous: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """(H, W, 2) flow of each pixel of ``current``'s size, from ``previous`` to ``current``."""
+        a, b = self._prepare(previous), self._prepare(current)
+        if self.cfg.method == "dis":
+            flow = self._dis.calc(a, b, None)
+        else:
+            flow = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+        height, width = current.shape[:2]
+        if flow.shape[:2] != (height, width):
+            flow = cv2.resize(flow, (width, height), interpolation=cv2.INTER_LINEAR)
+            flow /= self.cfg.downscale
+        return flow
+
+
+def roi_pool(flow: np.ndarray, boxes: np.ndarray, grid: int = FLOW_GRID) -> np.ndarray:
+    """Average ``flow`` (H, W, 2) over a grid x grid split of each box (N, 4) xyxy px.
+
+    Returns (N, grid, grid, 2); cell [i, j] is row i from the top, column j from the left.
+    Cells are at least one pixel and clipped to the image.
+    """
+    height, width = flow.shape[:2]
+    table = np.zeros((height + 1, width + 1, 2), dtype=np.float64)
+    table[1:, 1:] = flow.astype(np.float64).cumsum(0).cumsum(1)
+    steps = np.linspace(0.0, 1.0, grid + 1)
+    # Cell edges (N, grid+1), rounded so float noise cannot push an integer edge to the next pixel.
+    xs = np.round(boxes[:, 0:1] + (boxes[:, 2:3] - boxes[:, 0:1]) * steps, 6)
+    ys = np.round(boxes[:, 1:2] + (boxes[:, 3:4] - boxes[:, 1:2]) * steps, 6)
+    x0 = np.clip(np.floor(xs[:, :-1]), 0, width - 1).astype(int)
+    x1 = np.clip(np.maximum(np.ceil(xs[:, 1:]), x0 + 1), 1, width).astype(int)
+    y0 = np.clip(np.floor(ys[:, :-1]), 0, height - 1).astype(int)
+    y1 = np.clip(np.maximum(np.ceil(ys[:, 1:]), y0 + 1), 1, height).astype(int)
+    Y0, X0 = y0[:, :, None], x0[:, None, :]
+    Y1, X1 = y1[:, :, None], x1[:, None, :]
+    sums = table[Y1, X1] - table[Y0, X1] - table[Y1, X0] + table[Y0, X0]
+    area = ((Y1 - Y0) * (X1 - X0))[..., None]
+    return (sums / area).astype(np.float32)
+
+
+def read_frames(source: str | Path) -> Iterator[np.ndarray]:
+    """BGR frames of a video file (cv2.VideoCapture) or of a folder of images (sorted)."""
+    source = Path(source)
+    if source.is_dir():
+        files = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise DataError(str(source), "frames", "no image files", f"files {IMAGE_SUFFIXES}")
+        for path in files:
+            frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if frame is None:
+                raise DataError(str(path), "frame", "unreadable image")
+            yield frame
+        return
+    if not source.is_file():
+        raise DataError(str(source), "video", "no such file or folder")
+    capture = cv2.VideoCapture(str(source))
+    if not capture.isOpened():
+        raise DataError(str(source), "video", "OpenCV cannot open it")
+    try:
+        while True:
+            ok, frame = capture.read()
+            if not ok:
+                break
+            yield frame
+    finally:
+        capture.release()
+
+
+def video_fps(source: str | Path) -> float | None:
+    """Frames per second a video file declares (None for a folder of frames or if unknown)."""
+    source = Path(source)
+    if source.is_dir():
+        return None
+    capture = cv2.VideoCapture(str(source))
+    fps = capture.get(cv2.CAP_PROP_FPS) if capture.isOpened() else 0.0
+    capture.release()
+    return float(fps) if fps and fps > 0 else None
+
+
+def track_flow(
+    frames: Iterator[np.ndarray], tracks: list, flow: DenseFlow, progress: bool = False
+) -> list[np.ndarray]:
+    """ROI-pooled flow (T, 5, 5, 2) for each track (frame ids = 0-based frame positions).
+
+    Dense flow is computed only for frames some track is seen in; a track's value at the
+    video's first frame is zero (no previous frame).
+    """
+    wanted: dict[int, list[tuple[int, int]]] = {}
+    for t, track in enumerate(tracks):
+        for row, frame in enumerate(track.frame_ids.tolist()):
+            wanted.setdefault(frame, []).append((t, row))
+    out = [np.zeros((len(track), FLOW_GRID, FLOW_GRID, 2), np.float32) for track in tracks]
+    last = max(wanted) if wanted else -1
+    previous = None
+    iterator = enumerate(frames)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, total=last + 1, desc="optical flow", unit="frame")
+    seen = -1
+    for index, frame in iterator:
+        seen = index
+        if index > last:
+            break
+        if index in wanted and previous is not None:
+            dense = flow(previous, frame)
+            members = wanted[index]
+            boxes = np.stack([tracks[t].boxes[row] for t, row in members])
+            pooled = roi_pool(dense, boxes)
+            for (t, row), value in zip(members, pooled, strict=True):
+                out[t][row] = value
+        previous = frame
+    if seen < last:
+        raise DataError(
+            "video",
+            "frames",
+            f"ends after {seen + 1} frames",
+            f"at least {last + 1} (the tracks reach frame {last})",
+        )
+    return out
