@@ -10,7 +10,7 @@ TABLE2 = const_vel,const_vel_scaled,rnn_np,rnn_p_orb,rnn_p_imu,rnn_ap,rnn_ep,rnn
 # Two jobs at a time with one torch thread each: small GRUs use two cores better this way.
 SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 trainer.enable_progress_bar=false
 
-.PHONY: install test test-all train lint clean table1 table2 tables table-kitti
+.PHONY: install test test-all train lint clean table1 table2 tables table-kitti bench
 
 install:  ## torch first (the CPU build on disk by default; override TORCH=... for GPU), then the package
 	$(PYTHON) -m pip install "$(TORCH)"
@@ -45,6 +45,9 @@ define sweep
 	$(PYTHON) -m nemo_lab.report multirun/$(1) $(4) --out $(2) \
 		--wall-time-s $$(( $$(date +%s) - start )) --command "make $@ $(ARGS)"; exit $$rc
 endef
+
+bench:  ## speed figures beside their baselines (writes bench.json)
+	$(PYTHON) -m nemo_lab.bench --json bench.json
 
 lint:
 	$(PYTHON) -m ruff check src tests

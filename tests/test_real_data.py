@@ -143,3 +143,31 @@ def test_hevi_bad_imu_csv_names_file_and_line(tmp_path):
     csv.write_text("\n".join(lines) + "\n")
     with pytest.raises(DataError, match=r"imu\.csv:6: row: non-finite"):
         read_hevi(tmp_path / "hevi", SimpleNamespace(image_width=1280, image_height=640, dt=0.1))
+
+
+def test_hevi_truncated_csv_row_and_missing_root(tmp_path):
+    _write_hevi(tmp_path / "hevi", videos=1)
+    csv = tmp_path / "hevi" / "video00" / "imu.csv"
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join([*lines[:-1], lines[-1][: lines[-1].rindex(",")]]))  # cut last row
+    cfg = SimpleNamespace(image_width=1280, image_height=640, dt=0.1)
+    with pytest.raises(DataError, match=r"imu\.csv:\d+: row: 2 fields"):
+        read_hevi(tmp_path / "hevi", cfg)
+    with pytest.raises(DataError, match="no such folder"):
+        read_hevi(tmp_path / "nowhere", cfg)
+
+
+def test_hevi_pickle_that_runs_code_is_refused(tmp_path):
+    import os
+
+    class Exploit:
+        def __reduce__(self):
+            return (os.system, (f"touch {tmp_path / 'pwned'}",))
+
+    _write_hevi(tmp_path / "hevi", videos=1)
+    evil = tmp_path / "hevi" / "video00" / "tracks" / "000.pkl"
+    evil.write_bytes(pickle.dumps({"frame_id": np.arange(3), "bbox": Exploit()}))
+    cfg = SimpleNamespace(image_width=1280, image_height=640, dt=0.1)
+    with pytest.raises(DataError, match=r"000\.pkl: pickle: refused to load global"):
+        read_hevi(tmp_path / "hevi", cfg)
+    assert not (tmp_path / "pwned").exists()

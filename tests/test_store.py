@@ -178,3 +178,31 @@ def test_validate_prints_summary(tmp_path, tiny_recordings, capsys):
     assert validate_main([str(root)]) == 0
     out = capsys.readouterr().out
     assert "videos        6" in out and "box_windows" in out
+
+
+def test_dataset_without_any_window_is_a_clear_error(tmp_path):
+    """Every track shorter than t_obs + t_pred = 30 frames: nothing to train on."""
+    from nemo_lab.train import run
+    from tests.conftest import compose_config
+
+    recs = []
+    for v in range(4):
+        rec = _small_recording()
+        short = replace(
+            rec.tracks[0],
+            frame_ids=rec.tracks[0].frame_ids[:20],
+            boxes=rec.tracks[0].boxes[:20],
+            flow=rec.tracks[0].flow[:20],
+        )
+        recs.append(replace(rec, video_id=f"v{v}", tracks=(short,)))
+    root = write_dataset(tmp_path / "short", recs)
+    cfg = compose_config(
+        "data=folder",
+        f"data.root={root}",
+        "+experiment=rnn_np",
+        "debug=smoke",
+        "data.split.val_fraction=0.25",
+        "data.split.test_fraction=0.25",
+    )
+    with pytest.raises(DataError, match=r"train split: no box window of 30 consecutive frames"):
+        run(cfg, tmp_path / "run")

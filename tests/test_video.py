@@ -147,3 +147,15 @@ def test_export_matches_eager_in_deterministic_mode(trained_run, tmp_path):
     inputs = example_inputs(10, batch=7)
     with torch.no_grad():
         torch.testing.assert_close(scripted(*inputs), eager(*inputs))
+
+
+def test_predict_and_export_command_lines():
+    from nemo_lab.predict import parse
+
+    cfg = parse(["ckpt=a.ckpt", "video=v.mp4", "tracks=t.csv", "imu=i.csv", "k=3"])
+    assert cfg.k == 3 and cfg.out == "predictions"
+    with pytest.raises(SystemExit, match="bad arguments"):
+        parse(["video=v.mp4", "k=three"])
+    from nemo_lab.export import main as export_main
+
+    assert export_main(["ckpt=/nowhere/x.ckpt"]) == 1

@@ -8,12 +8,14 @@ measured in the same run.
 2. Training throughput (samples/s) of the ego task and the joint task with the CPU profile, and
    the share of a training step spent waiting for data.
 3. Data: synthetic world generation (default size), window cutting, KITTI conversion.
+4. OpenCV DIS optical flow + ROI pooling at 1920 x 1200 (frames per second per preset).
 Warm-up before timing, several repetitions, medians.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import platform
 import statistics
 import tempfile
@@ -261,6 +263,37 @@ def bench_data(quick: bool) -> list[dict[str, Any]]:
     return results
 
 
+def bench_flow(repeats: int) -> list[dict[str, Any]]:
+    """OpenCV dense flow + ROI pooling on rendered 1920 x 1200 frames: frames per second."""
+    from nemo_lab.data.render import render_frames
+    from nemo_lab.data.synthetic import simulate
+    from nemo_lab.flow import DenseFlow, FlowConfig, roi_pool
+
+    scene = simulate(WorldConfig(videos=2, min_frames=40, max_frames=40))
+    frames = list(itertools.islice(render_frames(scene, 0, 1.0), 4))
+    boxes = torch.tensor([[800.0, 500.0, 1000.0, 650.0]] * 10).numpy()
+    rows = []
+    for preset in ("ultrafast", "fast", "medium"):
+        for downscale in (1.0, 0.5):
+            dense = DenseFlow(FlowConfig("dis", preset, downscale))
+
+            def step(dense=dense):
+                for a, b in itertools.pairwise(frames):
+                    roi_pool(dense(a, b), boxes)
+
+            ms = median_ms(step, repeats, warmup=1) / (len(frames) - 1)
+            rows.append(
+                {
+                    "method": f"DIS {preset}",
+                    "downscale": downscale,
+                    "resolution": f"{frames[0].shape[1]}x{frames[0].shape[0]}",
+                    "ms_per_frame": round(ms, 1),
+                    "fps": round(1000 / ms, 1),
+                }
+            )
+    return rows
+
+
 def _table(rows: list[dict[str, Any]]) -> str:
     keys = list(rows[0])
     widths = {k: max(len(k), *(len(str(r[k])) for r in rows)) for k in keys}
@@ -294,12 +327,15 @@ def main(argv: list[str] | None = None) -> int:
         row["share_of_matmul_peak"] = round(row["batched_gflops"] / report["matmul_peak_gflops"], 4)
     report["training"] = bench_training(10 if args.quick else 40)
     report["data"] = bench_data(args.quick)
+    report["flow"] = bench_flow(1 if args.quick else 3)
     print(f"torch {report['torch']}, {report['threads']} threads, {report['cpu']}")
     print(f"fp32 matmul peak (1024^3): {report['matmul_peak_gflops']} GFLOP/s\n")
     print("Inference, full NEMO RNN-AE, K=10, MC dropout on (median ms):")
     print(_table(report["inference"]), "\n")
     print("Training step, CPU profile (hidden 64, batch 128):")
     print(_table(report["training"]), "\n")
+    print("Optical flow + ROI pooling of 10 boxes, rendered synthetic frames:")
+    print(_table(report["flow"]), "\n")
     print("Data:")
     for row in report["data"]:
         print("  " + ", ".join(f"{k}={v}" for k, v in row.items()))

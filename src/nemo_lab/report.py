@@ -228,7 +228,6 @@ def render(
 ) -> tuple[str, str]:
     """``results.md`` and ``results.csv`` text for one table."""
     _, metrics, _ = TABLES[table]
-    digits = 4 if table == 1 else 2
     baseline = results[0]
     by_exp = {r.row.experiment: r for r in results}
     header = ["row", "experiment", "seeds", "status"]
@@ -267,6 +266,7 @@ def render(
         cells = [res.row.label + ("" if res.seeds else f" **{status}**"), str(len(res.seeds))]
         line = [res.row.label, res.row.experiment, len(res.seeds), status]
         for i, (key, _, _) in enumerate(metrics):
+            digits = 2 if key.endswith("_px") else 4
             paper = res.row.paper[i]
             paper_ratio = paper / baseline.row.paper[i]
             mean, std = res.mean(key), res.std(key)

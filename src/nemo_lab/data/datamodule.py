@@ -118,7 +118,7 @@ def box_tensors(
     out = {"box_past": boxes[:, : spec.t_obs], "box_future": boxes[:, spec.t_obs :]}
     if use_flow:
         flow = torch.as_tensor(windows.flow, dtype=torch.float32)
-        out["flow_past"] = flow[:, : spec.t_obs].reshape(flow.shape[0], spec.t_obs, -1)
+        out["flow_past"] = flow[:, : spec.t_obs].flatten(2)  # (N, t_obs, 50)
     if source is not None:
         seq = torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
         out["ego_past"], out["ego_future"] = seq[:, : spec.t_obs], seq[:, spec.t_obs :]
