@@ -119,3 +119,31 @@ def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
     assert report_main([str(sweep), "--table", "2", "--out", str(tmp_path / "report")]) == 0
     md = (tmp_path / "report" / "results.md").read_text()
     assert "RNN-P (ORB) **FAILED**" in md and "dim must be 2" in md
+
+
+def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
+    """One Hydra multirun over every experiment config, as `make table1/table2` run them."""
+    sweep = tmp_path / "sweep"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nemo_lab",
+            "-m",
+            f"+experiment={','.join(EXPERIMENTS)}",
+            "debug=smoke",
+            "logger.tensorboard=false",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(sweep.rglob("metrics.json"))) == len(EXPERIMENTS)
+    from nemo_lab.report import main as report_main
+
+    assert report_main([str(sweep), "--out", str(tmp_path / "report")]) == 0
+    for table in (1, 2):
+        md = (tmp_path / "report" / f"results_table{table}.md").read_text()
+        assert "FAILED" not in md and "MISSING" not in md
