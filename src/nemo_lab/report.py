@@ -23,6 +23,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from nemo_lab.io import atomic_write, atomic_write_text
+from nemo_lab.paths import git_revision
 from nemo_lab.sweep import ERROR_FILE
 
 
@@ -316,7 +317,11 @@ def render(
     md += ["", "## How these numbers were produced", ""]
     if command:
         md.append(f"- command: `{command}`")
-    md.append(f"- git revision(s): {', '.join(sorted({g for r in results for g in r.git_revs}))}")
+    revisions = ", ".join(sorted({g for r in results for g in r.git_revs}))
+    md.append(
+        f"- git revision(s) that produced the runs: {revisions}; this report written by "
+        f"{git_revision()}"
+    )
     for dataset in sorted({d for r in results for d in r.datasets}):
         md.append(
             f"- data: {dataset}"

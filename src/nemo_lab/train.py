@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import subprocess
 import time
 from pathlib import Path
 from typing import Any
@@ -24,29 +23,10 @@ from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
 from nemo_lab.models.fol import ConstVelBox, FOLNet
-from nemo_lab.paths import CONFIG_DIR
+from nemo_lab.paths import git_revision
 
 log = logging.getLogger(__name__)
 EGO_KEYS = ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
-
-
-def git_revision() -> str | None:
-    """The repository's HEAD commit, suffixed ``-dirty`` when tracked files changed."""
-    repo = CONFIG_DIR.parent
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return rev + ("-dirty" if dirty else "")
 
 
 def _enum(value: Any, kind: type) -> Any:
