@@ -267,7 +267,7 @@ def bench_flow(repeats: int) -> list[dict[str, Any]]:
     """OpenCV dense flow + ROI pooling on rendered 1920 x 1200 frames: frames per second."""
     from nemo_lab.data.render import render_frames
     from nemo_lab.data.synthetic import simulate
-    from nemo_lab.flow import DenseFlow, FlowConfig, roi_pool
+    from nemo_lab.flow import DenseFlow, FlowConfig
 
     scene = simulate(WorldConfig(videos=2, min_frames=40, max_frames=40))
     frames = list(itertools.islice(render_frames(scene, 0, 1.0), 4))
@@ -279,7 +279,7 @@ def bench_flow(repeats: int) -> list[dict[str, Any]]:
 
             def step(dense=dense):
                 for a, b in itertools.pairwise(frames):
-                    roi_pool(dense(a, b), boxes)
+                    dense.pooled(a, b, boxes)
 
             ms = median_ms(step, repeats, warmup=1) / (len(frames) - 1)
             rows.append(

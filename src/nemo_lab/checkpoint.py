@@ -8,11 +8,10 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.config import Odometry, Uncertainty
 from nemo_lab.errors import DataError
 from nemo_lab.lit.box_task import BoxTask
-from nemo_lab.models.ego import EgoMotionNet
-from nemo_lab.models.fol import FOLNet
+from nemo_lab.models.build import make_box, make_ego
+from nemo_lab.train import make_box_task
 
 
 @dataclass
@@ -53,40 +52,12 @@ def load_trained(ckpt: str | Path) -> Trained:
         )
     scale = box_state["image_scale"]
     image_size = (int(scale[0]), int(scale[1]))
-    ego_unc, box_unc = Uncertainty(cfg.ego.uncertainty), Uncertainty(cfg.box.uncertainty)
     ego = None
     if ego_state:
-        dim = 2 if Odometry(cfg.ego.source) is Odometry.imu else 3
-        ego = EgoMotionNet(
-            dim,
-            cfg.data.t_pred,
-            cfg.ego.embed_dim,
-            cfg.ego.hidden_dim,
-            gaussian=ego_unc.has_aleatoric,
-            dropout=cfg.ego.dropout if ego_unc.has_epistemic else 0.0,
-            mc_dropout=ego_unc.has_epistemic,
-        )
+        ego = make_ego(cfg)
         ego.load_state_dict(ego_state)
     flow_dim = box_state["flow_norm.mean"].shape[0] if "flow_norm.mean" in box_state else 0
-    box = FOLNet(
-        image_size,
-        cfg.data.t_pred,
-        cfg.box.embed_dim,
-        cfg.box.hidden_dim,
-        gaussian=box_unc.has_aleatoric,
-        dropout=cfg.box.dropout if box_unc.has_epistemic else 0.0,
-        mc_dropout=box_unc.has_epistemic,
-        flow_dim=flow_dim,
-        ego_dim=ego.dim if ego is not None else 0,
-    )
+    box = make_box(cfg, image_size, flow_dim, ego.dim if ego is not None else 0)
     box.load_state_dict(box_state)
-    task = BoxTask(
-        box,
-        ego,
-        k=int(cfg.k),
-        box_aleatoric=box_unc.has_aleatoric,
-        box_epistemic=box_unc.has_epistemic,
-        ego_aleatoric=ego_unc.has_aleatoric,
-        ego_epistemic=ego_unc.has_epistemic,
-    )
+    task = make_box_task(cfg, box, ego)
     return Trained(cfg, task.eval(), image_size)

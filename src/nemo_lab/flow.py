@@ -61,13 +61,21 @@ class DenseFlow:
             )
         return np.ascontiguousarray(grey)
 
-    def __call__(self, previous: np.ndarray, current: np.ndarray) -> np.ndarray:
-        """(H, W, 2) flow of each pixel of ``current``'s size, from ``previous`` to ``current``."""
+    def _flow(self, previous: np.ndarray, current: np.ndarray) -> np.ndarray:
         a, b = self._prepare(previous), self._prepare(current)
         if self.cfg.method == "dis":
-            flow = self._dis.calc(a, b, None)
-        else:
-            flow = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+            return self._dis.calc(a, b, None)
+        return cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+
+    def pooled(self, previous: np.ndarray, current: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """ROI-pooled flow (N, 5, 5, 2) of ``boxes`` (N, 4) xyxy px of the full frame, in
+        full-resolution pixels; pooled on the downscaled flow, so no full-size field is built."""
+        scale = self.cfg.downscale
+        return roi_pool(self._flow(previous, current), boxes * scale) / scale
+
+    def __call__(self, previous: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """(H, W, 2) flow of each pixel of ``current``'s size, from ``previous`` to ``current``."""
+        flow = self._flow(previous, current)
         height, width = current.shape[:2]
         if flow.shape[:2] != (height, width):
             flow = cv2.resize(flow, (width, height), interpolation=cv2.INTER_LINEAR)
@@ -82,8 +90,7 @@ def roi_pool(flow: np.ndarray, boxes: np.ndarray, grid: int = FLOW_GRID) -> np.n
     Cells are at least one pixel and clipped to the image.
     """
     height, width = flow.shape[:2]
-    table = np.zeros((height + 1, width + 1, 2), dtype=np.float64)
-    table[1:, 1:] = flow.astype(np.float64).cumsum(0).cumsum(1)
+    table = cv2.integral(np.ascontiguousarray(flow, dtype=np.float32), sdepth=cv2.CV_64F)
     steps = np.linspace(0.0, 1.0, grid + 1)
     # Cell edges (N, grid+1), rounded so float noise cannot push an integer edge to the next pixel.
     xs = np.round(boxes[:, 0:1] + (boxes[:, 2:3] - boxes[:, 0:1]) * steps, 6)
@@ -164,10 +171,9 @@ def track_flow(
         if index > last:
             break
         if index in wanted and previous is not None:
-            dense = flow(previous, frame)
             members = wanted[index]
             boxes = np.stack([tracks[t].boxes[row] for t, row in members])
-            pooled = roi_pool(dense, boxes)
+            pooled = flow.pooled(previous, frame, boxes)
             for (t, row), value in zip(members, pooled, strict=True):
                 out[t][row] = value
         previous = frame

@@ -21,6 +21,7 @@ from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.io import atomic_write_json, atomic_write_text
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.ego_task import EgoTask
+from nemo_lab.models.build import make_box, make_ego
 from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
 from nemo_lab.models.fol import ConstVelBox, FOLNet
 from nemo_lab.paths import git_revision
@@ -128,39 +129,44 @@ def _test(
 
 
 def build_ego(cfg: DictConfig, datamodule: WindowDataModule) -> EgoMotionNet:
-    """An ``EgoMotionNet`` for the configured source and uncertainty, normalised on train."""
-    uncertainty = _enum(cfg.ego.uncertainty, Uncertainty)
-    dim = 2 if _enum(cfg.ego.source, Odometry) is Odometry.imu else 3
-    net = EgoMotionNet(
-        dim,
-        cfg.data.t_pred,
-        cfg.ego.embed_dim,
-        cfg.ego.hidden_dim,
-        gaussian=uncertainty.has_aleatoric,
-        dropout=cfg.ego.dropout if uncertainty.has_epistemic else 0.0,
-        mc_dropout=uncertainty.has_epistemic,
-    )
+    """The row's ``EgoMotionNet``, normalised on the training split."""
+    net = make_ego(cfg)
     train = datamodule.sets["train"].tensors
     net.norm.fit(torch.cat([train["ego_past"], train["ego_future"]], 1))
     return net
 
 
 def build_box(cfg: DictConfig, datamodule: WindowDataModule, ego_dim: int) -> FOLNet:
-    uncertainty = _enum(cfg.box.uncertainty, Uncertainty)
+    """The row's ``FOLNet`` (flow encoder when the data has flow), normalised on train."""
     flow_dim = datamodule.sets["train"].tensors["flow_past"].shape[-1] if datamodule.use_flow else 0
-    net = FOLNet(
-        datamodule.data.image_size,
-        cfg.data.t_pred,
-        cfg.box.embed_dim,
-        cfg.box.hidden_dim,
-        gaussian=uncertainty.has_aleatoric,
-        dropout=cfg.box.dropout if uncertainty.has_epistemic else 0.0,
-        mc_dropout=uncertainty.has_epistemic,
-        flow_dim=flow_dim,
-        ego_dim=ego_dim,
-    )
+    net = make_box(cfg, datamodule.data.image_size, flow_dim, ego_dim)
     net.fit_normalisation(datamodule.sets["train"].tensors)
     return net
+
+
+def make_box_task(cfg: DictConfig, box: FOLNet, ego: EgoMotionNet | None) -> BoxTask:
+    """The Table II task of a row: uncertainty, learning-rate schedules, loss weights."""
+    box_unc = _enum(cfg.box.uncertainty, Uncertainty)
+    ego_unc = _enum(cfg.ego.uncertainty, Uncertainty)
+    return BoxTask(
+        box,
+        ego,
+        k=cfg.k,
+        box_aleatoric=box_unc.has_aleatoric,
+        box_epistemic=box_unc.has_epistemic,
+        ego_aleatoric=ego_unc.has_aleatoric,
+        ego_epistemic=ego_unc.has_epistemic,
+        box_lr=cfg.box.lr,
+        box_lr_step_epochs=cfg.box.lr_step_epochs,
+        box_lr_gamma=cfg.box.lr_gamma,
+        ego_lr=cfg.ego.lr,
+        ego_lr_step_epochs=cfg.ego.lr_step_epochs,
+        ego_lr_gamma=cfg.ego.lr_gamma,
+        ego_weight=cfg.box.ego_loss_weight,
+        box_weight=cfg.box.box_loss_weight,
+        box_teacher_forcing=cfg.box.teacher_forcing,
+        ego_teacher_forcing=cfg.ego.teacher_forcing,
+    )
 
 
 def _ego_task(cfg: DictConfig, model: EgoMotionNet | ConstVelEgo, dt: float) -> EgoTask:
@@ -234,29 +240,9 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
             )
         else:
             ego_net = ego_model if with_prior else None
-            box_unc = _enum(cfg.box.uncertainty, Uncertainty)
-            ego_unc = _enum(cfg.ego.uncertainty, Uncertainty)
             torch.manual_seed(seed_for(int(cfg.seed), "init box"))
             box_net = build_box(cfg, box_dm, ego_net.dim if ego_net is not None else 0)
-            box_task = BoxTask(
-                box_net,
-                ego_net,
-                k=cfg.k,
-                box_aleatoric=box_unc.has_aleatoric,
-                box_epistemic=box_unc.has_epistemic,
-                ego_aleatoric=ego_unc.has_aleatoric,
-                ego_epistemic=ego_unc.has_epistemic,
-                box_lr=cfg.box.lr,
-                box_lr_step_epochs=cfg.box.lr_step_epochs,
-                box_lr_gamma=cfg.box.lr_gamma,
-                ego_lr=cfg.ego.lr,
-                ego_lr_step_epochs=cfg.ego.lr_step_epochs,
-                ego_lr_gamma=cfg.ego.lr_gamma,
-                ego_weight=cfg.box.ego_loss_weight,
-                box_weight=cfg.box.box_loss_weight,
-                box_teacher_forcing=cfg.box.teacher_forcing,
-                ego_teacher_forcing=cfg.ego.teacher_forcing,
-            )
+            box_task = make_box_task(cfg, box_net, ego_net)
             best_val = _fit(
                 cfg,
                 box_task,
