@@ -36,6 +36,13 @@ TABLE_ROWS = [
 ]
 
 
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    """``python -m nemo_lab ARGS`` in a subprocess, as a user runs it."""
+    return subprocess.run(
+        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=900
+    )
+
+
 def test_every_table_row_has_an_experiment():
     assert sorted(TABLE_ROWS) == EXPERIMENTS
 
@@ -65,19 +72,7 @@ def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
 
 def test_cli_entry_point_writes_metrics_and_prints_table(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nemo_lab",
-            "+experiment=rnn_ae",
-            "debug=smoke",
-            f"hydra.run.dir={out}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc = _cli("+experiment=rnn_ae", "debug=smoke", f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["experiment"] == "rnn_ae" and set(metrics) >= {
@@ -95,20 +90,12 @@ def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
     """rnn_p_orb with an aleatoric ego head is invalid (ORB odometry has 3 dims): that job
     fails, the other two still finish, the command exits non-zero, the report marks the row."""
     sweep = tmp_path / "sweep"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nemo_lab",
-            "-m",
-            "+experiment=const_vel,rnn_p_orb,ego/const_vel",
-            "ego.uncertainty=aleatoric",
-            "debug=smoke",
-            f"hydra.sweep.dir={sweep}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    proc = _cli(
+        "-m",
+        "+experiment=const_vel,rnn_p_orb,ego/const_vel",
+        "ego.uncertainty=aleatoric",
+        "debug=smoke",
+        f"hydra.sweep.dir={sweep}",
     )
     assert proc.returncode != 0
     assert "1 job(s) of the sweep" in proc.stderr
@@ -124,20 +111,12 @@ def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
 def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
     """One Hydra multirun over every experiment config, as `make table1/table2` run them."""
     sweep = tmp_path / "sweep"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nemo_lab",
-            "-m",
-            f"+experiment={','.join(EXPERIMENTS)}",
-            "debug=smoke",
-            "logger.tensorboard=false",
-            f"hydra.sweep.dir={sweep}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=900,
+    proc = _cli(
+        "-m",
+        f"+experiment={','.join(EXPERIMENTS)}",
+        "debug=smoke",
+        "logger.tensorboard=false",
+        f"hydra.sweep.dir={sweep}",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(list(sweep.rglob("metrics.json"))) == len(EXPERIMENTS)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import functools
 import logging
-from typing import Any
 
 import lightning as L
 import torch
@@ -189,14 +188,6 @@ class WindowDataModule(L.LightningDataModule):
                 )
             self.sets[split] = TensorWindows(tensors)
         log.info("%s windows: %s", self.task, {k: len(v) for k, v in self.sets.items()})
-
-    def summary(self) -> dict[str, Any]:
-        self.setup()
-        return {
-            "task": self.task,
-            **{f"{k}_windows": len(v) for k, v in self.sets.items()},
-            "videos": {k: len(v) for k, v in self.data.splits.items()},
-        }
 
     def _loader(self, split: str, train: bool) -> DataLoader:
         data = self.sets[split]
