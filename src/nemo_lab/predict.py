@@ -183,6 +183,13 @@ def write_video(
 def predict(cfg: PredictConfig) -> dict[str, Path]:
     torch.manual_seed(cfg.seed)
     trained = load_trained(cfg.ckpt)
+    if trained.task.ego is not None and trained.task.ego.dim != 2:
+        raise DataError(
+            cfg.ckpt,
+            "ego.source",
+            "this row's ego stream reads ORB odometry",
+            "a row whose ego stream reads IMU odometry (predict takes an IMU CSV)",
+        )
     first = next(read_frames(cfg.video))
     video_size = (first.shape[1], first.shape[0])
     fps = cfg.fps or video_fps(cfg.video) or 10.0
