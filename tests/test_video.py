@@ -159,3 +159,18 @@ def test_predict_and_export_command_lines():
     from nemo_lab.export import main as export_main
 
     assert export_main(["ckpt=/nowhere/x.ckpt"]) == 1
+
+
+def test_predict_refuses_a_row_with_an_orb_prior(video_inputs, tmp_path):
+    cfg = compose_config("+experiment=rnn_p_orb", "debug=smoke", "logger.tensorboard=false")
+    run(cfg, tmp_path / "orb", experiment="rnn_p_orb")
+    ckpt = next((tmp_path / "orb" / "checkpoints" / "joint").glob("best-*.ckpt"))
+    args = PredictConfig(
+        ckpt=str(ckpt),
+        video=str(video_inputs["video"]),
+        tracks=str(video_inputs["tracks"]),
+        imu=str(video_inputs["imu"]),
+        out=str(tmp_path / "pred"),
+    )
+    with pytest.raises(DataError, match=r"ego\.source: this row's ego stream reads ORB odometry"):
+        predict(args)
