@@ -14,7 +14,7 @@ from nemo_lab.checkpoint import load_trained
 from nemo_lab.data.flow import main as flow_main
 from nemo_lab.data.render import rendered_track_flow, write_video_inputs
 from nemo_lab.data.store import read_dataset
-from nemo_lab.data.synthetic import WorldConfig, _generate
+from nemo_lab.data.synthetic import WorldConfig, generate_with_scene
 from nemo_lab.errors import DataError
 from nemo_lab.export import MeanForecaster, example_inputs, export
 from nemo_lab.flow import roi_pool
@@ -49,7 +49,7 @@ def test_roi_pool_matches_a_plain_loop():
 def test_opencv_flow_on_rendered_frames_agrees_with_the_analytic_field():
     """Pearson correlation over every ROI cell of every track (0 = chance). The analytic field
     ignores occlusion, the rendered frames do not, so crowded junctions pull it down."""
-    recs, scene = _generate(replace(VIDEO_WORLD, videos=6))
+    recs, scene = generate_with_scene(replace(VIDEO_WORLD, videos=6))
     analytic, opencv = [], []
     for v, rec in enumerate(recs):
         flows = rendered_track_flow(scene, v, rec, 0.25)
@@ -71,6 +71,18 @@ def test_rendered_flow_dataset_trains(tmp_path):
     )
     payload = run(cfg, tmp_path, experiment="rnn_p_imu")
     assert payload["box"]["flow"] is True and np.isfinite(payload["box"]["ade_px"])
+
+
+def _predict_config(ckpt, inputs: dict, out, **overrides) -> PredictConfig:
+    """Predict settings for the rendered test video and its CSVs."""
+    fields = {
+        "ckpt": str(ckpt),
+        "video": str(inputs["video"]),
+        "tracks": str(inputs["tracks"]),
+        "imu": str(inputs["imu"]),
+        "out": str(out),
+    }
+    return PredictConfig(**{**fields, **overrides})
 
 
 @pytest.fixture(scope="module")
@@ -108,14 +120,7 @@ def test_flow_converter_builds_a_valid_dataset(video_inputs, tmp_path):
 
 
 def test_predict_end_to_end_on_a_rendered_video(trained_run, video_inputs, tmp_path):
-    cfg = PredictConfig(
-        ckpt=str(trained_run),
-        video=str(video_inputs["video"]),
-        tracks=str(video_inputs["tracks"]),
-        imu=str(video_inputs["imu"]),
-        out=str(tmp_path / "pred"),
-        k=4,
-    )
+    cfg = _predict_config(str(trained_run), video_inputs, str(tmp_path / "pred"), k=4)
     paths = predict(cfg)
     lines = [json.loads(line) for line in paths["forecasts"].read_text().splitlines()]
     assert lines and {line["mode"] for line in lines} == {0, 1, 2, 3}
@@ -128,13 +133,7 @@ def test_predict_end_to_end_on_a_rendered_video(trained_run, video_inputs, tmp_p
 def test_predict_names_mismatched_frames(trained_run, video_inputs, tmp_path):
     imu = tmp_path / "short_imu.csv"
     imu.write_text("\n".join(video_inputs["imu"].read_text().splitlines()[:20]) + "\n")
-    cfg = PredictConfig(
-        ckpt=str(trained_run),
-        video=str(video_inputs["video"]),
-        tracks=str(video_inputs["tracks"]),
-        imu=str(imu),
-        out=str(tmp_path),
-    )
+    cfg = _predict_config(str(trained_run), video_inputs, str(tmp_path), imu=str(imu))
     with pytest.raises(DataError, match="no ego odometry for"):
         predict(cfg)
 
@@ -165,12 +164,6 @@ def test_predict_refuses_a_row_with_an_orb_prior(video_inputs, tmp_path):
     cfg = compose_config("+experiment=rnn_p_orb", "debug=smoke", "logger.tensorboard=false")
     run(cfg, tmp_path / "orb", experiment="rnn_p_orb")
     ckpt = next((tmp_path / "orb" / "checkpoints" / "joint").glob("best-*.ckpt"))
-    args = PredictConfig(
-        ckpt=str(ckpt),
-        video=str(video_inputs["video"]),
-        tracks=str(video_inputs["tracks"]),
-        imu=str(video_inputs["imu"]),
-        out=str(tmp_path / "pred"),
-    )
+    args = _predict_config(str(ckpt), video_inputs, str(tmp_path / "pred"))
     with pytest.raises(DataError, match=r"ego\.source: this row's ego stream reads ORB odometry"):
         predict(args)

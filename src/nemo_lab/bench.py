@@ -147,81 +147,79 @@ def bench_inference(agent_counts: list[int], k: int, repeats: int) -> list[dict[
 
 
 def bench_training(steps: int) -> list[dict[str, Any]]:
-    """Samples/s of a training step at the CPU profile, and the data-wait share of a step."""
-    from nemo_lab.data.datamodule import EpochShuffle, TensorWindows, _whole_batch
+    """Samples/s of a training step at the CPU profile (batch 128, box stride 4), and the share
+    of a step spent waiting for data, through the same data modules training uses."""
+    from omegaconf import OmegaConf
+
+    from nemo_lab.config import DataConfig
+    from nemo_lab.data.datamodule import WindowDataModule
     from nemo_lab.lit.box_task import BoxTask
     from nemo_lab.lit.ego_task import EgoTask
 
-    world = generate_world(WorldConfig(videos=40))
-    spec = WindowSpec(10, 20, 4)
-    windows = cut_box_windows(world, range(len(world)), spec)
-    boxes = torch.as_tensor(windows.boxes, dtype=torch.float32)
-    flow = torch.as_tensor(windows.flow, dtype=torch.float32).reshape(len(windows), 30, -1)
-    imu = torch.as_tensor(windows.imu, dtype=torch.float32)
-    tensors = {
-        "box_past": boxes[:, :10],
-        "box_future": boxes[:, 10:],
-        "flow_past": flow[:, :10],
-        "ego_past": imu[:, :10],
-        "ego_future": imu[:, 10:],
-    }
     results = []
-    for name in ("ego", "joint"):
-        torch.manual_seed(0)
-        ego, box = nemo_models()
-        ego.train()
-        box.train()
-        ego.norm.fit(imu)
-        box.fit_normalisation(tensors)
-        if name == "ego":
-            task = EgoTask(ego, k=10, dt=0.1, aleatoric=True, epistemic=True)
-            data = TensorWindows(
-                {"ego_past": tensors["ego_past"], "ego_future": tensors["ego_future"]}
+    with tempfile.TemporaryDirectory() as cache:
+        data = OmegaConf.structured(
+            DataConfig(
+                cache_dir=cache, batch_size=128, box_stride=4, synthetic=WorldConfig(videos=40)
             )
-        else:
-            task = BoxTask(
-                box,
-                ego,
-                k=10,
-                box_aleatoric=True,
-                box_epistemic=True,
-                ego_aleatoric=True,
-                ego_epistemic=True,
-            )
-            data = TensorWindows(tensors)
-        loader = torch.utils.data.DataLoader(
-            data, batch_size=128, sampler=EpochShuffle(len(data), 0), collate_fn=_whole_batch
         )
-        optimizer = task.configure_optimizers()["optimizer"]
-
-        def fetch_all(loader=loader):
-            for i, _ in enumerate(loader):
-                if i + 1 >= steps:
-                    break
-
-        def train_all(loader=loader, task=task, optimizer=optimizer):
-            for i, batch in enumerate(loader):
-                loss = task.training_step(batch, i)
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                if i + 1 >= steps:
-                    break
-
-        task.log = lambda *args, **kwargs: None  # outside a Trainer: nothing to log to
-        fetch = median_ms(fetch_all, 3, warmup=1)
-        total = median_ms(train_all, 3, warmup=1)
-        results.append(
-            {
-                "task": name,
-                "batch": 128,
-                "steps": steps,
-                "samples_per_s": round(steps * 128 / (total / 1000), 1),
-                "step_ms": round(total / steps, 2),
-                "data_wait_share": round(fetch / total, 4),
-            }
-        )
+        for name in ("ego", "joint"):
+            torch.manual_seed(0)
+            ego, box = nemo_models()
+            ego.train()
+            box.train()
+            datamodule = WindowDataModule(data, "ego" if name == "ego" else "box", "imu")
+            datamodule.setup()
+            train = datamodule.sets["train"].tensors
+            ego.norm.fit(torch.cat([train["ego_past"], train["ego_future"]], 1))
+            if name == "ego":
+                task = EgoTask(ego, k=10, dt=0.1, aleatoric=True, epistemic=True)
+            else:
+                box.fit_normalisation(train)
+                task = BoxTask(
+                    box,
+                    ego,
+                    k=10,
+                    box_aleatoric=True,
+                    box_epistemic=True,
+                    ego_aleatoric=True,
+                    ego_epistemic=True,
+                )
+            loader = datamodule.train_dataloader()
+            results.append(_time_training(name, task, loader, steps))
     return results
+
+
+def _time_training(name: str, task: Any, loader: Any, steps: int) -> dict[str, Any]:
+    """Median time of ``steps`` training steps against that of only fetching their batches."""
+    optimizer = task.configure_optimizers()["optimizer"]
+    task.log = lambda *args, **kwargs: None  # outside a Trainer: nothing to log to
+
+    def fetch_all():
+        for i, _ in enumerate(loader):
+            if i + 1 >= steps:
+                break
+
+    def train_all():
+        for i, batch in enumerate(loader):
+            loss = task.training_step(batch, i)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            if i + 1 >= steps:
+                break
+
+    fetch = median_ms(fetch_all, 3, warmup=1)
+    total = median_ms(train_all, 3, warmup=1)
+    batch = loader.batch_size
+    return {
+        "task": name,
+        "batch": batch,
+        "steps": steps,
+        "samples_per_s": round(steps * batch / (total / 1000), 1),
+        "step_ms": round(total / steps, 2),
+        "data_wait_share": round(fetch / total, 4),
+    }
 
 
 def bench_data(quick: bool) -> list[dict[str, Any]]:
@@ -266,10 +264,10 @@ def bench_data(quick: bool) -> list[dict[str, Any]]:
 def bench_flow(repeats: int) -> list[dict[str, Any]]:
     """OpenCV dense flow + ROI pooling on rendered 1920 x 1200 frames: frames per second."""
     from nemo_lab.data.render import render_frames
-    from nemo_lab.data.synthetic import simulate
+    from nemo_lab.data.synthetic import generate_with_scene
     from nemo_lab.flow import DenseFlow, FlowConfig
 
-    scene = simulate(WorldConfig(videos=2, min_frames=40, max_frames=40))
+    _, scene = generate_with_scene(WorldConfig(videos=2, min_frames=40, max_frames=40))
     frames = list(itertools.islice(render_frames(scene, 0, 1.0), 4))
     boxes = torch.tensor([[800.0, 500.0, 1000.0, 650.0]] * 10).numpy()
     rows = []

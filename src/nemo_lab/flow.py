@@ -146,12 +146,17 @@ def video_fps(source: str | Path) -> float | None:
 
 
 def track_flow(
-    frames: Iterator[np.ndarray], tracks: list, flow: DenseFlow, progress: bool = False
+    frames: Iterator[np.ndarray],
+    tracks: list,
+    flow: DenseFlow,
+    progress: bool = False,
+    frame_scale: float = 1.0,
 ) -> list[np.ndarray]:
     """ROI-pooled flow (T, 5, 5, 2) for each track (frame ids = 0-based frame positions).
 
     Dense flow is computed only for frames some track is seen in; a track's value at the
-    video's first frame is zero (no previous frame).
+    video's first frame is zero (no previous frame). ``frame_scale``: the frames' size as a
+    fraction of the pixel geometry of the tracks' boxes (and of the flow returned).
     """
     wanted: dict[int, list[tuple[int, int]]] = {}
     for t, track in enumerate(tracks):
@@ -173,7 +178,7 @@ def track_flow(
         if index in wanted and previous is not None:
             members = wanted[index]
             boxes = np.stack([tracks[t].boxes[row] for t, row in members])
-            pooled = flow.pooled(previous, frame, boxes)
+            pooled = flow.pooled(previous, frame, boxes * frame_scale) / frame_scale
             for (t, row), value in zip(members, pooled, strict=True):
                 out[t][row] = value
         previous = frame

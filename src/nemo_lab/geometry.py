@@ -43,6 +43,11 @@ def box_iou(a: ArrayT, b: ArrayT) -> ArrayT:
     return inter / clip(union, 1e-12, None)
 
 
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles (radians) wrapped into [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
 def path_from_speed_yaw_rate(speed: ArrayT, yaw_rate: ArrayT, dt: float) -> ArrayT:
     """The paper's Eq. 7: the planar path (..., T, 2) in metres from (..., T) speed and yaw rate.
 

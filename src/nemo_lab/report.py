@@ -113,25 +113,79 @@ CLAIMS = {
 }
 
 
+@dataclass(frozen=True)
+class Run:
+    """One successful run folder of a row."""
+
+    seed: int
+    folder: Path
+    payload: dict
+
+
 @dataclass
 class RowResult:
+    """A table row: its successful runs and the runs that failed; everything else derives."""
+
     row: Row
-    values: dict[str, list[float]] = field(default_factory=dict)
-    seeds: list[int] = field(default_factory=list)
+    stream: str
+    runs: list[Run] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
-    flow: set[bool] = field(default_factory=set)
-    data: set[str] = field(default_factory=set)
-    git_revs: set[str] = field(default_factory=set)
-    datasets: set[str] = field(default_factory=set)
-    runtime_s: float = 0.0
+
+    @property
+    def seeds(self) -> list[int]:
+        return [run.seed for run in self.runs]
+
+    def _values(self, key: str) -> list[float]:
+        parts = (run.payload[self.stream] for run in self.runs)
+        return [float(part[key]) for part in parts if part.get(key) is not None]
 
     def mean(self, key: str) -> float | None:
-        vals = self.values.get(key, [])
+        vals = self._values(key)
         return statistics.fmean(vals) if vals else None
 
     def std(self, key: str) -> float | None:
-        vals = self.values.get(key, [])
+        vals = self._values(key)
         return statistics.stdev(vals) if len(vals) > 1 else (0.0 if vals else None)
+
+    @property
+    def flow(self) -> set[bool]:
+        parts = (run.payload[self.stream] for run in self.runs)
+        return {bool(part["flow"]) for part in parts if "flow" in part}
+
+    @property
+    def data(self) -> set[str]:
+        return {str(run.payload.get("data", {}).get("source", "?")) for run in self.runs}
+
+    @property
+    def git_revs(self) -> set[str]:
+        return {str(run.payload.get("git_rev")) for run in self.runs}
+
+    @property
+    def datasets(self) -> set[str]:
+        described = set()
+        for run in self.runs:
+            data = run.payload.get("data", {})
+            described.add(
+                json.dumps(
+                    {
+                        "source": data.get("source"),
+                        "videos": data.get("videos"),
+                        "tracks": data.get("tracks"),
+                        "generator_seed": data.get("generator", {}).get("seed"),
+                    },
+                    sort_keys=True,
+                )
+            )
+        return described
+
+    @property
+    def runtime_s(self) -> float:
+        return sum(float(run.payload.get("runtime_s", 0.0)) for run in self.runs)
+
+    @property
+    def first_run(self) -> Run | None:
+        """The run with the lowest seed: the one whose figures the report shows."""
+        return min(self.runs, key=lambda run: run.seed) if self.runs else None
 
 
 def find_run_folders(paths: Iterable[str | Path]) -> list[Path]:
@@ -147,7 +201,7 @@ def find_run_folders(paths: Iterable[str | Path]) -> list[Path]:
 
 def collect(table: int, folders: Iterable[Path]) -> list[RowResult]:
     stream, metrics, rows = TABLES[table]
-    by_task = {row.task_name: RowResult(row) for row in rows}
+    by_task = {row.task_name: RowResult(row, stream) for row in rows}
     for folder in folders:
         config = OmegaConf.load(folder / ".hydra" / "config.yaml")
         result = by_task.get(config.get("task_name"))
@@ -168,30 +222,7 @@ def collect(table: int, folders: Iterable[Path]) -> list[RowResult]:
         if part is None or any(part.get(k) is None for k, _, _ in metrics):
             result.failed.append(f"{folder}: metrics.json lacks {stream} metrics")
             continue
-        result.seeds.append(int(payload["seed"]))
-        for key, _, _ in metrics:
-            result.values.setdefault(key, []).append(float(part[key]))
-        for key in ("nll", "coverage_1sigma", "coverage_2sigma"):
-            if part.get(key) is not None:
-                result.values.setdefault(key, []).append(float(part[key]))
-        if "flow" in part:
-            result.flow.add(bool(part["flow"]))
-        data = payload.get("data", {})
-        result.data.add(str(data.get("source", "?")))
-        result.git_revs.add(str(payload.get("git_rev")))
-        generator = data.get("generator", {})
-        result.datasets.add(
-            json.dumps(
-                {
-                    "source": data.get("source"),
-                    "videos": data.get("videos"),
-                    "tracks": data.get("tracks"),
-                    "generator_seed": generator.get("seed"),
-                },
-                sort_keys=True,
-            )
-        )
-        result.runtime_s += float(payload.get("runtime_s", 0.0))
+        result.runs.append(Run(int(payload["seed"]), folder, payload))
     return [by_task[row.task_name] for row in rows]
 
 
@@ -338,33 +369,25 @@ def render(
     return "\n".join(md) + "\n", out_csv.getvalue()
 
 
-def copy_figures(results: list[RowResult], folders: list[Path], out: Path) -> dict[str, str]:
+def copy_figures(results: list[RowResult], out: Path) -> dict[str, str]:
     """Copy each row's figures from its lowest-seed run folder into ``out/figures``; also draw
     minADE / minFDE against K for every stochastic row (from the metrics.json curves)."""
     from nemo_lab.figures import min_error_vs_k_figure
 
     copied: dict[str, str] = {}
     curves: dict[str, dict[str, dict]] = {"ego": {}, "box": {}}
-    by_task: dict[str, list[tuple[int, Path]]] = {}
-    for folder in folders:
-        if (folder / "metrics.json").is_file():
-            payload = json.loads((folder / "metrics.json").read_text())
-            config = OmegaConf.load(folder / ".hydra" / "config.yaml")
-            by_task.setdefault(config.task_name, []).append((int(payload["seed"]), folder))
     for res in results:
-        runs = sorted(by_task.get(res.row.task_name, []))
-        if not runs:
+        run = res.first_run
+        if run is None:
             continue
-        folder = runs[0][1]
-        for png in sorted((folder / "figures").glob("*.png")):
+        for png in sorted((run.folder / "figures").glob("*.png")):
             if png.name.startswith("min_error_vs_k"):
                 continue
             target = out / "figures" / f"{res.row.task_name}_{png.name}"
             target.parent.mkdir(parents=True, exist_ok=True)
             atomic_write(target, lambda handle, png=png: handle.write(png.read_bytes()))
             copied[f"{res.row.label}: {png.stem}"] = f"figures/{target.name}"
-        payload = json.loads((folder / "metrics.json").read_text())
-        for stream, curve in payload.get("min_error_vs_k", {}).items():
+        for stream, curve in run.payload.get("min_error_vs_k", {}).items():
             curves[stream][res.row.label] = curve
     for stream, unit in (("ego", "m"), ("box", "px")):
         if curves[stream]:
@@ -396,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
         results = collect(table, folders)
         if not any(r.seeds or r.failed for r in results) and not args.table:
             continue
-        figures = copy_figures(results, folders, out)
+        figures = copy_figures(results, out)
         md, table_csv = render(table, results, args.command, args.wall_time_s, figures)
         suffix = "" if len(tables) == 1 else f"_table{table}"
         atomic_write_text(out / f"results{suffix}.md", md)

@@ -27,11 +27,6 @@ from nemo_lab.models.fol import ConstVelBox, FOLNet
 from nemo_lab.paths import git_revision
 
 log = logging.getLogger(__name__)
-EGO_KEYS = ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
-
-
-def _enum(value: Any, kind: type) -> Any:
-    return value if isinstance(value, kind) else kind(str(value))
 
 
 def seed_for(seed: int, *tags: object) -> int:
@@ -146,8 +141,8 @@ def build_box(cfg: DictConfig, datamodule: WindowDataModule, ego_dim: int) -> FO
 
 def make_box_task(cfg: DictConfig, box: FOLNet, ego: EgoMotionNet | None) -> BoxTask:
     """The Table II task of a row: uncertainty, learning-rate schedules, loss weights."""
-    box_unc = _enum(cfg.box.uncertainty, Uncertainty)
-    ego_unc = _enum(cfg.ego.uncertainty, Uncertainty)
+    box_unc = Uncertainty(str(cfg.box.uncertainty))
+    ego_unc = Uncertainty(str(cfg.ego.uncertainty))
     return BoxTask(
         box,
         ego,
@@ -171,7 +166,7 @@ def make_box_task(cfg: DictConfig, box: FOLNet, ego: EgoMotionNet | None) -> Box
 
 def _ego_task(cfg: DictConfig, model: EgoMotionNet | ConstVelEgo, dt: float) -> EgoTask:
     """Const-Vel has no uncertainty whatever the config says: it is one deterministic guess."""
-    uncertainty = _enum(cfg.ego.uncertainty, Uncertainty)
+    uncertainty = Uncertainty(str(cfg.ego.uncertainty))
     if isinstance(model, ConstVelEgo):
         uncertainty = Uncertainty.none
     return EgoTask(
@@ -180,7 +175,7 @@ def _ego_task(cfg: DictConfig, model: EgoMotionNet | ConstVelEgo, dt: float) -> 
         dt=dt,
         aleatoric=uncertainty.has_aleatoric,
         epistemic=uncertainty.has_epistemic,
-        in_metres=_enum(cfg.ego.source, Odometry) is Odometry.imu,
+        in_metres=Odometry(str(cfg.ego.source)) is Odometry.imu,
         lr=cfg.ego.lr,
         lr_step_epochs=cfg.ego.lr_step_epochs,
         lr_gamma=cfg.ego.lr_gamma,
@@ -199,16 +194,16 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    ego_stream, box_stream = _enum(cfg.ego.stream, Stream), _enum(cfg.box.stream, Stream)
+    ego_stream, box_stream = Stream(str(cfg.ego.stream)), Stream(str(cfg.box.stream))
     if ego_stream is Stream.none and box_stream is Stream.none:
         raise ValueError(
             "the config has neither an ego nor a box stream: pick +experiment=NAME "
             "(see conf/experiment/)"
         )
-    with_prior = box_stream is Stream.rnn and _enum(cfg.box.prior, Prior) is Prior.ego
+    with_prior = box_stream is Stream.rnn and Prior(str(cfg.box.prior)) is Prior.ego
     if with_prior and ego_stream is not Stream.rnn:
         raise ValueError("box.prior=ego needs ego.stream=rnn")
-    source = _enum(cfg.ego.source, Odometry).value
+    source = Odometry(str(cfg.ego.source)).value
     results: dict[str, Any] = {}
     best_val: dict[str, Any] | None = None  # best validation score of the last trained stage
     curves: dict[str, dict[str, list[float]] | None] = {}

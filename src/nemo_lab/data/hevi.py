@@ -15,6 +15,7 @@ the absolute poses; video frames that no track covers have no ORB pose and hold 
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -24,13 +25,14 @@ from nemo_lab.data.recording import Recording, Track, check_track
 from nemo_lab.data.safe_pickle import load_restricted_pickle
 from nemo_lab.data.tables import read_imu_csv
 from nemo_lab.errors import DataError
-from nemo_lab.geometry import cxcywh_to_xyxy
+from nemo_lab.geometry import cxcywh_to_xyxy, wrap_angle
+
+log = logging.getLogger(__name__)
 
 
 def _orb_steps(poses: np.ndarray) -> np.ndarray:
     """Absolute [yaw, x, z] poses (N, 3) -> per-step (d_yaw, unit x, unit z) (N, 3)."""
-    d_yaw = np.diff(poses[:, 0])
-    d_yaw = (d_yaw + np.pi) % (2 * np.pi) - np.pi
+    d_yaw = wrap_angle(np.diff(poses[:, 0]))
     step = np.diff(poses[:, 1:], axis=0)
     yaw = poses[:-1, 0]
     c, s = np.cos(yaw), np.sin(yaw)
@@ -47,7 +49,7 @@ def read_hevi_video(
     width, height = image_size
     scale = np.array([width, height, width, height], dtype=np.float64)
     orb_pose = np.full((frame_ids.size, 3), np.nan)
-    tracks = []
+    tracks, dropped = [], []
     for path in sorted((video_dir / "tracks").glob("*.pkl")):
         try:
             payload = load_restricted_pickle(path)
@@ -64,10 +66,11 @@ def read_hevi_video(
             flow = None if flow is None else np.asarray(flow, dtype=np.float32)
             track = Track(path.stem, frames, cxcywh_to_xyxy(bbox * scale), flow)
             check_track(track, frame_ids, str(path))
-        except DataError:
-            if drop_bad_tracks:
-                continue
-            raise
+        except DataError as err:
+            if not drop_bad_tracks:
+                raise
+            dropped.append(str(err))
+            continue
         if "ego_motion" in payload:
             motion = np.asarray(payload["ego_motion"], dtype=np.float64)
             if motion.shape != (frames.size, 3) or not np.all(np.isfinite(motion)):
@@ -79,6 +82,10 @@ def read_hevi_video(
                 )
             orb_pose[np.searchsorted(frame_ids, frames)] = motion
         tracks.append(track)
+    if dropped:
+        log.warning(
+            "dropped %d bad track file(s) of %s; first: %s", len(dropped), video_dir, dropped[0]
+        )
     covered = ~np.isnan(orb_pose[:, 0])
     orb = np.zeros_like(orb_pose)
     if covered.any():

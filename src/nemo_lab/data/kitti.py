@@ -28,6 +28,7 @@ import numpy as np
 from nemo_lab.data.recording import Recording, Track
 from nemo_lab.data.store import write_dataset
 from nemo_lab.errors import DataError
+from nemo_lab.geometry import wrap_angle
 
 log = logging.getLogger(__name__)
 
@@ -54,10 +55,6 @@ def _read_poses(path: Path) -> np.ndarray:
     return poses
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
 def _smooth(signal: np.ndarray, frames: int) -> np.ndarray:
     if frames <= 1:
         return signal
@@ -70,7 +67,7 @@ def imu_from_oxts(poses: np.ndarray, dt: float, smoothing_frames: int = 1) -> np
     """(N, 2) speed and yaw rate by backward differences; row 0 copies row 1."""
     speed = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1) / dt
     yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
-    yaw_rate = _wrap(np.diff(yaw)) / dt
+    yaw_rate = wrap_angle(np.diff(yaw)) / dt
     imu = np.column_stack([_smooth(speed, smoothing_frames), _smooth(yaw_rate, smoothing_frames)])
     return np.vstack([imu[:1], imu])
 

@@ -12,6 +12,7 @@ Units and frames (see docs/DATA_LAYOUT.md):
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,6 +54,11 @@ class Recording:
     @property
     def has_flow(self) -> bool:
         return bool(self.tracks) and all(t.flow is not None for t in self.tracks)
+
+
+def all_have_flow(recordings: Iterable[Recording]) -> bool:
+    """Whether every track of every recording (that has tracks) carries ROI-pooled flow."""
+    return all(rec.has_flow for rec in recordings if rec.tracks)
 
 
 def _finite(source: str, name: str, array: np.ndarray) -> None:

@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 
 from nemo_lab.data.recording import Recording
-from nemo_lab.data.synthetic import Scene, WorldConfig, generate_world, simulate
-from nemo_lab.flow import DenseFlow, FlowConfig, roi_pool
+from nemo_lab.data.synthetic import Scene, WorldConfig, generate_with_scene
+from nemo_lab.flow import DenseFlow, FlowConfig, track_flow
 
 SKY = 200
 RENDER_FLOW = FlowConfig(method="dis", dis_preset="medium", downscale=1.0)
@@ -78,23 +78,8 @@ def render_frames(scene: Scene, video: int, scale: float) -> Iterator[np.ndarray
 
 def rendered_track_flow(scene: Scene, video: int, rec: Recording, scale: float) -> list[np.ndarray]:
     """ROI-pooled OpenCV flow on the rendered frames, in full-resolution pixels."""
-    dense = DenseFlow(RENDER_FLOW)
-    out = [np.zeros((len(t), 5, 5, 2), np.float32) for t in rec.tracks]
-    where: dict[int, list[tuple[int, int]]] = {}
-    for i, track in enumerate(rec.tracks):
-        for row, frame in enumerate(track.frame_ids.tolist()):
-            where.setdefault(frame, []).append((i, row))
-    previous = None
-    for t, frame in enumerate(render_frames(scene, video, scale)):
-        if previous is not None and t in where:
-            flow = dense(previous, frame)
-            members = where[t]
-            boxes = np.stack([rec.tracks[i].boxes[row] for i, row in members]) * scale
-            pooled = roi_pool(flow, boxes) / scale
-            for (i, row), value in zip(members, pooled, strict=True):
-                out[i][row] = value
-        previous = frame
-    return out
+    frames = render_frames(scene, video, scale)
+    return track_flow(frames, list(rec.tracks), DenseFlow(RENDER_FLOW), frame_scale=scale)
 
 
 def with_rendered_flow(scene: Scene, recordings: list[Recording]) -> list[Recording]:
@@ -113,8 +98,7 @@ def write_video_inputs(
     """One synthetic video as a user would bring it: video file, tracks CSV, IMU CSV."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    recordings = generate_world(cfg)
-    scene = simulate(cfg)
+    recordings, scene = generate_with_scene(cfg)
     rec = recordings[video]
     width, height = round(cfg.camera.width * scale), round(cfg.camera.height * scale)
     paths = {"tracks": out / "tracks.csv", "imu": out / "imu.csv"}

@@ -11,7 +11,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.data.recording import Recording
+from nemo_lab.data.recording import Recording, all_have_flow
 from nemo_lab.data.store import read_dataset
 from nemo_lab.data.synthetic import CameraConfig, WorldConfig, write_world
 from nemo_lab.data.windows import split_videos
@@ -86,8 +86,8 @@ def _split_by_sequences(
 
 def load_data(cfg: DictConfig) -> LoadedData:
     """Read (or generate) the data of ``cfg`` (the ``data`` node) and split it by video."""
-    source = str(cfg.source.value if hasattr(cfg.source, "value") else cfg.source)
-    drop = str(getattr(cfg.bad_tracks, "value", cfg.bad_tracks)) == "drop"
+    source = str(cfg.source)
+    drop = str(cfg.bad_tracks) == "drop"
     if source in ("synthetic", "folder"):
         root = _ensure_synthetic(cfg) if source == "synthetic" else Path(cfg.root)
         dataset = read_dataset(root, drop_bad_tracks=drop)
@@ -121,12 +121,11 @@ def load_data(cfg: DictConfig) -> LoadedData:
         )
     description.setdefault("videos", len(recordings))
     description.setdefault("tracks", sum(len(r.tracks) for r in recordings))
-    has_flow = all(r.has_flow for r in recordings if r.tracks)
     return LoadedData(
         recordings,
         splits,
         tuple(recordings[0].image_size),
         float(recordings[0].dt),
-        has_flow,
+        all_have_flow(recordings),
         description,
     )

@@ -23,7 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from nemo_lab.data.recording import Recording, Track, check_recording, check_track
+from nemo_lab.data.recording import (
+    Recording,
+    Track,
+    all_have_flow,
+    check_recording,
+    check_track,
+)
 from nemo_lab.data.safe_pickle import load_restricted_pickle
 from nemo_lab.errors import DataError
 from nemo_lab.io import atomic_directory, atomic_write, atomic_write_json
@@ -47,7 +53,7 @@ class Dataset:
 
     @property
     def has_flow(self) -> bool:
-        return all(rec.has_flow for rec in self.recordings if rec.tracks)
+        return all_have_flow(self.recordings)
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:
@@ -95,7 +101,7 @@ def write_dataset(
             "image_size": list(sizes.pop()),
             "dt": dts.pop(),
             "bbox_format": "xyxy_px",
-            "has_flow": all(rec.has_flow for rec in recordings if rec.tracks),
+            "has_flow": all_have_flow(recordings),
             "camera": camera or {},
             "generator": generator or {},
             "counts": {

@@ -408,15 +408,11 @@ class Scene:
 
 def generate_world(cfg: WorldConfig) -> list[Recording]:
     """Generate every video of the world; deterministic for a given config (seed included)."""
-    return _generate(cfg)[0]
+    return generate_with_scene(cfg)[0]
 
 
-def simulate(cfg: WorldConfig) -> Scene:
-    """The world's scene (ego and agents over time), deterministic for ``cfg``."""
-    return _generate(cfg)[1]
-
-
-def _generate(cfg: WorldConfig) -> tuple[list[Recording], Scene]:
+def generate_with_scene(cfg: WorldConfig) -> tuple[list[Recording], Scene]:
+    """The recordings and the scene (ego and agents over time) they were made from."""
     rng = np.random.default_rng(cfg.seed)
     cam = cfg.camera
     steps = cfg.max_frames

@@ -6,7 +6,7 @@ import lightning as L
 import torch
 
 from nemo_lab.geometry import xyxy_to_cxcywh
-from nemo_lab.lit.common import check_finite, step_schedule
+from nemo_lab.lit.common import check_finite, curve_results, rmsprop_with_steps
 from nemo_lab.lit.ego_task import CURVE_MAX_K
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.models.ego import EgoMotionNet
@@ -165,21 +165,10 @@ class BoxTask(L.LightningModule):
 
     def test_curve_results(self) -> dict[str, list[float]] | None:
         """minADE / minFDE (px) for K = 1 .. 20, or None for deterministic rows."""
-        if not self.test_curve.update_called:
-            return None
-        return {k: [round(float(x), 3) for x in v] for k, v in self.test_curve.compute().items()}
+        return curve_results(self.test_curve, 3)
 
     def configure_optimizers(self):
-        groups, schedules = [], []
-        for name, module in (("box", self.box), ("ego", self.ego)):
-            if module is None:
-                continue
-            lr, step, gamma = self.lrs[name]
-            groups.append({"params": list(module.parameters()), "lr": lr})
-            schedules.append(step_schedule(step, gamma))
-        optimizer = torch.optim.RMSprop(groups)
-        schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, schedules)
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": schedule, "interval": "epoch"},
-        }
+        groups = [(self.box, *self.lrs["box"])]
+        if self.ego is not None:
+            groups.append((self.ego, *self.lrs["ego"]))
+        return rmsprop_with_steps(groups)

@@ -6,7 +6,7 @@ import lightning as L
 import torch
 
 from nemo_lab.geometry import path_from_speed_yaw_rate
-from nemo_lab.lit.common import check_finite, step_schedule
+from nemo_lab.lit.common import check_finite, curve_results, rmsprop_with_steps
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
 from nemo_lab.models.forecast import Forecast
@@ -15,6 +15,7 @@ from nemo_lab.models.forecast import Forecast
 # and (0.01 rad/s)^2, below what a vehicle's odometry resolves.
 EGO_MIN_VARIANCE = 1e-4
 CURVE_MAX_K = 20  # minADE / minFDE are also reported for K = 1 .. 20 (stochastic rows)
+EGO_METRICS = ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
 
 
 class EgoTask(L.LightningModule):
@@ -110,9 +111,7 @@ class EgoTask(L.LightningModule):
 
     def test_results(self) -> dict[str, float | None]:
         """``ade_m, fde_m, nll, coverage_1sigma, coverage_2sigma`` (None where undefined)."""
-        out: dict[str, float | None] = dict.fromkeys(
-            ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
-        )
+        out: dict[str, float | None] = dict.fromkeys(EGO_METRICS)
         if not self.in_metres:
             return out
         errors = self.test_error.compute()
@@ -123,16 +122,7 @@ class EgoTask(L.LightningModule):
 
     def test_curve_results(self) -> dict[str, list[float]] | None:
         """minADE / minFDE (m) for K = 1 .. 20, or None for deterministic rows."""
-        if not self.test_curve.update_called:
-            return None
-        return {k: [round(float(x), 5) for x in v] for k, v in self.test_curve.compute().items()}
+        return curve_results(self.test_curve, 5)
 
     def configure_optimizers(self):
-        optimizer = torch.optim.RMSprop(self.model.parameters(), lr=self.lr)
-        schedule = torch.optim.lr_scheduler.LambdaLR(
-            optimizer, step_schedule(self.lr_step_epochs, self.lr_gamma)
-        )
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": schedule, "interval": "epoch"},
-        }
+        return rmsprop_with_steps([(self.model, self.lr, self.lr_step_epochs, self.lr_gamma)])
