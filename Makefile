@@ -42,12 +42,12 @@ define sweep
 	@start=$$(date +%s); rc=0; \
 	$(PYTHON) -m nemo_lab -m +experiment=$(3) seed=$(SEEDS) $(5) \
 		hydra.sweep.dir=multirun/$(1) $(SWEEP) $(ARGS) || rc=$$?; \
-	$(PYTHON) -m nemo_lab.report multirun/$(1) $(4) --out $(2) \
+	$(PYTHON) -m nemo_lab.report.tables multirun/$(1) $(4) --out $(2) \
 		--wall-time-s $$(( $$(date +%s) - start )) --command "make $@ $(ARGS)"; exit $$rc
 endef
 
 bench:  ## speed figures beside their baselines (writes bench.json)
-	$(PYTHON) -m nemo_lab.bench --json bench.json
+	$(PYTHON) -m nemo_lab.run.bench --json bench.json
 
 lint:
 	$(PYTHON) -m ruff check src tests

@@ -14,9 +14,10 @@ os.environ["NEMO_LAB_CACHE"] = str(_CACHE)
 from hydra import compose, initialize_config_dir  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from nemo_lab.config import register_configs  # noqa: E402
-from nemo_lab.data.synthetic import WorldConfig, generate_world  # noqa: E402
-from nemo_lab.paths import CONFIG_DIR  # noqa: E402
+from nemo_lab.core.runfolder import CONFIG_DIR  # noqa: E402
+from nemo_lab.data.synthetic.config import WorldConfig  # noqa: E402
+from nemo_lab.data.synthetic.generate import generate_world  # noqa: E402
+from nemo_lab.run.schema import register_configs  # noqa: E402
 
 register_configs()
 SHARED_KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti_tracking"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from nemo_lab.bench import (
+from nemo_lab.run.bench import (
     _inputs,
     bench_inference,
     forecast_batched,

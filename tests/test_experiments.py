@@ -9,8 +9,8 @@ import sys
 
 import pytest
 
-from nemo_lab.paths import CONFIG_DIR
-from nemo_lab.train import run
+from nemo_lab.core.runfolder import CONFIG_DIR
+from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
 EXPERIMENTS = sorted(
@@ -101,7 +101,7 @@ def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
     assert "1 job(s) of the sweep" in proc.stderr
     assert (sweep / "0" / "metrics.json").is_file() and (sweep / "2" / "metrics.json").is_file()
     assert "dim must be 2" in json.loads((sweep / "1" / "error.json").read_text())["error"]
-    from nemo_lab.report import main as report_main
+    from nemo_lab.report.tables import main as report_main
 
     assert report_main([str(sweep), "--table", "2", "--out", str(tmp_path / "report")]) == 0
     md = (tmp_path / "report" / "results.md").read_text()
@@ -120,7 +120,7 @@ def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(list(sweep.rglob("metrics.json"))) == len(EXPERIMENTS)
-    from nemo_lab.report import main as report_main
+    from nemo_lab.report.tables import main as report_main
 
     assert report_main([str(sweep), "--out", str(tmp_path / "report")]) == 0
     for table in (1, 2):

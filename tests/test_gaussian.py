@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nemo_lab.gaussian import Bivariate, gaussian_nll, mixture_moments
+from nemo_lab.core.gaussian import Bivariate, gaussian_nll, mixture_moments
 
 
 def test_nll_matches_multivariate_normal():

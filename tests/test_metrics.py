@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from nemo_lab.geometry import box_iou, cxcywh_to_xyxy, path_from_speed_yaw_rate, xyxy_to_cxcywh
+from nemo_lab.core.geometry import box_iou, cxcywh_to_xyxy, path_from_speed_yaw_rate, xyxy_to_cxcywh
 from nemo_lab.metrics import BestOfK, GaussianCalibration
 
 

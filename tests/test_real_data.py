@@ -9,18 +9,18 @@ import numpy as np
 import pytest
 import torch
 
-from nemo_lab.data.hevi import read_hevi
-from nemo_lab.data.kitti import main as kitti_main
-from nemo_lab.data.kitti import read_kitti
-from nemo_lab.data.store import read_dataset
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.geometry import path_from_speed_yaw_rate, xyxy_to_cxcywh
+from nemo_lab.data.sources.hevi import read_hevi
+from nemo_lab.data.sources.kitti import main as kitti_main
+from nemo_lab.data.sources.kitti import read_kitti
+from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.validate import main as validate_main
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
-from nemo_lab.errors import DataError
-from nemo_lab.geometry import path_from_speed_yaw_rate, xyxy_to_cxcywh
 from nemo_lab.metrics import BestOfK
 from nemo_lab.models.ego import ConstVelEgo
 from nemo_lab.models.fol import ConstVelBox
-from nemo_lab.train import run
+from nemo_lab.run.train import run
 from tests.conftest import SHARED_KITTI, compose_config
 
 needs_kitti = pytest.mark.skipif(

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from nemo_lab.errors import TrainingDivergedError
-from nemo_lab.io import atomic_write_json
-from nemo_lab.train import run
+from nemo_lab.core.errors import TrainingDivergedError
+from nemo_lab.core.files import atomic_write_json
+from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
 SMOKE = ("debug=smoke", "logger.tensorboard=false")

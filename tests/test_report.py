@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from nemo_lab.report import TABLES, main
+from nemo_lab.report.tables import TABLES, main
 
 
 def _run(folder, task_name, seed, metrics=None):

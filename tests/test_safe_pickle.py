@@ -8,8 +8,8 @@ import pickle
 import numpy as np
 import pytest
 
-from nemo_lab.data.safe_pickle import load_restricted_pickle
-from nemo_lab.errors import DataError
+from nemo_lab.core.errors import DataError
+from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 
 
 def test_numpy_payload_loads(tmp_path):

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nemo_lab.core.errors import DataError
 from nemo_lab.data.recording import Recording, Track, check_recording
-from nemo_lab.data.store import read_dataset, write_dataset
+from nemo_lab.data.sources.store import read_dataset, write_dataset
 from nemo_lab.data.validate import main as validate_main
-from nemo_lab.errors import DataError
 
 
 def _small_recording() -> Recording:
@@ -182,7 +182,7 @@ def test_validate_prints_summary(tmp_path, tiny_recordings, capsys):
 
 def test_dataset_without_any_window_is_a_clear_error(tmp_path):
     """Every track shorter than t_obs + t_pred = 30 frames: nothing to train on."""
-    from nemo_lab.train import run
+    from nemo_lab.run.train import run
     from tests.conftest import compose_config
 
     recs = []

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.data.recording import check_recording
-from nemo_lab.data.synthetic import MANOEUVRES, WorldConfig, generate_world
+from nemo_lab.data.synthetic.config import MANOEUVRES, WorldConfig
+from nemo_lab.data.synthetic.generate import generate_world
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
-from nemo_lab.geometry import xyxy_to_cxcywh
 from nemo_lab.models.fol import ConstVelBox
 from tests.conftest import TINY_WORLD
 

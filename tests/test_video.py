@@ -1,5 +1,5 @@
 """From video to forecast: OpenCV flow + ROI pooling, the rendered synthetic video, the
-flow converter, ``nemo_lab.predict`` end to end and the TorchScript export."""
+flow converter, ``nemo_lab.run.predict`` end to end and the TorchScript export."""
 
 from __future__ import annotations
 
@@ -10,16 +10,18 @@ import numpy as np
 import pytest
 import torch
 
-from nemo_lab.checkpoint import load_trained
-from nemo_lab.data.flow import main as flow_main
-from nemo_lab.data.render import rendered_track_flow, write_video_inputs
-from nemo_lab.data.store import read_dataset
-from nemo_lab.data.synthetic import WorldConfig, generate_with_scene
-from nemo_lab.errors import DataError
-from nemo_lab.export import MeanForecaster, example_inputs, export
-from nemo_lab.flow import roi_pool
-from nemo_lab.predict import PredictConfig, predict
-from nemo_lab.train import run
+from nemo_lab.core.errors import DataError
+from nemo_lab.data.from_video import main as flow_main
+from nemo_lab.data.sources.store import read_dataset
+from nemo_lab.data.synthetic.config import WorldConfig
+from nemo_lab.data.synthetic.demo import write_video_inputs
+from nemo_lab.data.synthetic.generate import generate_with_scene
+from nemo_lab.data.synthetic.render import rendered_track_flow
+from nemo_lab.data.video import roi_pool
+from nemo_lab.run.checkpoint import load_trained
+from nemo_lab.run.export import MeanForecaster, example_inputs, export
+from nemo_lab.run.predict import PredictConfig, predict
+from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
 VIDEO_WORLD = WorldConfig(videos=3, seed=5, min_frames=60, max_frames=70, agents_per_video=10)
@@ -149,13 +151,13 @@ def test_export_matches_eager_in_deterministic_mode(trained_run, tmp_path):
 
 
 def test_predict_and_export_command_lines():
-    from nemo_lab.predict import parse
+    from nemo_lab.run.predict import parse
 
     cfg = parse(["ckpt=a.ckpt", "video=v.mp4", "tracks=t.csv", "imu=i.csv", "k=3"])
     assert cfg.k == 3 and cfg.out == "predictions"
     with pytest.raises(SystemExit, match="bad arguments"):
         parse(["video=v.mp4", "k=three"])
-    from nemo_lab.export import main as export_main
+    from nemo_lab.run.export import main as export_main
 
     assert export_main(["ckpt=/nowhere/x.ckpt"]) == 1
 

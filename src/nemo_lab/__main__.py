@@ -9,9 +9,9 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from nemo_lab.config import register_configs
-from nemo_lab.paths import CONFIG_DIR
-from nemo_lab.sweep import record_failure
+from nemo_lab.core.runfolder import CONFIG_DIR
+from nemo_lab.run.schema import register_configs
+from nemo_lab.run.sweep import record_failure
 
 register_configs()
 
@@ -19,7 +19,7 @@ register_configs()
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
 def main(cfg: DictConfig) -> float | None:
     """Run one row; return its best validation score (what hparams_search=optuna minimises)."""
-    from nemo_lab.train import format_metrics, run
+    from nemo_lab.run.train import format_metrics, run
 
     # Lightning's start-up banners (accelerators, tips) otherwise print twice through Hydra.
     logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)

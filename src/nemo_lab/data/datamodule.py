@@ -20,7 +20,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from nemo_lab.data.sources import LoadedData, load_data
+from nemo_lab.core.errors import DataError
+from nemo_lab.data.loading import LoadedData, load_data
 from nemo_lab.data.windows import (
     BoxWindows,
     EgoWindows,
@@ -28,7 +29,6 @@ from nemo_lab.data.windows import (
     cut_box_windows,
     cut_ego_windows,
 )
-from nemo_lab.errors import DataError
 
 log = logging.getLogger(__name__)
 SPLITS = ("train", "val", "test")

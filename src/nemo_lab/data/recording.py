@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nemo_lab.errors import DataError
+from nemo_lab.core.errors import DataError
 
 FLOW_GRID = 5
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from nemo_lab.data.store import read_dataset
+from nemo_lab.core.errors import DataError
+from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
-from nemo_lab.errors import DataError
 
 
 def summarise(root: str, spec: WindowSpec) -> dict[str, int | bool]:

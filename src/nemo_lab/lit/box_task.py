@@ -5,7 +5,7 @@ from __future__ import annotations
 import lightning as L
 import torch
 
-from nemo_lab.geometry import xyxy_to_cxcywh
+from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.lit.common import check_finite, curve_results, rmsprop_with_steps
 from nemo_lab.lit.ego_task import CURVE_MAX_K
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve

@@ -8,7 +8,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from nemo_lab.errors import TrainingDivergedError
+from nemo_lab.core.errors import TrainingDivergedError
 from nemo_lab.metrics import MinErrorCurve
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import lightning as L
 import torch
 
-from nemo_lab.geometry import path_from_speed_yaw_rate
+from nemo_lab.core.geometry import path_from_speed_yaw_rate
 from nemo_lab.lit.common import check_finite, curve_results, rmsprop_with_steps
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from nemo_lab.gaussian import gaussian_nll, mahalanobis_sq
-from nemo_lab.geometry import box_iou, cxcywh_to_xyxy
+from nemo_lab.core.gaussian import gaussian_nll, mahalanobis_sq
+from nemo_lab.core.geometry import box_iou, cxcywh_to_xyxy
 
 # Squared Mahalanobis radii of the 1-sigma and 2-sigma ellipses of a 2-D normal; the ideal
 # fractions inside are 1 - exp(-r^2 / 2): 0.3935 and 0.8647.

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from nemo_lab.config import Odometry, Uncertainty
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
+from nemo_lab.run.schema import Odometry, Uncertainty
 
 
 def _uncertainty(value: str, dropout: float) -> dict[str, object]:

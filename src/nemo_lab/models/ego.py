@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from nemo_lab.gaussian import RAW_SIZE, Bivariate
+from nemo_lab.core.gaussian import RAW_SIZE, Bivariate
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.layers import ModeDropout, Standardizer, embedding
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from nemo_lab.gaussian import RAW_SIZE, Bivariate
-from nemo_lab.geometry import xyxy_to_cxcywh
+from nemo_lab.core.gaussian import RAW_SIZE, Bivariate
+from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.ego import StreamOutput
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.layers import ModeDropout, Standardizer, embedding

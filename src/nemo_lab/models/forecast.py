@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import torch
 
-from nemo_lab.gaussian import mixture_moments
+from nemo_lab.core.gaussian import mixture_moments
 
 
 @dataclass(frozen=True)

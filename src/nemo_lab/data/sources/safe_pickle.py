@@ -12,7 +12,7 @@ import pickle
 from pathlib import Path
 from typing import Any
 
-from nemo_lab.errors import DataError
+from nemo_lab.core.errors import DataError
 
 _ALLOWED_GLOBALS = {
     ("numpy", "ndarray"),

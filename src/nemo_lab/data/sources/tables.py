@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nemo_lab.core.errors import DataError
 from nemo_lab.data.recording import Recording, Track, check_recording
-from nemo_lab.errors import DataError
 
 TRACK_HEADER = ["frame", "track_id", "x1", "y1", "x2", "y2"]
 IMU_HEADER = ["frame_id", "speed_mps", "yaw_rate_rps"]

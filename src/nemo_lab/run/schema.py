@@ -10,7 +10,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
-from nemo_lab.data.synthetic import WorldConfig
+from nemo_lab.data.synthetic.config import WorldConfig
 
 
 class DataSource(StrEnum):

@@ -16,15 +16,15 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.config import Odometry, Prior, Stream, Uncertainty
+from nemo_lab.core.files import atomic_write_json, atomic_write_text
+from nemo_lab.core.runfolder import git_revision
 from nemo_lab.data.datamodule import WindowDataModule
-from nemo_lab.io import atomic_write_json, atomic_write_text
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.build import make_box, make_ego
 from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
 from nemo_lab.models.fol import ConstVelBox, FOLNet
-from nemo_lab.paths import git_revision
+from nemo_lab.run.schema import Odometry, Prior, Stream, Uncertainty
 
 log = logging.getLogger(__name__)
 
@@ -301,8 +301,8 @@ def _write_figures(
     curves: dict[str, Any],
 ) -> None:
     """The run's figures: ego forecasts with +-1 sigma, box modes on the canvas, min error vs K."""
-    from nemo_lab.figures import box_forecast_figure, ego_forecast_figure, min_error_vs_k_figure
-    from nemo_lab.geometry import xyxy_to_cxcywh
+    from nemo_lab.core.geometry import xyxy_to_cxcywh
+    from nemo_lab.viz.figures import box_forecast_figure, ego_forecast_figure, min_error_vs_k_figure
 
     if ego_task is not None and ego_task.in_metres:
         ego_task.eval()

@@ -1,4 +1,4 @@
-"""``python -m nemo_lab.report RUN_OR_MULTIRUN_DIR... [--table 1|2] [--out DIR]``.
+"""``python -m nemo_lab.report.tables RUN_OR_MULTIRUN_DIR... [--table 1|2] [--out DIR]``.
 
 Reads only ``metrics.json`` and ``.hydra/config.yaml`` of each run folder (and, for a failed
 job, the ``error.json`` the sweep left there) and writes
@@ -22,9 +22,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from nemo_lab.io import atomic_write, atomic_write_text
-from nemo_lab.paths import git_revision
-from nemo_lab.sweep import ERROR_FILE
+from nemo_lab.core.files import atomic_write, atomic_write_text
+from nemo_lab.core.runfolder import git_revision
+from nemo_lab.run.sweep import ERROR_FILE
 
 
 @dataclass(frozen=True)
@@ -372,7 +372,7 @@ def render(
 def copy_figures(results: list[RowResult], out: Path) -> dict[str, str]:
     """Copy each row's figures from its lowest-seed run folder into ``out/figures``; also draw
     minADE / minFDE against K for every stochastic row (from the metrics.json curves)."""
-    from nemo_lab.figures import min_error_vs_k_figure
+    from nemo_lab.viz.figures import min_error_vs_k_figure
 
     copied: dict[str, str] = {}
     curves: dict[str, dict[str, dict]] = {"ego": {}, "box": {}}

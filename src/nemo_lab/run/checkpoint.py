@@ -8,10 +8,10 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.errors import DataError
+from nemo_lab.core.errors import DataError
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.models.build import make_box, make_ego
-from nemo_lab.train import make_box_task
+from nemo_lab.run.train import make_box_task
 
 
 @dataclass

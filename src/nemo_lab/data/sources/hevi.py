@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.geometry import cxcywh_to_xyxy, wrap_angle
 from nemo_lab.data.recording import Recording, Track, check_track
-from nemo_lab.data.safe_pickle import load_restricted_pickle
-from nemo_lab.data.tables import read_imu_csv
-from nemo_lab.errors import DataError
-from nemo_lab.geometry import cxcywh_to_xyxy, wrap_angle
+from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
+from nemo_lab.data.sources.tables import read_imu_csv
 
 log = logging.getLogger(__name__)
 

@@ -11,11 +11,12 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from nemo_lab.core.errors import DataError
 from nemo_lab.data.recording import Recording, all_have_flow
-from nemo_lab.data.store import read_dataset
-from nemo_lab.data.synthetic import CameraConfig, WorldConfig, write_world
+from nemo_lab.data.sources.store import read_dataset
+from nemo_lab.data.synthetic.config import CameraConfig, WorldConfig
+from nemo_lab.data.synthetic.generate import write_world
 from nemo_lab.data.windows import split_videos
-from nemo_lab.errors import DataError
 
 log = logging.getLogger(__name__)
 
@@ -100,12 +101,12 @@ def load_data(cfg: DictConfig) -> LoadedData:
             "dropped_tracks": len(dataset.dropped),
         }
     elif source == "kitti":
-        from nemo_lab.data.kitti import read_kitti
+        from nemo_lab.data.sources.kitti import read_kitti
 
         recordings = read_kitti(cfg.root, cfg.kitti)
         description = {"source": "kitti", "root": str(cfg.root)}
     elif source == "hevi":
-        from nemo_lab.data.hevi import read_hevi
+        from nemo_lab.data.sources.hevi import read_hevi
 
         recordings = read_hevi(cfg.root, cfg.hevi, drop_bad_tracks=drop)
         description = {"source": "hevi", "root": str(cfg.root)}

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import atomic_directory, atomic_write, atomic_write_json
 from nemo_lab.data.recording import (
     Recording,
     Track,
@@ -30,9 +32,7 @@ from nemo_lab.data.recording import (
     check_recording,
     check_track,
 )
-from nemo_lab.data.safe_pickle import load_restricted_pickle
-from nemo_lab.errors import DataError
-from nemo_lab.io import atomic_directory, atomic_write, atomic_write_json
+from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 
 log = logging.getLogger(__name__)
 

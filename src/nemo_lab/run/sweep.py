@@ -12,7 +12,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from nemo_lab.io import atomic_write_json
+from nemo_lab.core.files import atomic_write_json
 
 log = logging.getLogger(__name__)
 ERROR_FILE = "error.json"

@@ -1,6 +1,6 @@
-"""``python -m nemo_lab.data.flow --video V --tracks T.csv --imu I.csv --out DIR``: build a
+"""``python -m nemo_lab.data.from_video --video V --tracks T.csv --imu I.csv --out DIR``: build a
 dataset in our layout from a video, its tracks and the car's IMU log, with ROI-pooled OpenCV
-optical flow for every box (see ``nemo_lab.flow``)."""
+optical flow for every box (see ``nemo_lab.data.video``)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,17 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from nemo_lab.data.store import write_dataset
-from nemo_lab.data.tables import recording_from_tables
-from nemo_lab.errors import DataError
-from nemo_lab.flow import DIS_PRESETS, DenseFlow, FlowConfig, read_frames, track_flow, video_fps
+from nemo_lab.core.errors import DataError
+from nemo_lab.data.sources.store import write_dataset
+from nemo_lab.data.sources.tables import recording_from_tables
+from nemo_lab.data.video import (
+    DIS_PRESETS,
+    DenseFlow,
+    FlowConfig,
+    read_frames,
+    track_flow,
+    video_fps,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out,
         [replace(rec, tracks=tracks)],
         generator={
-            "name": "nemo_lab.data.flow",
+            "name": "nemo_lab.data.from_video",
             "video": str(args.video),
             "method": args.method,
             "preset": args.preset,

@@ -15,8 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from nemo_lab.core.errors import DataError
 from nemo_lab.data.recording import FLOW_GRID
-from nemo_lab.errors import DataError
 
 DIS_PRESETS = {
     "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,

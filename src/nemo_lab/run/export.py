@@ -1,4 +1,4 @@
-"""``python -m nemo_lab.export ckpt=RUN/checkpoints/joint/best-*.ckpt out=forecaster.pt``
+"""``python -m nemo_lab.run.export ckpt=RUN/checkpoints/joint/best-*.ckpt out=forecaster.pt``
 
 A TorchScript forecaster of a trained Table II row in deterministic mode (dropout off, each
 step's mean fed back: the mean forecast), traced with ``torch.jit.trace``:
@@ -18,10 +18,10 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from torch import nn
 
-from nemo_lab.checkpoint import load_trained
-from nemo_lab.errors import DataError
+from nemo_lab.core.errors import DataError
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
+from nemo_lab.run.checkpoint import load_trained
 
 
 class MeanForecaster(nn.Module):

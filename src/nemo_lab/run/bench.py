@@ -1,4 +1,4 @@
-"""``python -m nemo_lab.bench [--json FILE] [--quick]``: speed figures, each beside its baseline
+"""``python -m nemo_lab.run.bench [--json FILE] [--quick]``: speed figures, each beside its baseline
 measured in the same run.
 
 1. Inference of full NEMO (RNN-AE: ego + boxes, K modes, eval with MC dropout) for B agents:
@@ -26,12 +26,13 @@ from typing import Any
 
 import torch
 
-from nemo_lab.data.synthetic import WorldConfig, generate_world
+from nemo_lab.data.synthetic.config import WorldConfig
+from nemo_lab.data.synthetic.generate import generate_world
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
 
-SHARED_KITTI = Path(__file__).resolve().parents[3] / "shared" / "data" / "kitti_tracking"
+SHARED_KITTI = Path(__file__).resolve().parents[4] / "shared" / "data" / "kitti_tracking"
 
 
 def median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 2) -> float:
@@ -151,10 +152,10 @@ def bench_training(steps: int) -> list[dict[str, Any]]:
     of a step spent waiting for data, through the same data modules training uses."""
     from omegaconf import OmegaConf
 
-    from nemo_lab.config import DataConfig
     from nemo_lab.data.datamodule import WindowDataModule
     from nemo_lab.lit.box_task import BoxTask
     from nemo_lab.lit.ego_task import EgoTask
+    from nemo_lab.run.schema import DataConfig
 
     results = []
     with tempfile.TemporaryDirectory() as cache:
@@ -247,7 +248,7 @@ def bench_data(quick: bool) -> list[dict[str, Any]]:
         }
     )
     if SHARED_KITTI.is_dir():
-        from nemo_lab.data.kitti import main as kitti_main
+        from nemo_lab.data.sources.kitti import main as kitti_main
 
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
@@ -263,9 +264,9 @@ def bench_data(quick: bool) -> list[dict[str, Any]]:
 
 def bench_flow(repeats: int) -> list[dict[str, Any]]:
     """OpenCV dense flow + ROI pooling on rendered 1920 x 1200 frames: frames per second."""
-    from nemo_lab.data.render import render_frames
-    from nemo_lab.data.synthetic import generate_with_scene
-    from nemo_lab.flow import DenseFlow, FlowConfig
+    from nemo_lab.data.synthetic.generate import generate_with_scene
+    from nemo_lab.data.synthetic.render import render_frames
+    from nemo_lab.data.video import DenseFlow, FlowConfig
 
     _, scene = generate_with_scene(WorldConfig(videos=2, min_frames=40, max_frames=40))
     frames = list(itertools.islice(render_frames(scene, 0, 1.0), 4))
@@ -338,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     for row in report["data"]:
         print("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
     if args.json:
-        from nemo_lab.io import atomic_write_json
+        from nemo_lab.core.files import atomic_write_json
 
         atomic_write_json(args.json, report)
     return 0

@@ -1,4 +1,4 @@
-"""Forecasts for a video: ``python -m nemo_lab.predict ckpt=RUN/checkpoints/joint/best-*.ckpt
+"""Forecasts for a video: ``python -m nemo_lab.run.predict ckpt=RUN/checkpoints/joint/best-*.ckpt
 video=V tracks=T.csv imu=I.csv [out=DIR] [k=10]``.
 
 For every frame where a track has ``t_obs`` consecutive past frames, forecast K modes ``t_pred``
@@ -24,14 +24,14 @@ import torch
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from nemo_lab.checkpoint import Trained, load_trained
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.data.recording import Recording
-from nemo_lab.data.tables import recording_from_tables
+from nemo_lab.data.sources.tables import recording_from_tables
+from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
 from nemo_lab.data.windows import WindowSpec, window_rows
-from nemo_lab.errors import DataError
-from nemo_lab.figures import MODE_COLOURS
-from nemo_lab.flow import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
-from nemo_lab.geometry import cxcywh_to_xyxy
+from nemo_lab.run.checkpoint import Trained, load_trained
+from nemo_lab.viz.figures import MODE_COLOURS
 
 CHUNK = 256
 

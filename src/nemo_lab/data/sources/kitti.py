@@ -1,5 +1,4 @@
-"""KITTI tracking -> canonical ``Recording``s; ``python -m nemo_lab.data.kitti --root R --out D``
-converts to our on-disk layout.
+"""KITTI tracking -> canonical ``Recording``s (and, through the CLI, our on-disk layout).
 
 Sources (see the data folder's README): ``label_02/NNNN.txt`` boxes of every object per frame,
 ``poses_oxts/NNNN.txt`` GPS/IMU vehicle poses (the "IMU" odometry), ``poses_orbslam3/NNNN.txt``
@@ -25,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.geometry import wrap_angle
 from nemo_lab.data.recording import Recording, Track
-from nemo_lab.data.store import write_dataset
-from nemo_lab.errors import DataError
-from nemo_lab.geometry import wrap_angle
+from nemo_lab.data.sources.store import write_dataset
 
 log = logging.getLogger(__name__)
 
@@ -207,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"cannot convert: {err}")
         return 1
     generator = {
-        "name": "nemo_lab.data.kitti",
+        "name": "nemo_lab.data.sources.kitti",
         "root": str(Path(args.root).resolve()),
         "classes": args.classes,
         "smoothing_frames": args.smoothing_frames,

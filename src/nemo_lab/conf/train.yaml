@@ -33,4 +33,4 @@ hydra:
     chdir: false
   callbacks:
     failed_jobs:  # a failed job is recorded in its folder; the sweep goes on, then exits non-zero
-      _target_: nemo_lab.sweep.ReportFailedJobs
+      _target_: nemo_lab.run.sweep.ReportFailedJobs

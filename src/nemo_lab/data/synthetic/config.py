@@ -1,0 +1,48 @@
+"""The synthetic world's settings: its size, physics, sensor noise and camera (the world is
+generated from these and nothing else, so a config is a dataset's identity)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+MANOEUVRES = ("straight", "left", "right", "stop_and_go", "slow_down")
+BEHAVIOURS = ("lead", "oncoming", "crossing", "turning", "parked")
+# Vehicle classes: (length, width, height) in metres, and how often each appears.
+CLASS_SIZES = {"car": (4.5, 1.8, 1.5), "van": (5.2, 2.0, 2.2), "truck": (8.0, 2.5, 3.2)}
+CLASS_SHARE = {"car": 0.75, "van": 0.15, "truck": 0.10}
+
+
+@dataclass
+class CameraConfig:
+    """Pinhole camera on the ego vehicle, looking forward; principal point at the image centre."""
+
+    width: int = 1920
+    height: int = 1200
+    focal_px: float = 1000.0
+    mount_height_m: float = 1.4
+
+
+@dataclass
+class WorldConfig:
+    """Size and physics of the synthetic world. Defaults give an HEV-I-sized dataset."""
+
+    videos: int = 230
+    seed: int = 0
+    min_frames: int = 100
+    max_frames: int = 160
+    dt: float = 0.1
+    agents_per_video: int = 18
+    max_speed_mps: float = 19.0
+    imu_speed_noise_mps: float = 0.05
+    imu_yaw_rate_noise_rps: float = 0.005
+    orb_yaw_noise_rad: float = 0.004
+    orb_translation_noise: float = 0.03
+    orb_spike_probability: float = 0.03
+    orb_spike_rad: float = 0.08
+    flow_noise_px: float = 0.3
+    min_box_height_px: float = 18.0
+    max_distance_m: float = 90.0
+    min_track_frames: int = 30
+    flow: str = "analytic"  # analytic motion field, or "rendered": OpenCV flow on rendered frames
+    render_scale: float = 0.25  # rendered frames are this fraction of the camera resolution
+    camera: CameraConfig = field(default_factory=CameraConfig)

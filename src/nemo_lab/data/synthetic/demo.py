@@ -1,0 +1,50 @@
+"""One synthetic video as a user would bring it: a video file (or PNG frames), a tracks CSV and
+an IMU CSV, the inputs of ``predict`` and of building a dataset from a video."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import cv2
+
+from nemo_lab.data.synthetic.config import WorldConfig
+from nemo_lab.data.synthetic.generate import generate_with_scene
+from nemo_lab.data.synthetic.render import render_frames
+
+
+def write_video_inputs(
+    cfg: WorldConfig, video: int, out: str | Path, scale: float, as_frames: bool = False
+) -> dict[str, Path]:
+    """One synthetic video as a user would bring it: video file, tracks CSV, IMU CSV."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    recordings, scene = generate_with_scene(cfg)
+    rec = recordings[video]
+    width, height = round(cfg.camera.width * scale), round(cfg.camera.height * scale)
+    paths = {"tracks": out / "tracks.csv", "imu": out / "imu.csv"}
+    if as_frames:
+        paths["video"] = out / "frames"
+        paths["video"].mkdir(exist_ok=True)
+        for t, frame in enumerate(render_frames(scene, video, scale)):
+            cv2.imwrite(str(paths["video"] / f"{t:06d}.png"), frame)
+    else:
+        paths["video"] = out / "video.mp4"
+        writer = cv2.VideoWriter(
+            str(paths["video"]), cv2.VideoWriter_fourcc(*"mp4v"), 1.0 / cfg.dt, (width, height)
+        )
+        for frame in render_frames(scene, video, scale):
+            writer.write(cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
+        writer.release()
+    with paths["tracks"].open("w", newline="") as handle:
+        rows = csv.writer(handle)
+        rows.writerow(["frame", "track_id", "x1", "y1", "x2", "y2"])
+        for i, track in enumerate(rec.tracks):
+            for frame, box in zip(track.frame_ids, track.boxes * scale, strict=True):
+                rows.writerow([int(frame), i, *(f"{b:.2f}" for b in box)])
+    with paths["imu"].open("w", newline="") as handle:
+        rows = csv.writer(handle)
+        rows.writerow(["frame_id", "speed_mps", "yaw_rate_rps"])
+        for frame, (speed, yaw_rate) in zip(rec.frame_ids, rec.ego_imu, strict=True):
+            rows.writerow([int(frame), f"{speed:.4f}", f"{yaw_rate:.5f}"])
+    return paths
