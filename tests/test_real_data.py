@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.geometry import path_from_speed_yaw_rate, xyxy_to_cxcywh
 from nemo_lab.data.sources.hevi import read_hevi
-from nemo_lab.data.sources.kitti import main as kitti_main
-from nemo_lab.data.sources.kitti import read_kitti
+from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
 from nemo_lab.data.sources.store import read_dataset
-from nemo_lab.data.validate import main as validate_main
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
 from nemo_lab.metrics import BestOfK
 from nemo_lab.models.ego import ConstVelEgo
@@ -26,9 +25,7 @@ from tests.conftest import SHARED_KITTI, compose_config
 needs_kitti = pytest.mark.skipif(
     not SHARED_KITTI.is_dir(), reason="../shared/data/kitti_tracking absent"
 )
-KITTI_CFG = SimpleNamespace(
-    classes=["Car", "Van", "Truck"], smoothing_frames=1, orb_unit_translation=True
-)
+KITTI_CFG = KittiConfig()
 
 
 @needs_kitti
@@ -64,10 +61,8 @@ def test_kitti_orb_agrees_with_oxts_and_conversion_validates(tmp_path, capsys):
     yaw_imu = np.concatenate([r.ego_imu[1:, 1] for r in recs])
     assert np.corrcoef(yaw_orb, yaw_imu)[0, 1] > 0.95
     out = tmp_path / "kitti"
-    assert (
-        kitti_main(["--root", str(SHARED_KITTI), "--out", str(out), "--sequences", "0", "4"]) == 0
-    )
-    assert validate_main([str(out)]) == 0
+    assert cli(["data", "kitti", f"root={SHARED_KITTI}", f"out={out}", "sequences=[0,4]"]) == 0
+    assert cli(["data", "validate", f"root={out}"]) == 0
     back = read_dataset(out)
     np.testing.assert_array_equal(back.recordings[0].ego_imu, recs[0].ego_imu)
     assert not back.has_flow
@@ -141,7 +136,9 @@ def test_hevi_bad_imu_csv_names_file_and_line(tmp_path):
     lines = csv.read_text().splitlines()
     lines[5] = "4,nan,0.0"
     csv.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DataError, match=r"imu\.csv:6: row: non-finite"):
+    with pytest.raises(
+        DataError, match=r"imu\.csv:6: speed_mps: .nan. \(expected a finite number\)"
+    ):
         read_hevi(tmp_path / "hevi", SimpleNamespace(image_width=1280, image_height=640, dt=0.1))
 
 

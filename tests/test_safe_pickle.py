@@ -16,7 +16,7 @@ def test_numpy_payload_loads(tmp_path):
     payload = {"frame_id": np.arange(5), "bbox": np.ones((5, 4)), "meta": [1, 2.0, "x", (3,)]}
     path = tmp_path / "ok.pkl"
     path.write_bytes(pickle.dumps(payload))
-    loaded = load_restricted_pickle(path)
+    loaded = load_restricted_pickle(path, 1 << 20)
     np.testing.assert_array_equal(loaded["bbox"], payload["bbox"])
     assert loaded["meta"] == payload["meta"]
 
@@ -41,7 +41,7 @@ def test_code_running_pickle_is_refused_and_nothing_runs(tmp_path, exploit):
     path = tmp_path / "evil.pkl"
     path.write_bytes(pickle.dumps({"frame_id": np.arange(3), "x": obj}))
     with pytest.raises(DataError) as err:
-        load_restricted_pickle(path)
+        load_restricted_pickle(path, 1 << 20)
     assert "evil.pkl" in str(err.value) and "refused" in str(err.value)
     assert not marker.exists()
 
@@ -50,4 +50,4 @@ def test_truncated_pickle_is_a_data_error(tmp_path):
     path = tmp_path / "cut.pkl"
     path.write_bytes(pickle.dumps({"bbox": np.ones((50, 4))})[:40])
     with pytest.raises(DataError, match=r"cut\.pkl: file: truncated or corrupt"):
-        load_restricted_pickle(path)
+        load_restricted_pickle(path, 1 << 20)

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
 from nemo_lab.data.recording import Recording, Track, check_recording
 from nemo_lab.data.sources.store import read_dataset, write_dataset
-from nemo_lab.data.validate import main as validate_main
 
 
 def _small_recording() -> Recording:
@@ -144,7 +144,7 @@ def test_bad_input_is_rejected_naming_file_and_field(tmp_path, case, capsys):
         read_dataset(root)
     message = str(err.value)
     assert file_name in message and f": {field}:" in message and problem in message, message
-    assert validate_main([str(root)]) == 1
+    assert cli(["data", "validate", f"root={root}"]) == 1
     assert file_name in capsys.readouterr().err
 
 
@@ -175,7 +175,7 @@ def test_check_recording_rejects_bad_dt_and_image_size():
 
 def test_validate_prints_summary(tmp_path, tiny_recordings, capsys):
     root = write_dataset(tmp_path / "ds", tiny_recordings)
-    assert validate_main([str(root)]) == 0
+    assert cli(["data", "validate", f"root={root}"]) == 0
     out = capsys.readouterr().out
     assert "videos        6" in out and "box_windows" in out
 

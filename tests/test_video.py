@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
-from nemo_lab.data.from_video import main as flow_main
 from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.synthetic.config import WorldConfig
 from nemo_lab.data.synthetic.demo import write_video_inputs
@@ -102,21 +102,8 @@ def video_inputs(tmp_path_factory):
 
 def test_flow_converter_builds_a_valid_dataset(video_inputs, tmp_path):
     out = tmp_path / "ds"
-    assert (
-        flow_main(
-            [
-                "--video",
-                str(video_inputs["video"]),
-                "--tracks",
-                str(video_inputs["tracks"]),
-                "--imu",
-                str(video_inputs["imu"]),
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    args = [f"{k}={video_inputs[k]}" for k in ("video", "tracks", "imu")]
+    assert cli(["data", "from-video", *args, f"out={out}"]) == 0
     dataset = read_dataset(out)
     assert dataset.has_flow and dataset.recordings[0].image_size == (480, 300)
 

@@ -1,15 +1,137 @@
-"""Atomic file writes: a crash leaves the old file or none, never half of one."""
+"""Every file nemo_lab reads or writes goes through here.
+
+Reading: regular files only (a FIFO would block, a device such as ``/dev/zero`` never ends),
+opened without blocking and checked on the open descriptor, and never more bytes than the caller
+says the content can need; text must be UTF-8. Writing: atomic (a crash leaves the old file or
+none, never half of one) with the permissions the user's umask gives, and an output folder is
+never one that is, holds or lies inside an input, nor a non-empty folder we did not write.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
+import stat
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
+
+from nemo_lab.core.errors import DataError
+
+MiB = 1 << 20
+# The largest text or binary input file we read whole when the caller cannot bound it better
+# (a tracks CSV of a long video, a label file): far above any real one, far below memory.
+MAX_INPUT_BYTES = 512 * MiB
+_SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,127}")
+
+
+def _kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def require_regular_file(path: str | Path, what: str = "file") -> Path:
+    """``path`` if it is (or links to) a regular file, else ``DataError`` saying what it is."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError as err:
+        raise DataError(str(path), what, "missing", "an existing file") from err
+    except OSError as err:
+        raise DataError(str(path), what, f"cannot be read ({err.strerror})") from err
+    if not stat.S_ISREG(mode):
+        raise DataError(str(path), what, f"is {_kind(mode)}", "a regular file")
+    return path
+
+
+def read_bytes(path: str | Path, limit: int, what: str = "file") -> bytes:
+    """The whole content of a regular file of at most ``limit`` bytes.
+
+    The file is opened non-blocking and checked on the descriptor, so neither a FIFO nor a file
+    swapped after a check can block or feed us without end.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except FileNotFoundError as err:
+        raise DataError(str(path), what, "missing", "an existing file") from err
+    except OSError as err:
+        raise DataError(str(path), what, f"cannot be opened ({err.strerror})") from err
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise DataError(str(path), what, f"is {_kind(info.st_mode)}", "a regular file")
+    with os.fdopen(fd, "rb") as handle:
+        if info.st_size > limit:
+            raise DataError(
+                str(path), what, f"{info.st_size} bytes", f"at most {limit} bytes for its content"
+            )
+        data = handle.read(limit + 1)
+    if len(data) > limit:
+        raise DataError(str(path), what, f"more than {limit} bytes", f"at most {limit} bytes")
+    return data
+
+
+def read_text(path: str | Path, limit: int = MAX_INPUT_BYTES, what: str = "file") -> str:
+    """A regular UTF-8 text file of at most ``limit`` bytes; bad bytes are named by line."""
+    data = read_bytes(path, limit, what)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise DataError(
+            f"{path}:{line}", what, f"byte 0x{data[err.start]:02x} is not UTF-8 text", "UTF-8"
+        ) from err
+
+
+def read_json(path: str | Path, limit: int = MiB, what: str = "file") -> Any:
+    """A JSON document from a regular file of at most ``limit`` bytes."""
+    try:
+        return json.loads(read_text(path, limit, what))
+    except json.JSONDecodeError as err:
+        raise DataError(f"{path}:{err.lineno}", what, f"not valid JSON ({err.msg})") from err
+
+
+def safe_name(name: str, source: str, field: str) -> str:
+    """``name`` if it can be one path component of our layout (no '/', '..', spaces, ...)."""
+    if not isinstance(name, str) or not _SAFE_NAME.fullmatch(name) or name in (".", ".."):
+        raise DataError(
+            source,
+            field,
+            f"{name!r} cannot name a file",
+            "letters, digits, '.', '_' or '-', not starting with '.' or '-', at most 128",
+        )
+    return name
+
+
+def name_from_path(path: str | Path, fallback: str) -> str:
+    """A safe id from a path's resolved last component (``--video .`` names the folder)."""
+    stem = Path(path).resolve().stem
+    cleaned = re.sub(r"[^A-Za-z0-9._-]", "_", stem).lstrip(".-")[:128]
+    return cleaned or fallback
+
+
+def _umask() -> int:
+    current = os.umask(0)
+    os.umask(current)
+    return current
+
+
+def _fix_mode(path: Path, directory: bool) -> None:
+    """Give what mkstemp / mkdtemp created (0600 / 0700) the permissions of a normal file."""
+    os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
 
 
 def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> Path:
@@ -22,6 +144,7 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> Path:
             write(handle)
             handle.flush()
             os.fsync(handle.fileno())
+        _fix_mode(Path(tmp), directory=False)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -37,17 +160,61 @@ def atomic_write_json(path: str | Path, payload: Any) -> Path:
     return atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
 
 
+def guard_output(
+    out: str | Path,
+    inputs: Iterable[str | Path] = (),
+    replaceable: Callable[[Path], bool] | None = None,
+) -> Path:
+    """Refuse an output that would destroy an input or somebody else's files.
+
+    ``out`` may not be, contain or lie inside any of ``inputs``; when it exists it must be a
+    folder that is empty or, with ``replaceable``, one that function accepts (our own earlier
+    output). Returns the resolved path.
+    """
+    target = Path(out).expanduser().resolve()
+    for given in inputs:
+        source = Path(given).expanduser().resolve()
+        relation = None
+        if target == source:
+            relation = "is"
+        elif source.is_relative_to(target):
+            relation = "contains"
+        elif target.is_relative_to(source):
+            relation = "lies inside"
+        if relation:
+            raise DataError(
+                str(out), "out", f"{relation} the input {given}", "a folder apart from every input"
+            )
+    if target.exists() or target.is_symlink():
+        if not target.is_dir():
+            raise DataError(str(out), "out", "exists and is not a folder", "a new or empty folder")
+        empty = not any(target.iterdir())
+        if not empty and not (replaceable is not None and replaceable(target)):
+            raise DataError(
+                str(out),
+                "out",
+                "is a non-empty folder nemo_lab did not write",
+                "a new or empty folder, or an earlier output of the same command",
+            )
+    return target
+
+
 @contextmanager
 def atomic_directory(path: str | Path) -> Iterator[Path]:
     """Build a folder under a temporary name and rename it to ``path`` only when the block succeeds.
 
-    An existing folder at ``path`` is replaced only after the new one is complete.
+    An existing folder at ``path`` is replaced only after the new one is complete; callers check
+    with ``guard_output`` that it may be replaced.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
+        for folder, dirs, _ in os.walk(tmp):
+            for name in dirs:
+                _fix_mode(Path(folder) / name, directory=True)
+        _fix_mode(tmp, directory=True)
         if path.exists():
             old = path.with_name(f".{path.name}.old")
             shutil.rmtree(old, ignore_errors=True)

@@ -105,8 +105,19 @@ class RankShard(Sampler[int]):
         return iter(range(rank, self.size, world))
 
 
+def _odometry(windows: EgoWindows | BoxWindows, source: str) -> torch.Tensor:
+    if source == "orb" and windows.orb is None:
+        raise DataError(
+            "data",
+            "ego.source",
+            "orb, but the data has no visual (ORB) odometry",
+            "ego.source=imu, or data with ORB poses",
+        )
+    return torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
+
+
 def ego_tensors(windows: EgoWindows, spec: WindowSpec, source: str) -> dict[str, torch.Tensor]:
-    seq = torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
+    seq = _odometry(windows, source)
     return {"ego_past": seq[:, : spec.t_obs], "ego_future": seq[:, spec.t_obs :]}
 
 
@@ -119,7 +130,7 @@ def box_tensors(
         flow = torch.as_tensor(windows.flow, dtype=torch.float32)
         out["flow_past"] = flow[:, : spec.t_obs].flatten(2)  # (N, t_obs, 50)
     if source is not None:
-        seq = torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
+        seq = _odometry(windows, source)
         out["ego_past"], out["ego_future"] = seq[:, : spec.t_obs], seq[:, spec.t_obs :]
     return out
 

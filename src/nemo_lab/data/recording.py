@@ -5,9 +5,15 @@ Units and frames (see docs/DATA_LAYOUT.md):
 - ``ego_imu[t] = (speed m/s, yaw rate rad/s)``, yaw rate positive when turning left.
 - ``ego_orb[t] = (yaw change rad, x, z)``: the camera motion from frame t-1 to t, yaw about the
   camera's vertical axis (positive left), translation in the camera frame of t-1 (x right,
-  z forward), unit length when the source is monocular (up to scale).
+  z forward), unit length when the source is monocular (up to scale); None when the source has
+  no visual odometry (rows that need it then refuse the data).
 - boxes are ``x1, y1, x2, y2`` in pixels of the source image; flow is ROI-pooled optical flow
   (T, 5, 5, 2) in pixels per frame, ``flow[t]`` being the motion from frame t-1 to t.
+
+Box policy: a box may reach beyond the image (detectors and truncated objects do), but a box
+that does not overlap the image at all is refused: nothing of it was seen.
+Frame ids are whole numbers in [0, 2^31 - 1]; video and track ids name files, so they are
+plain names (letters, digits, '.', '_', '-').
 """
 
 from __future__ import annotations
@@ -18,8 +24,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import safe_name
 
 FLOW_GRID = 5
+FRAME_ID_MAX = 2**31 - 1  # frame ids count frames: far below int64, so differences never wrap
+# What one frame of a track or of a video's odometry can take in any file format we read
+# (float64 box, 5 x 5 x 2 flow, ego motion, frame id; twice that for container overhead), and a
+# fixed allowance per file: a file bigger than its frames need is refused before it is read.
+TRACK_BYTES_PER_FRAME = 2 * 8 * (1 + 4 + FLOW_GRID * FLOW_GRID * 2 + 3)
+EGO_BYTES_PER_FRAME = 2 * 8 * (1 + 2 + 3 + 1)
+FILE_OVERHEAD_BYTES = 64 * 1024
+MAX_VIDEO_FRAMES = 10_000_000  # about 11 days at 10 Hz: the bound when nothing tighter is known
 
 
 @dataclass(frozen=True)
@@ -43,7 +58,7 @@ class Recording:
     video_id: str
     frame_ids: np.ndarray
     ego_imu: np.ndarray
-    ego_orb: np.ndarray
+    ego_orb: np.ndarray | None
     image_size: tuple[int, int]
     dt: float
     tracks: tuple[Track, ...] = field(default_factory=tuple)
@@ -54,6 +69,10 @@ class Recording:
     @property
     def has_flow(self) -> bool:
         return bool(self.tracks) and all(t.flow is not None for t in self.tracks)
+
+    @property
+    def has_orb(self) -> bool:
+        return self.ego_orb is not None
 
 
 def all_have_flow(recordings: Iterable[Recording]) -> bool:
@@ -70,6 +89,11 @@ def _finite(source: str, name: str, array: np.ndarray) -> None:
 def _increasing(source: str, name: str, frame_ids: np.ndarray) -> None:
     if frame_ids.ndim != 1:
         raise DataError(source, name, f"shape {frame_ids.shape}", "a 1-D array of frame ids")
+    if frame_ids.dtype.kind not in "iu":
+        raise DataError(source, name, f"dtype {frame_ids.dtype}", "integer frame ids")
+    if frame_ids.size and (frame_ids.min() < 0 or frame_ids.max() > FRAME_ID_MAX):
+        bad = int(frame_ids.min() if frame_ids.min() < 0 else frame_ids.max())
+        raise DataError(source, name, f"frame id {bad}", f"frame ids in [0, {FRAME_ID_MAX}]")
     steps = np.diff(frame_ids)
     if np.any(steps <= 0):
         at = int(np.argmax(steps <= 0)) + 1
@@ -91,8 +115,12 @@ def _shape(source: str, name: str, array: np.ndarray, expected: tuple[int | None
         raise DataError(source, name, f"shape {tuple(array.shape)}", f"shape {want}")
 
 
-def check_track(track: Track, video_frames: np.ndarray, source: str) -> None:
-    """Raise ``DataError`` unless the track is well formed and lies inside its video's frames."""
+def check_track(
+    track: Track, video_frames: np.ndarray, source: str, image_size: tuple[int, int] | None = None
+) -> None:
+    """Raise ``DataError`` unless the track is well formed, lies inside its video's frames and
+    (given ``image_size``) every box overlaps the image."""
+    safe_name(track.track_id, source, "track_id")
     _increasing(source, "frame_id", track.frame_ids)
     n = len(track)
     _shape(source, "bbox", track.boxes, (n, 4))
@@ -107,6 +135,19 @@ def check_track(track: Track, video_frames: np.ndarray, source: str) -> None:
             f"degenerate box {track.boxes[at].tolist()} at frame {int(track.frame_ids[at])}",
             "x2 > x1 and y2 > y1",
         )
+    if image_size is not None:
+        width, height = image_size
+        b = track.boxes
+        outside = (b[:, 2] <= 0) | (b[:, 0] >= width) | (b[:, 3] <= 0) | (b[:, 1] >= height)
+        if np.any(outside):
+            at = int(np.argmax(outside))
+            raise DataError(
+                source,
+                "bbox",
+                f"box {b[at].tolist()} at frame {int(track.frame_ids[at])} lies wholly outside "
+                f"the {width} x {height} image",
+                "boxes that overlap the image",
+            )
     if track.flow is not None:
         _shape(source, "flow", track.flow, (n, FLOW_GRID, FLOW_GRID, 2))
         _finite(source, "flow", track.flow)
@@ -123,20 +164,34 @@ def check_track(track: Track, video_frames: np.ndarray, source: str) -> None:
 def check_recording(rec: Recording, source: str | None = None) -> None:
     """Raise ``DataError`` naming file and field for the first problem found in ``rec``."""
     source = source or rec.video_id
+    safe_name(rec.video_id, source, "video_id")
     _increasing(source, "frame_id", rec.frame_ids)
     n = rec.frame_ids.shape[0]
+    if n == 0:
+        raise DataError(source, "frame_id", "no frames", "at least one frame")
     _shape(source, "imu", rec.ego_imu, (n, 2))
     _finite(source, "imu", rec.ego_imu)
-    _shape(source, "orb", rec.ego_orb, (n, 3))
-    _finite(source, "orb", rec.ego_orb)
+    if rec.ego_orb is not None:
+        _shape(source, "orb", rec.ego_orb, (n, 3))
+        _finite(source, "orb", rec.ego_orb)
     if rec.ego_valid is not None:
         _shape(source, "valid", rec.ego_valid, (n,))
         if rec.ego_valid.dtype != np.bool_:
             raise DataError(source, "valid", f"dtype {rec.ego_valid.dtype}", "booleans")
-    width, height = rec.image_size
-    if width <= 0 or height <= 0:
-        raise DataError(source, "image_size", f"{rec.image_size}", "positive width and height")
-    if not (rec.dt > 0 and np.isfinite(rec.dt)):
-        raise DataError(source, "dt", f"{rec.dt}", "a positive frame interval in seconds")
+    check_geometry(source, rec.image_size, rec.dt)
     for track in rec.tracks:
-        check_track(track, rec.frame_ids, f"{source}/{track.track_id}")
+        check_track(track, rec.frame_ids, f"{source}/{track.track_id}", rec.image_size)
+
+
+def check_geometry(source: str, image_size: object, dt: object) -> None:
+    """Image size: two positive whole numbers of pixels; dt: a positive finite interval (s)."""
+    ok = (
+        isinstance(image_size, tuple | list)
+        and len(image_size) == 2
+        and all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in image_size)
+        and all(0 < v <= 100_000 for v in image_size)
+    )
+    if not ok:
+        raise DataError(source, "image_size", f"{image_size!r}", "[width, height] in pixels")
+    if isinstance(dt, bool) or not isinstance(dt, int | float) or not (0 < dt < 3600):
+        raise DataError(source, "dt", f"{dt!r}", "a positive frame interval in seconds")

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import require_regular_file
 from nemo_lab.data.recording import FLOW_GRID
 
 DIS_PRESETS = {
@@ -106,32 +107,63 @@ def roi_pool(flow: np.ndarray, boxes: np.ndarray, grid: int = FLOW_GRID) -> np.n
     return (sums / area).astype(np.float32)
 
 
-def read_frames(source: str | Path) -> Iterator[np.ndarray]:
-    """BGR frames of a video file (cv2.VideoCapture) or of a folder of images (sorted)."""
-    source = Path(source)
+def _frame_files(folder: Path) -> list[Path]:
+    files = sorted(
+        p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.name[0] != "."
+    )
+    if not files:
+        raise DataError(str(folder), "frames", "no image files", f"files {IMAGE_SUFFIXES}")
+    return files
+
+
+def _decoded(source: Path) -> Iterator[tuple[str, np.ndarray]]:
+    """(where, BGR frame) of a video file or of a folder of images, in order."""
     if source.is_dir():
-        files = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not files:
-            raise DataError(str(source), "frames", "no image files", f"files {IMAGE_SUFFIXES}")
-        for path in files:
+        for path in _frame_files(source):
+            require_regular_file(path, "frame")
             frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
             if frame is None:
                 raise DataError(str(path), "frame", "unreadable image")
-            yield frame
+            yield str(path), frame
         return
-    if not source.is_file():
-        raise DataError(str(source), "video", "no such file or folder")
+    require_regular_file(source, "video")
     capture = cv2.VideoCapture(str(source))
     if not capture.isOpened():
         raise DataError(str(source), "video", "OpenCV cannot open it")
     try:
+        index = 0
         while True:
             ok, frame = capture.read()
             if not ok:
                 break
-            yield frame
+            yield f"{source} frame {index}", frame
+            index += 1
     finally:
         capture.release()
+
+
+def read_frames(source: str | Path) -> Iterator[np.ndarray]:
+    """BGR frames of a video file (cv2.VideoCapture) or of a folder of images (sorted).
+
+    A source with no frame, or whose frames change size, is a ``DataError`` naming where.
+    """
+    source = Path(source)
+    if not source.exists():
+        raise DataError(str(source), "video", "no such file or folder")
+    size = None
+    for where, frame in _decoded(source):
+        if size is None:
+            size = frame.shape[:2]
+        elif frame.shape[:2] != size:
+            raise DataError(
+                where,
+                "frame",
+                f"{frame.shape[1]} x {frame.shape[0]} px",
+                f"{size[1]} x {size[0]} px like the first frame",
+            )
+        yield frame
+    if size is None:
+        raise DataError(str(source), "video", "no frames", "at least one decodable frame")
 
 
 def video_fps(source: str | Path) -> float | None:
@@ -139,6 +171,7 @@ def video_fps(source: str | Path) -> float | None:
     source = Path(source)
     if source.is_dir():
         return None
+    require_regular_file(source, "video")
     capture = cv2.VideoCapture(str(source))
     fps = capture.get(cv2.CAP_PROP_FPS) if capture.isOpened() else 0.0
     capture.release()

@@ -44,7 +44,7 @@ def window_rows(frame_ids: np.ndarray, spec: WindowSpec) -> np.ndarray:
 @dataclass(frozen=True)
 class EgoWindows:
     imu: np.ndarray  # (N, L, 2)
-    orb: np.ndarray  # (N, L, 3)
+    orb: np.ndarray | None  # (N, L, 3); None when a recording has no visual odometry
     video: np.ndarray  # (N,) index into the recordings
     start_frame: np.ndarray  # (N,)
 
@@ -57,13 +57,17 @@ class BoxWindows:
     boxes: np.ndarray  # (N, L, 4) xyxy px
     flow: np.ndarray | None  # (N, L, 5, 5, 2)
     imu: np.ndarray  # (N, L, 2) ego odometry of the same frames
-    orb: np.ndarray  # (N, L, 3)
+    orb: np.ndarray | None  # (N, L, 3); None when a recording has no visual odometry
     video: np.ndarray  # (N,)
     track: np.ndarray  # (N,) index of the track inside its video
     start_frame: np.ndarray  # (N,)
 
     def __len__(self) -> int:
         return int(self.video.shape[0])
+
+
+def _concat_or_none(parts: list[np.ndarray | None]) -> np.ndarray | None:
+    return None if any(p is None for p in parts) else np.concatenate(parts)
 
 
 def cut_ego_windows(
@@ -78,7 +82,7 @@ def cut_ego_windows(
             measured = np.flatnonzero(rec.ego_valid)
             rows = measured[window_rows(rec.frame_ids[measured], spec)]
         imu.append(rec.ego_imu[rows])
-        orb.append(rec.ego_orb[rows])
+        orb.append(None if rec.ego_orb is None else rec.ego_orb[rows])
         video.append(np.full(rows.shape[0], i))
         start.append(rec.frame_ids[rows[:, 0]] if rows.size else np.zeros(0, np.int64))
     if not imu:
@@ -90,7 +94,7 @@ def cut_ego_windows(
         )
     return EgoWindows(
         np.concatenate(imu),
-        np.concatenate(orb),
+        _concat_or_none(orb),
         np.concatenate(video).astype(np.int64),
         np.concatenate(start).astype(np.int64),
     )
@@ -114,7 +118,7 @@ def cut_box_windows(
             if with_flow:
                 flow.append(trk.flow[rows])
             imu.append(rec.ego_imu[ego_rows])
-            orb.append(rec.ego_orb[ego_rows])
+            orb.append(None if rec.ego_orb is None else rec.ego_orb[ego_rows])
             video.append(np.full(rows.shape[0], i))
             track.append(np.full(rows.shape[0], j))
             start.append(trk.frame_ids[rows[:, 0]])
@@ -134,7 +138,7 @@ def cut_box_windows(
         boxes=np.concatenate(boxes),
         flow=np.concatenate(flow) if with_flow else None,
         imu=np.concatenate(imu),
-        orb=np.concatenate(orb),
+        orb=_concat_or_none(orb),
         video=np.concatenate(video).astype(np.int64),
         track=np.concatenate(track).astype(np.int64),
         start_frame=np.concatenate(start).astype(np.int64),

@@ -10,6 +10,8 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from nemo_lab.data.sources.hevi import HeviConfig
+from nemo_lab.data.sources.kitti import KittiConfig
 from nemo_lab.data.synthetic.config import WorldConfig
 
 
@@ -72,20 +74,6 @@ class SequencesConfig:
     train: list[int] = field(default_factory=list)
     val: list[int] = field(default_factory=list)
     test: list[int] | None = None
-
-
-@dataclass
-class KittiConfig:
-    classes: list[str] = field(default_factory=lambda: ["Car", "Van", "Truck"])
-    smoothing_frames: int = 1
-    orb_unit_translation: bool = True
-
-
-@dataclass
-class HeviConfig:
-    image_width: int = 1280
-    image_height: int = 640
-    dt: float = 0.1
 
 
 @dataclass

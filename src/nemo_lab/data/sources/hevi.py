@@ -10,12 +10,14 @@
 Pickles are read through the restricted unpickler (no code runs). The image size is not in the
 files: it comes from config (1280 x 640 in the public FOL code, 1920 x 1200 in the paper).
 ORB odometry becomes per-step (yaw change, unit translation in the previous camera frame) from
-the absolute poses; video frames that no track covers have no ORB pose and hold zeros there.
+the absolute poses; video frames that no track covers have no ORB pose and hold zeros there
+(a video whose tracks carry no ``ego_motion`` has no ORB odometry at all).
 """
 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,11 +25,28 @@ import numpy as np
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.geometry import cxcywh_to_xyxy, wrap_angle
-from nemo_lab.data.recording import Recording, Track, check_track
+from nemo_lab.data.recording import (
+    FILE_OVERHEAD_BYTES,
+    TRACK_BYTES_PER_FRAME,
+    Recording,
+    Track,
+    check_recording,
+    check_track,
+)
+from nemo_lab.data.sources.arrays import numeric
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.tables import read_imu_csv
 
 log = logging.getLogger(__name__)
+
+
+@dataclass
+class HeviConfig:
+    """``data.hevi``: the image geometry and frame interval, which the files do not hold."""
+
+    image_width: int = 1280
+    image_height: int = 640
+    dt: float = 0.1
 
 
 def _orb_steps(poses: np.ndarray) -> np.ndarray:
@@ -42,59 +61,76 @@ def _orb_steps(poses: np.ndarray) -> np.ndarray:
     return np.vstack([np.zeros((1, 3)), np.column_stack([d_yaw, local])])
 
 
+def _read_track(
+    path: Path, frame_ids: np.ndarray, image_size: tuple[int, int]
+) -> tuple[Track, np.ndarray | None]:
+    """One FOL track pickle: the track in pixels and its ORB poses (or None)."""
+    limit = frame_ids.size * TRACK_BYTES_PER_FRAME + FILE_OVERHEAD_BYTES
+    payload = load_restricted_pickle(path, limit)
+    if not isinstance(payload, dict):
+        raise DataError(str(path), "pickle", f"holds a {type(payload).__name__}", "a dict")
+    for key in ("frame_id", "bbox"):
+        if key not in payload:
+            raise DataError(str(path), key, "missing", "FOL keys frame_id, bbox, flow")
+    frames = numeric(payload["frame_id"], str(path), "frame_id", integer=True).reshape(-1)
+    bbox = numeric(payload["bbox"], str(path), "bbox")
+    if bbox.shape != (frames.size, 4):
+        raise DataError(str(path), "bbox", f"shape {bbox.shape}", f"({frames.size}, 4) cx cy w h")
+    flow = payload.get("flow")
+    flow = None if flow is None else numeric(flow, str(path), "flow").astype(np.float32)
+    width, height = image_size
+    scale = np.array([width, height, width, height], dtype=np.float64)
+    track = Track(path.stem, frames, cxcywh_to_xyxy(bbox * scale), flow)
+    check_track(track, frame_ids, str(path), image_size)
+    motion = None
+    if "ego_motion" in payload:
+        motion = numeric(payload["ego_motion"], str(path), "ego_motion")
+        if motion.shape != (frames.size, 3) or not np.all(np.isfinite(motion)):
+            raise DataError(
+                str(path),
+                "ego_motion",
+                f"shape {motion.shape} or non-finite",
+                f"({frames.size}, 3) finite [yaw, x, z]",
+            )
+    return track, motion
+
+
 def read_hevi_video(
     video_dir: Path, image_size: tuple[int, int], dt: float, drop_bad_tracks: bool = False
 ) -> Recording:
     frame_ids, imu = read_imu_csv(video_dir / "imu.csv")
-    width, height = image_size
-    scale = np.array([width, height, width, height], dtype=np.float64)
     orb_pose = np.full((frame_ids.size, 3), np.nan)
     tracks, dropped = [], []
-    for path in sorted((video_dir / "tracks").glob("*.pkl")):
+    paths = sorted(p for p in (video_dir / "tracks").glob("*.pkl") if not p.name.startswith("."))
+    any_motion = False
+    for path in paths:
         try:
-            payload = load_restricted_pickle(path)
-            if not isinstance(payload, dict):
-                raise DataError(str(path), "pickle", f"holds a {type(payload).__name__}", "a dict")
-            for key in ("frame_id", "bbox"):
-                if key not in payload:
-                    raise DataError(str(path), key, "missing", "FOL keys frame_id, bbox, flow")
-            frames = np.asarray(payload["frame_id"]).astype(np.int64).reshape(-1)
-            bbox = np.asarray(payload["bbox"], dtype=np.float64)
-            if bbox.ndim != 2 or bbox.shape[1] != 4:
-                raise DataError(str(path), "bbox", f"shape {bbox.shape}", "(T, 4) [cx, cy, w, h]")
-            flow = payload.get("flow")
-            flow = None if flow is None else np.asarray(flow, dtype=np.float32)
-            track = Track(path.stem, frames, cxcywh_to_xyxy(bbox * scale), flow)
-            check_track(track, frame_ids, str(path))
+            track, motion = _read_track(path, frame_ids, image_size)
         except DataError as err:
             if not drop_bad_tracks:
                 raise
             dropped.append(str(err))
             continue
-        if "ego_motion" in payload:
-            motion = np.asarray(payload["ego_motion"], dtype=np.float64)
-            if motion.shape != (frames.size, 3) or not np.all(np.isfinite(motion)):
-                raise DataError(
-                    str(path),
-                    "ego_motion",
-                    f"shape {motion.shape} or non-finite",
-                    f"({frames.size}, 3) finite [yaw, x, z]",
-                )
-            orb_pose[np.searchsorted(frame_ids, frames)] = motion
+        if motion is not None:
+            orb_pose[np.searchsorted(frame_ids, track.frame_ids)] = motion
+            any_motion = True
         tracks.append(track)
     if dropped:
         log.warning(
             "dropped %d bad track file(s) of %s; first: %s", len(dropped), video_dir, dropped[0]
         )
-    covered = ~np.isnan(orb_pose[:, 0])
-    orb = np.zeros_like(orb_pose)
-    if covered.any():
+    orb = None
+    if any_motion:
+        covered = ~np.isnan(orb_pose[:, 0])
+        orb = np.zeros_like(orb_pose)
         # Per-step odometry on the covered frames; a gap restarts the differencing.
         idx = np.flatnonzero(covered)
         orb[idx] = _orb_steps(orb_pose[idx])
         restart = idx[1:][np.diff(idx) > 1]
         orb[restart] = 0.0
-    return Recording(video_dir.name, frame_ids, imu, orb, image_size, dt, tuple(tracks))
+    rec = Recording(video_dir.name, frame_ids, imu, orb, image_size, dt, tuple(tracks))
+    check_recording(rec, source=str(video_dir))
+    return rec
 
 
 def read_hevi(root: str | Path, cfg: Any, drop_bad_tracks: bool = False) -> tuple[Recording, ...]:

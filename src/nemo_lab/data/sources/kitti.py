@@ -1,226 +1,251 @@
-"""KITTI tracking -> canonical ``Recording``s (and, through the CLI, our on-disk layout).
+"""KITTI tracking -> canonical ``Recording``s, from either layout a user may have.
 
-Sources (see the data folder's README): ``label_02/NNNN.txt`` boxes of every object per frame,
-``poses_oxts/NNNN.txt`` GPS/IMU vehicle poses (the "IMU" odometry), ``poses_orbslam3/NNNN.txt``
-stereo ORB-SLAM3 camera poses (the "ORB" odometry). Conventions:
-- speed_i = |t_i - t_(i-1)| / dt and yaw rate_i = wrap(yaw_i - yaw_(i-1)) / dt (backward
-  differences, yaw = atan2(R10, R00)); frame 0 has none, so its odometry is a copy of frame 1's,
-  marked not measured (``ego_valid``): ego windows start at frame 1, box windows may start at 0.
-- optional centred moving average of speed and yaw rate over ``smoothing_frames`` frames.
-- ORB: relative camera motion from frame i-1 to i: d_yaw = -atan2(R02, R22) (same sign as the
-  OXTS yaw), translation (x, z) in the camera frame of i-1, unit length when
-  ``orb_unit_translation`` (monocular, up to scale; standstill below 1 cm gives (0, 0)).
-- vehicle classes from config (Car, Van, Truck); DontCare rows (track id -1) are skipped.
+- ``official``: the download from the KITTI site, ``[training/]label_02/NNNN.txt``,
+  ``oxts/NNNN.txt`` (raw 30-column rows), ``calib/NNNN.txt`` and, when present,
+  ``image_02/NNNN/*.png`` (then the box stream gets ROI-pooled OpenCV flow, see ``kitti_flow``).
+  It has no visual odometry: ORB rows need ``poses_orbslam3/`` beside it.
+- ``derived``: ``label_02/``, ``poses_oxts/`` and ``poses_orbslam3/`` pose files (what
+  ``../shared/data/kitti_tracking`` holds).
+``layout: auto`` picks by what the folder holds. Odometry conventions: ``kitti_motion``.
+
+Labels (one object per line: ``frame track_id type truncated occluded alpha x1 y1 x2 y2 ...``):
+vehicle classes from config; ``DontCare`` rows (track id -1) are skipped; every other line must
+have whole-number frame and track ids, a frame inside the pose file, a finite box with x2 > x1
+and y2 > y1, and no (frame, track) pair twice; each problem is named by file and line. Frame 0
+has no odometry (backward differences): it is kept for boxes but marked not measured, so ego
+windows start at frame 1. Files in the label folder not named ``NNNN.txt`` are skipped (with a
+warning), hidden ones (``._0000.txt``) silently.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
-import time
+import re
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.geometry import wrap_angle
-from nemo_lab.data.recording import Recording, Track
-from nemo_lab.data.sources.store import write_dataset
+from nemo_lab.core.files import read_text
+from nemo_lab.data.recording import FRAME_ID_MAX, Recording, Track, check_recording
+from nemo_lab.data.sources.kitti_motion import (
+    imu_from_poses,
+    orb_from_camera_poses,
+    read_oxts_file,
+    read_pose_file,
+)
 
 log = logging.getLogger(__name__)
 
-IMAGE_SIZE = (1242, 375)
-DT = 0.1
 LABEL_COLUMNS = 17
-STANDSTILL_M = 0.01
+LAYOUTS = ("auto", "official", "derived")
+_SEQUENCE_FILE = re.compile(r"(\d{1,6})\.txt")
 
 
-def _read_poses(path: Path) -> np.ndarray:
-    """(N, 4, 4) homogeneous poses from a file of 12 numbers a line."""
-    if not path.is_file():
-        raise DataError(str(path), "file", "missing", "a pose file beside the labels")
-    try:
-        values = np.loadtxt(path, dtype=np.float64, ndmin=2)
-    except ValueError as err:
-        raise DataError(str(path), "poses", f"unreadable ({err})", "12 numbers a line") from err
-    if values.shape[1] != 12:
-        raise DataError(str(path), "poses", f"{values.shape[1]} numbers a line", "12 (3x4 [R|t])")
-    if not np.all(np.isfinite(values)):
-        raise DataError(str(path), "poses", "non-finite value", "finite numbers")
-    poses = np.tile(np.eye(4), (values.shape[0], 1, 1))
-    poses[:, :3, :] = values.reshape(-1, 3, 4)
-    return poses
+@dataclass
+class KittiConfig:
+    """``data.kitti``: which layout, which classes, how the odometry is derived."""
+
+    layout: str = "auto"  # auto | official (the KITTI download) | derived (pose files)
+    classes: list[str] = field(default_factory=lambda: ["Car", "Van", "Truck"])
+    smoothing_frames: int = 1
+    orb_unit_translation: bool = True
+    image_size: list[int] = field(default_factory=lambda: [1242, 375])
+    dt: float = 0.1
 
 
-def _smooth(signal: np.ndarray, frames: int) -> np.ndarray:
-    if frames <= 1:
-        return signal
-    kernel = np.ones(frames) / frames
-    padded = np.pad(signal, (frames // 2, frames - 1 - frames // 2), mode="edge")
-    return np.convolve(padded, kernel, mode="valid")
+@dataclass(frozen=True)
+class KittiLayout:
+    """Where a KITTI folder keeps labels, vehicle poses (raw or derived) and the rest."""
+
+    name: str  # official | derived
+    labels: Path
+    vehicle: Path  # oxts/ (official) or poses_oxts/ (derived)
+    orb: Path | None  # poses_orbslam3/ when present
+    calib: Path | None
+    images: Path | None  # image_02/ when present
 
 
-def imu_from_oxts(poses: np.ndarray, dt: float, smoothing_frames: int = 1) -> np.ndarray:
-    """(N, 2) speed and yaw rate by backward differences; row 0 copies row 1."""
-    speed = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1) / dt
-    yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
-    yaw_rate = wrap_angle(np.diff(yaw)) / dt
-    imu = np.column_stack([_smooth(speed, smoothing_frames), _smooth(yaw_rate, smoothing_frames)])
-    return np.vstack([imu[:1], imu])
-
-
-def orb_from_camera_poses(poses: np.ndarray, unit_translation: bool) -> np.ndarray:
-    """(N, 3) per-step (d_yaw, x, z) in the previous camera frame; row 0 is zeros."""
-    relative = np.linalg.inv(poses[:-1]) @ poses[1:]
-    d_yaw = -np.arctan2(relative[:, 0, 2], relative[:, 2, 2])
-    xz = relative[:, [0, 2], 3]
-    if unit_translation:
-        norm = np.linalg.norm(xz, axis=1, keepdims=True)
-        xz = np.where(norm > STANDSTILL_M, xz / np.maximum(norm, STANDSTILL_M), 0.0)
-    return np.vstack([np.zeros((1, 3)), np.column_stack([d_yaw, xz])])
-
-
-def _read_labels(path: Path, classes: Sequence[str]) -> list[Track]:
-    wanted = set(classes)
-    by_track: dict[int, list[tuple[int, list[float]]]] = {}
-    with path.open() as handle:
-        for line_no, line in enumerate(handle, 1):
-            parts = line.split()
-            if not parts:
-                continue
-            if len(parts) < LABEL_COLUMNS:
-                raise DataError(
-                    f"{path}:{line_no}",
-                    "label",
-                    f"{len(parts)} columns",
-                    f"{LABEL_COLUMNS} (frame track_id type ... x1 y1 x2 y2 ...)",
-                )
-            track_id, kind = int(parts[1]), parts[2]
-            if track_id < 0 or kind not in wanted:
-                continue
-            try:
-                box = [float(v) for v in parts[6:10]]
-            except ValueError as err:
-                raise DataError(f"{path}:{line_no}", "bbox", "not numbers") from err
-            by_track.setdefault(track_id, []).append((int(parts[0]), box))
-    tracks = []
-    for track_id, rows in sorted(by_track.items()):
-        rows.sort(key=lambda r: r[0])
-        frames = np.array([r[0] for r in rows], dtype=np.int64)
-        boxes = np.array([r[1] for r in rows], dtype=np.float64)
-        tracks.append(Track(f"{track_id:04d}", frames, boxes, None))
-    return tracks
-
-
-def available_sequences(root: str | Path) -> list[int]:
+def find_layout(root: str | Path, layout: str = "auto") -> KittiLayout:
+    """The layout of ``root`` (or of ``root/training``), or a ``DataError`` saying what is
+    missing. ``layout`` forces one of ``official`` / ``derived``."""
     root = Path(root)
-    if not (root / "label_02").is_dir():
+    if layout not in LAYOUTS:
+        raise DataError(str(root), "data.kitti.layout", f"{layout!r}", " | ".join(LAYOUTS))
+    if not root.is_dir():
+        raise DataError(str(root), "data.root", "no such folder", "a KITTI tracking folder")
+    base = root / "training" if (root / "training" / "label_02").is_dir() else root
+    official = (base / "oxts").is_dir()
+    derived = (base / "poses_oxts").is_dir()
+    if not (base / "label_02").is_dir() or not (official or derived):
         raise DataError(
             str(root),
             "data.root",
-            "no label_02/ folder",
-            "a KITTI tracking folder with label_02/, poses_oxts/, poses_orbslam3/",
+            "no label_02/ with oxts/ (official) or poses_oxts/ (derived) beside it",
+            "a KITTI tracking folder (the download's training/, or label_02 + poses_oxts)",
         )
-    return sorted(int(p.stem) for p in (root / "label_02").glob("*.txt"))
+    name = ("official" if official else "derived") if layout == "auto" else layout
+    if name == "official" and not official:
+        raise DataError(str(base), "oxts", "missing", "the official layout's oxts/ folder")
+    if name == "derived" and not derived:
+        raise DataError(str(base), "poses_oxts", "missing", "the derived layout's poses_oxts/")
+
+    def optional(folder: str) -> Path | None:
+        return base / folder if (base / folder).is_dir() else None
+
+    return KittiLayout(
+        name,
+        base / "label_02",
+        base / ("oxts" if name == "official" else "poses_oxts"),
+        optional("poses_orbslam3"),
+        optional("calib"),
+        optional("image_02") if name == "official" else None,
+    )
 
 
-def read_sequence(
-    root: str | Path,
-    sequence: int,
-    classes: Sequence[str] = ("Car", "Van", "Truck"),
-    smoothing_frames: int = 1,
-    orb_unit_translation: bool = True,
-) -> Recording:
-    """One KITTI sequence as a ``Recording`` (video id ``NNNN``)."""
-    root = Path(root)
+def available_sequences(layout: KittiLayout) -> list[int]:
+    """Sequence numbers with a label file; other files are skipped (hidden ones silently)."""
+    numbers = []
+    for path in sorted(layout.labels.iterdir()):
+        match = _SEQUENCE_FILE.fullmatch(path.name)
+        if match:
+            numbers.append(int(match.group(1)))
+        elif not path.name.startswith("."):
+            log.warning("skipping %s: not a label file named NNNN.txt", path)
+    if not numbers:
+        raise DataError(str(layout.labels), "files", "no NNNN.txt label file", "KITTI labels")
+    return numbers
+
+
+def _whole(path: Path, line: int, field: str, text: str, low: int, high: int) -> int:
+    try:
+        value = float(text)
+    except ValueError as err:
+        raise DataError(f"{path}:{line}", field, f"{text!r} is not a number") from err
+    if value != round(value) or not low <= value <= high:
+        raise DataError(f"{path}:{line}", field, f"{text!r}", f"a whole number in [{low}, {high}]")
+    return int(value)
+
+
+def read_labels(path: Path, classes: Sequence[str], frames: int) -> list[Track]:
+    """Vehicle tracks of one label file whose sequence has ``frames`` frames of poses."""
+    wanted = set(classes)
+    by_track: dict[int, dict[int, tuple[int, list[float]]]] = {}
+    for line_no, line in enumerate(read_text(path).splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) < LABEL_COLUMNS:
+            raise DataError(
+                f"{path}:{line_no}",
+                "label",
+                f"{len(parts)} columns",
+                f"{LABEL_COLUMNS} (frame track_id type ... x1 y1 x2 y2 ...)",
+            )
+        frame = _whole(path, line_no, "frame", parts[0], 0, FRAME_ID_MAX)
+        track_id = _whole(path, line_no, "track_id", parts[1], -1, FRAME_ID_MAX)
+        if track_id < 0 or parts[2] not in wanted:
+            continue
+        if frame >= frames:
+            raise DataError(
+                f"{path}:{line_no}",
+                "frame",
+                f"{frame}, beyond the {frames} frames of the sequence's poses",
+                "a frame the pose file covers",
+            )
+        try:
+            box = [float(v) for v in parts[6:10]]
+        except ValueError as err:
+            raise DataError(f"{path}:{line_no}", "bbox", "not numbers") from err
+        if not all(np.isfinite(box)):
+            raise DataError(f"{path}:{line_no}", "bbox", f"{box}", "finite numbers")
+        if box[2] <= box[0] or box[3] <= box[1]:
+            raise DataError(f"{path}:{line_no}", "bbox", f"{box}", "x2 > x1 and y2 > y1")
+        rows = by_track.setdefault(track_id, {})
+        if frame in rows:
+            raise DataError(
+                f"{path}:{line_no}",
+                "frame",
+                f"track {track_id} at frame {frame} again (first at line {rows[frame][0]})",
+                "one box per track and frame",
+            )
+        rows[frame] = (line_no, box)
+    tracks = []
+    for track_id, rows in sorted(by_track.items()):
+        frame_ids = np.array(sorted(rows), dtype=np.int64)
+        boxes = np.array([rows[f][1] for f in frame_ids], dtype=np.float64)
+        tracks.append(Track(f"{track_id:04d}", frame_ids, boxes, None))
+    return tracks
+
+
+def read_calib(path: Path) -> dict[str, np.ndarray]:
+    """Matrices of a ``calib/NNNN.txt`` (``P2: 12 numbers`` ...); P2 (left colour) required."""
+    matrices = {}
+    for line_no, line in enumerate(read_text(path).splitlines(), 1):
+        parts = line.replace(":", " ", 1).split()
+        if not parts:
+            continue
+        try:
+            matrices[parts[0]] = np.array([float(v) for v in parts[1:]])
+        except ValueError as err:
+            raise DataError(f"{path}:{line_no}", parts[0], "not numbers") from err
+    if matrices.get("P2", np.zeros(0)).size != 12:
+        raise DataError(str(path), "P2", "missing or not 12 numbers", "a 3 x 4 projection")
+    return matrices
+
+
+def read_sequence(layout: KittiLayout, sequence: int, cfg: Any) -> Recording:
+    """One KITTI sequence as a ``Recording`` (video id ``NNNN``). ``cfg``: the ``data.kitti``
+    node (classes, smoothing_frames, orb_unit_translation, image_size, dt)."""
     name = f"{sequence:04d}"
-    oxts = _read_poses(root / "poses_oxts" / f"{name}.txt")
-    orb_poses = _read_poses(root / "poses_orbslam3" / f"{name}.txt")
-    if orb_poses.shape[0] != oxts.shape[0]:
-        raise DataError(
-            str(root / "poses_orbslam3" / f"{name}.txt"),
-            "poses",
-            f"{orb_poses.shape[0]} lines",
-            f"{oxts.shape[0]}, as poses_oxts",
-        )
-    tracks = _read_labels(root / "label_02" / f"{name}.txt", classes)
-    valid = np.ones(oxts.shape[0], dtype=bool)
+    if layout.name == "official":
+        vehicle = read_oxts_file(layout.vehicle / f"{name}.txt")
+    else:
+        vehicle = read_pose_file(layout.vehicle / f"{name}.txt")
+    orb = None
+    orb_path = None if layout.orb is None else layout.orb / f"{name}.txt"
+    if orb_path is not None and orb_path.exists():
+        orb_poses = read_pose_file(orb_path)
+        if orb_poses.shape[0] != vehicle.shape[0]:
+            raise DataError(
+                str(orb_path), "poses", f"{orb_poses.shape[0]} lines", f"{vehicle.shape[0]}"
+            )
+        orb = orb_from_camera_poses(orb_poses, bool(cfg.orb_unit_translation))
+    if layout.calib is not None and (layout.calib / f"{name}.txt").exists():
+        read_calib(layout.calib / f"{name}.txt")
+    frames = vehicle.shape[0]
+    if frames < 2:
+        raise DataError(str(layout.vehicle / f"{name}.txt"), "poses", f"{frames} line(s)", ">= 2")
+    dt = float(cfg.dt)
+    valid = np.ones(frames, dtype=bool)
     valid[0] = False
-    return Recording(
+    rec = Recording(
         video_id=name,
-        frame_ids=np.arange(oxts.shape[0], dtype=np.int64),
-        ego_imu=imu_from_oxts(oxts, DT, smoothing_frames),
-        ego_orb=orb_from_camera_poses(orb_poses, orb_unit_translation),
-        image_size=IMAGE_SIZE,
-        dt=DT,
-        tracks=tuple(tracks),
+        frame_ids=np.arange(frames, dtype=np.int64),
+        ego_imu=imu_from_poses(vehicle, dt, int(cfg.smoothing_frames)),
+        ego_orb=orb,
+        image_size=tuple(int(v) for v in cfg.image_size),
+        dt=dt,
+        tracks=tuple(read_labels(layout.labels / f"{name}.txt", list(cfg.classes), frames)),
         ego_valid=valid,
     )
+    check_recording(rec, source=str(layout.labels / f"{name}.txt"))
+    return rec
 
 
 def read_kitti(
     root: str | Path, cfg: Any, sequences: Iterable[int] | None = None
 ) -> tuple[Recording, ...]:
-    """Every (or the given) sequence of a KITTI tracking folder. ``cfg``: classes,
-    smoothing_frames, orb_unit_translation (the ``data.kitti`` config node)."""
-    present = available_sequences(root)
+    """Every (or the given) sequence of a KITTI tracking folder (``cfg``: ``data.kitti``)."""
+    layout = find_layout(root, str(cfg.layout))
+    present = available_sequences(layout)
     wanted = present if sequences is None else list(sequences)
     missing = sorted(set(wanted) - set(present))
     if missing:
         raise DataError(str(root), "sequences", f"{missing} not found", f"some of {present}")
-    return tuple(
-        read_sequence(
-            root, s, list(cfg.classes), int(cfg.smoothing_frames), bool(cfg.orb_unit_translation)
-        )
-        for s in wanted
-    )
-
-
-def main(argv: list[str] | None = None) -> int:
-    from types import SimpleNamespace
-
-    parser = argparse.ArgumentParser(description="Convert KITTI tracking to nemo_lab's layout.")
-    parser.add_argument("--root", required=True, help="folder with label_02/, poses_oxts/, ...")
-    parser.add_argument("--out", required=True, help="dataset folder to write")
-    parser.add_argument("--sequences", type=int, nargs="*", help="default: all")
-    parser.add_argument("--classes", nargs="*", default=["Car", "Van", "Truck"])
-    parser.add_argument("--smoothing-frames", type=int, default=1)
-    parser.add_argument(
-        "--metric-orb",
-        action="store_true",
-        help="keep ORB translation in metres (default: unit length)",
-    )
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    cfg = SimpleNamespace(
-        classes=args.classes,
-        smoothing_frames=args.smoothing_frames,
-        orb_unit_translation=not args.metric_orb,
-    )
-    start = time.perf_counter()
-    try:
-        recordings = read_kitti(args.root, cfg, args.sequences)
-    except DataError as err:
-        print(f"cannot convert: {err}")
-        return 1
-    generator = {
-        "name": "nemo_lab.data.sources.kitti",
-        "root": str(Path(args.root).resolve()),
-        "classes": args.classes,
-        "smoothing_frames": args.smoothing_frames,
-        "orb_unit_translation": cfg.orb_unit_translation,
-    }
-    write_dataset(
-        args.out, recordings, camera={"name": "KITTI left colour camera (02)"}, generator=generator
-    )
-    print(
-        f"wrote {args.out}: {len(recordings)} sequences, "
-        f"{sum(len(r.tracks) for r in recordings)} tracks in {time.perf_counter() - start:.1f} s"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    recordings = tuple(read_sequence(layout, s, cfg) for s in wanted)
+    log.info("KITTI %s layout: %d sequences from %s", layout.name, len(recordings), root)
+    return recordings

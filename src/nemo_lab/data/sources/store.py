@@ -13,9 +13,7 @@ Full description with units: docs/DATA_LAYOUT.md.
 
 from __future__ import annotations
 
-import json
 import logging
-import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -24,14 +22,26 @@ from typing import Any
 import numpy as np
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_directory, atomic_write, atomic_write_json
+from nemo_lab.core.files import (
+    atomic_directory,
+    atomic_write,
+    atomic_write_json,
+    guard_output,
+    read_json,
+)
 from nemo_lab.data.recording import (
+    EGO_BYTES_PER_FRAME,
+    FILE_OVERHEAD_BYTES,
+    MAX_VIDEO_FRAMES,
+    TRACK_BYTES_PER_FRAME,
     Recording,
     Track,
     all_have_flow,
+    check_geometry,
     check_recording,
     check_track,
 )
+from nemo_lab.data.sources.arrays import load_npz, numeric
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 
 log = logging.getLogger(__name__)
@@ -40,6 +50,8 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 EGO_FILE = "ego.npz"
 TRACK_DIR = "tracks"
+# Numbers per frame of each array a track file may hold (bounds what a file may declare).
+TRACK_WIDTHS = {"frame_id": 1, "bbox": 4, "flow": 50, "ego_motion": 3}
 
 
 @dataclass(frozen=True)
@@ -66,8 +78,12 @@ def write_dataset(
     *,
     camera: dict[str, Any] | None = None,
     generator: dict[str, Any] | None = None,
+    inputs: Iterable[str | Path] = (),
 ) -> Path:
-    """Write recordings in our layout. The folder appears only once it is complete."""
+    """Write recordings in our layout. The folder appears only once it is complete; it may
+    replace only an earlier dataset of ours, never a folder that is, holds or lies inside one
+    of ``inputs`` (what the recordings were read from)."""
+    guard_output(root, inputs, replaceable=is_dataset)
     recordings = list(recordings)
     if not recordings:
         raise ValueError("write_dataset: no recordings to write")
@@ -81,18 +97,18 @@ def write_dataset(
             check_recording(rec)
             video_dir = tmp / rec.video_id
             (video_dir / TRACK_DIR).mkdir(parents=True)
-            ego = {"frame_id": rec.frame_ids, "imu": rec.ego_imu, "orb": rec.ego_orb}
+            ego = {"frame_id": rec.frame_ids, "imu": rec.ego_imu}
+            if rec.ego_orb is not None:
+                ego["orb"] = rec.ego_orb
             if rec.ego_valid is not None:
                 ego["valid"] = rec.ego_valid
             _save_npz(video_dir / EGO_FILE, **ego)
             index = {int(f): i for i, f in enumerate(rec.frame_ids)}
             for track in rec.tracks:
                 rows = np.array([index[int(f)] for f in track.frame_ids], dtype=np.int64)
-                arrays = {
-                    "frame_id": track.frame_ids,
-                    "bbox": track.boxes,
-                    "ego_motion": rec.ego_orb[rows],
-                }
+                arrays = {"frame_id": track.frame_ids, "bbox": track.boxes}
+                if rec.ego_orb is not None:
+                    arrays["ego_motion"] = rec.ego_orb[rows]
                 if track.flow is not None:
                     arrays["flow"] = track.flow
                 _save_npz(video_dir / TRACK_DIR / f"{track.track_id}.npz", **arrays)
@@ -115,76 +131,109 @@ def write_dataset(
     return root
 
 
-def _load_arrays(path: Path) -> dict[str, np.ndarray]:
+def _load_arrays(path: Path, frames: int, widths: dict[str, int]) -> dict[str, np.ndarray]:
+    """The arrays of one file of a video with ``frames`` frames; ``widths`` numbers per frame."""
+    limit = frames * TRACK_BYTES_PER_FRAME + FILE_OVERHEAD_BYTES
     if path.suffix == ".pkl":
-        payload = load_restricted_pickle(path)
+        payload = load_restricted_pickle(path, limit)
         if not isinstance(payload, dict):
             raise DataError(str(path), "pickle", f"holds a {type(payload).__name__}", "a dict")
-        return {str(k): np.asarray(v) for k, v in payload.items()}
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
-        raise DataError(str(path), "file", f"unreadable or truncated ({err})") from err
+        return {str(k): v for k, v in payload.items()}
+    return load_npz(path, {k: w * frames for k, w in widths.items()}, limit)
 
 
-def _require(path: Path, arrays: dict[str, np.ndarray], name: str, dtype: type) -> np.ndarray:
+def _require(path: Path, arrays: dict[str, object], name: str, integer: bool = False) -> np.ndarray:
     if name not in arrays:
         raise DataError(str(path), name, "missing", f"keys {sorted(arrays)} to include '{name}'")
-    value = arrays[name]
-    if not np.issubdtype(value.dtype, np.number):
-        raise DataError(str(path), name, f"dtype {value.dtype}", "a numeric array")
-    return value.astype(dtype, copy=False)
+    return numeric(arrays[name], str(path), name, integer=integer)
+
+
+def is_dataset(root: Path) -> bool:
+    """Whether ``root`` holds a dataset we wrote (its manifest names our format)."""
+    try:
+        return read_manifest(root).get("format_version") == FORMAT_VERSION
+    except DataError:
+        return False
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:
+    """The manifest of a dataset folder, its fields checked (types, ranges, counts' shape)."""
     root = Path(root)
     if not root.is_dir():
         raise DataError(str(root), "data root", "no such folder", "a dataset folder")
     path = root / MANIFEST
-    if not path.is_file():
+    if not path.exists():
         raise DataError(str(path), "file", "missing", f"a {MANIFEST} at the dataset root")
-    try:
-        manifest = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise DataError(str(path), "file", f"not valid JSON ({err})") from err
+    manifest = read_json(path)
+    if not isinstance(manifest, dict):
+        raise DataError(str(path), "file", f"holds a {type(manifest).__name__}", "a JSON object")
     version = manifest.get("format_version")
     if version != FORMAT_VERSION:
         raise DataError(str(path), "format_version", f"{version!r}", f"{FORMAT_VERSION}")
     for key in ("image_size", "dt"):
         if key not in manifest:
             raise DataError(str(path), key, "missing")
+    size = manifest["image_size"]
+    check_geometry(str(path), tuple(size) if isinstance(size, list) else size, manifest["dt"])
+    counts = manifest.get("counts", {})
+    if not isinstance(counts, dict) or not all(
+        isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in counts.values()
+    ):
+        raise DataError(str(path), "counts", f"{counts!r}", "non-negative whole numbers")
     return manifest
 
 
+def _check_counts(path: Path, counts: dict[str, int], found: dict[str, int]) -> None:
+    for key, value in found.items():
+        if key in counts and counts[key] != value:
+            raise DataError(
+                str(path), f"counts.{key}", f"says {counts[key]}", f"{value}, as the files hold"
+            )
+
+
 def read_recording(
-    video_dir: Path, image_size: tuple[int, int], dt: float, drop_bad_tracks: bool = False
+    video_dir: Path,
+    image_size: tuple[int, int],
+    dt: float,
+    drop_bad_tracks: bool = False,
+    max_frames: int = MAX_VIDEO_FRAMES,
 ) -> tuple[Recording, list[str]]:
     """Read one video folder (ego odometry and its tracks) into a validated ``Recording``.
 
     A bad track raises ``DataError``, or with ``drop_bad_tracks`` is left out and its problem
-    returned in the list (the caller counts and logs them).
+    returned in the list (the caller counts and logs them). ``max_frames`` bounds the odometry
+    file; every track file is then bounded by the frames the video has.
     """
     ego_path = video_dir / EGO_FILE
-    if not ego_path.is_file():
+    if not ego_path.exists():
         raise DataError(str(ego_path), "file", "missing", "per-video ego odometry")
-    ego = _load_arrays(ego_path)
+    ego = load_npz(
+        ego_path,
+        {"frame_id": max_frames, "imu": 2 * max_frames, "orb": 3 * max_frames, "valid": max_frames},
+        max_frames * EGO_BYTES_PER_FRAME + FILE_OVERHEAD_BYTES,
+    )
+    valid = None
+    if "valid" in ego:
+        if ego["valid"].dtype != np.bool_:
+            raise DataError(str(ego_path), "valid", f"dtype {ego['valid'].dtype}", "booleans")
+        valid = ego["valid"]
     video = Recording(
         video_id=video_dir.name,
-        frame_ids=_require(ego_path, ego, "frame_id", np.int64),
-        ego_imu=_require(ego_path, ego, "imu", np.float64),
-        ego_orb=_require(ego_path, ego, "orb", np.float64),
+        frame_ids=_require(ego_path, ego, "frame_id", integer=True),
+        ego_imu=_require(ego_path, ego, "imu"),
+        ego_orb=_require(ego_path, ego, "orb") if "orb" in ego else None,
         image_size=image_size,
         dt=dt,
-        ego_valid=ego["valid"].astype(bool) if "valid" in ego else None,
+        ego_valid=valid,
     )
     check_recording(video, source=str(ego_path))
     tracks = []
     track_dir = video_dir / TRACK_DIR
     dropped: list[str] = []
-    for path in sorted(track_dir.glob("*.npz")) + sorted(track_dir.glob("*.pkl")):
+    paths = sorted(track_dir.glob("*.npz")) + sorted(track_dir.glob("*.pkl"))
+    for path in (p for p in paths if not p.name.startswith(".")):
         try:
-            tracks.append(_read_track(path, video.frame_ids))
+            tracks.append(_read_track(path, video.frame_ids, image_size))
         except DataError as err:
             if not drop_bad_tracks:
                 raise
@@ -192,14 +241,14 @@ def read_recording(
     return replace(video, tracks=tuple(tracks)), dropped
 
 
-def _read_track(path: Path, video_frames: np.ndarray) -> Track:
-    arrays = _load_arrays(path)
-    frame_ids = _require(path, arrays, "frame_id", np.int64)
-    flow = _require(path, arrays, "flow", np.float32) if "flow" in arrays else None
-    track = Track(path.stem, frame_ids, _require(path, arrays, "bbox", np.float64), flow)
-    check_track(track, video_frames, str(path))
+def _read_track(path: Path, video_frames: np.ndarray, image_size: tuple[int, int]) -> Track:
+    arrays = _load_arrays(path, video_frames.size, TRACK_WIDTHS)
+    frame_ids = _require(path, arrays, "frame_id", integer=True)
+    flow = _require(path, arrays, "flow").astype(np.float32) if "flow" in arrays else None
+    track = Track(path.stem, frame_ids, _require(path, arrays, "bbox"), flow)
+    check_track(track, video_frames, str(path), image_size)
     if "ego_motion" in arrays:
-        motion = _require(path, arrays, "ego_motion", np.float64)
+        motion = _require(path, arrays, "ego_motion")
         if motion.shape != (len(track), 3):
             raise DataError(str(path), "ego_motion", f"shape {motion.shape}", f"({len(track)}, 3)")
     return track
@@ -213,16 +262,27 @@ def read_dataset(root: str | Path, drop_bad_tracks: bool = False) -> Dataset:
     """
     root = Path(root)
     manifest = read_manifest(root)
-    width, height = (int(v) for v in manifest["image_size"])
+    width, height = manifest["image_size"]
     dt = float(manifest["dt"])
+    counts = manifest.get("counts", {})
+    max_frames = min(counts.get("frames", MAX_VIDEO_FRAMES), MAX_VIDEO_FRAMES)
     video_dirs = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
     if not video_dirs:
         raise DataError(str(root), "videos", "the folder holds no video folders")
     recordings, dropped = [], []
     for video_dir in video_dirs:
-        rec, bad = read_recording(video_dir, (width, height), dt, drop_bad_tracks)
+        rec, bad = read_recording(video_dir, (width, height), dt, drop_bad_tracks, max_frames)
         recordings.append(rec)
         dropped.extend(bad)
+    _check_counts(
+        root / MANIFEST,
+        counts,
+        {
+            "videos": len(recordings),
+            "tracks": sum(len(r.tracks) for r in recordings) + len(dropped),
+            "frames": sum(int(r.frame_ids.size) for r in recordings),
+        },
+    )
     if dropped:
         log.warning(
             "dropped %d bad track file(s) from %s; first: %s", len(dropped), root, dropped[0]

@@ -8,16 +8,24 @@ from pathlib import Path
 
 import cv2
 
+from nemo_lab.core.files import guard_output
 from nemo_lab.data.synthetic.config import WorldConfig
 from nemo_lab.data.synthetic.generate import generate_with_scene
 from nemo_lab.data.synthetic.render import render_frames
+
+DEMO_FILES = {"video.mp4", "frames", "tracks.csv", "imu.csv"}
+
+
+def _is_demo(folder: Path) -> bool:
+    """Whether ``folder`` holds only what an earlier demo wrote (so it may be written again)."""
+    return {p.name for p in folder.iterdir()} <= DEMO_FILES
 
 
 def write_video_inputs(
     cfg: WorldConfig, video: int, out: str | Path, scale: float, as_frames: bool = False
 ) -> dict[str, Path]:
     """One synthetic video as a user would bring it: video file, tracks CSV, IMU CSV."""
-    out = Path(out)
+    out = guard_output(out, replaceable=_is_demo)
     out.mkdir(parents=True, exist_ok=True)
     recordings, scene = generate_with_scene(cfg)
     rec = recordings[video]

@@ -1,0 +1,1 @@
+"""The command line: ``nemo-lab COMMAND key=value ...`` (``main``) and each command's settings."""

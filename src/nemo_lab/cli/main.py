@@ -1,0 +1,126 @@
+"""``nemo-lab COMMAND key=value ...``: every command of the project, one argument style.
+
+``train`` and ``eval`` are Hydra apps (config groups such as ``data=kitti`` and overrides such
+as ``k=20``); every other command takes ``key=value`` pairs checked against its settings
+dataclass, so a misspelled key or a wrong type is an error, not ignored. ``nemo-lab COMMAND
+--help`` lists a command's settings with an example. Command modules are imported only when
+their command runs, so ``--help`` and argument errors answer at once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import sys
+import typing
+from collections.abc import Callable, Sequence
+from typing import Any
+
+# command -> (settings dataclass in nemo_lab.cli.settings, or None for the Hydra apps that parse
+# their own overrides; "module:function" run with the settings as keyword arguments; summary)
+COMMANDS: dict[str, tuple[str | None, str, str]] = {
+    "train": (None, "nemo_lab.run.app:train_main", "train and test one row of a table"),
+    "eval": (None, "nemo_lab.run.app:eval_main", "evaluate a trained row (any K, split, data)"),
+    "predict": ("PredictSettings", "nemo_lab.run.predict:predict_command", "forecast a video"),
+    "export": ("ExportSettings", "nemo_lab.run.export:export_command", "TorchScript / ONNX"),
+    "report": ("ReportSettings", "nemo_lab.report.cli:report_command", "runs vs the paper"),
+    "bench": ("BenchSettings", "nemo_lab.run.bench:bench_command", "speed vs baselines"),
+    "data synthetic": ("SyntheticSettings", "nemo_lab.data.commands:synthetic", "the world"),
+    "data render": ("RenderSettings", "nemo_lab.data.commands:render", "a rendered video"),
+    "data kitti": ("KittiSettings", "nemo_lab.data.commands:kitti", "KITTI -> our layout"),
+    "data from-video": ("FromVideoSettings", "nemo_lab.data.commands:from_video", "video -> ours"),
+    "data validate": ("ValidateSettings", "nemo_lab.data.commands:validate", "check a dataset"),
+}
+USAGE_ERROR = 2
+DATA_ERROR = 1
+
+
+def _usage() -> str:
+    lines = ["usage: nemo-lab COMMAND [key=value ...]   (nemo-lab COMMAND --help)", ""]
+    lines += [f"  {name:<18} {summary}" for name, (*_, summary) in COMMANDS.items()]
+    lines += ["", "example: nemo-lab train +experiment=rnn_ae"]
+    return "\n".join(lines)
+
+
+def _field_type(hint: Any) -> str:
+    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
+
+
+def settings_help(cls: type) -> str:
+    """A settings dataclass as help text: its docstring, then every key with type and default."""
+    hints = typing.get_type_hints(cls)
+    lines = [(cls.__doc__ or "").strip(), "", "settings:"]
+    for item in dataclasses.fields(cls):
+        if item.default is not dataclasses.MISSING:
+            default = repr(item.default)
+        elif item.default_factory is not dataclasses.MISSING:
+            default = repr(item.default_factory())
+        else:
+            default = "required"
+        lines.append(f"  {item.name}: {_field_type(hints[item.name])} = {default}")
+    return "\n".join(lines)
+
+
+def parse_settings(cls: type, argv: Sequence[str]) -> Any:
+    """``key=value`` pairs -> an instance of the settings dataclass ``cls`` (OmegaConf types)."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    loose = [a for a in argv if "=" not in a]
+    if loose:
+        raise ValueError(f"expected key=value, got {' '.join(loose)}")
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.from_dotlist(list(argv)))
+        missing = [k for k in merged if OmegaConf.is_missing(merged, k)]
+        if missing:
+            raise ValueError(f"missing required setting(s): {', '.join(missing)}")
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ValueError(str(err).splitlines()[0]) from err
+
+
+def _resolve(argv: list[str]) -> tuple[str, list[str]]:
+    if len(argv) >= 2 and f"{argv[0]} {argv[1]}" in COMMANDS:
+        return f"{argv[0]} {argv[1]}", argv[2:]
+    return argv[0], argv[1:]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else USAGE_ERROR
+    name, rest = _resolve(argv)
+    if name not in COMMANDS:
+        print(f"nemo-lab: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return USAGE_ERROR
+    settings_name, target, _ = COMMANDS[name]
+    if settings_name is None:  # a Hydra app: it parses its own overrides
+        return _load(target)(rest)
+    from nemo_lab.cli import settings as all_settings
+
+    settings_cls = getattr(all_settings, settings_name)
+    if any(a in ("-h", "--help") for a in rest):
+        print(f"nemo-lab {name}: {settings_help(settings_cls)}")
+        return 0
+    try:
+        settings = parse_settings(settings_cls, rest)
+    except ValueError as err:
+        print(f"nemo-lab {name}: bad arguments: {err}\n(nemo-lab {name} --help)", file=sys.stderr)
+        return USAGE_ERROR
+    from nemo_lab.core.errors import DataError
+
+    try:
+        return _load(target)(**dataclasses.asdict(settings))
+    except DataError as err:
+        print(f"nemo-lab {name}: {err}", file=sys.stderr)
+        return DATA_ERROR
+
+
+def _load(target: str) -> Callable[..., int]:
+    module, function = target.split(":")
+    return getattr(importlib.import_module(module), function)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

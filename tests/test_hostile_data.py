@@ -1,0 +1,518 @@
+"""Hostile data files: each class of harm with several variants, written by the test.
+
+Classes (README, Reliability): pickles that build hostile objects inside the allow-list; files
+that are not regular or bigger than they say; readers that must validate; outputs that would
+destroy inputs. Every case must end in a ``DataError`` naming the file and field (or a policy),
+never a crash, a hang, code running or an allocation beyond what the recording can need.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import stat
+import subprocess
+import sys
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nemo_lab.cli.main import main as cli
+from nemo_lab.core.errors import DataError
+from nemo_lab.data.recording import Recording, Track, check_recording
+from nemo_lab.data.sources.hevi import HeviConfig, read_hevi
+from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
+from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
+from nemo_lab.data.sources.store import read_dataset, write_dataset
+from nemo_lab.data.sources.tables import read_imu_csv, read_tracks_csv
+from tests.kitti_fixtures import write_derived
+
+BUDGET = 1 << 20
+
+
+def _recording(video_id: str = "v0", frames: int = 40) -> Recording:
+    ids = np.arange(frames)
+    boxes = np.column_stack([100 + ids, 200 + 0 * ids, 150 + ids, 260 + 0 * ids]).astype(float)
+    track = Track("t0", ids[5:], boxes[5:], np.zeros((frames - 5, 5, 5, 2), np.float32))
+    return Recording(
+        video_id, ids, np.ones((frames, 2)), np.zeros((frames, 3)), (640, 480), 0.1, (track,)
+    )
+
+
+def _dataset(tmp_path: Path) -> Path:
+    return write_dataset(tmp_path / "ds", [_recording()])
+
+
+# ---- 1. pickles that stay inside the allow-list but build hostile objects ----------------
+
+
+class _RawObjectArray:
+    """Pickles as numpy's own array rebuild, but asks for an object array over raw bytes:
+    turning it into floats would dereference the bytes as pointers."""
+
+    def __reduce__(self):
+        from numpy._core.multiarray import _reconstruct
+
+        state = (1, (2,), np.dtype(object), False, b"\x41" * 16)
+        return (_reconstruct, (np.ndarray, (0,), b"b"), state)
+
+
+class _HugeBytes:
+    def __reduce__(self):
+        return (bytes, (10**12,))
+
+
+class _ShapeLies:
+    def __reduce__(self):
+        from numpy._core.multiarray import _reconstruct
+
+        state = (1, (10**9,), np.dtype("f8"), False, b"\x00" * 16)
+        return (_reconstruct, (np.ndarray, (0,), b"b"), state)
+
+
+HOSTILE_PICKLES = {
+    "object array over raw bytes": lambda: {"bbox": _RawObjectArray()},
+    "ordinary object array": lambda: {"bbox": np.array([1, "x", None], dtype=object)},
+    "structured dtype": lambda: {"bbox": np.zeros(3, dtype=[("a", "f8"), ("b", "i4")])},
+    "string array": lambda: {"bbox": np.array(["a", "b"])},
+    "bytes of a huge count": lambda: {"bbox": _HugeBytes()},
+    "shape that lies about its bytes": lambda: {"bbox": _ShapeLies()},
+    "bare dtype object": lambda: {"bbox": np.dtype("f8")},
+}
+
+
+@pytest.mark.parametrize("case", list(HOSTILE_PICKLES))
+@pytest.mark.parametrize("protocol", [2, 5])
+def test_hostile_pickles_are_refused_without_building_them(tmp_path, case, protocol):
+    path = tmp_path / "track.pkl"
+    path.write_bytes(pickle.dumps(HOSTILE_PICKLES[case](), protocol=protocol))
+    with pytest.raises(DataError, match=r"track\.pkl: (pickle|file):"):
+        load_restricted_pickle(path, BUDGET)
+
+
+@pytest.mark.parametrize("protocol", [0, 2, 4, 5])
+def test_numeric_pickles_of_every_protocol_still_load(tmp_path, protocol):
+    payload = {
+        "frame_id": np.arange(5),
+        "bbox": np.asfortranarray(np.ones((5, 4))),
+        "flow": np.zeros((5, 5, 5, 2), np.float32),
+        "big_endian": np.arange(3, dtype=">f8"),
+        "scalar": np.float64(2.5),
+        "meta": {"set": {1, 2}, "nested": [(1, 2.0, "x")]},
+    }
+    path = tmp_path / "ok.pkl"
+    path.write_bytes(pickle.dumps(payload, protocol=protocol))
+    loaded = load_restricted_pickle(path, BUDGET)
+    for key in ("frame_id", "bbox", "flow", "big_endian"):
+        np.testing.assert_array_equal(loaded[key], payload[key])
+    assert loaded["scalar"] == 2.5 and loaded["meta"] == payload["meta"]
+
+
+def test_hevi_reader_refuses_the_segfault_pickle_in_a_child_process(tmp_path):
+    """Run in a child: a crash of the interpreter would show as a signal, not an exception."""
+    _write_hevi(tmp_path / "hevi")
+    (tmp_path / "hevi" / "v0" / "tracks" / "000.pkl").write_bytes(
+        pickle.dumps({"frame_id": np.arange(2), "bbox": _RawObjectArray()})
+    )
+    code = (
+        "from nemo_lab.data.sources.hevi import HeviConfig, read_hevi\n"
+        "from nemo_lab.core.errors import DataError\n"
+        f"try:\n    read_hevi({str(tmp_path / 'hevi')!r}, HeviConfig())\n"
+        "except DataError as err:\n    print('refused:', err)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "refused:" in proc.stdout and "000.pkl: pickle" in proc.stdout
+
+
+def test_legacy_pickle_track_in_our_layout_is_refused(tmp_path):
+    root = _dataset(tmp_path)
+    (root / "v0" / "tracks" / "t1.pkl").write_bytes(
+        pickle.dumps({"frame_id": np.arange(2), "bbox": _RawObjectArray()})
+    )
+    with pytest.raises(DataError, match=r"t1\.pkl: pickle:"):
+        read_dataset(root)
+
+
+# ---- 2. files that are not regular files, or far bigger than they say ---------------------
+
+
+def _run_child(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+
+
+def test_fifo_among_the_track_files_is_refused_at_once(tmp_path):
+    root = _dataset(tmp_path)
+    os.mkfifo(root / "v0" / "tracks" / "t1.npz")
+    proc = _run_child(
+        "from nemo_lab.cli.main import main\n"
+        f"raise SystemExit(main(['data', 'validate', 'root={root}']))"
+    )
+    assert proc.returncode == 1 and "t1.npz: file: is a FIFO" in proc.stderr
+
+
+@pytest.mark.parametrize("target", ["tracks/t1.npz", "ego.npz", "tracks/t1.pkl"])
+def test_symlink_to_dev_zero_is_refused(tmp_path, target):
+    root = _dataset(tmp_path)
+    path = root / "v0" / target
+    path.unlink(missing_ok=True)
+    path.symlink_to("/dev/zero")
+    with pytest.raises(DataError, match="is a character device"):
+        read_dataset(root)
+
+
+def test_folder_named_like_a_track_file_is_refused(tmp_path):
+    root = _dataset(tmp_path)
+    (root / "v0" / "tracks" / "t1.npz").mkdir()
+    with pytest.raises(DataError, match=r"t1\.npz: file: is a folder"):
+        read_dataset(root)
+
+
+def test_npz_that_would_inflate_beyond_the_recording_is_refused_before_inflating(tmp_path):
+    root = _dataset(tmp_path)
+    path = root / "v0" / "tracks" / "t0.npz"
+    np.savez_compressed(path, frame_id=np.arange(35), bbox=np.zeros((2_000_000, 4)))
+    assert path.stat().st_size < 100_000  # tiny on disk, 64 MB inflated
+    with pytest.raises(DataError, match=r"t0\.npz: bbox: 8000000 elements \(expected at most"):
+        read_dataset(root)
+
+
+def test_npz_member_whose_header_lies_about_its_size_is_refused(tmp_path):
+    root = _dataset(tmp_path)
+    path = root / "v0" / "tracks" / "t0.npz"
+    header = np.lib.format.header_data_from_array_1_0(np.zeros((35, 4)))
+    with zipfile.ZipFile(path, "w") as archive:
+        import io
+
+        buffer = io.BytesIO()
+        np.lib.format.write_array_header_1_0(buffer, header)
+        archive.writestr("bbox.npy", buffer.getvalue() + b"\x00" * 16)  # 16 of 1120 bytes
+        archive.writestr("frame_id.npy", _npy(np.arange(35)))
+    with pytest.raises(DataError, match=r"t0\.npz: bbox: its size disagrees with its header"):
+        read_dataset(root)
+
+
+def _npy(array: np.ndarray) -> bytes:
+    import io
+
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
+def test_track_file_bigger_than_its_video_can_need_is_refused_before_reading(tmp_path):
+    root = _dataset(tmp_path)
+    path = root / "v0" / "tracks" / "t1.pkl"
+    path.write_bytes(pickle.dumps({"frame_id": np.arange(35), "pad": b"x" * 5_000_000}))
+    with pytest.raises(DataError, match=r"t1\.pkl: file: \d+ bytes \(expected at most"):
+        read_dataset(root)
+
+
+def test_oversized_manifest_is_refused(tmp_path):
+    root = _dataset(tmp_path)
+    (root / "manifest.json").write_text('{"pad": "' + "x" * 2_000_000 + '"}')
+    with pytest.raises(DataError, match=r"manifest\.json: file: \d+ bytes"):
+        read_dataset(root)
+
+
+# ---- 3. every reader ends in the same validation -------------------------------------------
+
+
+def _rewrite(path: Path, **arrays) -> None:
+    with np.load(path) as data:
+        current = {k: data[k] for k in data.files}
+    current.update(arrays)
+    np.savez(path, **{k: v for k, v in current.items() if v is not None})
+
+
+OUR_LAYOUT = {
+    "fractional frame ids": ("tracks/t0.npz", {"frame_id": np.arange(5, 40) + 0.5}, "frame_id"),
+    "complex boxes": ("tracks/t0.npz", {"bbox": np.ones((35, 4)) * (1 + 1j)}, "bbox"),
+    "frame ids that wrap int64": (
+        "ego.npz",
+        {"frame_id": np.array([0, 2**62, -(2**62), *range(3, 40)], dtype=np.int64)},
+        "frame_id",
+    ),
+    "boolean frame ids": ("tracks/t0.npz", {"frame_id": np.ones(35, dtype=bool)}, "frame_id"),
+    "string boxes": ("tracks/t0.npz", {"bbox": np.full((35, 4), "1.0")}, "bbox"),
+    "box wholly outside the image": (
+        "tracks/t0.npz",
+        {"bbox": np.tile([700.0, 10.0, 760.0, 50.0], (35, 1))},
+        "bbox",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(OUR_LAYOUT))
+def test_our_layout_rejects_bad_values_naming_file_and_field(tmp_path, case):
+    file, arrays, field = OUR_LAYOUT[case]
+    root = _dataset(tmp_path)
+    _rewrite(root / "v0" / file, **arrays)
+    with pytest.raises(DataError) as err:
+        read_dataset(root)
+    assert Path(file).name in str(err.value) and f": {field}:" in str(err.value), str(err.value)
+
+
+MANIFESTS = {
+    "image size of the wrong type": ({"image_size": "1920x1200"}, "image_size"),
+    "image size of the wrong shape": ({"image_size": [1920]}, "image_size"),
+    "NaN dt, blamed on the manifest": ({"dt": float("nan")}, "dt"),
+    "dt as text": ({"dt": "0.1"}, "dt"),
+    "counts that are not numbers": ({"counts": {"videos": "one"}}, "counts"),
+    "counts that disagree with the files": (
+        {"counts": {"videos": 1, "tracks": 7}},
+        "counts.tracks",
+    ),
+    "not an object": ([1, 2], "file"),
+}
+
+
+@pytest.mark.parametrize("case", list(MANIFESTS))
+def test_manifest_fields_are_checked(tmp_path, case):
+    import json
+
+    change, field = MANIFESTS[case]
+    root = _dataset(tmp_path)
+    path = root / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest = {**manifest, **change} if isinstance(change, dict) else change
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(DataError) as err:
+        read_dataset(root)
+    assert "manifest.json" in str(err.value) and f": {field}:" in str(err.value), str(err.value)
+
+
+def _kitti(tmp_path: Path) -> Path:
+    return write_derived(tmp_path / "kitti", {0: 40, 1: 40})
+
+
+def _edit_label(root: Path, line: int, change) -> None:
+    path = root / "label_02" / "0000.txt"
+    lines = path.read_text().splitlines()
+    lines[line - 1] = change(lines[line - 1])
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _col(index: int, value: str):
+    def change(line: str) -> str:
+        parts = line.split()
+        parts[index] = value
+        return " ".join(parts)
+
+    return change
+
+
+def _swap_x(line: str) -> str:
+    parts = line.split()
+    parts[6], parts[8] = parts[8], parts[6]
+    return " ".join(parts)
+
+
+KITTI_LABELS = {
+    "NaN box": (lambda r: _edit_label(r, 2, _col(7, "nan")), r"0000\.txt:2: bbox:"),
+    "swapped x1 and x2": (lambda r: _edit_label(r, 2, _swap_x), r"0000\.txt:2: bbox:.*x2 > x1"),
+    "duplicated (frame, track)": (
+        lambda r: _edit_label(r, 3, lambda _: (r / "label_02/0000.txt").read_text().split("\n")[1]),
+        r"0000\.txt:3: frame: track 0 at frame 0 again \(first at line 2\)",
+    ),
+    "non-numeric track id": (
+        lambda r: _edit_label(r, 2, _col(1, "car7")),
+        r"0000\.txt:2: track_id",
+    ),
+    "fractional frame": (lambda r: _edit_label(r, 2, _col(0, "0.5")), r"0000\.txt:2: frame"),
+    "frame beyond the poses": (
+        lambda r: _edit_label(r, 2, _col(0, "400")),
+        r"0000\.txt:2: frame: 400, beyond the 40 frames",
+    ),
+    "non-UTF-8 bytes": (
+        lambda r: (r / "label_02/0000.txt").write_bytes(
+            (r / "label_02/0000.txt").read_bytes()[:200] + b"\xff\xfe garbage\n"
+        ),
+        r"0000\.txt:\d+: file: byte 0xff is not UTF-8",
+    ),
+    "pose files shorter than the labels": (
+        lambda r: [
+            (r / f"{d}/0000.txt").write_text(
+                "\n".join((r / f"{d}/0000.txt").read_text().splitlines()[:20]) + "\n"
+            )
+            for d in ("poses_oxts", "poses_orbslam3")
+        ],
+        r"0000\.txt:\d+: frame: 2\d, beyond the 20 frames",
+    ),
+    "ORB poses of another length": (
+        lambda r: (r / "poses_orbslam3/0000.txt").write_text(
+            "\n".join((r / "poses_orbslam3/0000.txt").read_text().splitlines()[:30]) + "\n"
+        ),
+        r"poses_orbslam3/0000\.txt: poses: 30 lines",
+    ),
+    "short pose line": (
+        lambda r: (r / "poses_oxts/0001.txt").write_text("1 0 0 0\n"),
+        r"poses_oxts/0001\.txt:1: poses: 4 numbers",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(KITTI_LABELS))
+def test_kitti_reader_validates_every_line(tmp_path, case):
+    change, pattern = KITTI_LABELS[case]
+    root = _kitti(tmp_path)
+    change(root)
+    with pytest.raises(DataError, match=pattern):
+        read_kitti(root, KittiConfig())
+
+
+def test_kitti_stray_files_are_skipped_and_a_clean_folder_reads(tmp_path):
+    root = _kitti(tmp_path)
+    (root / "label_02" / "._0000.txt").write_bytes(b"\x00\x05\x16\x07 AppleDouble")
+    (root / "label_02" / "README.md").write_text("notes")
+    recordings = read_kitti(root, KittiConfig())
+    assert [r.video_id for r in recordings] == ["0000", "0001"]
+    assert all(len(r.tracks) == 3 for r in recordings)
+
+
+def _write_hevi(root: Path, frames: int = 40) -> None:
+    video = root / "v0"
+    (video / "tracks").mkdir(parents=True)
+    lines = ["frame_id,speed_mps,yaw_rate_rps"] + [f"{f},8.0,0.01" for f in range(frames)]
+    (video / "imu.csv").write_text("\n".join(lines) + "\n")
+    ids = np.arange(frames)
+    bbox = np.column_stack(
+        [np.full(frames, 0.5), np.full(frames, 0.5), 0.1 + 0 * ids, 0.1 + 0 * ids]
+    )
+    (video / "tracks" / "000.pkl").write_bytes(pickle.dumps({"frame_id": ids, "bbox": bbox}))
+
+
+HEVI = {
+    "ragged boxes": {"frame_id": list(range(3)), "bbox": [[0.5, 0.5, 0.1, 0.1], [0.5, 0.5]]},
+    "boxes as text": {"frame_id": list(range(3)), "bbox": [["a", "b", "c", "d"]] * 3},
+    "frame ids as a dict": {"frame_id": {"a": 1}, "bbox": [[0.5, 0.5, 0.1, 0.1]]},
+    "complex boxes": {"frame_id": [0], "bbox": [[0.5 + 1j, 0.5, 0.1, 0.1]]},
+    "not a dict": [1, 2, 3],
+    "missing bbox": {"frame_id": [0, 1]},
+}
+
+
+@pytest.mark.parametrize("case", list(HEVI))
+def test_hevi_reader_rejects_ragged_and_mistyped_tracks(tmp_path, case):
+    _write_hevi(tmp_path / "hevi")
+    (tmp_path / "hevi" / "v0" / "tracks" / "000.pkl").write_bytes(pickle.dumps(HEVI[case]))
+    with pytest.raises(DataError, match=r"000\.pkl: \w+:"):
+        read_hevi(tmp_path / "hevi", HeviConfig())
+
+
+CSV_TRACKS = {
+    "duplicated (frame, track)": ("0,1,10,10,50,50\n0,1,11,11,51,51\n", r":3: frame: track 1"),
+    "swapped x": ("0,1,50,10,10,50\n", r":2: bbox:.*x2 > x1"),
+    "fractional frame": ("0.5,1,10,10,50,50\n", r":2: frame"),
+    "NaN coordinate": ("0,1,nan,10,50,50\n", r":2: x1:"),
+    "track id that cannot name a file": ("0,../x,10,10,50,50\n", r":2: track_id"),
+    "negative frame after the offset": ("0,1,10,10,50,50\n", r":2: frame"),
+}
+
+
+@pytest.mark.parametrize("case", list(CSV_TRACKS))
+def test_tracks_csv_names_the_line(tmp_path, case):
+    body, pattern = CSV_TRACKS[case]
+    path = tmp_path / "tracks.csv"
+    path.write_text("frame,track_id,x1,y1,x2,y2\n" + body)
+    offset = 1 if case == "negative frame after the offset" else 0
+    with pytest.raises(DataError, match=r"tracks\.csv" + pattern):
+        read_tracks_csv(path, offset)
+
+
+def test_tracks_csv_keeps_the_input_track_ids_and_imu_needs_increasing_frames(tmp_path):
+    path = tmp_path / "tracks.csv"
+    path.write_text("frame,track_id,x1,y1,x2,y2\n0,0,1,1,5,5\n1,0,1,1,5,5\n0,17,2,2,6,6\n")
+    assert [t.track_id for t in read_tracks_csv(path)] == ["0", "17"]
+    imu = tmp_path / "imu.csv"
+    imu.write_text("frame_id,speed_mps,yaw_rate_rps\n0,1,0\n2,1,0\n1,1,0\n")
+    with pytest.raises(DataError, match=r"imu\.csv:4: frame_id: 1 after 2"):
+        read_imu_csv(imu)
+
+
+def test_check_recording_refuses_ids_that_are_paths_and_empty_recordings():
+    rec = _recording()
+    for bad in ("..", "a/b", "", ".hidden"):
+        with pytest.raises(DataError, match="video_id"):
+            check_recording(replace(rec, video_id=bad))
+    with pytest.raises(DataError, match="track_id"):
+        check_recording(replace(rec, tracks=(replace(rec.tracks[0], track_id="../../x"),)))
+    with pytest.raises(DataError, match="no frames"):
+        check_recording(replace(rec, frame_ids=np.zeros(0, np.int64), tracks=()))
+
+
+# ---- 4. outputs that would destroy inputs --------------------------------------------------
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+@pytest.mark.parametrize("where", ["same", "inside", "parent"])
+def test_kitti_conversion_refuses_an_out_that_overlaps_the_input(tmp_path, where):
+    root = _kitti(tmp_path)
+    before = _tree(tmp_path)
+    out = {"same": root, "inside": root / "converted", "parent": tmp_path}[where]
+    assert cli(["data", "kitti", f"root={root}", f"out={out}"]) == 1
+    assert _tree(tmp_path) == before
+
+
+def test_outputs_refuse_unrelated_non_empty_folders_and_keep_inputs(tmp_path, capsys):
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("years of work")
+    root = _kitti(tmp_path)
+    assert cli(["data", "kitti", f"root={root}", f"out={precious}"]) == 1
+    assert cli(["data", "synthetic", f"out={precious}", "videos=3"]) == 1
+    assert cli(["data", "render", f"out={precious}", "videos=3"]) == 1
+    assert (precious / "thesis.tex").read_text() == "years of work"
+    assert "non-empty folder nemo_lab did not write" in capsys.readouterr().err
+    # our own earlier output may be replaced
+    out = tmp_path / "converted"
+    assert cli(["data", "kitti", f"root={root}", f"out={out}"]) == 0
+    assert cli(["data", "kitti", f"root={root}", f"out={out}", "sequences=[1]"]) == 0
+    assert [p.name for p in out.iterdir() if p.is_dir()] == ["0001"]
+
+
+def test_from_video_refuses_to_write_over_its_inputs(tmp_path):
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    demo = tmp_path / "demo"
+    inputs = write_video_inputs(WorldConfig(videos=3, min_frames=40, max_frames=40), 0, demo, 0.1)
+    before = _tree(demo)
+    args = [f"{k}={inputs[k]}" for k in ("video", "tracks", "imu")]
+    assert cli(["data", "from-video", *args, f"out={demo}"]) == 1
+    assert cli(["data", "from-video", *args, f"out={tmp_path}"]) == 1
+    assert _tree(demo) == before
+
+
+def test_dataset_ids_come_from_resolved_names_and_permissions_are_normal(tmp_path, monkeypatch):
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    demo = tmp_path / "clip"
+    inputs = write_video_inputs(
+        WorldConfig(videos=3, min_frames=40, max_frames=40), 0, demo, 0.1, as_frames=True
+    )
+    monkeypatch.chdir(inputs["video"])
+    (inputs["video"] / "sub").mkdir()
+    csvs = [f"tracks={inputs['tracks']}", f"imu={inputs['imu']}"]
+    for spelling, out in ((".", tmp_path / "a"), (f"{inputs['video']}/sub/..", tmp_path / "b")):
+        assert cli(["data", "from-video", f"video={spelling}", *csvs, f"out={out}"]) == 0
+        assert [p.name for p in out.iterdir() if p.is_dir()] == ["frames"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "clip"]
+    mode = stat.S_IMODE(out.stat().st_mode)
+    assert mode & 0o055 == 0o055 & ~_umask(), oct(mode)
+    assert stat.S_IMODE((out / "manifest.json").stat().st_mode) & 0o044 == 0o044 & ~_umask()
+
+
+def _umask() -> int:
+    current = os.umask(0)
+    os.umask(current)
+    return current
