@@ -5,8 +5,9 @@ ARGS ?=
 
 SEEDS ?= 0,1,2
 COMMA := ,
-TABLE1 = ego/const_vel,ego/rnn,ego/rnn_e,ego/rnn_a,ego/rnn_ae
-TABLE2 = const_vel,const_vel_scaled,rnn_np,rnn_p_orb,rnn_p_imu,rnn_ap,rnn_ep,rnn_a,rnn_e,rnn_ae
+# The rows of each table, in the paper's order (one list: src/nemo_lab/report/paper.py).
+TABLE1 = $(shell $(PYTHON) -m nemo_lab.report.paper 1)
+TABLE2 = $(shell $(PYTHON) -m nemo_lab.report.paper 2)
 # Two jobs at a time with one torch thread each: small GRUs use two cores better this way.
 SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 trainer.enable_progress_bar=false
 
@@ -23,31 +24,31 @@ test-all:  ## fast suite plus slow end-to-end checks
 	$(PYTHON) -m pytest -q -m "slow or not slow"
 
 train:  ## full NEMO (RNN-AE) on the default synthetic world; pass overrides with ARGS="..."
-	$(PYTHON) -m nemo_lab +experiment=rnn_ae $(ARGS)
+	$(PYTHON) -m nemo_lab experiment=rnn_ae $(ARGS)
 
 table1:  ## every row of Table I x seeds on the synthetic world, then the report
-	$(call sweep,table1,experiments/table1,$(TABLE1),--table 1,)
+	$(call sweep,table1,experiments/table1,$(TABLE1),table=1,)
 
 table2:  ## every row of Table II x seeds on the synthetic world, then the report
-	$(call sweep,table2,experiments/table2,$(TABLE2),--table 2,)
+	$(call sweep,table2,experiments/table2,$(TABLE2),table=2,)
 
 tables: table1 table2
 
-table-kitti:  ## Tables I and II rows on KITTI tracking (no flow), then the report
-	$(call sweep,kitti,experiments/kitti,$(TABLE1)$(COMMA)$(TABLE2),--table 1 --table 2,data=kitti data.box_stride=1)
+table-kitti:  ## Tables I and II rows on KITTI tracking (sequence folds), then the report
+	$(call sweep,kitti,experiments/kitti,$(TABLE1)$(COMMA)$(TABLE2),,data=kitti)
 
 # $(1) sweep name, $(2) report folder, $(3) experiments, $(4) report options, $(5) overrides.
 # The report runs even when a job failed; the target still fails then.
 define sweep
-	@start=$$(date +%s); rc=0; \
-	$(PYTHON) -m nemo_lab -m +experiment=$(3) seed=$(SEEDS) $(5) \
-		hydra.sweep.dir=multirun/$(1) $(SWEEP) $(ARGS) || rc=$$?; \
-	$(PYTHON) -m nemo_lab.report.tables multirun/$(1) $(4) --out $(2) \
-		--wall-time-s $$(( $$(date +%s) - start )) --command "make $@ $(ARGS)"; exit $$rc
+	@start=$$(date +%s); rc=0; rm -rf $(CURDIR)/multirun/$(1); \
+	$(PYTHON) -m nemo_lab -m experiment=$(3) seed=$(SEEDS) $(5) \
+		hydra.sweep.dir=$(CURDIR)/multirun/$(1) $(SWEEP) $(ARGS) || rc=$$?; \
+	$(PYTHON) -m nemo_lab report runs=$(CURDIR)/multirun/$(1) $(4) out=$(2) \
+		wall_time_s=$$(( $$(date +%s) - start )) "command='make $@ $(ARGS)'"; exit $$rc
 endef
 
 bench:  ## speed figures beside their baselines (writes bench.json)
-	$(PYTHON) -m nemo_lab.run.bench --json bench.json
+	$(PYTHON) -m nemo_lab bench json=bench.json
 
 lint:
 	$(PYTHON) -m ruff check src tests

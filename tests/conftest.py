@@ -17,16 +17,17 @@ from omegaconf import DictConfig  # noqa: E402
 from nemo_lab.core.runfolder import CONFIG_DIR  # noqa: E402
 from nemo_lab.data.synthetic.config import WorldConfig  # noqa: E402
 from nemo_lab.data.synthetic.generate import generate_world  # noqa: E402
+from nemo_lab.run.app import normalise_overrides  # noqa: E402
 from nemo_lab.run.schema import register_configs  # noqa: E402
 
 register_configs()
 SHARED_KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti_tracking"
 
 
-def compose_config(*overrides: str) -> DictConfig:
-    """The training config as ``python -m nemo_lab OVERRIDES`` would see it."""
+def compose_config(*overrides: str, config: str = "train") -> DictConfig:
+    """The config as ``python -m nemo_lab OVERRIDES`` (or ``nemo-lab eval``) would see it."""
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("train", overrides=list(overrides))
+        return compose(config, overrides=normalise_overrides(list(overrides)))
 
 
 TINY_WORLD = WorldConfig(videos=6, min_frames=50, max_frames=60, agents_per_video=8, seed=3)

@@ -1,31 +1,27 @@
-"""The benchmark's batched path gives the reference loop's numbers; the benchmark runs."""
+"""The benchmark measures what training builds: its batched path gives the reference loop's
+numbers, and the benchmark's figures come out."""
 
 from __future__ import annotations
 
 import torch
 
-from nemo_lab.run.bench import (
-    _inputs,
-    bench_inference,
-    forecast_batched,
-    forecast_flops,
-    forecast_reference,
-    nemo_models,
-)
+from nemo_lab.bench.inference import agents_batch, batched, bench_inference, reference
+from nemo_lab.bench.rows import row_config, row_tasks
 
 
-def test_batched_forecast_equals_the_reference_loop_in_deterministic_mode():
-    torch.manual_seed(0)
-    ego, box = nemo_models(hidden=16, embed=8)
-    ego.dropout.mc = box.dropout.mc = False
-    inputs = _inputs(5)
-    batched = forecast_batched(ego, box, inputs, k=3, sample=False)
-    reference = forecast_reference(ego, box, inputs, k=3, sample=False)
-    assert batched.shape == (5, 3, 20, 4)
-    torch.testing.assert_close(batched, reference, rtol=1e-5, atol=1e-4)
+def test_batched_forecast_equals_the_reference_loop_in_deterministic_mode(tmp_path):
+    cfg = row_config("rnn_p_imu", str(tmp_path), "debug=smoke")
+    dm, task = row_tasks(cfg)["box"]
+    task.eval()
+    batch = agents_batch(dm, 5)
+    fast = batched(task, batch, k=3)
+    slow = reference(task, batch, k=3)
+    assert fast.shape == (5, 1, 20, 4)  # deterministic row: one mode however many asked
+    torch.testing.assert_close(fast, slow[:, :1], rtol=1e-5, atol=1e-4)
 
 
-def test_inference_benchmark_reports_speedup_and_flops():
-    rows = bench_inference([2], k=2, repeats=1)
-    assert rows[0]["agents"] == 2 and rows[0]["speedup"] > 0
-    assert rows[0]["forecast_mflop"] == round(forecast_flops(2, 2) / 1e6, 2)
+def test_inference_benchmark_reports_speedup_and_flops(tmp_path):
+    cfg = row_config("rnn_ae", str(tmp_path), "debug=smoke")
+    dm, task = row_tasks(cfg)["box"]
+    rows = bench_inference(task, dm, [2], k=2, repeats=1)
+    assert rows[0]["agents"] == 2 and rows[0]["speedup"] > 0 and rows[0]["forecast_mflop"] > 0

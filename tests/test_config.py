@@ -15,20 +15,25 @@ from tests.conftest import compose_config
         ("data=no_such_data", MissingConfigException, "data/no_such_data"),
         ("trainer.max_epochs=ten", ConfigCompositionException, "trainer.max_epochs"),
         ("ego.hiden_dim=8", ConfigCompositionException, "ego.hiden_dim"),
-        ("ego.uncertainty=maybe", ConfigCompositionException, "ego.uncertainty"),
+        ("ego=rnn ego/uncertainty=maybe", MissingConfigException, "ego/uncertainty/maybe"),
+        ("box.prior=maybe", ConfigCompositionException, "box.prior"),
         ("data.t_obs=1.5", ConfigCompositionException, "data.t_obs"),
     ],
 )
 def test_bad_config_fails_at_compose(override, error, says):
     with pytest.raises(error) as err:
-        compose_config(override)
+        compose_config(*override.split())
     assert says in str(err.value) or says in str(err.value.__cause__)
 
 
 def test_groups_override_the_main_file_and_experiments_pick_rows():
-    cfg = compose_config("+experiment=rnn_ae", "debug=smoke")
-    assert cfg.k == 4 and cfg.trainer.max_epochs == 1  # debug overrides train.yaml
-    assert cfg.ego.stream == "rnn" and cfg.ego.uncertainty == "both"
-    assert cfg.box.stream == "rnn" and cfg.box.uncertainty == "both" and cfg.box.prior == "ego"
+    cfg = compose_config("experiment=rnn_ae", "debug=smoke")
+    assert cfg.k == 4 and cfg.box.epochs == 1  # debug overrides the groups
+    assert cfg.ego.stream == "rnn" and cfg.ego.net.gaussian and cfg.ego.net.mc_dropout
+    assert cfg.box.net.gaussian and cfg.box.net.mc_dropout and cfg.box.prior == "ego"
+    assert cfg.box.net.ego_dim == 2 and cfg.ego.net.hidden_dim == 16
     paper = compose_config("+experiment=rnn_ae", "profile=paper")
-    assert paper.data.batch_size == 32 and paper.box.lr_gamma == 0.2 and paper.ego.lr_gamma == 0.5
+    assert paper.data.batch_size == 32 and paper.box.net.hidden_dim == 512
+    assert paper.box.lr_schedule.factor == 0.2 and paper.ego.lr_schedule.every_epochs == 20
+    orb = compose_config("experiment=rnn_p_orb")
+    assert orb.ego.odometry.source == "orb" and orb.box.net.ego_dim == 3

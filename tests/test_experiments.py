@@ -49,7 +49,7 @@ def test_every_table_row_has_an_experiment():
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
-    cfg = compose_config(f"+experiment={experiment}", "debug=smoke", "logger.tensorboard=false")
+    cfg = compose_config(f"+experiment={experiment}", "debug=smoke", "logger=csv")
     payload = run(cfg, tmp_path, experiment=experiment)
     written = json.loads((tmp_path / "metrics.json").read_text())
     assert written == json.loads(json.dumps(payload))
@@ -59,15 +59,16 @@ def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
     if has_box:
         box = written["box"]
         assert all(math.isfinite(box[k]) for k in ("ade_px", "fde_px", "fiou"))
-        stochastic = cfg.box.uncertainty != "none" or (
-            cfg.box.prior == "ego" and cfg.ego.uncertainty != "none"
+        net, ego = cfg.box.net, cfg.ego.get("net") or {}
+        stochastic = bool(net.get("gaussian") or net.get("mc_dropout")) or (
+            cfg.box.prior == "ego" and bool(ego.get("gaussian") or ego.get("mc_dropout"))
         )
         assert (box["nll"] is not None) == stochastic
-    if has_ego and cfg.ego.source == "imu":
+    if has_ego and cfg.ego.odometry.source == "imu":
         assert math.isfinite(written["ego"]["ade_m"])
     if cfg.ego.stream == "rnn" or cfg.box.stream == "rnn":
         assert list(tmp_path.glob("checkpoints/*/last.ckpt"))
-        assert list(tmp_path.glob("csv/*/metrics.csv"))
+        assert list(tmp_path.glob("csv/*/attempt_1/metrics.csv"))
 
 
 def test_cli_entry_point_writes_metrics_and_prints_table(tmp_path):
@@ -87,25 +88,25 @@ def test_cli_entry_point_writes_metrics_and_prints_table(tmp_path):
 
 
 def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
-    """rnn_p_orb with an aleatoric ego head is invalid (ORB odometry has 3 dims): that job
+    """rnn_p_orb with ego.epochs=0 cannot train (the two Const-Vel rows do not train): that job
     fails, the other two still finish, the command exits non-zero, the report marks the row."""
     sweep = tmp_path / "sweep"
     proc = _cli(
         "-m",
         "+experiment=const_vel,rnn_p_orb,ego/const_vel",
-        "ego.uncertainty=aleatoric",
+        "ego.epochs=0",
         "debug=smoke",
         f"hydra.sweep.dir={sweep}",
     )
     assert proc.returncode != 0
     assert "1 job(s) of the sweep" in proc.stderr
     assert (sweep / "0" / "metrics.json").is_file() and (sweep / "2" / "metrics.json").is_file()
-    assert "dim must be 2" in json.loads((sweep / "1" / "error.json").read_text())["error"]
+    assert "ego.epochs: 0" in json.loads((sweep / "1" / "error.json").read_text())["error"]
     from nemo_lab.report.tables import main as report_main
 
     assert report_main([str(sweep), "--table", "2", "--out", str(tmp_path / "report")]) == 0
     md = (tmp_path / "report" / "results.md").read_text()
-    assert "RNN-P (ORB) **FAILED**" in md and "dim must be 2" in md
+    assert "RNN-P (ORB) **FAILED**" in md and "ego.epochs: 0" in md
 
 
 def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
@@ -115,7 +116,7 @@ def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
         "-m",
         f"+experiment={','.join(EXPERIMENTS)}",
         "debug=smoke",
-        "logger.tensorboard=false",
+        "logger=csv",
         f"hydra.sweep.dir={sweep}",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nemo_lab.core.gaussian import Bivariate, gaussian_nll, mixture_moments
+from nemo_lab.core.gaussian import Bivariate, mixture_moments
 
 
 def test_nll_matches_multivariate_normal():
@@ -18,8 +18,9 @@ def test_nll_matches_multivariate_normal():
     y = torch.randn(200, 2) * 2
     reference = torch.distributions.MultivariateNormal(dist.mu, covariance_matrix=dist.covariance())
     torch.testing.assert_close(dist.nll(y), -reference.log_prob(y), rtol=1e-4, atol=1e-4)
+    moments = Bivariate.from_moments(dist.mu.double(), dist.covariance().double())
     torch.testing.assert_close(
-        gaussian_nll(dist.mu, dist.covariance(), y), -reference.log_prob(y), rtol=1e-4, atol=1e-4
+        moments.nll(y.double()).float(), -reference.log_prob(y), rtol=1e-4, atol=1e-4
     )
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import torch
 
-from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
-from nemo_lab.models.fol import ConstVelBox, FOLNet
+from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
+from nemo_lab.models.ego import EgoMotionNet
+from nemo_lab.models.fol import FOLNet
 
 
 def _boxes(batch: int, steps: int, generator: torch.Generator) -> torch.Tensor:
@@ -52,7 +53,7 @@ def test_dropout_is_on_at_eval_only_for_epistemic_rows():
         assert torch.equal(a, b) != epistemic
     ego, _ = _nets(epistemic=False, aleatoric=False)
     ego.train()
-    assert not ego.dropout.active  # p = 0: deterministic rows have no dropout at all
+    assert not ego.decoder.dropout.active  # p = 0: deterministic rows have no dropout at all
 
 
 def test_batched_modes_equal_a_loop_over_agents_and_modes():
@@ -105,9 +106,7 @@ def test_tiny_model_overfits_a_tiny_batch():
         flow_dim=50,
         ego_dim=2,
     )
-    box.fit_normalisation(
-        {"box_past": boxes[:, :10], "box_future": boxes[:, 10:], "flow_past": flow}
-    )
+    box.fit_normalisation(boxes[:, :10], boxes[:, 10:], flow)
     past, future = torch.randn(8, 10, 2), torch.randn(8, 20, 2)
     opt = torch.optim.Adam(list(ego.parameters()) + list(box.parameters()), lr=1e-2)
     first = None

@@ -17,8 +17,7 @@ from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
 from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
 from nemo_lab.metrics import BestOfK
-from nemo_lab.models.ego import ConstVelEgo
-from nemo_lab.models.fol import ConstVelBox
+from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.run.train import run
 from tests.conftest import SHARED_KITTI, compose_config
 
@@ -69,15 +68,16 @@ def test_kitti_orb_agrees_with_oxts_and_conversion_validates(tmp_path, capsys):
 
 
 @needs_kitti
-def test_kitti_missing_sequence_is_a_clear_error():
+def test_kitti_missing_sequence_is_a_clear_error(tmp_path):
     cfg = compose_config(
         "data=kitti",
         f"data.root={SHARED_KITTI}",
-        "data.sequences.test=[99]",
+        "data.sequences={train:[0],val:[1],test:[99]}",
         "+experiment=const_vel",
     )
     with pytest.raises(DataError, match=r"data\.sequences\.test.*\[99\] not found"):
-        run(cfg, "/tmp/unused")
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "run.json").exists()  # nothing ran: the folder holds no run
 
 
 def _write_hevi(root, videos=3, frames=60, tracks=3, seed=0):
@@ -120,7 +120,7 @@ def test_hevi_folder_reads_and_trains_one_smoke_epoch(tmp_path):
         f"data.root={tmp_path / 'hevi'}",
         "+experiment=rnn_ae",
         "debug=smoke",
-        "logger.tensorboard=false",
+        "logger=csv",
         "data.box_stride=1",
         "data.split.val_fraction=0.34",
         "data.split.test_fraction=0.34",

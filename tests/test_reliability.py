@@ -17,7 +17,7 @@ from nemo_lab.core.files import atomic_write_json
 from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
-SMOKE = ("debug=smoke", "logger.tensorboard=false")
+SMOKE = ("debug=smoke", "logger=csv")
 
 
 def _numbers(payload: dict) -> dict:
@@ -37,7 +37,7 @@ def test_diverging_loss_stops_the_run_naming_the_step(tmp_path):
     cfg = compose_config(
         "+experiment=ego/rnn",
         *SMOKE,
-        "ego.lr=1e30",
+        "ego.optimizer.lr=1e30",
         "ego.epochs=3",
         "trainer.gradient_clip_val=null",
     )
@@ -64,12 +64,12 @@ def test_atomic_write_leaves_old_file_when_writing_fails(tmp_path):
 RESUME_ARGS = [
     "+experiment=rnn_p_imu",
     "debug=smoke",
-    "logger.tensorboard=false",
+    "logger=csv",
     "data.synthetic.videos=30",
     "data.box_stride=1",
     "data.batch_size=16",
     "ego.epochs=2",
-    "trainer.max_epochs=4",
+    "box.epochs=4",
 ]
 
 

@@ -17,7 +17,7 @@ def _cli(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
 
 
 def test_ddp_two_cpu_processes_match_single_process(tmp_path):
-    common = ["+experiment=const_vel_scaled", "debug=smoke", "logger.tensorboard=false"]
+    common = ["+experiment=const_vel_scaled", "debug=smoke", "logger=csv"]
     single = _cli(*common, f"hydra.run.dir={tmp_path / 'single'}")
     assert single.returncode == 0, single.stderr[-2000:]
     ddp = _cli(
@@ -64,4 +64,4 @@ def test_optuna_search_runs_trials_and_reports_the_best(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     best = (tmp_path / "optimization_results.yaml").read_text()
-    assert "best_params" in best and "box.hidden_dim" in best
+    assert "best_params" in best and "box.size.hidden_dim" in best

@@ -13,7 +13,7 @@ from nemo_lab.data.recording import check_recording
 from nemo_lab.data.synthetic.config import MANOEUVRES, WorldConfig
 from nemo_lab.data.synthetic.generate import generate_world
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
-from nemo_lab.models.fol import ConstVelBox
+from nemo_lab.models.baselines import ConstVelBox
 from tests.conftest import TINY_WORLD
 
 SPEC = WindowSpec(10, 20, 1)

@@ -18,9 +18,8 @@ from nemo_lab.data.synthetic.demo import write_video_inputs
 from nemo_lab.data.synthetic.generate import generate_with_scene
 from nemo_lab.data.synthetic.render import rendered_track_flow
 from nemo_lab.data.video import roi_pool
-from nemo_lab.run.checkpoint import load_trained
-from nemo_lab.run.export import MeanForecaster, example_inputs, export
-from nemo_lab.run.predict import PredictConfig, predict
+from nemo_lab.run.export import example_inputs, export, forecaster
+from nemo_lab.run.predict import predict
 from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
@@ -67,7 +66,7 @@ def test_rendered_flow_dataset_trains(tmp_path):
     cfg = compose_config(
         "+experiment=rnn_p_imu",
         "debug=smoke",
-        "logger.tensorboard=false",
+        "logger=csv",
         "data.synthetic.flow=rendered",
         "data.synthetic.videos=6",
     )
@@ -75,24 +74,23 @@ def test_rendered_flow_dataset_trains(tmp_path):
     assert payload["box"]["flow"] is True and np.isfinite(payload["box"]["ade_px"])
 
 
-def _predict_config(ckpt, inputs: dict, out, **overrides) -> PredictConfig:
-    """Predict settings for the rendered test video and its CSVs."""
-    fields = {
-        "ckpt": str(ckpt),
-        "video": str(inputs["video"]),
-        "tracks": str(inputs["tracks"]),
-        "imu": str(inputs["imu"]),
-        "out": str(out),
-    }
-    return PredictConfig(**{**fields, **overrides})
+def _predict(ckpt, inputs: dict, out, **overrides):
+    """predict() with the rendered test video and its CSVs, defaults as on the command line."""
+    from dataclasses import asdict
+
+    from nemo_lab.cli.settings import PredictSettings
+
+    fields = {k: str(v) for k, v in inputs.items()}
+    settings = PredictSettings(ckpt=str(ckpt), out=str(out), **{**fields, **overrides})
+    return predict(**asdict(settings))
 
 
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("trained")
-    cfg = compose_config("+experiment=rnn_ae", "debug=smoke", "logger.tensorboard=false")
+    cfg = compose_config("+experiment=rnn_ae", "debug=smoke", "logger=csv")
     run(cfg, out, experiment="rnn_ae")
-    return next((out / "checkpoints" / "joint").glob("best-*.ckpt"))
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -109,50 +107,66 @@ def test_flow_converter_builds_a_valid_dataset(video_inputs, tmp_path):
 
 
 def test_predict_end_to_end_on_a_rendered_video(trained_run, video_inputs, tmp_path):
-    cfg = _predict_config(str(trained_run), video_inputs, str(tmp_path / "pred"), k=4)
-    paths = predict(cfg)
+    paths = _predict(trained_run, video_inputs, tmp_path / "pred", k=4)
     lines = [json.loads(line) for line in paths["forecasts"].read_text().splitlines()]
     assert lines and {line["mode"] for line in lines} == {0, 1, 2, 3}
+    assert {line["rank"] for line in lines} == {0, 1, 2, 3}
     first = lines[0]
-    assert len(first["boxes"]) == 20 and len(first["boxes"][0]) == 4
+    assert first["rank"] == 0 and len(first["boxes"]) == 20 and len(first["boxes"][0]) == 4
     assert first["centre_std_px"] is not None and len(first["centre_std_px"]) == 20
+    assert all(round(v, 2) == v for box in first["boxes"] for v in box)  # no float32 noise
+    tracks = {row.split(",")[1] for row in video_inputs["tracks"].read_text().splitlines()[1:]}
+    assert {line["track"] for line in lines} <= tracks  # the input's own track ids
     assert paths["video"].stat().st_size > 10_000
 
 
 def test_predict_names_mismatched_frames(trained_run, video_inputs, tmp_path):
     imu = tmp_path / "short_imu.csv"
     imu.write_text("\n".join(video_inputs["imu"].read_text().splitlines()[:20]) + "\n")
-    cfg = _predict_config(str(trained_run), video_inputs, str(tmp_path), imu=str(imu))
     with pytest.raises(DataError, match="no ego odometry for"):
-        predict(cfg)
+        _predict(trained_run, {**video_inputs, "imu": imu}, tmp_path)
 
 
-def test_export_matches_eager_in_deterministic_mode(trained_run, tmp_path):
-    path = export(trained_run, tmp_path / "forecaster.pt")
-    scripted = torch.jit.load(str(path))
-    trained = load_trained(trained_run)
-    eager = MeanForecaster(trained.task.box, trained.task.ego)
-    inputs = example_inputs(10, batch=7)
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+def test_export_matches_eager_in_deterministic_mode(trained_run, tmp_path, fmt):
+    path = export(trained_run, tmp_path / f"forecaster.{fmt}", fmt)
+    eager, t_obs = forecaster(trained_run)
+    inputs = example_inputs(t_obs, batch=7)
     with torch.no_grad():
-        torch.testing.assert_close(scripted(*inputs), eager(*inputs))
+        expected = eager(*inputs)
+    if fmt == "torchscript":
+        exported = torch.jit.load(str(path))
+        with torch.no_grad():
+            torch.testing.assert_close(exported(*inputs), expected)
+        with pytest.raises(Exception, match=r"box_past must be \(B, 10, 4\)"):
+            exported(inputs[0][:, :5], inputs[1][:, :5], inputs[2][:, :5])
+    else:
+        import onnxruntime
+
+        session = onnxruntime.InferenceSession(str(path))
+        names = ("box_past", "flow_past", "ego_past")
+        got = session.run(None, {n: x.numpy() for n, x in zip(names, inputs, strict=True)})[0]
+        np.testing.assert_allclose(got, expected.numpy(), rtol=1e-4, atol=1e-3)
+        with pytest.raises(Exception, match="invalid dimensions"):
+            session.run(None, {n: x[:, :5].numpy() for n, x in zip(names, inputs, strict=True)})
+    # one box convention: the last observed box is the start of the forecast, as x1 y1 x2 y2
+    assert expected.shape == (7, 20, 4) and torch.all(expected[..., 2] > expected[..., 0])
 
 
-def test_predict_and_export_command_lines():
-    from nemo_lab.run.predict import parse
-
-    cfg = parse(["ckpt=a.ckpt", "video=v.mp4", "tracks=t.csv", "imu=i.csv", "k=3"])
-    assert cfg.k == 3 and cfg.out == "predictions"
-    with pytest.raises(SystemExit, match="bad arguments"):
-        parse(["video=v.mp4", "k=three"])
-    from nemo_lab.run.export import main as export_main
-
-    assert export_main(["ckpt=/nowhere/x.ckpt"]) == 1
+def test_predict_and_export_command_lines(tmp_path, capsys):
+    assert cli(["predict", "video=v.mp4", "k=three"]) == 2
+    assert "bad arguments" in capsys.readouterr().err
+    assert cli(["predict", "ckpt=a", "video=v.mp4", "tracks=t.csv"]) == 2
+    assert "missing required setting(s): imu" in capsys.readouterr().err
+    assert cli(["export", "ckpt=/nowhere/x.ckpt", f"out={tmp_path / 'f.pt'}"]) == 1
+    assert "x.ckpt: ckpt: missing" in capsys.readouterr().err
+    assert (
+        cli(["predict", "--help"]) == 0 and "example: nemo-lab predict" in capsys.readouterr().out
+    )
 
 
 def test_predict_refuses_a_row_with_an_orb_prior(video_inputs, tmp_path):
-    cfg = compose_config("+experiment=rnn_p_orb", "debug=smoke", "logger.tensorboard=false")
+    cfg = compose_config("+experiment=rnn_p_orb", "debug=smoke", "logger=csv")
     run(cfg, tmp_path / "orb", experiment="rnn_p_orb")
-    ckpt = next((tmp_path / "orb" / "checkpoints" / "joint").glob("best-*.ckpt"))
-    args = _predict_config(str(ckpt), video_inputs, str(tmp_path / "pred"))
-    with pytest.raises(DataError, match=r"ego\.source: this row's ego stream reads ORB odometry"):
-        predict(args)
+    with pytest.raises(DataError, match=r"ego\.odometry: this row's ego stream reads ORB"):
+        _predict(tmp_path / "orb", video_inputs, tmp_path / "pred")

@@ -4,13 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nemo_lab.data.windows import (
-    WindowSpec,
-    cut_box_windows,
-    cut_ego_windows,
-    split_videos,
-    window_rows,
-)
+from nemo_lab.data.splits import split_videos
+from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows, window_rows
 
 
 def test_windows_only_span_consecutive_frames():

@@ -1,36 +1,61 @@
-# nemo_lab's one config. Groups are composed in this order; a later one overrides an earlier one.
-# Pick a paper row with +experiment=NAME (conf/experiment/), e.g. +experiment=rnn_ae or
-# +experiment=ego/rnn; shrink everything for a quick check with debug=smoke.
+# nemo_lab's training config: one row of the paper's tables, trained and tested.
+#   python -m nemo_lab experiment=rnn_ae          (+experiment=rnn_ae works too)
+# Groups are composed in this order; a later one overrides an earlier one. An experiment file
+# (conf/experiment/) only picks group options; the groups define what a row is made of.
 defaults:
-  - train_schema          # structured schema (src/nemo_lab/config.py): typos fail at compose time
-  - _self_                # this file's values first, so every group below overrides them
+  - train_schema          # structured schema (run/schema.py): typos fail at compose time
+  - _self_
   - data: synthetic       # synthetic | kitti | hevi | folder
-  - ego: none             # ego-motion stream: none | const_vel | rnn
-  - box: none             # box stream: none | const_vel | rnn
-  - profile: cpu          # model sizes, epochs, batch: cpu (this 2-core machine) | paper
-  - trainer: cpu          # cpu | gpu | ddp
-  - debug: null           # smoke: tiny data and one epoch, for tests
-  - hparams_search: null  # optuna: search hidden size, dropout, lr of the chosen row (with -m)
+  - ego: none             # ego-motion stream: none | const_vel | rnn (+ ego/uncertainty, ego/odometry)
+  - box: none             # box stream: none | const_vel | rnn (+ box/uncertainty, box/prior)
+  - trainer: cpu          # cpu | gpu | ddp (any Lightning Trainer flag: trainer.max_steps=...)
+  - logger: default       # default (csv + tensorboard) | csv | tensorboard | wandb | mlflow | none
+  - callbacks: default    # checkpoints + lr monitor; callbacks/early_stopping.yaml to add
+  - paths: default
+  - experiment: null      # the row: experiment=rnn_ae, experiment=ego/rnn, ...
+  - profile: null         # paper: the paper's sizes and schedules
+  - hparams_search: null  # optuna: search the row's hyper-parameters (with -m)
+  - optional local: default  # conf/local/default.yaml, your machine's settings (not committed)
+  - debug: null           # smoke | fdr | overfit | profiler
 
-task_name: train          # names the output folder: outputs/<task_name>/<time>
-seed: 0                   # seeds data split shuffling, model init, dropout and sampling
+task_name: train          # names the run folder: outputs/<task_name>/<time> (experiments set it)
+tags: []                  # free labels recorded with the run
+seed: 0                   # seeds the model init, every epoch's shuffling, dropout and sampling
 k: 10                     # modes sampled at evaluation (best-of-K ADE/FDE/FIOU)
-ckpt_path: null           # resume from a checkpoint; `last` resumes this run folder's last.ckpt
+ckpt_path: null           # resume: `last` (this run folder's last checkpoints) or a .ckpt file
 threads: 0                # torch intra-op threads; 0 keeps torch's default
 figures: true             # write figures into the run folder at the end of test
 
-paths:
-  cache_dir: ${oc.env:NEMO_LAB_CACHE,${oc.env:HOME}/.cache/nemo_lab}  # generated datasets
-  output_dir: null        # set by the entry point to Hydra's run folder
-
 hydra:
   run:
-    dir: outputs/${task_name}/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
-    dir: multirun/${task_name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.log_dir}/${task_name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:  # one folder per multirun, whatever rows it holds
+    dir: ${paths.root_dir}/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
+  output_subdir: null  # nemo_lab writes RUN/.hydra/ itself, once the run folder is checked
   job:
     chdir: false
   callbacks:
     failed_jobs:  # a failed job is recorded in its folder; the sweep goes on, then exits non-zero
       _target_: nemo_lab.run.sweep.ReportFailedJobs
+  help:
+    app_name: nemo_lab
+    header: "nemo_lab: train and test one row of NEMO's Tables I and II."
+    footer: |-
+      Examples:
+        python -m nemo_lab experiment=rnn_ae                 full NEMO on the synthetic world
+        python -m nemo_lab experiment=ego/rnn_a seed=1       a Table I row, another seed
+        python -m nemo_lab experiment=rnn_ae data=kitti      the same row on KITTI tracking
+        python -m nemo_lab experiment=rnn_ae debug=smoke     a seconds-long check
+        python -m nemo_lab -m experiment=rnn_a,rnn_ae seed=0,1,2   a sweep (one folder)
+        python -m nemo_lab experiment=rnn_ae ckpt_path=last hydra.run.dir=RUN   resume RUN
+      Other commands: nemo-lab --help (eval, predict, export, report, data, bench).
+    template: |-
+      ${hydra.help.header}
+
+      == Config groups ==
+      $APP_CONFIG_GROUPS
+      == Config ==
+      $CONFIG
+
+      ${hydra.help.footer}

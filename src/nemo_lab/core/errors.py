@@ -1,10 +1,11 @@
-"""Errors a user can act on: every data problem names the file, the field and what was expected."""
+"""Errors a user can act on. Each names where the problem is, what it is and what was expected;
+the command line prints them as one line instead of a traceback."""
 
 from __future__ import annotations
 
 
-class DataError(ValueError):
-    """A dataset file or field is unusable: ``file: field: problem (expected ...)``."""
+class UserError(ValueError):
+    """``where: field: problem (expected ...)``: bad input, not a bug of nemo_lab."""
 
     def __init__(self, source: str, field: str, problem: str, expected: str | None = None):
         self.source = source
@@ -15,6 +16,17 @@ class DataError(ValueError):
         if expected:
             message += f" (expected {expected})"
         super().__init__(message)
+
+
+class DataError(UserError):
+    """A data file, checkpoint or folder is unusable: ``file: field: problem (expected ...)``."""
+
+
+class ConfigError(UserError):
+    """A config value is unusable: ``config: key: problem (expected ...)``."""
+
+    def __init__(self, key: str, problem: str, expected: str | None = None):
+        super().__init__("config", key, problem, expected)
 
 
 class TrainingDivergedError(RuntimeError):

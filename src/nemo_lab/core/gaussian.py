@@ -1,4 +1,6 @@
-"""The one bivariate Gaussian: parameters, NLL with correlation, sampling, and Eq. 4.
+"""The one bivariate Gaussian: parameters, NLL with correlation, sampling, and Eq. 4. Heads
+build it from raw numbers (``from_raw``), metrics from a mean and covariance (``from_moments``);
+both score with the same ``nll`` and ``mahalanobis_sq``.
 
 A head emits five raw numbers per pair ``(mu_1, mu_2, s_1, s_2, r)``: sigma = exp(s) with s
 clamped to [LOG_SIGMA_MIN, LOG_SIGMA_MAX], rho = RHO_MAX * tanh(r), so the NLL stays finite
@@ -39,14 +41,12 @@ class Bivariate:
 
     def nll(self, y: torch.Tensor) -> torch.Tensor:
         """Negative log-likelihood of ``y`` (..., 2), elementwise (...)."""
-        z = (y - self.mu) / self.sigma
         one_minus = 1.0 - self.rho**2
-        quad = (z[..., 0] ** 2 - 2 * self.rho * z[..., 0] * z[..., 1] + z[..., 1] ** 2) / one_minus
         return (
             math.log(2 * math.pi)
             + torch.log(self.sigma).sum(-1)
             + 0.5 * torch.log(one_minus)
-            + 0.5 * quad
+            + 0.5 * self._quad(y, one_minus)
         )
 
     def covariance(self) -> torch.Tensor:
@@ -64,6 +64,27 @@ class Bivariate:
             self.rho * eps[..., 0] + torch.sqrt(1 - self.rho**2) * eps[..., 1]
         )
         return torch.stack([x1, x2], -1)
+
+    @classmethod
+    def from_moments(
+        cls, mean: torch.Tensor, cov: torch.Tensor, min_variance: float = 0.0
+    ) -> Bivariate:
+        """The normal with ``mean`` (..., 2) and ``cov`` (..., 2, 2), ``min_variance`` added to
+        both variances (a floor, so a collapsed covariance cannot make the NLL unbounded)."""
+        var = torch.diagonal(cov, dim1=-2, dim2=-1) + min_variance
+        sigma = var.clamp_min(1e-300).sqrt()
+        rho = (cov[..., 0, 1] / (sigma[..., 0] * sigma[..., 1])).clamp(-1 + 1e-12, 1 - 1e-12)
+        return cls(mean, sigma, rho)
+
+    def mahalanobis_sq(self, y: torch.Tensor) -> torch.Tensor:
+        """Squared Mahalanobis distance of ``y`` (..., 2), elementwise (...)."""
+        return self._quad(y, 1.0 - self.rho**2)
+
+    def _quad(self, y: torch.Tensor, one_minus_rho_sq: torch.Tensor) -> torch.Tensor:
+        z = (y - self.mu) / self.sigma
+        return (
+            z[..., 0] ** 2 - 2 * self.rho * z[..., 0] * z[..., 1] + z[..., 1] ** 2
+        ) / one_minus_rho_sq
 
     def affine(self, scale: torch.Tensor, shift: torch.Tensor) -> Bivariate:
         """The distribution of ``y * scale + shift`` for a per-axis positive ``scale`` (2,)."""
@@ -85,26 +106,3 @@ def mixture_moments(
     if covs is not None:
         total = total + covs.mean(dim)
     return mu, total
-
-
-def mahalanobis_sq(
-    mean: torch.Tensor, cov: torch.Tensor, y: torch.Tensor, min_variance: float = 1e-9
-) -> torch.Tensor:
-    """Squared Mahalanobis distance of ``y`` (..., 2) under N(mean, cov) (..., 2, 2)."""
-    a, b, d = cov[..., 0, 0] + min_variance, cov[..., 0, 1], cov[..., 1, 1] + min_variance
-    det = (a * d - b * b).clamp_min(min_variance**2)
-    r = y - mean
-    return (d * r[..., 0] ** 2 - 2 * b * r[..., 0] * r[..., 1] + a * r[..., 1] ** 2) / det
-
-
-def gaussian_nll(
-    mean: torch.Tensor, cov: torch.Tensor, y: torch.Tensor, min_variance: float = 1e-9
-) -> torch.Tensor:
-    """NLL of ``y`` under a full-covariance 2-D normal; the variance floor keeps it finite."""
-    a, b, d = cov[..., 0, 0] + min_variance, cov[..., 0, 1], cov[..., 1, 1] + min_variance
-    det = (a * d - b * b).clamp_min(min_variance**2)
-    return (
-        math.log(2 * math.pi)
-        + 0.5 * torch.log(det)
-        + 0.5 * mahalanobis_sq(mean, cov, y, min_variance)
-    )

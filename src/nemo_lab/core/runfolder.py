@@ -1,16 +1,55 @@
-"""Where the project lives: its Hydra configs (``conf/`` inside the package) and its git
-revision (recorded with every result)."""
+"""The run folder, the unit of record: its file names (one place), who owns it, and what ran.
 
+::
+
+    RUN/.hydra/config.yaml, hydra.yaml, overrides.yaml   the exact config (written by nemo_lab)
+    RUN/run.json              config hash, experiment, seed, every attempt (start, resume)
+    RUN/checkpoints/<stage>/  best-epochNNN.ckpt, last.ckpt (each holds the config hash)
+    RUN/csv/<stage>/attempt_<n>/metrics.csv, RUN/tensorboard/<stage>/attempt_<n>/
+    RUN/metrics.json          the report's only input; RUN/error.json when a sweep job failed
+    RUN/figures/
+
+A run takes the folder's lock for as long as it runs (a second run into it fails at once). A
+folder that holds a run is written again only to resume that same run: the resolved config's
+hash must match the recorded one, checked before anything is written.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import shutil
 import subprocess
+import time
 from pathlib import Path
+from typing import IO, Any
+
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import atomic_write_json, read_json
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
 PACKAGE_DIR = CONFIG_DIR.parent
+HYDRA_DIR = ".hydra"
+CONFIG_FILE = f"{HYDRA_DIR}/config.yaml"
+RUN_RECORD = "run.json"
+METRICS_FILE = "metrics.json"
+ERROR_FILE = "error.json"
+CHECKPOINTS = "checkpoints"
+FIGURES = "figures"
+LOCK_FILE = ".lock"
+LAST_CHECKPOINT = "last.ckpt"
+# Config keys that do not change what a run computes: a resume may differ in these.
+VOLATILE_KEYS = ("ckpt_path", "paths", "trainer.enable_progress_bar", "figures", "tags")
 
 
 def git_revision() -> str | None:
-    """The repository's HEAD commit, suffixed ``-dirty`` when tracked files changed."""
-    repo = PACKAGE_DIR
+    """The source checkout's HEAD commit (``-dirty`` when tracked files changed), or None for an
+    installed package."""
+    repo = PACKAGE_DIR.parent.parent
+    if PACKAGE_DIR.parent.name != "src" or not (repo / "pyproject.toml").is_file():
+        return None
     try:
         rev = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
@@ -25,3 +64,106 @@ def git_revision() -> str | None:
     except (OSError, subprocess.CalledProcessError):
         return None
     return rev + ("-dirty" if dirty else "")
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """sha256 of a resolved config (plain dict) without the ``VOLATILE_KEYS``."""
+    trimmed = json.loads(json.dumps(config, default=str))
+    for key in VOLATILE_KEYS:
+        *parents, leaf = key.split(".")
+        holder: Any = trimmed
+        for part in parents:
+            holder = holder.get(part) if isinstance(holder, dict) else None
+        if isinstance(holder, dict):
+            holder.pop(leaf, None)
+    return hashlib.sha256(json.dumps(trimmed, sort_keys=True).encode()).hexdigest()[:16]
+
+
+class RunFolder:
+    """One run folder: ``claim`` it (lock + run record), then the paths of what a run writes."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._lock: IO[str] | None = None
+
+    def checkpoint_dir(self, stage: str) -> Path:
+        return self.path / CHECKPOINTS / stage
+
+    def last_checkpoint(self, stage: str) -> Path:
+        return self.checkpoint_dir(stage) / LAST_CHECKPOINT
+
+    @property
+    def record_path(self) -> Path:
+        return self.path / RUN_RECORD
+
+    def record(self) -> dict[str, Any] | None:
+        if not self.record_path.exists():
+            return None
+        return read_json(self.record_path)
+
+    def lock(self) -> None:
+        """Own the folder until ``release`` (or the process ends); refuse if another run does."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        handle = open(self.path / LOCK_FILE, "a+")  # noqa: SIM115 (held open while running)
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            owner = handle.read().strip() or "another process"
+            handle.close()
+            raise DataError(
+                str(self.path), "run folder", f"in use by {owner}", "a folder no run owns now"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()}")
+        handle.flush()
+        self._lock = handle
+
+    def release(self) -> None:
+        if self._lock is not None:
+            fcntl.flock(self._lock, fcntl.LOCK_UN)
+            self._lock.close()
+            self._lock = None
+
+    def forget_if_nothing_saved(self) -> None:
+        """After a first attempt failed before any checkpoint: drop its record, so the folder
+        holds no run (and may be removed or used again)."""
+        if not any((self.path / CHECKPOINTS).rglob("*.ckpt")):
+            self.record_path.unlink(missing_ok=True)
+            shutil.rmtree(self.path / HYDRA_DIR, ignore_errors=True)
+
+    def claim(self, digest: str, resume: bool, identity: dict[str, Any]) -> int:
+        """Start (or, with ``resume``, continue) the run with config hash ``digest``; returns the
+        attempt number. Refuses, before writing anything, a folder that holds another run, a
+        resume of a different config, and a resume of a folder that holds no run."""
+        recorded = self.record()
+        if recorded is None and resume:
+            raise DataError(
+                str(self.path),
+                "ckpt_path",
+                "`last`, but this folder holds no run to resume",
+                "hydra.run.dir=RUN of an earlier run",
+            )
+        if recorded is not None and not resume:
+            raise DataError(
+                str(self.path),
+                "run folder",
+                f"already holds the run of {recorded.get('experiment')} seed "
+                f"{recorded.get('seed')}",
+                "a new folder, or ckpt_path=last to resume that run",
+            )
+        if recorded is not None and recorded.get("config_hash") != digest:
+            raise DataError(
+                str(self.path),
+                "ckpt_path",
+                f"resume with another config (hash {digest}, the run was {recorded['config_hash']}:"
+                f" {recorded.get('experiment')} seed {recorded.get('seed')})",
+                "the same experiment, seed and settings as the run being resumed",
+            )
+        attempts = [] if recorded is None else list(recorded.get("attempts", []))
+        attempts.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "resume": resume})
+        atomic_write_json(
+            self.record_path, {**identity, "config_hash": digest, "attempts": attempts}
+        )
+        return len(attempts)

@@ -1,14 +1,6 @@
-"""LightningDataModules over the canonical windows; every batch is a dict of tensors.
-
-Batch contract (physical units; models normalise with statistics fitted on train):
-- ego task: ``ego_past`` (B, t_obs, D), ``ego_future`` (B, t_pred, D); D = 2 (IMU: speed m/s,
-  yaw rate rad/s) or 3 (ORB: yaw change, unit x, z).
-- box task: ``box_past`` (B, t_obs, 4), ``box_future`` (B, t_pred, 4) xyxy px, ``flow_past``
-  (B, t_obs, 50) px/frame when the data has flow, and ``ego_past`` / ``ego_future`` of the same
-  frames when the row has an ego stream.
-Windows are turned into tensors once in ``setup``; a batch is one tensor index per key, so no
-per-sample Python work runs in the training loop.
-"""
+"""The LightningDataModule over the canonical windows: ego windows (Table I) or box windows
+(Table II), each split turned into one ``Batch`` of tensors once, so a training batch is one
+``index_select`` per field and no per-sample Python work runs in the training loop."""
 
 from __future__ import annotations
 
@@ -21,6 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from nemo_lab.core.errors import DataError
+from nemo_lab.data.batch import Batch
 from nemo_lab.data.loading import LoadedData, load_data
 from nemo_lab.data.windows import (
     BoxWindows,
@@ -34,28 +27,24 @@ log = logging.getLogger(__name__)
 SPLITS = ("train", "val", "test")
 
 
-class TensorWindows(Dataset):
-    """A dict of equally long tensors, fetched a whole batch of indices at a time."""
+class WindowSet(Dataset):
+    """All windows of one split as one ``Batch``, fetched a whole batch of indices at a time."""
 
-    def __init__(self, tensors: dict[str, torch.Tensor]):
-        lengths = {k: v.shape[0] for k, v in tensors.items()}
-        if len(set(lengths.values())) != 1:
-            raise ValueError(f"tensors disagree in length: {lengths}")
-        self.tensors = tensors
-        self._length = next(iter(lengths.values()))
+    def __init__(self, windows: Batch):
+        windows.check()
+        self.windows = windows
 
     def __len__(self) -> int:
-        return self._length
+        return len(self.windows)
 
-    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        return {k: v[index] for k, v in self.tensors.items()}
+    def __getitem__(self, index: int) -> Batch:
+        return self.windows.select(torch.as_tensor([index]))
 
-    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
-        index = torch.as_tensor(indices, dtype=torch.long)
-        return {k: v.index_select(0, index) for k, v in self.tensors.items()}
+    def __getitems__(self, indices: list[int]) -> Batch:
+        return self.windows.select(torch.as_tensor(indices, dtype=torch.long))
 
 
-def _whole_batch(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+def _whole_batch(batch: Batch) -> Batch:
     return batch
 
 
@@ -109,30 +98,36 @@ def _odometry(windows: EgoWindows | BoxWindows, source: str) -> torch.Tensor:
     if source == "orb" and windows.orb is None:
         raise DataError(
             "data",
-            "ego.source",
+            "ego.odometry",
             "orb, but the data has no visual (ORB) odometry",
-            "ego.source=imu, or data with ORB poses",
+            "ego/odometry=imu, or data with ORB poses",
         )
     return torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
 
 
-def ego_tensors(windows: EgoWindows, spec: WindowSpec, source: str) -> dict[str, torch.Tensor]:
+def ego_batch(windows: EgoWindows, spec: WindowSpec, source: str) -> Batch:
     seq = _odometry(windows, source)
-    return {"ego_past": seq[:, : spec.t_obs], "ego_future": seq[:, spec.t_obs :]}
+    return Batch(
+        ego_past=seq[:, : spec.t_obs],
+        ego_future=seq[:, spec.t_obs :],
+        video=torch.as_tensor(windows.video),
+    )
 
 
-def box_tensors(
-    windows: BoxWindows, spec: WindowSpec, source: str | None, use_flow: bool
-) -> dict[str, torch.Tensor]:
+def box_batch(windows: BoxWindows, spec: WindowSpec, source: str | None, use_flow: bool) -> Batch:
     boxes = torch.as_tensor(windows.boxes, dtype=torch.float32)
-    out = {"box_past": boxes[:, : spec.t_obs], "box_future": boxes[:, spec.t_obs :]}
+    batch = Batch(
+        box_past=boxes[:, : spec.t_obs],
+        box_future=boxes[:, spec.t_obs :],
+        video=torch.as_tensor(windows.video),
+    )
     if use_flow:
         flow = torch.as_tensor(windows.flow, dtype=torch.float32)
-        out["flow_past"] = flow[:, : spec.t_obs].flatten(2)  # (N, t_obs, 50)
+        batch.flow_past = flow[:, : spec.t_obs].flatten(2)  # (N, t_obs, 50)
     if source is not None:
         seq = _odometry(windows, source)
-        out["ego_past"], out["ego_future"] = seq[:, : spec.t_obs], seq[:, spec.t_obs :]
-    return out
+        batch.ego_past, batch.ego_future = seq[:, : spec.t_obs], seq[:, spec.t_obs :]
+    return batch
 
 
 @functools.lru_cache(maxsize=4)
@@ -168,7 +163,7 @@ class WindowDataModule(L.LightningDataModule):
             cfg.t_obs, cfg.t_pred, cfg.ego_stride if task == "ego" else cfg.box_stride
         )
         self.data: LoadedData | None = None
-        self.sets: dict[str, TensorWindows] = {}
+        self.sets: dict[str, WindowSet] = {}
 
     @property
     def use_flow(self) -> bool:
@@ -181,26 +176,26 @@ class WindowDataModule(L.LightningDataModule):
         for split in SPLITS:
             videos = self.data.splits[split]
             if self.task == "ego":
-                tensors = ego_tensors(
+                windows = ego_batch(
                     cut_ego_windows(self.data.recordings, videos, self.spec),
                     self.spec,
                     self.ego_source or "imu",
                 )
             else:
-                windows = cut_box_windows(self.data.recordings, videos, self.spec, self.use_flow)
-                tensors = box_tensors(windows, self.spec, self.ego_source, self.use_flow)
-            count = next(iter(tensors.values())).shape[0]
-            if count == 0:
+                cut = cut_box_windows(self.data.recordings, videos, self.spec, self.use_flow)
+                windows = box_batch(cut, self.spec, self.ego_source, self.use_flow)
+            if len(windows) == 0:
                 raise DataError(
                     self.data.description.get("root", "data"),
                     f"{split} split",
                     f"no {self.task} window of {self.spec.length} consecutive frames",
                     "tracks/videos at least t_obs + t_pred frames long",
                 )
-            self.sets[split] = TensorWindows(tensors)
+            self.sets[split] = WindowSet(windows)
         log.info("%s windows: %s", self.task, {k: len(v) for k, v in self.sets.items()})
 
-    def _loader(self, split: str, train: bool) -> DataLoader:
+    def loader(self, split: str, train: bool = False) -> DataLoader:
+        """The windows of ``split``: shuffled batches to train, or every window once in order."""
         data = self.sets[split]
         return DataLoader(
             data,
@@ -211,10 +206,10 @@ class WindowDataModule(L.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader("train", True)
+        return self.loader("train", True)
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader("val", False)
+        return self.loader("val")
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", False)
+        return self.loader("test")

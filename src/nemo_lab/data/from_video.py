@@ -3,7 +3,6 @@ tracks CSV and the car's IMU CSV, with ROI-pooled OpenCV optical flow for every 
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 from nemo_lab.core.files import guard_output, name_from_path
@@ -32,10 +31,9 @@ def dataset_from_video(
         name_from_path(video, "video"), tracks, imu, (width, height), 1.0 / rate, frame_offset
     )
     flows = track_flow(read_frames(video), list(rec.tracks), DenseFlow(flow), progress=progress)
-    with_flow = tuple(replace(t, flow=f) for t, f in zip(rec.tracks, flows, strict=True))
     return write_dataset(
         out,
-        [replace(rec, tracks=with_flow)],
+        [rec.with_flow(flows)],
         generator={
             "name": "nemo_lab.data.from_video",
             "video": str(video),

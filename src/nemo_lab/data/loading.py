@@ -11,12 +11,14 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.data.config import FoldsConfig, SequencesConfig
 from nemo_lab.data.recording import Recording, all_have_flow
 from nemo_lab.data.sources.store import read_dataset
+from nemo_lab.data.splits import split_by_numbers, split_folds, split_videos
 from nemo_lab.data.synthetic.config import CameraConfig, WorldConfig
 from nemo_lab.data.synthetic.generate import write_world
-from nemo_lab.data.windows import split_videos
+from nemo_lab.data.windows import WindowSpec, cut_box_windows
 
 log = logging.getLogger(__name__)
 
@@ -55,34 +57,33 @@ def _ensure_synthetic(cfg: DictConfig) -> Path:
     return root
 
 
-def _split_by_sequences(
-    recordings: tuple[Recording, ...], cfg: DictConfig, root: str
-) -> dict[str, list[int]]:
-    by_number = {}
-    for i, rec in enumerate(recordings):
-        try:
-            by_number[int(rec.video_id)] = i
-        except ValueError:
-            continue
-    splits = {}
-    test = cfg.sequences.test if cfg.sequences.test is not None else cfg.sequences.val
-    for name, numbers in (
-        ("train", cfg.sequences.train),
-        ("val", cfg.sequences.val),
-        ("test", test),
-    ):
-        missing = [n for n in numbers if n not in by_number]
-        if missing:
-            raise DataError(
-                root,
-                f"data.sequences.{name}",
-                f"sequences {missing} not found",
-                f"sequences present in the root: {sorted(by_number)}",
-            )
-        if not numbers:
-            raise DataError(root, f"data.sequences.{name}", "empty", "at least one sequence")
-        splits[name] = [by_number[n] for n in numbers]
-    return splits
+def _settings(cls: type, node: Any, key: str) -> Any:
+    """A split node as its settings dataclass: an unknown or missing key is named."""
+    try:
+        return cls(**OmegaConf.to_container(node, resolve=True))
+    except (TypeError, ValueError) as err:
+        raise ConfigError(key, f"{OmegaConf.to_container(node)} ({err})", str(cls.__doc__)) from err
+
+
+def _number(video_id: str) -> int | None:
+    return int(video_id) if video_id.isdigit() else None
+
+
+def _splits(recordings: tuple[Recording, ...], cfg: DictConfig, root: str) -> dict[str, list[int]]:
+    if cfg.sequences is not None:
+        numbers = [_number(r.video_id) for r in recordings]
+        seq = _settings(SequencesConfig, cfg.sequences, "data.sequences")
+        return split_by_numbers(numbers, seq.train, seq.val, seq.test, root)
+    if cfg.folds is not None:
+        folds = _settings(FoldsConfig, cfg.folds, "data.folds")
+        spec = WindowSpec(cfg.t_obs, cfg.t_pred, 1)
+        weights = [
+            len(cut_box_windows(recordings, [i], spec, False)) for i in range(len(recordings))
+        ]
+        return split_folds(weights, folds.count, folds.index, root)
+    return split_videos(
+        len(recordings), cfg.split.val_fraction, cfg.split.test_fraction, cfg.split.seed
+    )
 
 
 def load_data(cfg: DictConfig) -> LoadedData:
@@ -114,12 +115,8 @@ def load_data(cfg: DictConfig) -> LoadedData:
         raise DataError("config", "data.source", f"{source!r}", "synthetic, folder, kitti or hevi")
     if not recordings:
         raise DataError(str(cfg.root), "videos", "no recordings found")
-    if cfg.sequences is not None:
-        splits = _split_by_sequences(recordings, cfg, str(cfg.root))
-    else:
-        splits = split_videos(
-            len(recordings), cfg.split.val_fraction, cfg.split.test_fraction, cfg.split.seed
-        )
+    splits = _splits(recordings, cfg, str(cfg.get("root") or description.get("root")))
+    description["splits"] = {k: [recordings[i].video_id for i in v] for k, v in splits.items()}
     description.setdefault("videos", len(recordings))
     description.setdefault("tracks", sum(len(r.tracks) for r in recordings))
     return LoadedData(

@@ -18,8 +18,8 @@ plain names (letters, digits, '.', '_', '-').
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -73,6 +73,11 @@ class Recording:
     @property
     def has_orb(self) -> bool:
         return self.ego_orb is not None
+
+    def with_flow(self, flows: Sequence[np.ndarray]) -> Recording:
+        """The same recording with ``flows[i]`` (T_i, 5, 5, 2) as the flow of track i."""
+        tracks = tuple(replace(t, flow=f) for t, f in zip(self.tracks, flows, strict=True))
+        return replace(self, tracks=tracks)
 
 
 def all_have_flow(recordings: Iterable[Recording]) -> bool:

@@ -143,19 +143,3 @@ def cut_box_windows(
         track=np.concatenate(track).astype(np.int64),
         start_frame=np.concatenate(start).astype(np.int64),
     )
-
-
-def split_videos(
-    n_videos: int, val_fraction: float, test_fraction: float, seed: int
-) -> dict[str, list[int]]:
-    """Split video indices (never windows) into train/val/test, seeded; each split non-empty."""
-    if n_videos < 3:
-        raise ValueError(f"need at least 3 videos to split into train/val/test, got {n_videos}")
-    order = np.random.default_rng(seed).permutation(n_videos)
-    n_test = max(1, round(test_fraction * n_videos))
-    n_val = max(1, round(val_fraction * n_videos))
-    return {
-        "test": sorted(order[:n_test].tolist()),
-        "val": sorted(order[n_test : n_test + n_val].tolist()),
-        "train": sorted(order[n_test + n_val :].tolist()),
-    }

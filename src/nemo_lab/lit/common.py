@@ -1,14 +1,18 @@
-"""What both tasks share: the divergence guard, the optimiser with its step learning-rate
-schedule, and the minADE/minFDE-against-K results."""
+"""What both tasks share: the divergence guard, optimisers built from their configs (one
+optimiser, one parameter group per stream, each with its own schedule), the per-epoch
+reseeding callback, and the minADE/minFDE-against-K results."""
 
 from __future__ import annotations
 
 from typing import Any
 
+import lightning as L
 import torch
 from torch import nn
 
 from nemo_lab.core.errors import TrainingDivergedError
+from nemo_lab.core.instantiate import build
+from nemo_lab.core.seeding import seed_for
 from nemo_lab.metrics import MinErrorCurve
 
 
@@ -21,20 +25,38 @@ def check_finite(loss: torch.Tensor, name: str, epoch: int, step: int) -> None:
         )
 
 
-def _step_schedule(step_epochs: int, gamma: float):
-    return lambda epoch: gamma ** (epoch // step_epochs)
+def optimisers(groups: list[tuple[str, nn.Module, dict, dict]]) -> dict[str, Any]:
+    """One optimiser over ``(name, module, optimizer config, lr schedule config)`` groups.
 
-
-def rmsprop_with_steps(groups: list[tuple[nn.Module, float, int, float]]) -> dict[str, Any]:
-    """RMSProp over ``(module, lr, step_epochs, gamma)`` groups, each lr multiplied by its gamma
-    every ``step_epochs`` epochs (paper, V-B), as Lightning's ``configure_optimizers`` wants."""
-    optimizer = torch.optim.RMSprop(
-        [{"params": list(module.parameters()), "lr": lr} for module, lr, _, _ in groups]
+    Each optimizer config is a ``_partial_`` torch.optim config; all must name the same class
+    (one optimiser steps them), their arguments become each group's settings. Each schedule is a
+    per-epoch lr factor (``lit.schedules``), applied per group by one ``LambdaLR``.
+    """
+    partials = [build(opt, f"{name}.optimizer") for name, _, opt, _ in groups]
+    kinds = {p.func for p in partials}
+    if len(kinds) != 1:
+        names = sorted(k.__name__ for k in kinds)
+        raise ValueError(f"the streams trained together need one optimiser class, got {names}")
+    optimizer = kinds.pop()(
+        [
+            {"params": list(m.parameters()), **p.keywords}
+            for (_, m, _, _), p in zip(groups, partials, strict=True)
+        ]
     )
-    schedule = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, [_step_schedule(step, gamma) for _, _, step, gamma in groups]
-    )
+    factors = [build(schedule, f"{name}.lr_schedule") for name, _, _, schedule in groups]
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, factors)
     return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "epoch"}}
+
+
+class EpochSeed(L.Callback):
+    """Reseed torch at every epoch start from (seed, stage, epoch): dropout masks and sampled
+    noise of an epoch do not depend on what ran before, so a resumed run replays it exactly."""
+
+    def __init__(self, seed: int, stage: str):
+        self.seed, self.stage = seed, stage
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        torch.manual_seed(seed_for(self.seed, self.stage, trainer.current_epoch))
 
 
 def curve_results(curve: MinErrorCurve, digits: int) -> dict[str, list[float]] | None:

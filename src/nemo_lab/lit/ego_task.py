@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import lightning as L
 import torch
 
 from nemo_lab.core.geometry import path_from_speed_yaw_rate
-from nemo_lab.lit.common import check_finite, curve_results, rmsprop_with_steps
+from nemo_lab.core.instantiate import build
+from nemo_lab.data.batch import Batch
+from nemo_lab.lit.common import check_finite, curve_results, optimisers
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
-from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
+from nemo_lab.models.baselines import ConstVelEgo
 from nemo_lab.models.forecast import Forecast
 
 # Variance floor of the predicted (speed, yaw rate) distribution when scoring it: (0.01 m/s)^2
@@ -19,34 +23,36 @@ EGO_METRICS = ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
 
 
 class EgoTask(L.LightningModule):
-    """Trains an ``EgoMotionNet`` (NLL or MSE) and evaluates best-of-K in metres.
+    """Trains the ego stream (NLL or MSE) and evaluates best-of-K in metres.
 
-    ``aleatoric``: modes feed back Gaussian draws; ``epistemic``: the model's dropout stays on
-    at test (set on the model). Training decodes free-running (each step is fed the previous
-    step's mean), unless ``teacher_forcing`` (Gaussian heads only) feeds the true previous
-    step. ``in_metres`` is False for ORB odometry (no metric scale): only the loss is reported.
+    Built from plain configs (``net``: a ``_target_`` model config with its data-derived sizes;
+    ``optimizer``, ``lr_schedule``), which ``save_hyperparameters`` stores: a checkpoint
+    rebuilds the task with no run folder. Aleatoric / epistemic come from the model (Gaussian
+    head; MC dropout). Training decodes free-running (each step fed the previous mean), unless
+    ``teacher_forcing`` (Gaussian heads only). ``odometry="orb"`` has no metric scale: only the
+    loss is reported. ``meta`` records where the task came from (experiment, data, config hash).
     """
 
     def __init__(
         self,
-        model: EgoMotionNet | ConstVelEgo,
+        net: dict[str, Any],
         *,
         k: int,
         dt: float,
-        aleatoric: bool,
-        epistemic: bool,
-        in_metres: bool = True,
-        lr: float = 1e-3,
-        lr_step_epochs: int = 20,
-        lr_gamma: float = 0.5,
+        odometry: str = "imu",
+        optimizer: dict[str, Any] | None = None,
+        lr_schedule: dict[str, Any] | None = None,
         teacher_forcing: bool = False,
+        meta: dict[str, Any] | None = None,
     ):
         super().__init__()
-        self.model = model
+        self.save_hyperparameters()
+        self.model = build(net, "ego.net")
         self.k, self.dt = k, dt
-        self.aleatoric, self.epistemic, self.in_metres = aleatoric, epistemic, in_metres
-        self.lr, self.lr_step_epochs, self.lr_gamma = lr, lr_step_epochs, lr_gamma
-        self.teacher_forcing = teacher_forcing and getattr(model, "gaussian", False)
+        self.in_metres = odometry == "imu"
+        self.aleatoric = bool(getattr(self.model, "gaussian", False))
+        self.epistemic = bool(getattr(self.model, "mc_dropout", False))
+        self.teacher_forcing = teacher_forcing and self.aleatoric
         self.val_error = BestOfK()
         self.test_error = BestOfK()
         self.test_calibration = GaussianCalibration(min_variance=EGO_MIN_VARIANCE)
@@ -56,6 +62,10 @@ class EgoTask(L.LightningModule):
     def monitor(self) -> str:
         """What picks the best checkpoint: the paper's metric where it exists."""
         return "val/ade_m" if self.in_metres else "val/loss"
+
+    @property
+    def trainable(self) -> bool:
+        return self.hparams.optimizer is not None
 
     @property
     def stochastic(self) -> bool:
@@ -71,18 +81,23 @@ class EgoTask(L.LightningModule):
     def path(self, speed_yaw_rate: torch.Tensor) -> torch.Tensor:
         return path_from_speed_yaw_rate(speed_yaw_rate[..., 0], speed_yaw_rate[..., 1], self.dt)
 
+    def fit_normalisation(self, train: Batch) -> None:
+        """Normalisation statistics of the training split (they travel in the checkpoint)."""
+        if hasattr(self.model, "norm"):
+            self.model.norm.fit(torch.cat([train.ego_past, train.ego_future], 1))
+
     def _loss(self, past: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
         teacher = self.model.norm(future) if self.teacher_forcing else None
         return self.model.loss(self.model(past, teacher=teacher), future)
 
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        loss = self._loss(batch["ego_past"], batch["ego_future"])
+    def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
+        loss = self._loss(batch.ego_past, batch.ego_future)
         check_finite(loss, "ego loss", self.current_epoch, self.global_step)
-        self.log("train/loss", loss, prog_bar=True, batch_size=batch["ego_past"].shape[0])
+        self.log("train/loss", loss, prog_bar=True, batch_size=len(batch))
         return loss
 
-    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        past, future = batch["ego_past"], batch["ego_future"]
+    def validation_step(self, batch: Batch, batch_idx: int) -> None:
+        past, future = batch.ego_past, batch.ego_future
         loss = self._loss(past, future)
         self.log("val/loss", loss, prog_bar=True, batch_size=past.shape[0], sync_dist=True)
         if self.in_metres:
@@ -95,8 +110,8 @@ class EgoTask(L.LightningModule):
             self.log("val/fde_m", errors["fde"])
             self.val_error.reset()
 
-    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        past, future = batch["ego_past"], batch["ego_future"]
+    def test_step(self, batch: Batch, batch_idx: int) -> None:
+        past, future = batch.ego_past, batch.ego_future
         if not self.in_metres:
             return
         forecast = self.forecast(past)
@@ -109,10 +124,16 @@ class EgoTask(L.LightningModule):
                 self.path(self.forecast(past, CURVE_MAX_K).values), self.path(future)
             )
 
+    def on_test_epoch_end(self) -> None:
+        """The test metrics reach the loggers too (CSV, TensorBoard, ...)."""
+        values = {f"test/{k}": v for k, v in self.test_results().items() if v is not None}
+        if values:
+            self.log_dict(values)
+
     def test_results(self) -> dict[str, float | None]:
         """``ade_m, fde_m, nll, coverage_1sigma, coverage_2sigma`` (None where undefined)."""
         out: dict[str, float | None] = dict.fromkeys(EGO_METRICS)
-        if not self.in_metres:
+        if not self.in_metres or not self.test_error.update_called:
             return out
         errors = self.test_error.compute()
         out["ade_m"], out["fde_m"] = float(errors["ade"]), float(errors["fde"])
@@ -125,4 +146,5 @@ class EgoTask(L.LightningModule):
         return curve_results(self.test_curve, 5)
 
     def configure_optimizers(self):
-        return rmsprop_with_steps([(self.model, self.lr, self.lr_step_epochs, self.lr_gamma)])
+        hp = self.hparams
+        return optimisers([("ego", self.model, hp.optimizer, hp.lr_schedule)])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from nemo_lab.core.gaussian import gaussian_nll, mahalanobis_sq
+from nemo_lab.core.gaussian import Bivariate
 from nemo_lab.core.geometry import box_iou, cxcywh_to_xyxy
 
 # Squared Mahalanobis radii of the 1-sigma and 2-sigma ellipses of a 2-D normal; the ideal
@@ -52,6 +52,6 @@ def calibration(
     ``mean`` (..., 2), ``cov`` (..., 2, 2), ``target`` (..., 2) -> three tensors of shape (...);
     ``min_variance`` is added to both variances first.
     """
-    d2 = mahalanobis_sq(mean, cov, target, min_variance)
-    nll = gaussian_nll(mean, cov, target, min_variance)
-    return nll, d2 <= SIGMA_RADII_SQ[0], d2 <= SIGMA_RADII_SQ[1]
+    dist = Bivariate.from_moments(mean, cov, min_variance)
+    d2 = dist.mahalanobis_sq(target)
+    return dist.nll(target), d2 <= SIGMA_RADII_SQ[0], d2 <= SIGMA_RADII_SQ[1]

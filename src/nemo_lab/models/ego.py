@@ -1,25 +1,13 @@
-"""Future ego-motion: ``EgoMotionNet`` (GRU encoder-decoder) and the ``ConstVelEgo`` baseline."""
+"""Future ego-motion: ``EgoMotionNet``, the GRU encoder-decoder over past odometry."""
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-from nemo_lab.core.gaussian import RAW_SIZE, Bivariate
-from nemo_lab.models.forecast import Forecast
-from nemo_lab.models.layers import ModeDropout, Standardizer, embedding
-
-
-@dataclass(frozen=True)
-class StreamOutput:
-    """A stream's decoded modes in normalised units, folded as (B * K, T, D)."""
-
-    values: torch.Tensor
-    means: torch.Tensor
-    dists: tuple[Bivariate, ...] | None
-    modes: int
+from nemo_lab.models.decoder import Decoder
+from nemo_lab.models.forecast import Forecast, StreamOutput
+from nemo_lab.models.layers import Standardizer, embedding
 
 
 class EgoMotionNet(nn.Module):
@@ -51,9 +39,14 @@ class EgoMotionNet(nn.Module):
         self.norm = Standardizer(dim)
         self.embed = embedding(dim, embed_dim)
         self.encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
-        self.decoder = nn.GRUCell(embed_dim, hidden_dim)
-        self.dropout = ModeDropout(dropout, mc_dropout)
-        self.head = nn.Linear(hidden_dim, RAW_SIZE if gaussian else dim)
+        self.decoder = Decoder(
+            self.embed, embed_dim, hidden_dim, dim, 1 if gaussian else 0, dropout, mc_dropout
+        )
+
+    @property
+    def mc_dropout(self) -> bool:
+        """Whether the modes differ by their dropout masks at test (epistemic rows)."""
+        return self.decoder.dropout.mc and self.decoder.dropout.p > 0
 
     def forward(
         self,
@@ -69,24 +62,7 @@ class EgoMotionNet(nn.Module):
         _, h = self.encoder(self.embed(x))
         h = h[-1].repeat_interleave(modes, 0)
         prev = x[:, -1].repeat_interleave(modes, 0)
-        mask = self.dropout.mask(h)
-        values, means, raws = [], [], []
-        for t in range(self.t_pred):
-            h = self.decoder(self.embed(prev), h)
-            raw = self.head(self.dropout(h, mask))
-            if self.gaussian:
-                dist = Bivariate.from_raw(raw)
-                mean = dist.mu
-                prev = dist.sample() if sample else mean
-                raws.append(raw)
-            else:
-                mean = prev = raw
-            values.append(prev)
-            means.append(mean)
-            if teacher is not None:
-                prev = teacher[:, t]
-        dists = (Bivariate.from_raw(torch.stack(raws, 1)),) if self.gaussian else None
-        return StreamOutput(torch.stack(values, 1), torch.stack(means, 1), dists, modes)
+        return self.decoder(h, prev, self.t_pred, modes, sample, teacher)
 
     def loss(self, out: StreamOutput, future: torch.Tensor) -> torch.Tensor:
         """Gaussian NLL (aleatoric rows) or MSE, in normalised units, averaged over steps."""
@@ -105,15 +81,3 @@ class EgoMotionNet(nn.Module):
             phys = out.dists[0].affine(self.norm.std, self.norm.mean)
             covs = unfold(phys.covariance()).unsqueeze(3)
         return Forecast(values, means, covs, stochastic)
-
-
-class ConstVelEgo(nn.Module):
-    """Repeat the last observed speed and yaw rate over the horizon."""
-
-    def __init__(self, t_pred: int):
-        super().__init__()
-        self.t_pred = t_pred
-
-    def forward(self, past: torch.Tensor) -> Forecast:
-        values = past[:, -1:, :].expand(-1, self.t_pred, -1).unsqueeze(1).contiguous()
-        return Forecast(values, values, None, stochastic=False)

@@ -1,16 +1,15 @@
-"""Future object localisation: ``FOLNet`` (box + flow encoders, ego-conditioned decoder) and the
-``ConstVelBox`` baseline. Boxes are forecast as centre x, centre y, width, height in pixels."""
+"""Future object localisation: ``FOLNet``, box + flow encoders and an ego-conditioned decoder.
+Boxes are forecast as centre x, centre y, width, height in pixels."""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
 
-from nemo_lab.core.gaussian import RAW_SIZE, Bivariate
 from nemo_lab.core.geometry import xyxy_to_cxcywh
-from nemo_lab.models.ego import StreamOutput
-from nemo_lab.models.forecast import Forecast
-from nemo_lab.models.layers import ModeDropout, Standardizer, embedding
+from nemo_lab.models.decoder import Decoder
+from nemo_lab.models.forecast import Forecast, StreamOutput
+from nemo_lab.models.layers import Standardizer, embedding
 
 BOX_FEATURES = 8  # normalised cx, cy, w, h and their change since the previous frame
 
@@ -54,14 +53,26 @@ class FOLNet(nn.Module):
             self.flow_embed = embedding(flow_dim, embed_dim)
             self.flow_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
             decoder_hidden += hidden_dim
-        self.out_embed = embedding(4, embed_dim)
-        decoder_in = embed_dim
+        out_embed = embedding(4, embed_dim)
+        decoder_in, ego_embed = embed_dim, None
         if ego_dim:
-            self.ego_embed = embedding(ego_dim, embed_dim)
+            ego_embed = embedding(ego_dim, embed_dim)
             decoder_in += embed_dim
-        self.decoder = nn.GRUCell(decoder_in, decoder_hidden)
-        self.dropout = ModeDropout(dropout, mc_dropout)
-        self.head = nn.Linear(decoder_hidden, 2 * RAW_SIZE if gaussian else 4)
+        self.decoder = Decoder(
+            out_embed,
+            decoder_in,
+            decoder_hidden,
+            4,
+            2 if gaussian else 0,
+            dropout,
+            mc_dropout,
+            prior_embed=ego_embed,
+        )
+
+    @property
+    def mc_dropout(self) -> bool:
+        """Whether the modes differ by their dropout masks at test (epistemic rows)."""
+        return self.decoder.dropout.mc and self.decoder.dropout.p > 0
 
     def box_features(self, box_past: torch.Tensor) -> torch.Tensor:
         """(B, T, 4) xyxy px -> (B, T, 8) normalised boxes and their per-frame change."""
@@ -78,12 +89,14 @@ class FOLNet(nn.Module):
         """What the decoder predicts: normalised offsets from the last observed box."""
         return self.offset_norm(self.offsets(box_past, box_future))
 
-    def fit_normalisation(self, batch: dict[str, torch.Tensor]) -> None:
-        """Fit every normaliser on the training split's tensors."""
-        self.box_norm.fit(self.box_features(batch["box_past"]))
-        self.offset_norm.fit(self.offsets(batch["box_past"], batch["box_future"]), center=False)
+    def fit_normalisation(
+        self, box_past: torch.Tensor, box_future: torch.Tensor, flow_past: torch.Tensor | None
+    ) -> None:
+        """Fit every normaliser on the training split's windows."""
+        self.box_norm.fit(self.box_features(box_past))
+        self.offset_norm.fit(self.offsets(box_past, box_future), center=False)
         if self.flow_dim:
-            self.flow_norm.fit(batch["flow_past"])
+            self.flow_norm.fit(flow_past)
 
     def forward(
         self,
@@ -110,36 +123,7 @@ class FOLNet(nn.Module):
             )
         h = h.repeat_interleave(modes, 0)
         prev = torch.zeros(h.shape[0], 4, dtype=h.dtype, device=h.device)
-        mask = self.dropout.mask(h)
-        values, means, raws = [], [], []
-        for t in range(self.t_pred):
-            inp = self.out_embed(prev)
-            if self.ego_dim:
-                inp = torch.cat([inp, self.ego_embed(ego_prior[:, t])], -1)
-            h = self.decoder(inp, h)
-            raw = self.head(self.dropout(h, mask))
-            if self.gaussian:
-                centre, size = (
-                    Bivariate.from_raw(raw[:, :RAW_SIZE]),
-                    Bivariate.from_raw(raw[:, RAW_SIZE:]),
-                )
-                mean = torch.cat([centre.mu, size.mu], -1)
-                prev = torch.cat([centre.sample(), size.sample()], -1) if sample else mean
-                raws.append(raw)
-            else:
-                mean = prev = raw
-            values.append(prev)
-            means.append(mean)
-            if teacher is not None:
-                prev = teacher[:, t]
-        dists = None
-        if self.gaussian:
-            raw = torch.stack(raws, 1)
-            dists = (
-                Bivariate.from_raw(raw[..., :RAW_SIZE]),
-                Bivariate.from_raw(raw[..., RAW_SIZE:]),
-            )
-        return StreamOutput(torch.stack(values, 1), torch.stack(means, 1), dists, modes)
+        return self.decoder(h, prev, self.t_pred, modes, sample, teacher, ego_prior)
 
     def loss(
         self, out: StreamOutput, box_past: torch.Tensor, box_future: torch.Tensor
@@ -163,22 +147,3 @@ class FOLNet(nn.Module):
             size = out.dists[1].affine(scale[2:], last[..., 2:]).covariance()
             covs = unfold(torch.stack([centre, size], 2))
         return Forecast(values, means, covs, stochastic)
-
-
-class ConstVelBox(nn.Module):
-    """Move the centre by its last observed step; with ``scaling`` also width and height
-    (floored at 1 px), else keep the last size."""
-
-    def __init__(self, t_pred: int, scaling: bool):
-        super().__init__()
-        self.t_pred, self.scaling = t_pred, scaling
-
-    def forward(self, box_past: torch.Tensor) -> Forecast:
-        last = xyxy_to_cxcywh(box_past[:, -1])
-        step = last - xyxy_to_cxcywh(box_past[:, -2])
-        if not self.scaling:
-            step = torch.cat([step[:, :2], torch.zeros_like(step[:, 2:])], -1)
-        ahead = torch.arange(1, self.t_pred + 1, dtype=last.dtype, device=last.device)
-        values = last[:, None] + ahead[None, :, None] * step[:, None]
-        values = torch.cat([values[..., :2], values[..., 2:].clamp_min(1.0)], -1).unsqueeze(1)
-        return Forecast(values, values, None, stochastic=False)

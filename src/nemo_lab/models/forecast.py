@@ -1,4 +1,6 @@
-"""What every forecaster returns: K trajectories per agent, in physical units."""
+"""What the models return: ``StreamOutput`` (a stream's decoded modes, normalised units, as the
+model works with them) and ``Forecast`` (K trajectories per agent in physical units, what every
+forecaster, learned or baseline, hands to the tasks and metrics)."""
 
 from __future__ import annotations
 
@@ -6,7 +8,17 @@ from dataclasses import dataclass
 
 import torch
 
-from nemo_lab.core.gaussian import mixture_moments
+from nemo_lab.core.gaussian import Bivariate, mixture_moments
+
+
+@dataclass(frozen=True)
+class StreamOutput:
+    """A stream's decoded modes in normalised units, folded as (B * K, T, D)."""
+
+    values: torch.Tensor
+    means: torch.Tensor
+    dists: tuple[Bivariate, ...] | None
+    modes: int
 
 
 @dataclass(frozen=True)
@@ -35,3 +47,25 @@ class Forecast:
         means = self.means[..., 2 * pair : 2 * pair + 2]
         covs = None if self.covs is None else self.covs[..., pair, :, :]
         return mixture_moments(means, covs, dim=1)
+
+    def mode_scores(self, min_variance: float) -> torch.Tensor:
+        """(B, K) log-likelihood of each mode's own trajectory (its first pair, e.g. the box
+        centre) under the forecast's predictive distribution (Eq. 4 over the K modes, each step
+        a 2-D normal with ``min_variance`` added): how typical the model itself finds a mode.
+        The model's own ranking of its modes (highest first); ties for deterministic rows."""
+        predictive = self.predictive(0)
+        batch, modes = self.values.shape[:2]
+        if predictive is None or modes == 1:
+            return torch.zeros(batch, modes, dtype=self.values.dtype, device=self.values.device)
+        mean, cov = predictive
+        dist = Bivariate.from_moments(mean[:, None], cov[:, None], min_variance)
+        return -dist.nll(self.values[..., :2]).sum(-1)
+
+    def scaled(self, scale: torch.Tensor) -> Forecast:
+        """The same forecast with every coordinate multiplied by ``scale`` (D,) (e.g. from the
+        image geometry a model was trained in to the geometry of the data at hand)."""
+        covs = None
+        if self.covs is not None:
+            pairs = scale.reshape(-1, 2)[: self.covs.shape[-3]]  # (P, 2)
+            covs = self.covs * (pairs[:, :, None] * pairs[:, None, :])
+        return Forecast(self.values * scale, self.means * scale, covs, self.stochastic)

@@ -23,94 +23,8 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from nemo_lab.core.files import atomic_write, atomic_write_text
-from nemo_lab.core.runfolder import git_revision
-from nemo_lab.run.sweep import ERROR_FILE
-
-
-@dataclass(frozen=True)
-class Row:
-    experiment: str  # conf/experiment name
-    task_name: str  # what the experiment sets as task_name (how a run folder names its row)
-    label: str  # the paper's name for the row
-    paper: tuple[float, ...]  # the paper's reported values, in the table's metric order
-
-
-TABLE1_METRICS = (("ade_m", "ADE (m)", False), ("fde_m", "FDE (m)", False))
-TABLE2_METRICS = (
-    ("ade_px", "ADE (px)", False),
-    ("fde_px", "FDE (px)", False),
-    ("fiou", "FIOU", True),
-)
-TABLES = {
-    1: (
-        "ego",
-        TABLE1_METRICS,
-        (
-            Row("ego/const_vel", "ego_const_vel", "Const-Vel", (0.3089, 0.8386)),
-            Row("ego/rnn", "ego_rnn", "RNN", (0.1824, 0.4275)),
-            Row("ego/rnn_e", "ego_rnn_e", "RNN-E", (0.1530, 0.3907)),
-            Row("ego/rnn_a", "ego_rnn_a", "RNN-A", (0.1501, 0.3279)),
-            Row("ego/rnn_ae", "ego_rnn_ae", "RNN-AE (Ours)", (0.1324, 0.3031)),
-        ),
-    ),
-    2: (
-        "box",
-        TABLE2_METRICS,
-        (
-            Row("const_vel", "const_vel", "Const-Vel (w/o scaling)", (92.27, 203.84, 0.2660)),
-            Row(
-                "const_vel_scaled",
-                "const_vel_scaled",
-                "Const-Vel (w/ scaling)",
-                (92.27, 203.84, 0.2999),
-            ),
-            Row("rnn_np", "rnn_np", "RNN-NP", (70.97, 146.23, 0.2703)),
-            Row("rnn_p_orb", "rnn_p_orb", "RNN-P (ORB)", (59.06, 123.81, 0.2985)),
-            Row("rnn_p_imu", "rnn_p_imu", "RNN-P (IMU)", (54.81, 113.35, 0.3544)),
-            Row("rnn_ap", "rnn_ap", "RNN-AP", (51.00, 107.2, 0.4009)),
-            Row("rnn_ep", "rnn_ep", "RNN-EP", (51.81, 108.7, 0.4282)),
-            Row("rnn_a", "rnn_a", "RNN-A", (49.86, 105.3, 0.4652)),
-            Row("rnn_e", "rnn_e", "RNN-E", (49.91, 106.02, 0.4803)),
-            Row("rnn_ae", "rnn_ae", "RNN-AE (Ours)", (49.02, 100.26, 0.5194)),
-        ),
-    ),
-}
-# The paper's claims, as (better row, worse row, what the paper says).
-CLAIMS = {
-    1: (
-        ("ego/rnn", "ego/const_vel", "RNN improves on Const-Vel"),
-        (
-            "ego/rnn_e",
-            "ego/rnn",
-            "epistemic uncertainty improves on its counterpart (RNN-E vs RNN)",
-        ),
-        (
-            "ego/rnn_a",
-            "ego/rnn",
-            "aleatoric uncertainty improves on its counterpart (RNN-A vs RNN)",
-        ),
-        ("ego/rnn_ae", "ego/rnn_e", "RNN-AE improves on RNN-E"),
-        ("ego/rnn_ae", "ego/rnn_a", "RNN-AE improves on RNN-A"),
-    ),
-    2: (
-        ("const_vel_scaled", "const_vel", "linear box scaling improves Const-Vel's FIOU", "fiou"),
-        ("rnn_np", "const_vel", "RNN-NP improves ADE and FDE on Const-Vel", ("ade_px", "fde_px")),
-        ("rnn_p_imu", "rnn_np", "an ego prior is better than none (RNN-P (IMU) vs RNN-NP)"),
-        ("rnn_p_imu", "rnn_p_orb", "the IMU prior is better than the ORB prior"),
-        (
-            "rnn_ap",
-            "rnn_p_imu",
-            "an aleatoric ego prior improves on the deterministic one (RNN-AP)",
-        ),
-        (
-            "rnn_ep",
-            "rnn_p_imu",
-            "an epistemic ego prior improves on the deterministic one (RNN-EP)",
-        ),
-        ("rnn_a", "rnn_ap", "aleatoric uncertainty in both streams improves on RNN-AP"),
-        ("rnn_e", "rnn_ep", "epistemic uncertainty in both streams improves on RNN-EP"),
-    ),
-}
+from nemo_lab.core.runfolder import ERROR_FILE, git_revision
+from nemo_lab.report.paper import CLAIMS, TABLES, Row
 
 
 @dataclass(frozen=True)
@@ -196,15 +110,22 @@ def find_run_folders(paths: Iterable[str | Path]) -> list[Path]:
         if not path.exists():
             raise FileNotFoundError(f"{path}: no such run or multirun folder")
         found += sorted(p.parent.parent for p in path.rglob(".hydra/config.yaml"))
+        found += sorted(p.parent for p in path.rglob(ERROR_FILE))
     return sorted(set(found))
 
 
 def collect(table: int, folders: Iterable[Path]) -> list[RowResult]:
     stream, metrics, rows = TABLES[table]
     by_task = {row.task_name: RowResult(row, stream) for row in rows}
+    by_experiment = {row.experiment: by_task[row.task_name] for row in rows}
     for folder in folders:
-        config = OmegaConf.load(folder / ".hydra" / "config.yaml")
-        result = by_task.get(config.get("task_name"))
+        config_path = folder / ".hydra" / "config.yaml"
+        if config_path.is_file():
+            config = OmegaConf.load(config_path)
+            result = by_task.get(config.get("task_name"))
+        else:  # a job that failed before its run started: only its error.json says which
+            config = json.loads((folder / ERROR_FILE).read_text())
+            result = by_experiment.get(config.get("experiment"))
         if result is None:
             continue
         metrics_path = folder / "metrics.json"

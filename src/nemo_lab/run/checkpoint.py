@@ -1,63 +1,96 @@
-"""Rebuild a trained row's models from its checkpoint and run folder (for predict and export)."""
+"""Checkpoints: read safely, rebuild the task they describe, find a run folder's final one.
+
+A checkpoint is only ever a local regular file (an ``http://`` address, a FIFO or a device is
+refused), of bounded size, loaded with ``torch.load(weights_only=True)`` (tensors and plain
+containers; nothing in it can run code). Tasks store their full description as hyper-parameters
+(``save_hyperparameters``), so ``load_task`` needs no run folder and no training code.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import io
+import pickle
+import zipfile
 from pathlib import Path
+from typing import Any
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.lit.box_task import BoxTask
-from nemo_lab.models.build import make_box, make_ego
-from nemo_lab.run.train import make_box_task
+from nemo_lab.core.files import read_bytes
+from nemo_lab.core.runfolder import CHECKPOINTS, LAST_CHECKPOINT
+
+MAX_CHECKPOINT_BYTES = 4 << 30  # the paper profile's checkpoints are tens of MB
+STAGE_PREFERENCE = ("joint", "box", "ego")  # a run folder's final models: its last stage's
 
 
-@dataclass
-class Trained:
-    cfg: DictConfig
-    task: BoxTask
-    image_size: tuple[int, int]  # the image geometry the models were trained in
-
-    @property
-    def uses_flow(self) -> bool:
-        return bool(self.task.box.flow_dim)
-
-
-def _part(state: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
-    return {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}
-
-
-def load_trained(ckpt: str | Path) -> Trained:
-    """A ``BoxTask`` (box stream and, when the row has one, its ego stream) from a checkpoint
-    ``RUN/checkpoints/<joint|box>/*.ckpt``; sizes and uncertainty come from ``RUN/.hydra``."""
-    ckpt = Path(ckpt)
-    if not ckpt.is_file():
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The content of a checkpoint file, checked to be one of ours."""
+    text = str(path)
+    if "://" in text:
+        raise DataError(text, "ckpt", "is an address, not a local file", "a local .ckpt file")
+    path = Path(path)
+    payload = read_bytes(path, MAX_CHECKPOINT_BYTES, "ckpt")
+    try:
+        content = torch.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise DataError(
-            str(ckpt),
-            "ckpt",
-            "no such checkpoint file",
-            "RUN/checkpoints/joint/best-*.ckpt (or .../box/ for rows without ego)",
-        )
-    config_path = ckpt.parents[2] / ".hydra" / "config.yaml"
-    if not config_path.is_file():
-        raise DataError(str(config_path), "config", "missing", "the run folder of the checkpoint")
-    cfg = OmegaConf.load(config_path)
-    state = torch.load(ckpt, map_location="cpu", weights_only=True)["state_dict"]
-    box_state, ego_state = _part(state, "box."), _part(state, "ego.")
-    if not box_state:
+            str(path), "ckpt", f"not a readable checkpoint ({first})", "a nemo_lab .ckpt"
+        ) from err
+    if not isinstance(content, dict):
+        raise DataError(str(path), "ckpt", f"holds a {type(content).__name__}", "a nemo_lab .ckpt")
+    for key in ("state_dict", "hyper_parameters"):
+        if key not in content:
+            raise DataError(str(path), key, "missing", "a checkpoint written by nemo_lab training")
+    hparams = content["hyper_parameters"]
+    if not isinstance(hparams, dict) or not (
+        {"net"} <= set(hparams) or {"box_net"} <= set(hparams)
+    ):
+        raise DataError(str(path), "hyper_parameters", "not a nemo_lab task", "an EgoTask/BoxTask")
+    return content
+
+
+def checkpoint_stage(content: dict[str, Any]) -> str:
+    """The stage that wrote a checkpoint: ``ego``, ``box`` or ``joint``."""
+    hparams = content["hyper_parameters"]
+    if "box_net" in hparams:
+        return "joint" if hparams.get("ego_net") else "box"
+    return "ego"
+
+
+def final_checkpoint(path: str | Path) -> Path:
+    """A checkpoint file as given, or a run folder's final model: the best checkpoint of its
+    last stage (joint, box, then ego)."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    for stage in STAGE_PREFERENCE:
+        folder = path / CHECKPOINTS / stage
+        best = sorted(p for p in folder.glob("best-*.ckpt")) if folder.is_dir() else []
+        if best:
+            return best[-1]
+        if (folder / LAST_CHECKPOINT).is_file():
+            return folder / LAST_CHECKPOINT
+    raise DataError(
+        str(path), "ckpt", "a folder without checkpoints", "a run folder with RUN/checkpoints/"
+    )
+
+
+def load_task(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """The task (eval mode) a checkpoint file or run folder holds, and its ``meta`` record."""
+    from nemo_lab.lit.box_task import BoxTask
+    from nemo_lab.lit.ego_task import EgoTask
+
+    file = final_checkpoint(path)
+    content = read_checkpoint(file)
+    hparams = dict(content["hyper_parameters"])
+    cls = EgoTask if checkpoint_stage(content) == "ego" else BoxTask
+    try:
+        task = cls(**hparams)
+        task.load_state_dict(content["state_dict"])
+    except (TypeError, RuntimeError, KeyError) as err:
         raise DataError(
-            str(ckpt), "state_dict", "holds no box stream", "a Table II row's checkpoint"
-        )
-    scale = box_state["image_scale"]
-    image_size = (int(scale[0]), int(scale[1]))
-    ego = None
-    if ego_state:
-        ego = make_ego(cfg)
-        ego.load_state_dict(ego_state)
-    flow_dim = box_state["flow_norm.mean"].shape[0] if "flow_norm.mean" in box_state else 0
-    box = make_box(cfg, image_size, flow_dim, ego.dim if ego is not None else 0)
-    box.load_state_dict(box_state)
-    task = make_box_task(cfg, box, ego)
-    return Trained(cfg, task.eval(), image_size)
+            str(file), "state_dict", f"does not fit its own description ({err})"
+        ) from err
+    return task.eval(), dict(hparams.get("meta") or {})

@@ -1,47 +1,72 @@
-"""``python -m nemo_lab.run.export ckpt=RUN/checkpoints/joint/best-*.ckpt out=forecaster.pt``
+"""``nemo-lab export ckpt=RUN out=forecaster.pt [format=torchscript|onnx]``
 
-A TorchScript forecaster of a trained Table II row in deterministic mode (dropout off, each
-step's mean fed back: the mean forecast), traced with ``torch.jit.trace``:
-``forecaster(box_past (B, t_obs, 4) xyxy px, flow_past (B, t_obs, 50), ego_past (B, t_obs, 2))
--> (B, t_pred, 4)`` centre x, centre y, width, height in pixels of the training images.
-Load it with ``torch.jit.load`` (no nemo_lab needed).
+The deterministic forecast of a trained Table II row (dropout off, each step's mean fed back)
+for use without nemo_lab: ``forecaster(box_past (B, t_obs, 4), flow_past (B, t_obs, 50),
+ego_past (B, t_obs, 2)) -> (B, t_pred, 4)``, boxes x1 y1 x2 y2 in pixels of the training images
+in and out (one convention). The TorchScript module refuses inputs of the wrong shape with a
+message; the ONNX graph declares its shapes (batch dynamic), which runtimes check.
 """
 
 from __future__ import annotations
 
-import sys
-from dataclasses import dataclass
+import warnings
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 from torch import nn
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.models.ego import EgoMotionNet
-from nemo_lab.models.fol import FOLNet
-from nemo_lab.run.checkpoint import load_trained
+from nemo_lab.core.geometry import cxcywh_to_xyxy
+from nemo_lab.lit.box_task import BoxTask
+from nemo_lab.models.nemo import forecast_boxes
+from nemo_lab.run.checkpoint import load_task
+
+FORMATS = ("torchscript", "onnx")
+FLOW_SIZE = 50
 
 
 class MeanForecaster(nn.Module):
-    """The deterministic forecast of a row: ego mean prior -> box mean forecast."""
+    """The deterministic forecast of a row: ego mean prior -> box mean forecast, xyxy px."""
 
-    def __init__(self, box: FOLNet, ego: EgoMotionNet | None):
+    def __init__(self, box: nn.Module, ego: nn.Module | None):
         super().__init__()
         self.box, self.ego = box, ego
         for model in (box, ego):
             if model is not None:
-                model.dropout.mc = False
+                model.decoder.dropout.mc = False
         self.eval()
 
     def forward(
         self, box_past: torch.Tensor, flow_past: torch.Tensor, ego_past: torch.Tensor
     ) -> torch.Tensor:
-        prior = None if self.ego is None else self.ego(ego_past).values
         flow = flow_past if self.box.flow_dim else None
-        out = self.box(box_past, flow, prior)
-        return self.box.forecast(out, box_past, stochastic=False).values[:, 0]
+        forecast = forecast_boxes(self.box, self.ego, box_past, flow, ego_past, 1, False, False)
+        return cxcywh_to_xyxy(forecast.means[:, 0])
+
+
+class _ShapeChecked(nn.Module):
+    """Checks input shapes (a TorchScript module raises with a message), then forecasts."""
+
+    def __init__(self, core: nn.Module, t_obs: int):
+        super().__init__()
+        self.core = core
+        self.t_obs = t_obs
+
+    def _check(self, name: str, value: torch.Tensor, width: int, batch: int) -> None:
+        shape = "(B, " + str(self.t_obs) + ", " + str(width) + ")"
+        if value.dim() != 3 or value.size(1) != self.t_obs or value.size(2) != width:
+            raise ValueError(name + " must be " + shape + ", got " + str(value.shape))
+        if value.size(0) != batch:
+            raise ValueError(name + " must have the batch size of box_past")
+
+    def forward(
+        self, box_past: torch.Tensor, flow_past: torch.Tensor, ego_past: torch.Tensor
+    ) -> torch.Tensor:
+        batch = box_past.size(0)
+        self._check("box_past", box_past, 4, batch)
+        self._check("flow_past", flow_past, 50, batch)
+        self._check("ego_past", ego_past, 2, batch)
+        return self.core(box_past, flow_past, ego_past)
 
 
 def example_inputs(t_obs: int, batch: int = 4) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -50,50 +75,47 @@ def example_inputs(t_obs: int, batch: int = 4) -> tuple[torch.Tensor, torch.Tens
     steps = torch.arange(t_obs, dtype=torch.float32)[None, :, None]
     x1y1 = corner + steps * torch.randn(batch, 1, 2, generator=g)
     boxes = torch.cat([x1y1, x1y1 + 60], -1)
-    return (
-        boxes,
-        torch.randn(batch, t_obs, 50, generator=g),
-        torch.randn(batch, t_obs, 2, generator=g),
-    )
+    flow = torch.randn(batch, t_obs, FLOW_SIZE, generator=g)
+    return boxes, flow, torch.randn(batch, t_obs, 2, generator=g).abs()
 
 
-def export(ckpt: str | Path, out: str | Path) -> Path:
-    trained = load_trained(ckpt)
-    model = MeanForecaster(trained.task.box, trained.task.ego)
-    inputs = example_inputs(int(trained.cfg.data.t_obs))
-    with torch.no_grad():
-        traced = torch.jit.trace(model, inputs, check_trace=True)
+def forecaster(ckpt: str | Path) -> tuple[MeanForecaster, int]:
+    task, meta = load_task(ckpt)
+    if not isinstance(task, BoxTask) or not hasattr(task.box, "decoder"):
+        raise DataError(str(ckpt), "ckpt", "not a learned Table II row", "an RNN box row")
+    return MeanForecaster(task.box, task.ego), int(meta.get("t_obs", 10))
+
+
+def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Path:
+    """Write the row's mean forecaster; returns the path."""
+    if format not in FORMATS:
+        raise DataError(str(out), "format", f"{format!r}", " | ".join(FORMATS))
     out = Path(out)
+    if out.resolve() == Path(ckpt).resolve():
+        raise DataError(str(out), "out", "is the checkpoint", "another file")
+    model, t_obs = forecaster(ckpt)
+    inputs = example_inputs(t_obs)
     out.parent.mkdir(parents=True, exist_ok=True)
-    traced.save(str(out))
+    with torch.no_grad(), warnings.catch_warnings():
+        # The trace fixes t_obs and the branches on it; the shapes are checked at the door.
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size")
+        if format == "torchscript":
+            traced = torch.jit.trace(model, inputs, check_trace=True)
+            torch.jit.script(_ShapeChecked(traced, t_obs)).save(str(out))
+        else:
+            torch.onnx.export(  # batch 1 traced, so the GRUs' batch stays dynamic
+                model,
+                example_inputs(t_obs, batch=1),
+                str(out),
+                input_names=["box_past", "flow_past", "ego_past"],
+                output_names=["box_future"],
+                dynamic_axes={n: {0: "batch"} for n in ("box_past", "flow_past", "ego_past")},
+                dynamo=False,
+            )
     return out
 
 
-@dataclass
-class ExportConfig:
-    ckpt: str
-    out: str = "forecaster.pt"
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__)
-        return 0
-    try:
-        cfg = OmegaConf.to_object(
-            OmegaConf.merge(OmegaConf.structured(ExportConfig), OmegaConf.from_dotlist(argv))
-        )
-        path = export(cfg.ckpt, cfg.out)
-    except OmegaConfBaseException as err:
-        print(f"bad arguments: {err}", file=sys.stderr)
-        return 2
-    except DataError as err:
-        print(f"cannot export: {err}", file=sys.stderr)
-        return 1
-    print(f"wrote {path}")
+def export_command(ckpt: str, out: str, format: str) -> int:
+    print(f"wrote {export(ckpt, out, format)}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

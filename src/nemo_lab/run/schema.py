@@ -1,46 +1,27 @@
-"""Structured config schemas: Hydra validates every run's config against these at compose time,
-so a misspelled key or a wrong type fails before any data is loaded or any training starts."""
+"""The structured schema of a run's config: Hydra checks keys and types against it at compose
+time. Nodes that build objects (``net``, ``optimizer``, ``lr_schedule``, loggers, callbacks)
+carry a ``_target_`` and are checked against their target's signature at start-up
+(``run.checks``), before any data is read; values (positive epochs, ...) are checked there too.
+"""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
-from nemo_lab.data.sources.hevi import HeviConfig
-from nemo_lab.data.sources.kitti import KittiConfig
-from nemo_lab.data.synthetic.config import WorldConfig
-
-
-class DataSource(StrEnum):
-    synthetic = "synthetic"
-    folder = "folder"
-    kitti = "kitti"
-    hevi = "hevi"
+from nemo_lab.core.runfolder import PACKAGE_DIR
+from nemo_lab.data.config import DataConfig
 
 
 class Stream(StrEnum):
     none = "none"
     const_vel = "const_vel"
     rnn = "rnn"
-
-
-class Uncertainty(StrEnum):
-    none = "none"
-    aleatoric = "aleatoric"
-    epistemic = "epistemic"
-    both = "both"
-
-    @property
-    def has_aleatoric(self) -> bool:
-        return self in (Uncertainty.aleatoric, Uncertainty.both)
-
-    @property
-    def has_epistemic(self) -> bool:
-        return self in (Uncertainty.epistemic, Uncertainty.both)
 
 
 class Odometry(StrEnum):
@@ -53,46 +34,12 @@ class Prior(StrEnum):
     ego = "ego"
 
 
-class BadTrackPolicy(StrEnum):
-    error = "error"
-    drop = "drop"
-
-
 @dataclass
-class SplitConfig:
-    """Split by video (never by window), seeded: fractions of videos for validation and test."""
+class OdometryConfig:
+    """``ego/odometry``: which odometry the ego stream reads and how many numbers a step has."""
 
-    val_fraction: float = 0.15
-    test_fraction: float = 0.15
-    seed: int = 0
-
-
-@dataclass
-class SequencesConfig:
-    """Explicit splits by sequence number (real data); ``test: null`` means test = val."""
-
-    train: list[int] = field(default_factory=list)
-    val: list[int] = field(default_factory=list)
-    test: list[int] | None = None
-
-
-@dataclass
-class DataConfig:
-    source: DataSource = DataSource.synthetic
-    root: str | None = None
-    cache_dir: str = MISSING
-    t_obs: int = 10
-    t_pred: int = 20
-    ego_stride: int = 1
-    box_stride: int = 1
-    batch_size: int = 32
-    eval_batch_size: int = 512
-    bad_tracks: BadTrackPolicy = BadTrackPolicy.error
-    split: SplitConfig = field(default_factory=SplitConfig)
-    sequences: SequencesConfig | None = None
-    synthetic: WorldConfig = field(default_factory=WorldConfig)
-    kitti: KittiConfig = field(default_factory=KittiConfig)
-    hevi: HeviConfig = field(default_factory=HeviConfig)
+    source: Odometry = Odometry.imu
+    dim: int = 2
 
 
 @dataclass
@@ -100,16 +47,13 @@ class EgoConfig:
     """The ego-motion stream: Table I rows, and the prior of Table II rows."""
 
     stream: Stream = Stream.none
-    uncertainty: Uncertainty = Uncertainty.none
-    source: Odometry = Odometry.imu
-    embed_dim: int = 32
-    hidden_dim: int = 64
-    dropout: float = 0.2
-    lr: float = 1e-3
-    lr_step_epochs: int = 20
-    lr_gamma: float = 0.5
-    epochs: int = 10  # the ego stream's own training: Table I rows, stage 1 of Table II rows
-    teacher_forcing: bool = False  # Gaussian head: feed the true previous step while training
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    net: Any = None  # a _target_ config (models/); None when the row has no ego stream
+    optimizer: Any = None  # a _partial_ torch.optim config
+    lr_schedule: Any = None  # a per-epoch learning-rate factor (lit/schedules.py)
+    epochs: int = 1  # the ego stage's epochs (Table I rows; stage 1 of Table II rows)
+    size: Any = None  # embed_dim, hidden_dim of a learned stream (profiles override them)
+    task: Any = None  # the LightningModule's _target_ config and its own options
 
 
 @dataclass
@@ -117,68 +61,99 @@ class BoxConfig:
     """The future-object-localisation stream (Table II rows)."""
 
     stream: Stream = Stream.none
-    uncertainty: Uncertainty = Uncertainty.none
     prior: Prior = Prior.none
-    flow: bool = True
-    scaling: bool = False
-    embed_dim: int = 32
-    hidden_dim: int = 64
-    dropout: float = 0.2
-    lr: float = 1e-3
-    lr_step_epochs: int = 20
-    lr_gamma: float = 0.2
-    ego_loss_weight: float = 0.2
-    box_loss_weight: float = 1.0
-    teacher_forcing: bool = False  # Gaussian head: feed the true previous offset while training
+    flow: bool = True  # use ROI-pooled flow when the data has it
+    net: Any = None
+    optimizer: Any = None
+    lr_schedule: Any = None
+    epochs: int = 1  # the box stage's epochs (joint with the ego stream when it has a prior)
+    size: Any = None
+    task: Any = None
 
 
 @dataclass
 class TrainerConfig:
-    """Passed to ``lightning.Trainer``; ``max_epochs`` is the main stage (ego task or joint)."""
+    """Passed to ``lightning.Trainer`` for every stage (each stage sets its own max_epochs)."""
 
     accelerator: str = "cpu"
     devices: Any = 1
     strategy: str = "auto"
     num_nodes: int = 1
     precision: str = "32-true"
-    max_epochs: int = 10  # the box stage (joint with the ego stream when it has a prior)
     deterministic: bool = True
     gradient_clip_val: float | None = 1.0
     log_every_n_steps: int = 25
     enable_progress_bar: bool = True
-    limit_train_batches: float = 1.0
-    limit_val_batches: float = 1.0
-    limit_test_batches: float = 1.0
     num_sanity_val_steps: int = 0
-
-
-@dataclass
-class LoggerConfig:
-    csv: bool = True
-    tensorboard: bool = True
+    max_epochs: int | None = None  # when set, every stage trains this many epochs instead
+    max_steps: int = -1
+    max_time: str | None = None
+    fast_dev_run: Any = False
+    overfit_batches: float = 0.0
+    limit_train_batches: Any = 1.0
+    limit_val_batches: Any = 1.0
+    limit_test_batches: Any = 1.0
+    check_val_every_n_epoch: int = 1
+    accumulate_grad_batches: int = 1
+    profiler: str | None = None
+    detect_anomaly: bool = False
+    benchmark: bool | None = None
 
 
 @dataclass
 class PathsConfig:
-    cache_dir: str = MISSING
-    output_dir: str | None = None
+    root_dir: str = MISSING  # the project's folder: a source checkout's root, else the cwd
+    log_dir: str = MISSING  # where run folders go
+    cache_dir: str = MISSING  # generated datasets and flow caches
+    output_dir: str | None = None  # this run's folder (set by the entry point)
 
 
 @dataclass
 class TrainConfig:
     task_name: str = "train"
+    tags: list[str] = field(default_factory=list)
     seed: int = 0
     k: int = 10
     ckpt_path: str | None = None
     threads: int = 0
     figures: bool = True
+    debug: str | None = None  # set by conf/debug/*: the report refuses such runs
     data: DataConfig = field(default_factory=DataConfig)
     ego: EgoConfig = field(default_factory=EgoConfig)
     box: BoxConfig = field(default_factory=BoxConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    logger: Any = None  # name -> _partial_ Lightning logger config
+    callbacks: Any = None  # name -> _partial_ Lightning callback config
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 
+@dataclass
+class EvalConfig:
+    """``nemo-lab eval``: which checkpoint, with which K, on which split and data."""
+
+    task_name: str = "eval"
+    ckpt: str = MISSING
+    k: int | None = None
+    split: str = "test"
+    seed: int = 0
+    threads: int = 0
+    data: DataConfig | None = None
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    paths: PathsConfig = field(default_factory=PathsConfig)
+
+
+def project_root() -> str:
+    """A source checkout's root (the folder with pyproject.toml above ``src/``), else the cwd:
+    outputs and the default data paths do not depend on where a command is started."""
+    checkout = PACKAGE_DIR.parent.parent
+    if PACKAGE_DIR.parent.name == "src" and (checkout / "pyproject.toml").is_file():
+        return str(checkout)
+    return os.getcwd()
+
+
 def register_configs() -> None:
+    """The schema and the ``${nemo_lab.root:}`` resolver, before Hydra composes anything."""
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
+    if not OmegaConf.has_resolver("nemo_lab.root"):
+        OmegaConf.register_new_resolver("nemo_lab.root", project_root)

@@ -13,9 +13,9 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from nemo_lab.core.files import atomic_write_json
+from nemo_lab.core.runfolder import ERROR_FILE
 
 log = logging.getLogger(__name__)
-ERROR_FILE = "error.json"
 
 
 def record_failure(

@@ -1,110 +1,106 @@
-"""One row of a paper table, end to end: data -> (ego pre-training) -> (joint training) -> test
--> ``metrics.json`` in the run folder. Nothing Hydra-specific below ``run``'s signature."""
+"""One row of a paper table, end to end: data -> (ego stage) -> (box or joint stage) -> test ->
+``metrics.json`` in the run folder. Nothing Hydra-specific below ``run``'s signature.
+
+Stages: ``ego`` (a learned ego stream: Table I rows and stage 1 of Table II rows with an ego
+prior), then ``box`` or ``joint`` (a learned box stream, joint with the ego stream when it is the
+prior). Each stage restores its best checkpoint (lowest validation ADE) before the next; the
+test uses the final models of every stream.
+"""
 
 from __future__ import annotations
 
-import hashlib
+import copy
 import logging
+import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
 from lightning.fabric.utilities.rank_zero import rank_zero_only
-from lightning.pytorch.callbacks import ModelCheckpoint
-from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
+from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.files import atomic_write_json, atomic_write_text
-from nemo_lab.core.runfolder import git_revision
-from nemo_lab.data.datamodule import WindowDataModule
-from nemo_lab.lit.box_task import BoxTask
-from nemo_lab.lit.ego_task import EgoTask
-from nemo_lab.models.build import make_box, make_ego
-from nemo_lab.models.ego import ConstVelEgo, EgoMotionNet
-from nemo_lab.models.fol import ConstVelBox, FOLNet
-from nemo_lab.run.schema import Odometry, Prior, Stream, Uncertainty
+from nemo_lab.core.instantiate import plain
+from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, config_hash, git_revision
+from nemo_lab.core.seeding import seed_for
+from nemo_lab.run import build
+from nemo_lab.run.checkpoint import checkpoint_stage, read_checkpoint
+from nemo_lab.run.checks import check_config
+from nemo_lab.run.figures import write_figures
+from nemo_lab.run.schema import Stream
 
 log = logging.getLogger(__name__)
 
 
-def seed_for(seed: int, *tags: object) -> int:
-    """A seed that depends only on the run's seed and where it is used (stage, epoch, ...)."""
-    digest = hashlib.sha256(repr((seed, *tags)).encode()).digest()
-    return int.from_bytes(digest[:4], "little")
+@dataclass
+class Resume:
+    """Where each stage starts: ``ckpt_path=last`` (this folder's last checkpoints) or a file
+    that fits one stage of the row (stages before it are then skipped)."""
+
+    last: bool = False
+    file: Path | None = None
+    file_stage: str | None = None
+
+    def path(self, folder: RunFolder, stage: str) -> str | None:
+        if self.last:
+            last = folder.last_checkpoint(stage)
+            return str(last) if last.is_file() else None
+        return str(self.file) if self.file_stage == stage else None
+
+    def skips(self, stage: str, order: list[str]) -> bool:
+        """Whether ``stage`` comes before the stage the checkpoint file resumes."""
+        if self.file_stage is None:
+            return False
+        return order.index(stage) < order.index(self.file_stage)
 
 
-class EpochSeed(L.Callback):
-    """Reseed torch at every epoch start from (seed, stage, epoch): dropout masks and sampled
-    noise of an epoch do not depend on what ran before, so a resumed run replays it exactly."""
-
-    def __init__(self, seed: int, stage: str):
-        self.seed, self.stage = seed, stage
-
-    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        torch.manual_seed(seed_for(self.seed, self.stage, trainer.current_epoch))
+def _stages(cfg: DictConfig) -> list[str]:
+    stages = []
+    if cfg.ego.stream == Stream.rnn:
+        stages.append("ego")
+    if cfg.box.stream == Stream.rnn:
+        stages.append("joint" if build.has_prior(cfg) else "box")
+    return stages
 
 
-def _trainer(
-    cfg: DictConfig, output_dir: Path, stage: str, max_epochs: int, monitor: str | None
-) -> tuple[L.Trainer, ModelCheckpoint | None]:
-    loggers = []
-    if cfg.logger.csv:
-        loggers.append(CSVLogger(save_dir=str(output_dir), name="csv", version=stage))
-    if cfg.logger.tensorboard:
-        loggers.append(
-            TensorBoardLogger(save_dir=str(output_dir), name="tensorboard", version=stage)
-        )
-    callbacks: list[L.Callback] = [EpochSeed(int(cfg.seed), stage)]
-    checkpoint = None
-    if monitor is not None:
-        checkpoint = ModelCheckpoint(
-            dirpath=str(output_dir / "checkpoints" / stage),
-            monitor=monitor,
-            mode="min",
-            save_top_k=1,
-            save_last=True,
-            filename="best-{epoch:03d}",
-        )
-        callbacks.append(checkpoint)
-    options = OmegaConf.to_container(cfg.trainer, resolve=True)
-    options["max_epochs"] = max_epochs
-    trainer = L.Trainer(
-        **options,
-        logger=loggers or False,
-        callbacks=callbacks,
-        use_distributed_sampler=False,  # our samplers shard by rank without padding
-        default_root_dir=str(output_dir),
-        enable_model_summary=False,
-    )
-    return trainer, checkpoint
-
-
-def _resume_path(cfg: DictConfig, output_dir: Path, stage: str) -> str | None:
-    """``ckpt_path=last`` resumes each stage from this run folder's own last checkpoint."""
+def _resume(cfg: DictConfig, stages: list[str]) -> Resume:
     if cfg.ckpt_path is None:
-        return None
+        return Resume()
     if str(cfg.ckpt_path) == "last":
-        last = output_dir / "checkpoints" / stage / "last.ckpt"
-        return str(last) if last.is_file() else None
-    return str(cfg.ckpt_path)
+        return Resume(last=True)
+    path = Path(str(cfg.ckpt_path))
+    stage = checkpoint_stage(read_checkpoint(path))
+    if stage not in stages:
+        raise ConfigError(
+            "ckpt_path",
+            f"{path} is a checkpoint of the '{stage}' stage; this row's stages are {stages}",
+            "a checkpoint of one of this row's stages, or `last`",
+        )
+    return Resume(file=path, file_stage=stage)
 
 
 def _fit(
     cfg: DictConfig,
     task: L.LightningModule,
-    datamodule: WindowDataModule,
-    output_dir: Path,
+    datamodule: Any,
+    folder: RunFolder,
     stage: str,
     epochs: int,
+    resume: Resume,
+    attempt: int,
 ) -> dict[str, Any]:
     """Train one stage; restore its best checkpoint; return the best validation score."""
-    trainer, checkpoint = _trainer(cfg, output_dir, stage, epochs, monitor=task.monitor)
-    trainer.fit(task, datamodule=datamodule, ckpt_path=_resume_path(cfg, output_dir, stage))
+    trainer, checkpoint = build.trainer(cfg, folder.path, stage, epochs, task.monitor, attempt)
+    trainer.fit(
+        task, datamodule=datamodule, ckpt_path=resume.path(folder, stage), weights_only=True
+    )
     best = {"stage": stage, "monitor": task.monitor, "value": None}
     if checkpoint is not None and checkpoint.best_model_path:
-        state = torch.load(checkpoint.best_model_path, map_location="cpu", weights_only=True)
+        state = read_checkpoint(Path(checkpoint.best_model_path))
         task.load_state_dict(state["state_dict"])
         log.info("%s: restored best checkpoint %s", stage, checkpoint.best_model_path)
         best["value"] = float(checkpoint.best_model_score)
@@ -114,164 +110,133 @@ def _fit(
 def _test(
     cfg: DictConfig,
     task: L.LightningModule,
-    datamodule: WindowDataModule,
-    output_dir: Path,
+    datamodule: Any,
+    folder: RunFolder,
     stage: str,
+    attempt: int,
 ) -> None:
-    trainer, _ = _trainer(cfg, output_dir, stage, 1, monitor=None)
+    trainer, _ = build.trainer(cfg, folder.path, stage, 1, None, attempt)
     torch.manual_seed(seed_for(int(cfg.seed), stage))
     trainer.test(task, datamodule=datamodule, verbose=False)
 
 
-def build_ego(cfg: DictConfig, datamodule: WindowDataModule) -> EgoMotionNet:
-    """The row's ``EgoMotionNet``, normalised on the training split."""
-    net = make_ego(cfg)
-    train = datamodule.sets["train"].tensors
-    net.norm.fit(torch.cat([train["ego_past"], train["ego_future"]], 1))
-    return net
+def _skip_to_checkpoint(task: L.LightningModule, resume: Resume) -> None:
+    """A stage before the checkpoint file's stage: its weights come from that file."""
+    state = read_checkpoint(resume.file)["state_dict"]
+    own = {k[len("ego.") :]: v for k, v in state.items() if k.startswith("ego.")}
+    task.model.load_state_dict(own)
 
 
-def build_box(cfg: DictConfig, datamodule: WindowDataModule, ego_dim: int) -> FOLNet:
-    """The row's ``FOLNet`` (flow encoder when the data has flow), normalised on train."""
-    flow_dim = datamodule.sets["train"].tensors["flow_past"].shape[-1] if datamodule.use_flow else 0
-    net = make_box(cfg, datamodule.data.image_size, flow_dim, ego_dim)
-    net.fit_normalisation(datamodule.sets["train"].tensors)
-    return net
+def run(
+    cfg: DictConfig,
+    output_dir: str | Path,
+    experiment: str | None = None,
+    hydra_files: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    """Train and test the row ``cfg`` describes; write and return its ``metrics.json`` payload.
 
-
-def make_box_task(cfg: DictConfig, box: FOLNet, ego: EgoMotionNet | None) -> BoxTask:
-    """The Table II task of a row: uncertainty, learning-rate schedules, loss weights."""
-    box_unc = Uncertainty(str(cfg.box.uncertainty))
-    ego_unc = Uncertainty(str(cfg.ego.uncertainty))
-    return BoxTask(
-        box,
-        ego,
-        k=cfg.k,
-        box_aleatoric=box_unc.has_aleatoric,
-        box_epistemic=box_unc.has_epistemic,
-        ego_aleatoric=ego_unc.has_aleatoric,
-        ego_epistemic=ego_unc.has_epistemic,
-        box_lr=cfg.box.lr,
-        box_lr_step_epochs=cfg.box.lr_step_epochs,
-        box_lr_gamma=cfg.box.lr_gamma,
-        ego_lr=cfg.ego.lr,
-        ego_lr_step_epochs=cfg.ego.lr_step_epochs,
-        ego_lr_gamma=cfg.ego.lr_gamma,
-        ego_weight=cfg.box.ego_loss_weight,
-        box_weight=cfg.box.box_loss_weight,
-        box_teacher_forcing=cfg.box.teacher_forcing,
-        ego_teacher_forcing=cfg.ego.teacher_forcing,
-    )
-
-
-def _ego_task(cfg: DictConfig, model: EgoMotionNet | ConstVelEgo, dt: float) -> EgoTask:
-    """Const-Vel has no uncertainty whatever the config says: it is one deterministic guess."""
-    uncertainty = Uncertainty(str(cfg.ego.uncertainty))
-    if isinstance(model, ConstVelEgo):
-        uncertainty = Uncertainty.none
-    return EgoTask(
-        model,
-        k=cfg.k,
-        dt=dt,
-        aleatoric=uncertainty.has_aleatoric,
-        epistemic=uncertainty.has_epistemic,
-        in_metres=Odometry(str(cfg.ego.source)) is Odometry.imu,
-        lr=cfg.ego.lr,
-        lr_step_epochs=cfg.ego.lr_step_epochs,
-        lr_gamma=cfg.ego.lr_gamma,
-        teacher_forcing=cfg.ego.teacher_forcing,
-    )
-
-
-def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) -> dict[str, Any]:
-    """Train and test the row ``cfg`` describes; write and return its ``metrics.json`` payload."""
+    The run folder is claimed first (lock; a resume must have the recorded config's hash);
+    nothing is written before that. ``hydra_files`` (name -> text) go into ``RUN/.hydra/``.
+    """
     started = time.perf_counter()
-    output_dir = Path(output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    saved = output_dir / ".hydra" / "config.yaml"
-    if not saved.is_file():  # called without Hydra (tests, notebooks): keep the config anyway
-        atomic_write_text(saved, OmegaConf.to_yaml(cfg, resolve=True))
+    check_config(cfg)
+    if cfg.ego.stream == Stream.none and cfg.box.stream == Stream.none:
+        raise ConfigError("experiment", "none chosen", "experiment=NAME (see conf/experiment/)")
+    if build.has_prior(cfg) and cfg.ego.stream != Stream.rnn:
+        raise ConfigError("box.prior", "ego, but the ego stream is not learned", "ego=rnn")
+    folder = RunFolder(output_dir)
+    cfg = copy.deepcopy(cfg)
+    cfg.paths.output_dir = str(folder.path)
+    resolved = plain(cfg)
+    digest = config_hash(resolved)
+    stages = _stages(cfg)
+    resume = _resume(cfg, stages)
+    if _worker_process():  # a DDP worker: the rank-0 process owns and records the folder
+        return _run_stages(cfg, folder, experiment, digest, stages, resume, 1, started)
+    folder.lock()
+    try:
+        identity = {"experiment": experiment or str(cfg.task_name), "seed": int(cfg.seed)}
+        attempt = folder.claim(digest, resume.last, identity)
+        atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(resolved))
+        for name, text in (hydra_files or {}).items():
+            atomic_write_text(folder.path / CONFIG_FILE.replace("config.yaml", name), text)
+        try:
+            return _run_stages(cfg, folder, experiment, digest, stages, resume, attempt, started)
+        except Exception:
+            if attempt == 1:
+                folder.forget_if_nothing_saved()
+            raise
+    finally:
+        folder.release()
+
+
+def _worker_process() -> bool:
+    """Whether this process is a non-zero rank that Lightning's DDP launcher started."""
+    return int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", "0"))) != 0
+
+
+def _run_stages(
+    cfg: DictConfig,
+    folder: RunFolder,
+    experiment: str | None,
+    digest: str,
+    stages: list[str],
+    resume: Resume,
+    attempt: int,
+    started: float,
+) -> dict[str, Any]:
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    ego_stream, box_stream = Stream(str(cfg.ego.stream)), Stream(str(cfg.box.stream))
-    if ego_stream is Stream.none and box_stream is Stream.none:
-        raise ValueError(
-            "the config has neither an ego nor a box stream: pick +experiment=NAME "
-            "(see conf/experiment/)"
-        )
-    with_prior = box_stream is Stream.rnn and Prior(str(cfg.box.prior)) is Prior.ego
-    if with_prior and ego_stream is not Stream.rnn:
-        raise ValueError("box.prior=ego needs ego.stream=rnn")
-    source = Odometry(str(cfg.ego.source)).value
     results: dict[str, Any] = {}
     best_val: dict[str, Any] | None = None  # best validation score of the last trained stage
     curves: dict[str, dict[str, list[float]] | None] = {}
-
-    ego_dm = box_dm = None
-    ego_model: EgoMotionNet | ConstVelEgo | None = None
-    if ego_stream is not Stream.none:
-        ego_dm = WindowDataModule(cfg.data, "ego", source, seed=cfg.seed)
-        ego_dm.setup()
-        if ego_stream is Stream.const_vel:
-            ego_model = ConstVelEgo(cfg.data.t_pred)
-        else:
-            torch.manual_seed(seed_for(int(cfg.seed), "init ego"))
-            ego_model = build_ego(cfg, ego_dm)
-            ego_task = _ego_task(cfg, ego_model, ego_dm.data.dt)
-            best_val = _fit(cfg, ego_task, ego_dm, output_dir, "ego", cfg.ego.epochs)
-
-    if box_stream is not Stream.none:
-        box_dm = WindowDataModule(
-            cfg.data, "box", source if with_prior else None, use_flow=cfg.box.flow, seed=cfg.seed
-        )
-        box_dm.setup()
-        if box_stream is Stream.const_vel:
-            box_task = BoxTask(
-                ConstVelBox(cfg.data.t_pred, cfg.box.scaling),
-                k=cfg.k,
-                box_aleatoric=False,
-                box_epistemic=False,
-            )
-        else:
-            ego_net = ego_model if with_prior else None
-            torch.manual_seed(seed_for(int(cfg.seed), "init box"))
-            box_net = build_box(cfg, box_dm, ego_net.dim if ego_net is not None else 0)
-            box_task = make_box_task(cfg, box_net, ego_net)
-            best_val = _fit(
-                cfg,
-                box_task,
-                box_dm,
-                output_dir,
-                "joint" if ego_net is not None else "box",
-                cfg.trainer.max_epochs,
-            )
-        _test(cfg, box_task, box_dm, output_dir, "test_box")
+    ego_dm = box_dm = ego_task = box_task = None
+    if cfg.ego.stream != Stream.none:
+        ego_dm = build.data_module(cfg, "ego")
+        info = build.meta(cfg, ego_dm.data, experiment, digest)
+        torch.manual_seed(seed_for(int(cfg.seed), "init ego"))
+        ego_task = build.ego_task(cfg, ego_dm.data, info)
+        ego_task.fit_normalisation(build.train_windows(ego_dm))
+        if "ego" in stages:
+            if resume.skips("ego", stages):
+                _skip_to_checkpoint(ego_task, resume)
+            else:
+                epochs = int(cfg.ego.epochs)
+                best_val = _fit(cfg, ego_task, ego_dm, folder, "ego", epochs, resume, attempt)
+    if cfg.box.stream != Stream.none:
+        box_dm = build.data_module(cfg, "box")
+        info = build.meta(cfg, box_dm.data, experiment, digest)
+        torch.manual_seed(seed_for(int(cfg.seed), "init box"))
+        box_task = build.box_task(cfg, box_dm, info)
+        box_task.fit_normalisation(build.train_windows(box_dm))
+        if box_task.ego is not None:
+            box_task.ego.load_state_dict(ego_task.model.state_dict())
+        if box_task.trainable:
+            stage = "joint" if box_task.ego is not None else "box"
+            epochs = int(cfg.box.epochs)
+            best_val = _fit(cfg, box_task, box_dm, folder, stage, epochs, resume, attempt)
+            if box_task.ego is not None:
+                ego_task.model.load_state_dict(box_task.ego.state_dict())
+        _test(cfg, box_task, box_dm, folder, "test_box", attempt)
         results["box"] = box_task.test_results()
         results["box"]["flow"] = box_dm.use_flow
         curves["box"] = box_task.test_curve_results()
     if ego_dm is not None:
-        ego_task = _ego_task(cfg, ego_model, ego_dm.data.dt)
-        _test(cfg, ego_task, ego_dm, output_dir, "test_ego")
+        _test(cfg, ego_task, ego_dm, folder, "test_ego", attempt)
         results["ego"] = ego_task.test_results()
         curves["ego"] = ego_task.test_curve_results()
+    name = experiment or str(cfg.task_name)
     if cfg.figures and rank_zero_only.rank == 0:
-        _write_figures(
-            output_dir / "figures",
-            experiment or cfg.task_name,
-            ego_task if ego_dm is not None else None,
-            ego_dm,
-            box_task if box_dm is not None else None,
-            box_dm,
-            curves,
-        )
-
+        write_figures(folder.path / "figures", name, ego_task, ego_dm, box_task, box_dm, curves)
     data = (ego_dm or box_dm).data.description
     payload = {
-        "experiment": experiment or cfg.task_name,
+        "experiment": name,
         "seed": int(cfg.seed),
         "data": data,
         "k": int(cfg.k),
+        "debug": cfg.debug,
+        "config_hash": digest,
         "git_rev": git_revision(),
         "runtime_s": round(time.perf_counter() - started, 2),
         **{key: results[key] for key in ("ego", "box") if key in results},
@@ -279,73 +244,9 @@ def run(cfg: DictConfig, output_dir: str | Path, experiment: str | None = None) 
         "best_val": best_val,
     }
     if rank_zero_only.rank == 0:  # under DDP every process has the synchronised numbers
-        atomic_write_json(output_dir / "metrics.json", payload)
-        log.info("wrote %s", output_dir / "metrics.json")
+        atomic_write_json(folder.path / METRICS_FILE, payload)
+        log.info("wrote %s", folder.path / METRICS_FILE)
     return payload
-
-
-def _examples(score: torch.Tensor, count: int = 3) -> torch.Tensor:
-    """Indices of the most interesting windows: the highest, a middle and the lowest score."""
-    order = torch.argsort(score, descending=True)
-    return order[torch.tensor([0, len(order) // 2, len(order) - 1])][:count]
-
-
-@torch.no_grad()
-def _write_figures(
-    folder: Path,
-    name: str,
-    ego_task: EgoTask | None,
-    ego_dm: WindowDataModule | None,
-    box_task: BoxTask | None,
-    box_dm: WindowDataModule | None,
-    curves: dict[str, Any],
-) -> None:
-    """The run's figures: ego forecasts with +-1 sigma, box modes on the canvas, min error vs K."""
-    from nemo_lab.core.geometry import xyxy_to_cxcywh
-    from nemo_lab.viz.figures import box_forecast_figure, ego_forecast_figure, min_error_vs_k_figure
-
-    if ego_task is not None and ego_task.in_metres:
-        ego_task.eval()
-        test = ego_dm.sets["test"].tensors
-        past, future = test["ego_past"], test["ego_future"]
-        pick = _examples(future[..., 1].abs().sum(1) + (future[:, -1, 0] - past[:, -1, 0]).abs())
-        lines = {"Const-Vel": (ConstVelEgo(future.shape[1])(past[pick]).values[:, 0].numpy(), None)}
-        forecast = ego_task.forecast(past[pick])
-        predictive = forecast.predictive(0)
-        if predictive is None:
-            lines[name] = (forecast.values[:, 0].numpy(), None)
-        else:
-            mean, cov = predictive
-            std = torch.sqrt(torch.diagonal(cov, dim1=-2, dim2=-1).clamp_min(0))
-            lines[name] = (mean.numpy(), std.numpy())
-        ego_forecast_figure(
-            folder / "ego_forecast.png",
-            ego_task.dt,
-            past[pick].numpy(),
-            future[pick].numpy(),
-            lines,
-        )
-    if box_task is not None:
-        box_task.eval()
-        test = box_dm.sets["test"].tensors
-        target = xyxy_to_cxcywh(test["box_future"])
-        motion = torch.linalg.vector_norm(target[:, -1, :2] - target[:, 0, :2], dim=-1)
-        pick = _examples(motion)
-        batch = {key: value[pick] for key, value in test.items()}
-        modes = box_task.forecast(batch).values
-        box_forecast_figure(
-            folder / "box_forecast.png",
-            box_dm.data.image_size,
-            xyxy_to_cxcywh(batch["box_past"]).numpy(),
-            target[pick].numpy(),
-            modes.numpy(),
-            name,
-        )
-    for stream, unit in (("box", "px"), ("ego", "m")):
-        if curves.get(stream):
-            min_error_vs_k_figure(
-                folder / f"min_error_vs_k_{stream}.png", {name: curves[stream]}, unit
-            )
 
 
 def format_metrics(payload: dict[str, Any]) -> str:

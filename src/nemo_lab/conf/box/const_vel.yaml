@@ -1,2 +1,8 @@
-# box stream: const_vel (uncertainty, prior and sizes are set by experiments and the profile)
+# Table II's Const-Vel: move the centre by its last observed step; scaling: also width and height.
 stream: const_vel
+net:
+  _target_: nemo_lab.models.baselines.ConstVelBox
+  t_pred: ${data.t_pred}
+  scaling: false
+task:
+  _target_: nemo_lab.lit.box_task.BoxTask

@@ -1,2 +1,2 @@
-# box stream: none (uncertainty, prior and sizes are set by experiments and the profile)
+# No box stream (Table I rows).
 stream: none

@@ -1,2 +1,36 @@
-# box stream: rnn (uncertainty, prior and sizes are set by experiments and the profile)
+# The box stream (FOL): GRU box encoder (+ GRU flow encoder when the data has flow) -> GRU
+# decoder of box offsets whose input holds one sampled ego future per mode when prior=ego
+# (nemo_lab.models.fol.FOLNet). A row picks uncertainty and prior. Image size and flow size come
+# from the data. CPU sizing: hidden 64, 8 epochs, lr divided by 5 every 3 (paper: every 20).
+defaults:
+  - _self_
+  - uncertainty: none
+  - prior: none
 stream: rnn
+size:
+  embed_dim: 32
+  hidden_dim: 64
+epochs: 8
+task:
+  _target_: nemo_lab.lit.box_task.BoxTask
+  ego_weight: 0.2     # paper, V-B: loss = 0.2 ego + 1.0 box in the joint stage
+  box_weight: 1.0
+  box_teacher_forcing: false
+  ego_teacher_forcing: ${oc.select:ego.task.teacher_forcing,false}
+net:
+  _target_: nemo_lab.models.fol.FOLNet
+  t_pred: ${data.t_pred}
+  embed_dim: ${box.size.embed_dim}
+  hidden_dim: ${box.size.hidden_dim}
+  gaussian: false
+  dropout: 0.0
+  mc_dropout: false
+  ego_dim: 0
+optimizer:
+  _target_: torch.optim.RMSprop
+  _partial_: true
+  lr: 1.0e-3
+lr_schedule:
+  _target_: nemo_lab.lit.schedules.StepDecay
+  every_epochs: 3
+  factor: 0.2

@@ -1,5 +1,5 @@
-# A dataset folder in our layout (docs/DATA_LAYOUT.md): written by nemo_lab.data.synthetic.world,
-# nemo_lab.data.sources.kitti --out, or by hand. Usage: data=folder data.root=/path/to/dataset
+# A dataset folder in our layout (docs/DATA_LAYOUT.md), written by `nemo-lab data synthetic`,
+# `nemo-lab data kitti`, `nemo-lab data from-video` or by hand: data=folder data.root=DIR
 source: folder
 root: ???
 cache_dir: ${paths.cache_dir}

@@ -1,13 +1,20 @@
-# KITTI tracking (labels + OXTS poses as the IMU source + ORB-SLAM3 poses as the ORB source).
-# No video here, so the box stream runs without its flow encoder.
+# KITTI tracking, either the official download ([training/]label_02, oxts, calib, image_02: the
+# box stream gets OpenCV flow when the images are there) or derived pose files (label_02,
+# poses_oxts, poses_orbslam3; no images, no flow). Default root: $NEMO_LAB_KITTI or the
+# shared/data/kitti_tracking beside the checkout. Split: sequence-level folds (see data.folds),
+# or give data.sequences.{train,val,test} (disjoint).
 source: kitti
-root: ${oc.env:NEMO_LAB_KITTI,../shared/data/kitti_tracking}
+root: ${oc.env:NEMO_LAB_KITTI,${paths.root_dir}/../shared/data/kitti_tracking}
 cache_dir: ${paths.cache_dir}
-sequences:
-  train: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]
-  val: [14, 15, 16, 17]
-  test: null   # null: test on the validation sequences
+batch_size: 128
+box_stride: 1
+folds:
+  count: 4
+  index: 0
 kitti:
+  layout: auto
   classes: [Car, Van, Truck]
-  smoothing_frames: 1      # centred moving average of speed and yaw rate over N frames (1 = off)
+  smoothing_frames: 1         # centred moving average of speed and yaw rate over N frames (1 = off)
   orb_unit_translation: true  # monocular-style ORB prior (HEV-I's ORB-SLAM2 was up to scale)
+  image_size: [1242, 375]
+  dt: 0.1

@@ -1,7 +1,10 @@
-# The built-in synthetic egocentric world (src/nemo_lab/data/synthetic.py), generated on first
-# use into paths.cache_dir, keyed by its settings. HEV-I-like size: ~230 videos, 1920x1200 px.
+# The built-in synthetic egocentric world (nemo_lab.data.synthetic), generated on first use into
+# paths.cache_dir, keyed by its settings. HEV-I-like size: ~230 videos, 1920 x 1200 px.
+# CPU sizing: batch 128 (paper: 32), box windows every 4th frame (paper: every frame).
 source: synthetic
 cache_dir: ${paths.cache_dir}
+batch_size: 128
+box_stride: 4
 split:
   val_fraction: 0.15
   test_fraction: 0.15

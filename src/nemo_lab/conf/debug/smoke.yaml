@@ -1,5 +1,6 @@
 # @package _global_
 # A tiny world and one short epoch per stage: every experiment runs in seconds (tests use it).
+debug: smoke
 data:
   synthetic:
     videos: 12
@@ -10,14 +11,12 @@ data:
   box_stride: 3
   ego_stride: 2
 ego:
-  embed_dim: 8
-  hidden_dim: 16
+  size: {embed_dim: 8, hidden_dim: 16}
   epochs: 1
 box:
-  embed_dim: 8
-  hidden_dim: 16
+  size: {embed_dim: 8, hidden_dim: 16}
+  epochs: 1
 trainer:
-  max_epochs: 1
   log_every_n_steps: 5
   enable_progress_bar: false
 k: 4

@@ -1,2 +1,2 @@
-# ego stream: none (uncertainty, prior and sizes are set by experiments and the profile)
+# No ego-motion stream (Table II rows without an ego prior).
 stream: none

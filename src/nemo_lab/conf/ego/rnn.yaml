@@ -1,2 +1,34 @@
-# ego stream: rnn (uncertainty, prior and sizes are set by experiments and the profile)
+# The ego-motion stream: MLP embedding -> GRU encoder over the past odometry -> autoregressive
+# GRU decoder (nemo_lab.models.ego.EgoMotionNet). A row picks the subgroups: odometry (imu | orb)
+# and uncertainty (none | aleatoric | epistemic | both). Sizes and schedule are sized for a 2-core
+# CPU: hidden 64 (the paper gives none; the public FOL code uses 512), 15 epochs with the lr halved
+# every 3 (paper: ~100 epochs, halved every 20); profile=paper sets the paper's.
+defaults:
+  - _self_
+  - odometry: imu
+  - uncertainty: none
 stream: rnn
+size:
+  embed_dim: 32
+  hidden_dim: 64
+epochs: 15
+net:
+  _target_: nemo_lab.models.ego.EgoMotionNet
+  dim: ${ego.odometry.dim}
+  t_pred: ${data.t_pred}
+  embed_dim: ${ego.size.embed_dim}
+  hidden_dim: ${ego.size.hidden_dim}
+  gaussian: false      # uncertainty: aleatoric -> bivariate Gaussian head, NLL
+  dropout: 0.0         # uncertainty: epistemic -> 0.2, one mask per mode
+  mc_dropout: false    # uncertainty: epistemic -> dropout kept on at test
+task:
+  _target_: nemo_lab.lit.ego_task.EgoTask
+  teacher_forcing: false  # Gaussian head: feed the true previous step while training
+optimizer:
+  _target_: torch.optim.RMSprop
+  _partial_: true
+  lr: 1.0e-3
+lr_schedule:
+  _target_: nemo_lab.lit.schedules.StepDecay
+  every_epochs: 3
+  factor: 0.5

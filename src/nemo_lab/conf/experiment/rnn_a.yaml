@@ -2,13 +2,9 @@
 # Table II, RNN-A: aleatoric uncertainty in both streams.
 defaults:
   - override /ego: rnn
+  - override /ego/uncertainty: aleatoric
   - override /box: rnn
+  - override /box/uncertainty: aleatoric
+  - override /box/prior: ego
 
 task_name: rnn_a
-ego:
-  uncertainty: aleatoric
-  source: imu
-box:
-  uncertainty: aleatoric
-  prior: ego
-  scaling: false

@@ -2,13 +2,9 @@
 # Table II, RNN-AE (NEMO, ours): aleatoric + epistemic in both streams.
 defaults:
   - override /ego: rnn
+  - override /ego/uncertainty: both
   - override /box: rnn
+  - override /box/uncertainty: both
+  - override /box/prior: ego
 
 task_name: rnn_ae
-ego:
-  uncertainty: both
-  source: imu
-box:
-  uncertainty: both
-  prior: ego
-  scaling: false

@@ -2,13 +2,8 @@
 # Table II, RNN-AP: aleatoric ego prior, deterministic box stream.
 defaults:
   - override /ego: rnn
+  - override /ego/uncertainty: aleatoric
   - override /box: rnn
+  - override /box/prior: ego
 
 task_name: rnn_ap
-ego:
-  uncertainty: aleatoric
-  source: imu
-box:
-  uncertainty: none
-  prior: ego
-  scaling: false

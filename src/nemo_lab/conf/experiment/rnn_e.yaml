@@ -2,13 +2,9 @@
 # Table II, RNN-E: epistemic uncertainty in both streams.
 defaults:
   - override /ego: rnn
+  - override /ego/uncertainty: epistemic
   - override /box: rnn
+  - override /box/uncertainty: epistemic
+  - override /box/prior: ego
 
 task_name: rnn_e
-ego:
-  uncertainty: epistemic
-  source: imu
-box:
-  uncertainty: epistemic
-  prior: ego
-  scaling: false

@@ -2,13 +2,8 @@
 # Table II, RNN-EP: epistemic ego prior, deterministic box stream.
 defaults:
   - override /ego: rnn
+  - override /ego/uncertainty: epistemic
   - override /box: rnn
+  - override /box/prior: ego
 
 task_name: rnn_ep
-ego:
-  uncertainty: epistemic
-  source: imu
-box:
-  uncertainty: none
-  prior: ego
-  scaling: false

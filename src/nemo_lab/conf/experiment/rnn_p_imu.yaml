@@ -3,12 +3,6 @@
 defaults:
   - override /ego: rnn
   - override /box: rnn
+  - override /box/prior: ego
 
 task_name: rnn_p_imu
-ego:
-  uncertainty: none
-  source: imu
-box:
-  uncertainty: none
-  prior: ego
-  scaling: false

@@ -2,13 +2,8 @@
 # Table II, RNN-P (ORB): ego prior predicted from ORB-style odometry, no uncertainty.
 defaults:
   - override /ego: rnn
+  - override /ego/odometry: orb
   - override /box: rnn
+  - override /box/prior: ego
 
 task_name: rnn_p_orb
-ego:
-  uncertainty: none
-  source: orb
-box:
-  uncertainty: none
-  prior: ego
-  scaling: false

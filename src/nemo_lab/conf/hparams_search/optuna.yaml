@@ -2,7 +2,7 @@
 # Hydra's Optuna sweeper over the box stream's hidden size, dropout and learning rate, minimising
 # the best validation ADE (px) of the chosen row. Usage:
 #   python -m nemo_lab -m hparams_search=optuna +experiment=rnn_ae hydra.sweeper.n_trials=20
-# For Table I rows search ego.* instead: override hydra.sweeper.params.
+# For Table I rows search ego.size.hidden_dim, ego.net.dropout, ego.optimizer.lr instead.
 defaults:
   - override /hydra/sweeper: optuna
 
@@ -17,6 +17,6 @@ hydra:
       _target_: optuna.samplers.TPESampler
       seed: 0
     params:
-      box.hidden_dim: choice(32, 64, 128)
-      box.dropout: interval(0.05, 0.5)
-      box.lr: tag(log, interval(0.0001, 0.01))
+      box.size.hidden_dim: choice(32, 64, 128)
+      box.net.dropout: interval(0.05, 0.5)
+      box.optimizer.lr: tag(log, interval(0.0001, 0.01))

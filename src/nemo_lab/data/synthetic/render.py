@@ -10,7 +10,6 @@ ground homography), so the renderer and the world share one camera model.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import replace
 
 import numpy as np
 
@@ -79,9 +78,7 @@ def rendered_track_flow(scene: Scene, video: int, rec: Recording, scale: float) 
 
 def with_rendered_flow(scene: Scene, recordings: list[Recording]) -> list[Recording]:
     """The same recordings with every track's flow from OpenCV on rendered frames."""
-    result = []
-    for v, rec in enumerate(recordings):
-        flows = rendered_track_flow(scene, v, rec, scene.cfg.render_scale)
-        tracks = tuple(replace(t, flow=f) for t, f in zip(rec.tracks, flows, strict=True))
-        result.append(replace(rec, tracks=tracks))
-    return result
+    scale = scene.cfg.render_scale
+    return [
+        rec.with_flow(rendered_track_flow(scene, v, rec, scale)) for v, rec in enumerate(recordings)
+    ]

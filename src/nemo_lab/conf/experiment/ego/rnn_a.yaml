@@ -1,14 +1,7 @@
 # @package _global_
-# Table I, RNN-A: bivariate Gaussian head (NLL); K modes sampled step by step.
+# Table I, RNN-A: bivariate Gaussian head (NLL); K modes sampled from it.
 defaults:
   - override /ego: rnn
-  - override /box: none
+  - override /ego/uncertainty: aleatoric
 
 task_name: ego_rnn_a
-ego:
-  uncertainty: aleatoric
-  source: imu
-box:
-  uncertainty: none
-  prior: none
-  scaling: false

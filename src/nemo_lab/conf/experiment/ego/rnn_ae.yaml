@@ -2,13 +2,6 @@
 # Table I, RNN-AE (ours): Gaussian head and MC dropout.
 defaults:
   - override /ego: rnn
-  - override /box: none
+  - override /ego/uncertainty: both
 
 task_name: ego_rnn_ae
-ego:
-  uncertainty: both
-  source: imu
-box:
-  uncertainty: none
-  prior: none
-  scaling: false

@@ -2,13 +2,6 @@
 # Table I, RNN-E: MC dropout before the head, kept on at test; K modes = K dropout masks.
 defaults:
   - override /ego: rnn
-  - override /box: none
+  - override /ego/uncertainty: epistemic
 
 task_name: ego_rnn_e
-ego:
-  uncertainty: epistemic
-  source: imu
-box:
-  uncertainty: none
-  prior: none
-  scaling: false

@@ -1,0 +1,40 @@
+"""What the benchmark measures, built as training builds it: a row's config composed from the
+package's configs, its data module and task through ``run.build``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from nemo_lab.core.runfolder import CONFIG_DIR
+from nemo_lab.run import build
+from nemo_lab.run.app import normalise_overrides
+from nemo_lab.run.schema import register_configs
+
+
+def row_config(experiment: str, cache_dir: str, *overrides: str) -> DictConfig:
+    """The config ``python -m nemo_lab experiment=EXPERIMENT OVERRIDES`` would run."""
+    register_configs()
+    args = [f"experiment={experiment}", f"paths.cache_dir={cache_dir}", *overrides]
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose("train", overrides=normalise_overrides(args))
+
+
+def row_tasks(cfg: DictConfig) -> dict[str, Any]:
+    """The row's data modules and tasks (``ego`` and/or ``box``), normalised on train."""
+    out: dict[str, Any] = {}
+    if cfg.ego.stream != "none":
+        dm = build.data_module(cfg, "ego")
+        task = build.ego_task(cfg, dm.data, build.meta(cfg, dm.data, None, "bench"))
+        task.fit_normalisation(build.train_windows(dm))
+        out["ego"] = (dm, task)
+    if cfg.box.stream != "none":
+        dm = build.data_module(cfg, "box")
+        task = build.box_task(cfg, dm, build.meta(cfg, dm.data, None, "bench"))
+        task.fit_normalisation(build.train_windows(dm))
+        if task.ego is not None and "ego" in out:
+            task.ego.load_state_dict(out["ego"][1].model.state_dict())
+        out["box"] = (dm, task)
+    return out

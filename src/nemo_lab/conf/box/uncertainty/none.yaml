@@ -1,0 +1,2 @@
+# @package box.net
+# No uncertainty: a point head trained with MSE, no dropout.

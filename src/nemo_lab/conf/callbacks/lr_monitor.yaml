@@ -1,0 +1,5 @@
+# The learning rate of every parameter group, logged each epoch (needs a logger).
+lr_monitor:
+  _target_: lightning.pytorch.callbacks.LearningRateMonitor
+  _partial_: true
+  logging_interval: epoch

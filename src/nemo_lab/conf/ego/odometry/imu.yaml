@@ -1,0 +1,3 @@
+# IMU odometry: speed (m/s) and yaw rate (rad/s), 2 numbers a step.
+source: imu
+dim: 2

@@ -1,0 +1,2 @@
+# @package ego.net
+# No uncertainty: a point head trained with MSE, no dropout.

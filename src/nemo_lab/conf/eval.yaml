@@ -1,0 +1,25 @@
+# nemo_lab's evaluation: a trained row on any split or dataset, with any K.
+#   nemo-lab eval ckpt=outputs/rnn_ae/RUN                  its own test split, its own K
+#   nemo-lab eval ckpt=RUN k=20 split=val                  another K, another split
+#   nemo-lab eval ckpt=RUN data=kitti                      another dataset (its test split)
+# ckpt is a run folder (its final model) or a .ckpt file. Writes RUN_EVAL/metrics.json.
+defaults:
+  - eval_schema
+  - _self_
+  - paths: default
+  - trainer: cpu
+  - optional data: null    # omitted: the data the checkpoint was trained on
+
+task_name: eval
+ckpt: ???
+k: null                    # null: the checkpoint's K
+split: test                # train | val | test
+seed: 0
+threads: 0
+
+hydra:
+  run:
+    dir: ${paths.log_dir}/eval/${now:%Y-%m-%d_%H-%M-%S}
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,6 @@
+# CSV metrics, one file per stage and attempt: RUN/csv/<stage>/attempt_<n>/metrics.csv
+csv:
+  _target_: lightning.pytorch.loggers.CSVLogger
+  _partial_: true
+  save_dir: ${paths.output_dir}
+  name: csv

@@ -1,0 +1,4 @@
+# CSV and TensorBoard (both local files in the run folder).
+defaults:
+  - csv
+  - tensorboard

@@ -1,0 +1,1 @@
+# No logger (metrics.json and the printed table only).

@@ -1,0 +1,6 @@
+# Where things go. root_dir: a source checkout's root (or the cwd of an installed package), or
+# $NEMO_LAB_ROOT; generated datasets and flow caches: $NEMO_LAB_CACHE or ~/.cache/nemo_lab.
+root_dir: ${oc.env:NEMO_LAB_ROOT,${nemo_lab.root:}}
+log_dir: ${paths.root_dir}/outputs
+cache_dir: ${oc.env:NEMO_LAB_CACHE,${oc.env:HOME}/.cache/nemo_lab}
+output_dir: null

@@ -1,0 +1,38 @@
+"""The one place a config becomes an object: ``build`` is Hydra's ``instantiate`` with errors
+that name the config key and the target instead of a deep traceback."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from nemo_lab.core.errors import ConfigError
+
+
+def plain(node: Any) -> Any:
+    """A config node as plain Python (resolved, enums as strings): what checkpoints store."""
+    if isinstance(node, DictConfig) or OmegaConf.is_config(node):
+        return OmegaConf.to_container(node, resolve=True, enum_to_str=True)
+    return node
+
+
+def build(
+    node: Mapping[str, Any] | DictConfig, key: str, nested: bool = True, **kwargs: Any
+) -> Any:
+    """``instantiate(node, **kwargs)``; ``key`` (e.g. ``ego.net``) names the node in errors.
+
+    With ``nested=False`` configs among the arguments are passed on as plain dicts, not built
+    (a task builds its own nets from them, and stores them in its checkpoint).
+    """
+    if node is None or "_target_" not in node:
+        raise ConfigError(key, "has no _target_", "a config with _target_: module.Class")
+    options = {} if nested else {"_recursive_": False, "_convert_": "all"}
+    try:
+        return instantiate(plain(node), **options, **kwargs)
+    except InstantiationException as err:
+        cause = err.__cause__ or err
+        raise ConfigError(key, f"cannot build {node['_target_']}: {cause}") from err

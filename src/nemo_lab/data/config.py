@@ -1,0 +1,78 @@
+"""The ``data`` node of every config: which source, how windows are cut, how it is split.
+
+Structured (dataclasses), so Hydra checks types and keys at compose time; the data layer reads
+these fields and nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+from omegaconf import MISSING
+
+from nemo_lab.data.sources.hevi import HeviConfig
+from nemo_lab.data.sources.kitti import KittiConfig
+from nemo_lab.data.synthetic.config import WorldConfig
+
+
+class DataSource(StrEnum):
+    synthetic = "synthetic"
+    folder = "folder"
+    kitti = "kitti"
+    hevi = "hevi"
+
+
+class BadTrackPolicy(StrEnum):
+    error = "error"
+    drop = "drop"
+
+
+@dataclass
+class SplitConfig:
+    """Split by video (never by window), seeded: fractions of videos for validation and test."""
+
+    val_fraction: float = 0.15
+    test_fraction: float = 0.15
+    seed: int = 0
+
+
+@dataclass
+class SequencesConfig:
+    """Explicit splits by sequence number (real data); the three must be disjoint."""
+
+    train: list[int] = field(default_factory=list)
+    val: list[int] = field(default_factory=list)
+    test: list[int] = field(default_factory=list)
+
+
+@dataclass
+class FoldsConfig:
+    """Sequence-level cross-validation: ``count`` folds balanced by box windows; fold ``index``
+    tests on its own sequences, validates on the next fold's, trains on the rest."""
+
+    count: int = 4
+    index: int = 0
+
+
+@dataclass
+class DataConfig:
+    source: DataSource = DataSource.synthetic
+    root: str | None = None
+    cache_dir: str = MISSING
+    t_obs: int = 10
+    t_pred: int = 20
+    ego_stride: int = 1
+    box_stride: int = 1
+    batch_size: int = 32
+    eval_batch_size: int = 512
+    bad_tracks: BadTrackPolicy = BadTrackPolicy.error
+    split: SplitConfig = field(default_factory=SplitConfig)
+    # Optional splits (checked when used; typed Any so a whole node can be given on the command
+    # line, e.g. data.sequences={train:[0,1],val:[2],test:[3]} or data.folds={count:5,index:0}):
+    sequences: Any = None  # SequencesConfig fields
+    folds: Any = None  # FoldsConfig fields
+    synthetic: WorldConfig = field(default_factory=WorldConfig)
+    kitti: KittiConfig = field(default_factory=KittiConfig)
+    hevi: HeviConfig = field(default_factory=HeviConfig)

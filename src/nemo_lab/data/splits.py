@@ -1,0 +1,89 @@
+"""Which recordings train, validate and test: never windows of one video in two splits.
+
+Three ways, by config: a seeded random split of videos (``data.split``); explicit sequence
+numbers (``data.sequences``, disjoint); sequence-level cross-validation (``data.folds``): the
+videos are dealt into ``count`` folds balanced by their number of box windows (largest first,
+each to the lightest fold), and fold ``index`` tests on its own videos, validates on the next
+fold's and trains on the rest, so every test video is one the model never trained or validated
+on. Every split must be non-empty.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from nemo_lab.core.errors import DataError
+
+
+def split_videos(
+    n_videos: int, val_fraction: float, test_fraction: float, seed: int
+) -> dict[str, list[int]]:
+    """Split video indices (never windows) into train/val/test, seeded; each split non-empty."""
+    if n_videos < 3:
+        raise ValueError(f"need at least 3 videos to split into train/val/test, got {n_videos}")
+    order = np.random.default_rng(seed).permutation(n_videos)
+    n_test = max(1, round(test_fraction * n_videos))
+    n_val = max(1, round(val_fraction * n_videos))
+    return {
+        "test": sorted(order[:n_test].tolist()),
+        "val": sorted(order[n_test : n_test + n_val].tolist()),
+        "train": sorted(order[n_test + n_val :].tolist()),
+    }
+
+
+def split_by_numbers(
+    numbers: Sequence[int | None],
+    train: Sequence[int],
+    val: Sequence[int],
+    test: Sequence[int],
+    root: str,
+) -> dict[str, list[int]]:
+    """Indices of the recordings whose numbers are listed for each split (disjoint lists)."""
+    by_number = {n: i for i, n in enumerate(numbers) if n is not None}
+    chosen = {"train": list(train), "val": list(val), "test": list(test)}
+    for name, listed in chosen.items():
+        missing = [n for n in listed if n not in by_number]
+        if missing:
+            raise DataError(
+                root,
+                f"data.sequences.{name}",
+                f"sequences {missing} not found",
+                f"sequences present in the root: {sorted(by_number)}",
+            )
+        if not listed:
+            raise DataError(root, f"data.sequences.{name}", "empty", "at least one sequence")
+    for a, b in (("train", "val"), ("train", "test"), ("val", "test")):
+        both = sorted(set(chosen[a]) & set(chosen[b]))
+        if both:
+            raise DataError(
+                root, f"data.sequences.{b}", f"{both} also in {a}", "disjoint train/val/test"
+            )
+    return {name: [by_number[n] for n in listed] for name, listed in chosen.items()}
+
+
+def deal_folds(weights: Sequence[int], count: int) -> list[list[int]]:
+    """Indices dealt into ``count`` folds: heaviest first, each to the fold lightest so far
+    (ties to the lower fold), so folds hold similar numbers of windows."""
+    folds: list[list[int]] = [[] for _ in range(count)]
+    load = [0] * count
+    for i in sorted(range(len(weights)), key=lambda i: (-weights[i], i)):
+        lightest = min(range(count), key=lambda f: (load[f], f))
+        folds[lightest].append(i)
+        load[lightest] += weights[i]
+    return [sorted(f) for f in folds]
+
+
+def split_folds(weights: Sequence[int], count: int, index: int, root: str) -> dict[str, list[int]]:
+    """Fold ``index`` of ``count``: test on it, validate on the next fold, train on the rest."""
+    if count < 3 or count > len(weights):
+        raise DataError(
+            root, "data.folds.count", f"{count} for {len(weights)} videos", f"3 .. {len(weights)}"
+        )
+    if not 0 <= index < count:
+        raise DataError(root, "data.folds.index", f"{index}", f"0 .. {count - 1}")
+    folds = deal_folds(weights, count)
+    val = (index + 1) % count
+    train = sorted(i for f, members in enumerate(folds) if f not in (index, val) for i in members)
+    return {"train": train, "val": folds[val], "test": folds[index]}

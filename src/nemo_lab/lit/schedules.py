@@ -1,0 +1,18 @@
+"""Learning-rate schedules as per-epoch factors (callable objects, so a checkpoint stores them
+and a stage with two parameter groups, the joint stage, can give each group its own)."""
+
+from __future__ import annotations
+
+
+class StepDecay:
+    """lr factor ``factor ** (epoch // every_epochs)``: the paper's step schedule."""
+
+    def __init__(self, every_epochs: int, factor: float):
+        if every_epochs < 1 or factor <= 0:
+            raise ValueError(
+                f"StepDecay needs every_epochs >= 1 and factor > 0, got {every_epochs}, {factor}"
+            )
+        self.every_epochs, self.factor = every_epochs, factor
+
+    def __call__(self, epoch: int) -> float:
+        return self.factor ** (epoch // self.every_epochs)

@@ -1,0 +1,41 @@
+"""The baselines a user would pick instead of a learned row: constant velocity for the ego
+motion and for boxes (with or without linear scaling of the box size)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from nemo_lab.core.geometry import xyxy_to_cxcywh
+from nemo_lab.models.forecast import Forecast
+
+
+class ConstVelEgo(nn.Module):
+    """Repeat the last observed speed and yaw rate over the horizon."""
+
+    def __init__(self, t_pred: int):
+        super().__init__()
+        self.t_pred = t_pred
+
+    def forward(self, past: torch.Tensor) -> Forecast:
+        values = past[:, -1:, :].expand(-1, self.t_pred, -1).unsqueeze(1).contiguous()
+        return Forecast(values, values, None, stochastic=False)
+
+
+class ConstVelBox(nn.Module):
+    """Move the centre by its last observed step; with ``scaling`` also width and height
+    (floored at 1 px), else keep the last size."""
+
+    def __init__(self, t_pred: int, scaling: bool):
+        super().__init__()
+        self.t_pred, self.scaling = t_pred, scaling
+
+    def forward(self, box_past: torch.Tensor) -> Forecast:
+        last = xyxy_to_cxcywh(box_past[:, -1])
+        step = last - xyxy_to_cxcywh(box_past[:, -2])
+        if not self.scaling:
+            step = torch.cat([step[:, :2], torch.zeros_like(step[:, 2:])], -1)
+        ahead = torch.arange(1, self.t_pred + 1, dtype=last.dtype, device=last.device)
+        values = last[:, None] + ahead[None, :, None] * step[:, None]
+        values = torch.cat([values[..., :2], values[..., 2:].clamp_min(1.0)], -1).unsqueeze(1)
+        return Forecast(values, values, None, stochastic=False)

@@ -1,0 +1,154 @@
+"""Config -> objects, in one place: data modules, tasks (whose nets, optimisers and schedules
+are ``_target_`` configs, completed here with what only the data knows), and each stage's
+Trainer with its loggers and callbacks. Training, evaluation, the benchmark and the tests all
+build through these functions, so every path makes the same objects from the same config."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+from omegaconf import DictConfig, OmegaConf
+
+from nemo_lab.core.instantiate import build, plain
+from nemo_lab.data.batch import Batch
+from nemo_lab.data.datamodule import WindowDataModule
+from nemo_lab.data.loading import LoadedData
+from nemo_lab.lit.box_task import BoxTask
+from nemo_lab.lit.common import EpochSeed
+from nemo_lab.lit.ego_task import EgoTask
+from nemo_lab.run.schema import Prior, Stream
+
+
+def has_prior(cfg: DictConfig) -> bool:
+    return cfg.box.stream == Stream.rnn and cfg.box.prior == Prior.ego
+
+
+def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
+    """The ego or box windows of the configured data, set up (read and cut once per process)."""
+    source = str(cfg.ego.odometry.source)
+    if task == "box":
+        dm = WindowDataModule(
+            cfg.data, "box", source if has_prior(cfg) else None, cfg.box.flow, cfg.seed
+        )
+    else:
+        dm = WindowDataModule(cfg.data, "ego", source, seed=cfg.seed)
+    dm.setup()
+    return dm
+
+
+def meta(cfg: DictConfig, data: LoadedData, experiment: str | None, digest: str) -> dict:
+    """What a checkpoint records about where it came from (eval and predict read it)."""
+    return {
+        "experiment": experiment or str(cfg.task_name),
+        "seed": int(cfg.seed),
+        "config_hash": digest,
+        "t_obs": int(cfg.data.t_obs),
+        "t_pred": int(cfg.data.t_pred),
+        "dt": float(data.dt),
+        "image_size": list(data.image_size),
+        "odometry": str(cfg.ego.odometry.source),
+        "data": plain(cfg.data),
+    }
+
+
+def ego_task(cfg: DictConfig, data: LoadedData, meta_info: dict) -> EgoTask:
+    return build(
+        cfg.ego.task,
+        "ego.task",
+        nested=False,
+        net=plain(cfg.ego.net),
+        k=int(cfg.k),
+        dt=float(data.dt),
+        odometry=str(cfg.ego.odometry.source),
+        optimizer=plain(cfg.ego.optimizer),
+        lr_schedule=plain(cfg.ego.lr_schedule),
+        meta=meta_info,
+    )
+
+
+def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
+    """The row's Table II task; a learned box net gets the image size and flow size of the data."""
+    net = plain(cfg.box.net)
+    if cfg.box.stream == Stream.rnn:
+        train = dm.sets["train"].windows
+        flow_dim = train.flow_past.shape[-1] if dm.use_flow else 0
+        net = {**net, "image_size": list(dm.data.image_size), "flow_dim": flow_dim}
+    prior = has_prior(cfg)
+    return build(
+        cfg.box.task,
+        "box.task",
+        nested=False,
+        box_net=net,
+        ego_net=plain(cfg.ego.net) if prior else None,
+        k=int(cfg.k),
+        box_optimizer=plain(cfg.box.optimizer),
+        box_lr_schedule=plain(cfg.box.lr_schedule),
+        ego_optimizer=plain(cfg.ego.optimizer) if prior else None,
+        ego_lr_schedule=plain(cfg.ego.lr_schedule) if prior else None,
+        meta=meta_info,
+    )
+
+
+def train_windows(dm: WindowDataModule) -> Batch:
+    return dm.sets["train"].windows
+
+
+def _stage_kwargs(partial: Any, stage: str, attempt: int) -> dict[str, Any]:
+    """Each logger writes to its own place per stage and attempt (nothing overwritten)."""
+    params = inspect.signature(partial.func).parameters
+    name = f"{stage}/attempt_{attempt}"
+    if "version" in params:
+        return {"version": name}
+    if "run_name" in params:
+        return {"run_name": name}
+    return {}
+
+
+def trainer(
+    cfg: DictConfig,
+    output_dir: Path,
+    stage: str,
+    epochs: int,
+    monitor: str | None,
+    attempt: int = 1,
+) -> tuple[L.Trainer, Any]:
+    """The Trainer of one stage; returns it and its checkpoint callback (or None)."""
+    loggers = []
+    for key, node in (cfg.logger or {}).items():
+        partial = build(node, f"logger.{key}")
+        loggers.append(partial(**_stage_kwargs(partial, stage, attempt)))
+    callbacks: list[L.Callback] = [EpochSeed(int(cfg.seed), stage)]
+    checkpoint = None
+    for key, node in (cfg.callbacks or {}).items():
+        partial = build(node, f"callbacks.{key}")
+        params = inspect.signature(partial.func).parameters
+        if "logging_interval" in params and not loggers:
+            continue  # the learning-rate monitor needs a logger
+        kwargs: dict[str, Any] = {}
+        if "dirpath" in params:
+            if monitor is None:
+                continue  # nothing trains in this stage: no checkpoint to keep
+            kwargs["dirpath"] = str(output_dir / "checkpoints" / stage)
+        if "monitor" in params:
+            if monitor is None:
+                continue
+            kwargs["monitor"] = monitor
+        callback = partial(**kwargs)
+        if "dirpath" in params:
+            checkpoint = callback
+        callbacks.append(callback)
+    options = OmegaConf.to_container(cfg.trainer, resolve=True)
+    options["max_epochs"] = options.pop("max_epochs") or epochs
+    trainer_ = L.Trainer(
+        **options,
+        logger=loggers or False,
+        callbacks=callbacks,
+        use_distributed_sampler=False,  # our samplers shard by rank without padding
+        default_root_dir=str(output_dir),
+        enable_model_summary=False,
+        enable_checkpointing=checkpoint is not None,
+    )
+    return trainer_, checkpoint

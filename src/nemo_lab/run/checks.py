@@ -1,0 +1,126 @@
+"""Start-up checks of a composed config, before any data is read or any file written.
+
+The structured schema (``run/schema.py``) already caught unknown keys and wrong types at compose
+time. Here: values that are legal types but mean nothing or "forever" (non-positive epochs,
+``max_epochs=-1``, an empty batch, ...), and every ``_target_`` node against its target's
+signature, so ``ego.net.hiden_dim: 8`` in an experiment file fails now, naming the key.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Iterator
+from typing import Any
+
+from hydra.utils import get_object
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from nemo_lab.core.errors import ConfigError
+
+
+def _positive(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
+    value = OmegaConf.select(cfg, key)
+    if value is None:
+        return
+    low = 0 if allow_zero else 1
+    if isinstance(value, bool) or not isinstance(value, int | float) or value < low:
+        raise ConfigError(key, f"{value!r}", f"a number >= {low}")
+
+
+def _fraction(cfg: DictConfig, key: str, high_inclusive: bool = False) -> None:
+    value = OmegaConf.select(cfg, key)
+    if value is None:
+        return
+    ok = 0 <= value <= 1 if high_inclusive else 0 <= value < 1
+    if not ok:
+        raise ConfigError(
+            key, f"{value!r}", "a fraction in [0, 1" + ("]" if high_inclusive else ")")
+        )
+
+
+def check_values(cfg: DictConfig) -> None:
+    """Refuse values that cannot run or would never end."""
+    for key in ("k", "data.t_pred", "data.batch_size", "data.eval_batch_size"):
+        _positive(cfg, key)
+    for key in ("data.ego_stride", "data.box_stride", "trainer.log_every_n_steps"):
+        _positive(cfg, key)
+    for key in ("trainer.check_val_every_n_epoch", "trainer.accumulate_grad_batches"):
+        _positive(cfg, key)
+    _positive(cfg, "threads", allow_zero=True)
+    if OmegaConf.select(cfg, "data.t_obs") < 2:
+        raise ConfigError("data.t_obs", f"{cfg.data.t_obs}", ">= 2 (a velocity needs two frames)")
+    for stream in ("ego", "box"):
+        if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
+            _positive(cfg, f"{stream}.epochs")
+            _positive(cfg, f"{stream}.size.embed_dim")
+            _positive(cfg, f"{stream}.size.hidden_dim")
+            _fraction(cfg, f"{stream}.net.dropout")
+            lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
+            if lr is not None and not lr > 0:
+                raise ConfigError(f"{stream}.optimizer.lr", f"{lr!r}", "a positive learning rate")
+    max_epochs = OmegaConf.select(cfg, "trainer.max_epochs")
+    if max_epochs is not None:
+        _positive(cfg, "trainer.max_epochs")
+    max_steps = OmegaConf.select(cfg, "trainer.max_steps")
+    if max_steps != -1:
+        _positive(cfg, "trainer.max_steps")
+    for key in ("limit_train_batches", "limit_val_batches", "limit_test_batches"):
+        value = OmegaConf.select(cfg, f"trainer.{key}")
+        if isinstance(value, bool) or not isinstance(value, int | float) or value <= 0:
+            raise ConfigError(
+                f"trainer.{key}", f"{value!r}", "a fraction in (0, 1] or batches >= 1"
+            )
+    world = OmegaConf.select(cfg, "data.synthetic")
+    if cfg.data.source == "synthetic" and world is not None:
+        _positive(cfg, "data.synthetic.videos")
+        if world.videos < 3:
+            raise ConfigError("data.synthetic.videos", f"{world.videos}", ">= 3 (train/val/test)")
+        if world.min_frames > world.max_frames:
+            raise ConfigError(
+                "data.synthetic.min_frames", f"{world.min_frames} > max_frames", "<= max_frames"
+            )
+    for key in ("data.split.val_fraction", "data.split.test_fraction"):
+        _fraction(cfg, key)
+
+
+def _targets(node: Any, path: str) -> Iterator[tuple[str, DictConfig]]:
+    if OmegaConf.is_config(node) and (node._is_none() or node._is_missing()):
+        return
+    if isinstance(node, DictConfig):
+        if "_target_" in node:
+            yield path, node
+        for key in node:
+            if not str(key).startswith("_"):
+                yield from _targets(node._get_node(key), f"{path}.{key}" if path else str(key))
+    elif isinstance(node, ListConfig):
+        for i, item in enumerate(node):
+            yield from _targets(item, f"{path}[{i}]")
+
+
+def check_targets(cfg: DictConfig, skip: tuple[str, ...] = ("hydra",)) -> None:
+    """Every ``_target_`` importable, and every key of its node a parameter of it."""
+    for path, node in _targets(cfg, ""):
+        if path.split(".")[0] in skip:
+            continue
+        try:
+            target = get_object(str(node._target_))
+        except Exception as err:  # Hydra raises plain ImportError/ValueError variants
+            raise ConfigError(f"{path}._target_", f"cannot import {node._target_}") from err
+        try:
+            params = inspect.signature(target).parameters
+        except (TypeError, ValueError):
+            continue  # a builtin without a signature: let instantiate judge
+        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            continue
+        for key in node:
+            if not str(key).startswith("_") and key not in params:
+                raise ConfigError(
+                    f"{path}.{key}",
+                    f"not a parameter of {node._target_}",
+                    "one of " + ", ".join(p for p in params if p not in ("self", "args")),
+                )
+
+
+def check_config(cfg: DictConfig) -> None:
+    check_values(cfg)
+    check_targets(cfg)

@@ -1,0 +1,93 @@
+"""``nemo-lab eval ckpt=RUN_OR_FILE [k=20] [split=val] [data=kitti]``: evaluate a trained row.
+
+The checkpoint describes its task (nets, normalisation, K, the data it was trained on), so any
+split or dataset can be scored with any K; ``metrics.json`` goes into this evaluation's own run
+folder, with what was evaluated, never into the training run's.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from nemo_lab.core.errors import ConfigError
+from nemo_lab.core.files import atomic_write_json, atomic_write_text
+from nemo_lab.core.instantiate import plain
+from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, git_revision
+from nemo_lab.core.seeding import seed_for
+from nemo_lab.data.config import DataConfig
+from nemo_lab.data.datamodule import SPLITS, WindowDataModule
+from nemo_lab.run.checkpoint import final_checkpoint, load_task
+
+
+def _data_config(cfg: DictConfig, meta: dict[str, Any]) -> DictConfig:
+    if cfg.data is not None:
+        return cfg.data
+    if "data" not in meta:
+        raise ConfigError("data", "not given and not recorded in the checkpoint", "data=NAME")
+    return OmegaConf.merge(OmegaConf.structured(DataConfig), meta["data"])
+
+
+def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
+    """Score the checkpoint on ``cfg.split``; write and return the ``metrics.json`` payload."""
+    import lightning as L
+
+    started = time.perf_counter()
+    if cfg.split not in SPLITS:
+        raise ConfigError("split", f"{cfg.split!r}", " | ".join(SPLITS))
+    if cfg.k is not None and cfg.k < 1:
+        raise ConfigError("k", f"{cfg.k}", ">= 1")
+    folder = RunFolder(output_dir)
+    folder.lock()
+    try:
+        task, meta = load_task(cfg.ckpt)
+        data_cfg = _data_config(cfg, meta)
+        if cfg.k is not None:
+            task.k = int(cfg.k)
+        atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        kind = "ego" if hasattr(task, "model") else "box"
+        source = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
+        use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
+        dm = WindowDataModule(data_cfg, kind, source, use_flow, seed=int(cfg.seed))
+        dm.setup()
+        if kind == "box":
+            if use_flow and not dm.use_flow:
+                raise ConfigError("data", "has no flow", "data with flow for this model")
+            task.use_image_size(dm.data.image_size)
+        trainer = L.Trainer(
+            **{k: v for k, v in OmegaConf.to_container(cfg.trainer).items() if k != "max_epochs"},
+            logger=False,
+            enable_checkpointing=False,
+            enable_model_summary=False,
+        )
+        torch.manual_seed(seed_for(int(cfg.seed), f"eval_{kind}"))
+        trainer.test(task, dataloaders=dm.loader(cfg.split), verbose=False)
+        results = task.test_results()
+        if kind == "box":
+            results["flow"] = dm.use_flow
+        payload = {
+            "experiment": meta.get("experiment"),
+            "seed": meta.get("seed"),
+            "evaluated": {
+                "ckpt": str(final_checkpoint(cfg.ckpt)),
+                "split": cfg.split,
+                "k": task.k,
+                "trained_config_hash": meta.get("config_hash"),
+            },
+            "data": dm.data.description,
+            "k": task.k,
+            "git_rev": git_revision(),
+            "runtime_s": round(time.perf_counter() - started, 2),
+            kind: results,
+            "min_error_vs_k": {kind: task.test_curve_results()} if task.stochastic else {},
+        }
+        atomic_write_json(folder.path / METRICS_FILE, payload)
+        return payload
+    finally:
+        folder.release()
