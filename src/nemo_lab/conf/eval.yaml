@@ -14,7 +14,7 @@ task_name: eval
 ckpt: ???
 k: null                    # null: the checkpoint's K
 split: test                # train | val | test
-seed: 0
+seed: null               # null: the training run's seed (same draws as its test)
 threads: 0
 
 hydra:

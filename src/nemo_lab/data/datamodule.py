@@ -13,6 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from nemo_lab.core.errors import DataError
+from nemo_lab.core.seeding import seed_for
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.loading import LoadedData, load_data
 from nemo_lab.data.windows import (
@@ -73,7 +74,7 @@ class EpochShuffle(Sampler[int]):
 
     def __iter__(self):
         rank, world = _rank_and_world()
-        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        generator = torch.Generator().manual_seed(seed_for(self.seed, "shuffle", self.epoch))
         order = torch.randperm(self.size, generator=generator)[rank::world]
         return iter(order[: len(self)].tolist())
 

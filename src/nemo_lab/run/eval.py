@@ -54,7 +54,7 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         kind = "ego" if hasattr(task, "model") else "box"
         source = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
         use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
-        dm = WindowDataModule(data_cfg, kind, source, use_flow, seed=int(cfg.seed))
+        dm = WindowDataModule(data_cfg, kind, source, use_flow)
         dm.setup()
         if kind == "box":
             if use_flow and not dm.use_flow:
@@ -66,7 +66,8 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
             enable_checkpointing=False,
             enable_model_summary=False,
         )
-        torch.manual_seed(seed_for(int(cfg.seed), f"eval_{kind}"))
+        seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
+        torch.manual_seed(seed_for(seed, f"test_{kind}"))  # as the training run's test
         trainer.test(task, dataloaders=dm.loader(cfg.split), verbose=False)
         results = task.test_results()
         if kind == "box":

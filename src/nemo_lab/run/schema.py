@@ -135,7 +135,7 @@ class EvalConfig:
     ckpt: str = MISSING
     k: int | None = None
     split: str = "test"
-    seed: int = 0
+    seed: int | None = None  # the seed of the test draws; null: the training run's seed
     threads: int = 0
     data: DataConfig | None = None
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
