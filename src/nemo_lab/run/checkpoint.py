@@ -9,8 +9,6 @@ containers; nothing in it can run code). Tasks store their full description as h
 from __future__ import annotations
 
 import io
-import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -24,16 +22,22 @@ MAX_CHECKPOINT_BYTES = 4 << 30  # the paper profile's checkpoints are tens of MB
 STAGE_PREFERENCE = ("joint", "box", "ego")  # a run folder's final models: its last stage's
 
 
-def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The content of a checkpoint file, checked to be one of ours."""
-    text = str(path)
+def local_path(given: str | Path) -> Path:
+    """``given`` as a local path; an address (``http://``, ``s3://``, ``file://``) is refused,
+    so nothing is ever fetched and unpickled from elsewhere."""
+    text = str(given)
     if "://" in text:
         raise DataError(text, "ckpt", "is an address, not a local file", "a local .ckpt file")
-    path = Path(path)
+    return Path(text)
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The content of a checkpoint file, checked to be one of ours."""
+    path = local_path(path)
     payload = read_bytes(path, MAX_CHECKPOINT_BYTES, "ckpt")
     try:
         content = torch.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError) as err:
+    except Exception as err:  # a corrupt file can make the unpickler raise almost anything
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise DataError(
             str(path), "ckpt", f"not a readable checkpoint ({first})", "a nemo_lab .ckpt"
@@ -62,7 +66,7 @@ def checkpoint_stage(content: dict[str, Any]) -> str:
 def final_checkpoint(path: str | Path) -> Path:
     """A checkpoint file as given, or a run folder's final model: the best checkpoint of its
     last stage (joint, box, then ego)."""
-    path = Path(path)
+    path = local_path(path)
     if not path.is_dir():
         return path
     for stage in STAGE_PREFERENCE:

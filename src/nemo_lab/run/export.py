@@ -19,7 +19,7 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.models.nemo import forecast_boxes
-from nemo_lab.run.checkpoint import load_task
+from nemo_lab.run.checkpoint import load_task, local_path
 
 FORMATS = ("torchscript", "onnx")
 FLOW_SIZE = 50
@@ -91,7 +91,7 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
     if format not in FORMATS:
         raise DataError(str(out), "format", f"{format!r}", " | ".join(FORMATS))
     out = Path(out)
-    if out.resolve() == Path(ckpt).resolve():
+    if out.resolve() == local_path(ckpt).resolve():
         raise DataError(str(out), "out", "is the checkpoint", "another file")
     model, t_obs = forecaster(ckpt)
     inputs = example_inputs(t_obs)

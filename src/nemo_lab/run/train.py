@@ -28,7 +28,7 @@ from nemo_lab.core.instantiate import plain
 from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, config_hash, git_revision
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.run import build
-from nemo_lab.run.checkpoint import checkpoint_stage, read_checkpoint
+from nemo_lab.run.checkpoint import checkpoint_stage, local_path, read_checkpoint
 from nemo_lab.run.checks import check_config
 from nemo_lab.run.figures import write_figures
 from nemo_lab.run.schema import Stream
@@ -72,7 +72,7 @@ def _resume(cfg: DictConfig, stages: list[str]) -> Resume:
         return Resume()
     if str(cfg.ckpt_path) == "last":
         return Resume(last=True)
-    path = Path(str(cfg.ckpt_path))
+    path = local_path(cfg.ckpt_path)
     stage = checkpoint_stage(read_checkpoint(path))
     if stage not in stages:
         raise ConfigError(
@@ -103,7 +103,8 @@ def _fit(
         state = read_checkpoint(Path(checkpoint.best_model_path))
         task.load_state_dict(state["state_dict"])
         log.info("%s: restored best checkpoint %s", stage, checkpoint.best_model_path)
-        best["value"] = float(checkpoint.best_model_score)
+        score = checkpoint.best_model_score  # None when resumed from another folder's file
+        best["value"] = None if score is None else float(score)
     return best
 
 

@@ -1,0 +1,246 @@
+"""Hostile checkpoints, run folders and settings: each class with several variants.
+
+Classes (README, Reliability): checkpoints from anywhere but a local file (or that would run
+code, or are truncated or foreign); run folders that would lie (a resume with another config,
+two runs into one folder, lost CSV history); values that mean "forever"; and user errors that
+must be one line, not a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from nemo_lab.cli.main import main as cli
+from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.core.runfolder import RunFolder
+from nemo_lab.run.checkpoint import load_task, read_checkpoint
+from nemo_lab.run.train import run
+from tests.conftest import compose_config
+
+SMOKE = ("debug=smoke", "logger=csv")
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A finished two-stage smoke run (rnn_p_imu): ego and joint checkpoints."""
+    out = tmp_path_factory.mktemp("trained") / "run"
+    run(compose_config("experiment=rnn_p_imu", *SMOKE), out, experiment="rnn_p_imu")
+    return out
+
+
+class _Exploit:
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+# ---- 5. checkpoints from anywhere but a local file ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "address", ["http://example.com/m.ckpt", "https://x/y.ckpt", "file:///tmp/x.ckpt", "s3://b/k"]
+)
+def test_checkpoint_addresses_are_refused_everywhere(address, tmp_path):
+    with pytest.raises(DataError, match="is an address, not a local file"):
+        read_checkpoint(address)
+    cfg = compose_config("experiment=rnn_p_imu", *SMOKE, f"ckpt_path={address}")
+    with pytest.raises(DataError, match="is an address"):
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "run.json").exists()
+    assert cli(["export", f"ckpt={address}", f"out={tmp_path / 'f.pt'}"]) == 1
+
+
+def _hostile_files(tmp_path: Path, trained: Path) -> dict[str, Path]:
+    marker = tmp_path / "pwned"
+    files = {
+        "pickle that runs code": tmp_path / "evil.ckpt",
+        "truncated": tmp_path / "cut.ckpt",
+        "plain tensor": tmp_path / "tensor.ckpt",
+        "state dict without hyper-parameters": tmp_path / "bare.ckpt",
+        "another library's checkpoint": tmp_path / "foreign.ckpt",
+        "FIFO": tmp_path / "fifo.ckpt",
+        "not a checkpoint at all": tmp_path / "text.ckpt",
+    }
+    torch.save(
+        {"state_dict": {}, "hyper_parameters": _Exploit(marker)}, files["pickle that runs code"]
+    )
+    good = next((trained / "checkpoints" / "joint").glob("best-*.ckpt")).read_bytes()
+    files["truncated"].write_bytes(good[: len(good) // 2])
+    torch.save(torch.zeros(3), files["plain tensor"])
+    torch.save({"state_dict": {"w": torch.zeros(2)}}, files["state dict without hyper-parameters"])
+    torch.save(
+        {"state_dict": {}, "hyper_parameters": {"lr": 0.1, "layers": 3}},
+        files["another library's checkpoint"],
+    )
+    os.mkfifo(files["FIFO"])
+    files["not a checkpoint at all"].write_text("hello")
+    return files
+
+
+def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained):
+    files = _hostile_files(tmp_path, trained)
+    for case, path in files.items():
+        with pytest.raises(DataError) as err:
+            load_task(path)
+        assert path.name in str(err.value), case
+    assert not (tmp_path / "pwned").exists()
+    evil = files["pickle that runs code"]
+    cfg = compose_config("experiment=rnn_p_imu", *SMOKE, f"ckpt_path={evil}")
+    with pytest.raises(DataError, match=r"evil\.ckpt: ckpt: not a readable checkpoint"):
+        run(cfg, tmp_path / "resume")
+    assert cli(["eval", f"ckpt={evil}", f"hydra.run.dir={tmp_path / 'ev'}"]) == 1
+    assert not (tmp_path / "pwned").exists() and not (tmp_path / "ev").exists()
+
+
+def test_resume_loads_with_weights_only(trained, monkeypatch, tmp_path):
+    """The resume path too: Lightning is asked for weights_only loading."""
+    import lightning as L
+
+    seen = {}
+    real = L.Trainer.fit
+
+    def spy(self, *args, **kwargs):
+        seen["weights_only"] = kwargs.get("weights_only")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(L.Trainer, "fit", spy)
+    cfg = compose_config("experiment=rnn_p_imu", *SMOKE, "ckpt_path=last")
+    run(cfg, trained)
+    assert seen["weights_only"] is True
+
+
+# ---- 6. run folders that lie -----------------------------------------------------------------
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    files = (p for p in sorted(folder.rglob("*")) if p.is_file() and p.name != ".lock")
+    return {str(p.relative_to(folder)): p.read_bytes() for p in files}
+
+
+@pytest.mark.parametrize(
+    "change", [("seed=1",), ("experiment=rnn_ap",), ("box.epochs=2",), ("data.box_stride=1",)]
+)
+def test_resume_with_another_config_is_refused_before_writing(trained, change):
+    before = _snapshot(trained)
+    experiment = "rnn_ap" if "experiment=rnn_ap" in change else "rnn_p_imu"
+    overrides = [c for c in change if not c.startswith("experiment")]
+    cfg = compose_config(f"experiment={experiment}", *SMOKE, *overrides, "ckpt_path=last")
+    with pytest.raises(DataError, match="resume with another config"):
+        run(cfg, trained)
+    assert _snapshot(trained) == before
+
+
+def test_a_second_run_into_a_used_folder_is_refused(trained):
+    before = _snapshot(trained)
+    for experiment in ("rnn_p_imu", "const_vel"):
+        with pytest.raises(DataError, match="already holds the run of rnn_p_imu seed 0"):
+            run(compose_config(f"experiment={experiment}", *SMOKE), trained)
+    assert _snapshot(trained) == before
+
+
+def test_a_folder_owned_by_a_running_process_is_refused(tmp_path):
+    owner = RunFolder(tmp_path / "busy")
+    owner.lock()
+    code = (
+        "from nemo_lab.core.runfolder import RunFolder\n"
+        f"RunFolder({str(tmp_path / 'busy')!r}).lock()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    owner.release()
+    assert proc.returncode != 0 and f"in use by pid {os.getpid()}" in proc.stderr
+
+
+def test_resume_keeps_every_attempts_csv_and_refuses_an_empty_folder(tmp_path):
+    out = tmp_path / "run"
+    cfg = compose_config("experiment=ego/rnn", *SMOKE)
+    run(cfg, out)
+    first = (out / "csv" / "ego" / "attempt_1" / "metrics.csv").read_text()
+    run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), out)
+    assert (out / "csv" / "ego" / "attempt_1" / "metrics.csv").read_text() == first
+    assert (out / "csv" / "test_ego" / "attempt_2" / "metrics.csv").is_file()
+    record = json.loads((out / "run.json").read_text())
+    assert [a["resume"] for a in record["attempts"]] == [False, True]
+    with pytest.raises(DataError, match="holds no run to resume"):
+        run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), tmp_path / "new")
+
+
+def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
+    joint = next((trained / "checkpoints" / "joint").glob("best-*.ckpt"))
+    payload = run(
+        compose_config("experiment=rnn_p_imu", *SMOKE, f"ckpt_path={joint}"), tmp_path / "a"
+    )
+    assert payload["best_val"]["stage"] == "joint"
+    assert not (tmp_path / "a" / "checkpoints" / "ego").exists()  # the ego stage was skipped
+    ego = next((trained / "checkpoints" / "ego").glob("best-*.ckpt"))
+    with pytest.raises(ConfigError, match="checkpoint of the 'ego' stage; this row's stages"):
+        run(compose_config("experiment=rnn_np", *SMOKE, f"ckpt_path={ego}"), tmp_path / "b")
+
+
+# ---- 7. values that mean "forever" (and other nonsense), refused at start-up -----------------
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "trainer.max_epochs=-1",
+        "trainer.max_epochs=0",
+        "ego.epochs=0",
+        "box.epochs=-3",
+        "trainer.max_steps=0",
+        "data.batch_size=0",
+        "k=0",
+        "trainer.limit_train_batches=0",
+        "trainer.check_val_every_n_epoch=0",
+        "ego.net.dropout=1.0",
+        "ego.optimizer.lr=-0.1",
+        "data.t_obs=1",
+    ],
+)
+def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tmp_path):
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, override)
+    key = override.split("=")[0]
+    with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_misspelled_argument_in_an_experiment_file_is_caught_before_data(tmp_path):
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, "+ego.net.hiden_dim=8")
+    with pytest.raises(ConfigError, match=r"ego\.net\.hiden_dim: not a parameter of"):
+        run(cfg, tmp_path / "run")
+
+
+# ---- user errors are one line, exit 1, and leave no empty run folder --------------------------
+
+
+def _main(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (("experiment=rnn_np", "data=folder", "data.root=/no/such/dataset"), "no such folder"),
+        (("experiment=rnn_np", "trainer.max_epochs=-1"), "trainer.max_epochs: -1"),
+        (("experiment=rnn_np", "data=kitti", "data.root=/no/kitti"), "no such folder"),
+    ],
+)
+def test_cli_user_errors_are_one_line_and_leave_no_run_folder(tmp_path, args, says):
+    out = tmp_path / "run"
+    proc = _main(*args, "debug=smoke", f"hydra.run.dir={out}")
+    assert proc.returncode == 1
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and says in errors[0], proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
