@@ -55,6 +55,16 @@ class Bivariate:
         off = self.rho * s1 * s2
         return torch.stack([torch.stack([s1**2, off], -1), torch.stack([off, s2**2], -1)], -2)
 
+    def cholesky(self) -> torch.Tensor:
+        """(..., 2, 2) lower-triangular L with L L^T = covariance (what ``sample`` applies)."""
+        s1, s2 = self.sigma[..., 0], self.sigma[..., 1]
+        zero = torch.zeros_like(s1)
+        rows = [
+            torch.stack([s1, zero], -1),
+            torch.stack([self.rho * s2, s2 * torch.sqrt(1 - self.rho**2)], -1),
+        ]
+        return torch.stack(rows, -2)
+
     def sample(self, noise: torch.Tensor | None = None) -> torch.Tensor:
         """Reparameterised draw (..., 2); differentiable in mu, sigma and rho."""
         eps = torch.randn_like(self.mu) if noise is None else noise

@@ -10,9 +10,16 @@ import torch
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.core.instantiate import build
 from nemo_lab.data.batch import Batch
-from nemo_lab.lit.common import check_finite, curve_results, optimisers
+from nemo_lab.lit.common import (
+    calibrated,
+    check_finite,
+    curve_results,
+    optimisers,
+    teacher_probability,
+)
 from nemo_lab.lit.ego_task import CURVE_MAX_K
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
+from nemo_lab.metrics.functional import fit_temperature
 from nemo_lab.models.baselines import ConstVelBox
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import forecast_boxes
@@ -31,7 +38,10 @@ class BoxTask(L.LightningModule):
     without an ego prior, their optimizers and lr schedules), stored by
     ``save_hyperparameters``. Only the box net draws from the random stream when built (its
     initialisation depends on the seed set before this task is made); the ego net's weights come
-    from the ego stage or a checkpoint.
+    from the ego stage or a checkpoint. Both streams decode in training as in the ego stage:
+    the mean fed back, or scheduled sampling (``teacher_schedule``) for Gaussian heads; the box
+    decoder is conditioned on the ego stream's draws (the noisy prior) from that same rollout.
+    ``temperature`` (centre, size) scales the predicted standard deviations (``calibrate``).
     """
 
     def __init__(
@@ -46,8 +56,7 @@ class BoxTask(L.LightningModule):
         ego_lr_schedule: dict[str, Any] | None = None,
         ego_weight: float = 0.2,
         box_weight: float = 1.0,
-        box_teacher_forcing: bool = False,
-        ego_teacher_forcing: bool = False,
+        teacher_schedule: list[float] | None = None,
         meta: dict[str, Any] | None = None,
     ):
         super().__init__()
@@ -63,8 +72,8 @@ class BoxTask(L.LightningModule):
         self.ego_aleatoric = self.ego is not None and self.ego.gaussian
         self.ego_epistemic = self.ego is not None and self.ego.mc_dropout
         self.ego_weight, self.box_weight = ego_weight, box_weight
-        self.box_teacher_forcing = box_teacher_forcing and self.box_aleatoric
-        self.ego_teacher_forcing = ego_teacher_forcing and self.ego_aleatoric
+        self.teacher_schedule = teacher_schedule
+        self.register_buffer("temperature", torch.ones(2))  # centre, size
         self.val_error = BestOfK(with_iou=True)
         self.test_error = BestOfK(with_iou=True)
         self.test_centre = GaussianCalibration(min_variance=BOX_MIN_VARIANCE_PX2)
@@ -128,21 +137,37 @@ class BoxTask(L.LightningModule):
             stochastic=stochastic,
         )
 
-    def _loss(self, batch: Batch, noisy_prior: bool) -> torch.Tensor:
-        """Joint loss, decoding free-running (Gaussian heads optionally teacher-forced); with
-        ``noisy_prior`` the box decoder is conditioned on a sampled ego future (aleatoric ego)."""
+    def _teacher_prob(self, validating: bool) -> float | None:
+        if self.teacher_schedule is None:
+            return None
+        if validating:
+            return self.teacher_schedule[1]
+        epochs = self.trainer.max_epochs if self._trainer is not None else 1
+        return teacher_probability(self.teacher_schedule, self.current_epoch, epochs)
+
+    def _loss(self, batch: Batch, validating: bool) -> torch.Tensor:
+        """Joint loss: each stream decoded as in training (``_teacher_prob``); the box decoder
+        conditioned on the ego stream's draws of the same rollout (aleatoric ego, while
+        training) or on its means."""
+        prob = self._teacher_prob(validating)
         prior, ego_loss = None, None
         if self.ego is not None:
             past, future = batch.ego_past, batch.ego_future
-            if self.ego_teacher_forcing:
-                ego_loss = self.ego.loss(self.ego(past, teacher=self.ego.norm(future)), future)
-                prior = self.ego(past, sample=noisy_prior and self.ego_aleatoric).values
+            noisy = self.ego_aleatoric and not validating
+            if prob is None or not self.ego_aleatoric:
+                ego_out = self.ego(past, sample=noisy)
             else:
-                ego_out = self.ego(past, sample=noisy_prior and self.ego_aleatoric)
-                ego_loss, prior = self.ego.loss(ego_out, future), ego_out.values
+                teacher = self.ego.norm(future)
+                ego_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
+            ego_loss, prior = self.ego.loss(ego_out, future), ego_out.values
         box_past, box_future = batch.box_past, batch.box_future
-        teacher = self.box.targets(box_past, box_future) if self.box_teacher_forcing else None
-        box_out = self.box(box_past, batch.flow_past, prior, teacher=teacher)
+        if prob is None or not self.box_aleatoric:
+            box_out = self.box(box_past, batch.flow_past, prior)
+        else:
+            teacher = self.box.targets(box_past, box_future)
+            box_out = self.box(
+                box_past, batch.flow_past, prior, sample=True, teacher=teacher, teacher_prob=prob
+            )
         box_loss = self.box.loss(box_out, box_past, box_future)
         loss = self.box_weight * box_loss
         if ego_loss is not None:
@@ -151,7 +176,7 @@ class BoxTask(L.LightningModule):
         return loss
 
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
-        loss = self._loss(batch, noisy_prior=True)
+        loss = self._loss(batch, validating=False)
         check_finite(loss, "joint loss", self.current_epoch, self.global_step)
         size = len(batch)
         self.log("train/loss", loss, prog_bar=True, batch_size=size)
@@ -162,12 +187,14 @@ class BoxTask(L.LightningModule):
 
     def _update(self, metric: BestOfK, batch: Batch, forecast: Forecast) -> None:
         target = xyxy_to_cxcywh(batch.box_future)
-        metric.update(forecast.values[..., :2], target[..., :2], forecast.values, target)
+        scores = forecast.mode_scores(BOX_MIN_VARIANCE_PX2)
+        centres = forecast.values[..., :2]
+        metric.update(centres, target[..., :2], forecast.values, target, scores=scores)
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         self.log(
             "val/loss",
-            self._loss(batch, noisy_prior=False),
+            self._loss(batch, validating=True),
             prog_bar=True,
             batch_size=len(batch),
             sync_dist=True,
@@ -187,38 +214,65 @@ class BoxTask(L.LightningModule):
         target = xyxy_to_cxcywh(batch.box_future)
         centre = forecast.predictive(0)
         if centre is not None:
-            self.test_centre.update(*centre, target[..., :2])
-            size = forecast.predictive(1)
-            self.test_size.update(*size, target[..., 2:])
+            mean, cov = centre
+            self.test_centre.update(mean, calibrated(cov, self.temperature[0]), target[..., :2])
+            mean, cov = forecast.predictive(1)
+            self.test_size.update(mean, calibrated(cov, self.temperature[1]), target[..., 2:])
         if self.stochastic:
             curve = self.forecast(batch, CURVE_MAX_K).values[..., :2]
             self.test_curve.update(curve, target[..., :2])
 
     def on_test_epoch_end(self) -> None:
         """The test metrics reach the loggers too (CSV, TensorBoard, ...)."""
-        values = {f"test/{k}": v for k, v in self.test_results().items() if v is not None}
+        results = self.test_results()
+        values = {f"test/{k}": v for k, v in results.items() if isinstance(v, float)}
         self.log_dict(values)
 
     def test_results(self) -> dict[str, float | None]:
-        """``ade_px, fde_px, fiou, nll, coverage_1sigma, coverage_2sigma``.
-
-        NLL is that of the centre plus that of the size (px); coverage is of the box centre.
-        """
+        """Best-of-K ``ade_px, fde_px, fiou``; the model's own top mode's ``*_top1``; the
+        independent ``min_fde_px, max_fiou``; ``nll, coverage_1sigma, coverage_2sigma``
+        (NLL of the centre plus that of the size, coverage of the centre) and ``temperature``."""
         errors = self.test_error.compute()
-        out: dict[str, float | None] = {
+        out: dict[str, Any] = {
             "ade_px": float(errors["ade"]),
             "fde_px": float(errors["fde"]),
             "fiou": float(errors["fiou"]),
+            "ade_px_top1": float(errors["ade_top1"]),
+            "fde_px_top1": float(errors["fde_top1"]),
+            "fiou_top1": float(errors["fiou_top1"]),
+            "min_fde_px": float(errors["min_fde"]),
+            "max_fiou": float(errors["max_fiou"]),
             "nll": None,
             "coverage_1sigma": None,
             "coverage_2sigma": None,
+            "temperature": None,
         }
         if self.test_centre.update_called:
             centre, size = self.test_centre.compute(), self.test_size.compute()
             out["nll"] = float(centre["nll"] + size["nll"])
             out["coverage_1sigma"] = float(centre["coverage_1sigma"])
             out["coverage_2sigma"] = float(centre["coverage_2sigma"])
+            out["temperature"] = [round(float(t), 4) for t in self.temperature]
         return out
+
+    @torch.no_grad()
+    def calibrate(self, loader: Any) -> None:
+        """Fit the centre and size temperatures on ``loader`` (the validation split); no-op
+        for rows without uncertainty."""
+        if not self.stochastic:
+            return
+        self.eval()
+        parts = []
+        for batch in loader:
+            forecast = self.forecast(batch)
+            target = xyxy_to_cxcywh(batch.box_future)
+            parts.append((*forecast.predictive(0), *forecast.predictive(1), target))
+        centre_mean, centre_cov, size_mean, size_cov, target = (
+            torch.cat(p) for p in zip(*parts, strict=True)
+        )
+        floor = BOX_MIN_VARIANCE_PX2
+        self.temperature[0] = fit_temperature(centre_mean, centre_cov, target[..., :2], floor)
+        self.temperature[1] = fit_temperature(size_mean, size_cov, target[..., 2:], floor)
 
     def test_curve_results(self) -> dict[str, list[float]] | None:
         """minADE / minFDE (px) for K = 1 .. 20, or None for deterministic rows."""

@@ -59,6 +59,20 @@ class EpochSeed(L.Callback):
         torch.manual_seed(seed_for(self.seed, self.stage, trainer.current_epoch))
 
 
+def teacher_probability(schedule: list[float] | None, epoch: int, epochs: int) -> float | None:
+    """The probability of feeding the truth at ``epoch`` of ``epochs``: linear from
+    ``schedule[0]`` to ``schedule[1]`` (scheduled sampling); None without a schedule."""
+    if schedule is None:
+        return None
+    start, end = schedule
+    return start + (end - start) * min(1.0, epoch / max(1, epochs - 1))
+
+
+def calibrated(cov: torch.Tensor, temperature: torch.Tensor) -> torch.Tensor:
+    """A predictive covariance with its standard deviations scaled by ``temperature``."""
+    return cov * temperature**2
+
+
 def curve_results(curve: MinErrorCurve, digits: int) -> dict[str, list[float]] | None:
     """The curve's minADE / minFDE for K = 1 .. max_k, rounded; None if it saw no data."""
     if not curve.update_called:

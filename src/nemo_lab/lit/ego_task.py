@@ -10,8 +10,15 @@ import torch
 from nemo_lab.core.geometry import path_from_speed_yaw_rate
 from nemo_lab.core.instantiate import build
 from nemo_lab.data.batch import Batch
-from nemo_lab.lit.common import check_finite, curve_results, optimisers
+from nemo_lab.lit.common import (
+    calibrated,
+    check_finite,
+    curve_results,
+    optimisers,
+    teacher_probability,
+)
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
+from nemo_lab.metrics.functional import fit_temperature
 from nemo_lab.models.baselines import ConstVelEgo
 from nemo_lab.models.forecast import Forecast
 
@@ -19,7 +26,17 @@ from nemo_lab.models.forecast import Forecast
 # and (0.01 rad/s)^2, below what a vehicle's odometry resolves.
 EGO_MIN_VARIANCE = 1e-4
 CURVE_MAX_K = 20  # minADE / minFDE are also reported for K = 1 .. 20 (stochastic rows)
-EGO_METRICS = ("ade_m", "fde_m", "nll", "coverage_1sigma", "coverage_2sigma")
+EGO_METRICS = (
+    "ade_m",
+    "fde_m",
+    "ade_m_top1",
+    "fde_m_top1",
+    "min_fde_m",
+    "nll",
+    "coverage_1sigma",
+    "coverage_2sigma",
+    "temperature",
+)
 
 
 class EgoTask(L.LightningModule):
@@ -28,9 +45,12 @@ class EgoTask(L.LightningModule):
     Built from plain configs (``net``: a ``_target_`` model config with its data-derived sizes;
     ``optimizer``, ``lr_schedule``), which ``save_hyperparameters`` stores: a checkpoint
     rebuilds the task with no run folder. Aleatoric / epistemic come from the model (Gaussian
-    head; MC dropout). Training decodes free-running (each step fed the previous mean), unless
-    ``teacher_forcing`` (Gaussian heads only). ``odometry="orb"`` has no metric scale: only the
-    loss is reported. ``meta`` records where the task came from (experiment, data, config hash).
+    head; MC dropout). Training decodes free-running (each step fed the previous mean) unless
+    ``teacher_schedule`` = (start, end) gives the probability of feeding the truth, linear over
+    the stage's epochs, the own draws fed otherwise (the ``scheduled`` sampler).
+    ``odometry="orb"`` has no metric scale: only the loss is reported. ``temperature`` scales
+    the predicted standard deviations (fitted on validation by ``calibrate``, 1 until then).
+    ``meta`` records where the task came from (experiment, data, config hash).
     """
 
     def __init__(
@@ -42,7 +62,7 @@ class EgoTask(L.LightningModule):
         odometry: str = "imu",
         optimizer: dict[str, Any] | None = None,
         lr_schedule: dict[str, Any] | None = None,
-        teacher_forcing: bool = False,
+        teacher_schedule: list[float] | None = None,
         meta: dict[str, Any] | None = None,
     ):
         super().__init__()
@@ -52,7 +72,8 @@ class EgoTask(L.LightningModule):
         self.in_metres = odometry == "imu"
         self.aleatoric = bool(getattr(self.model, "gaussian", False))
         self.epistemic = bool(getattr(self.model, "mc_dropout", False))
-        self.teacher_forcing = teacher_forcing and self.aleatoric
+        self.teacher_schedule = teacher_schedule if self.aleatoric else None
+        self.register_buffer("temperature", torch.ones(1))
         self.val_error = BestOfK()
         self.test_error = BestOfK()
         self.test_calibration = GaussianCalibration(min_variance=EGO_MIN_VARIANCE)
@@ -86,19 +107,35 @@ class EgoTask(L.LightningModule):
         if hasattr(self.model, "norm"):
             self.model.norm.fit(torch.cat([train.ego_past, train.ego_future], 1))
 
-    def _loss(self, past: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
-        teacher = self.model.norm(future) if self.teacher_forcing else None
-        return self.model.loss(self.model(past, teacher=teacher), future)
+    def teacher_prob(self, validating: bool = False) -> float | None:
+        """This epoch's probability of feeding the truth (None: free-running on the mean)."""
+        if self.teacher_schedule is None:
+            return None
+        if validating:
+            return self.teacher_schedule[1]
+        epochs = self.trainer.max_epochs if self._trainer is not None else 1
+        return teacher_probability(self.teacher_schedule, self.current_epoch, epochs)
+
+    def rollout(self, past: torch.Tensor, future: torch.Tensor, sample: bool, prob: float | None):
+        """The training-time decode: free-running on the mean, or scheduled sampling."""
+        if prob is None:
+            return self.model(past, sample=sample)
+        teacher = self.model.norm(future)
+        return self.model(past, sample=True, teacher=teacher, teacher_prob=prob)
+
+    def _loss(self, past: torch.Tensor, future: torch.Tensor, validating: bool) -> torch.Tensor:
+        out = self.rollout(past, future, False, self.teacher_prob(validating))
+        return self.model.loss(out, future)
 
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
-        loss = self._loss(batch.ego_past, batch.ego_future)
+        loss = self._loss(batch.ego_past, batch.ego_future, validating=False)
         check_finite(loss, "ego loss", self.current_epoch, self.global_step)
         self.log("train/loss", loss, prog_bar=True, batch_size=len(batch))
         return loss
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         past, future = batch.ego_past, batch.ego_future
-        loss = self._loss(past, future)
+        loss = self._loss(past, future, validating=True)
         self.log("val/loss", loss, prog_bar=True, batch_size=past.shape[0], sync_dist=True)
         if self.in_metres:
             self.val_error.update(self.path(self.forecast(past).values), self.path(future))
@@ -115,10 +152,12 @@ class EgoTask(L.LightningModule):
         if not self.in_metres:
             return
         forecast = self.forecast(past)
-        self.test_error.update(self.path(forecast.values), self.path(future))
+        scores = forecast.mode_scores(EGO_MIN_VARIANCE)
+        self.test_error.update(self.path(forecast.values), self.path(future), scores=scores)
         predictive = forecast.predictive(0)
         if predictive is not None:
-            self.test_calibration.update(*predictive, future)
+            mean, cov = predictive
+            self.test_calibration.update(mean, calibrated(cov, self.temperature[0]), future)
         if self.stochastic:
             self.test_curve.update(
                 self.path(self.forecast(past, CURVE_MAX_K).values), self.path(future)
@@ -126,7 +165,8 @@ class EgoTask(L.LightningModule):
 
     def on_test_epoch_end(self) -> None:
         """The test metrics reach the loggers too (CSV, TensorBoard, ...)."""
-        values = {f"test/{k}": v for k, v in self.test_results().items() if v is not None}
+        results = self.test_results()
+        values = {f"test/{k}": v for k, v in results.items() if isinstance(v, float)}
         if values:
             self.log_dict(values)
 
@@ -137,9 +177,26 @@ class EgoTask(L.LightningModule):
             return out
         errors = self.test_error.compute()
         out["ade_m"], out["fde_m"] = float(errors["ade"]), float(errors["fde"])
+        out["ade_m_top1"], out["fde_m_top1"] = float(errors["ade_top1"]), float(errors["fde_top1"])
+        out["min_fde_m"] = float(errors["min_fde"])
         if self.test_calibration.update_called:
             out.update({k: float(v) for k, v in self.test_calibration.compute().items()})
+            out["temperature"] = round(float(self.temperature[0]), 4)
         return out
+
+    @torch.no_grad()
+    def calibrate(self, loader: Any) -> None:
+        """Fit the temperature on ``loader`` (the validation split) so the predicted 1- and
+        2-sigma ellipses hold 39.3 % and 86.5 % of the truth; no-op without uncertainty."""
+        if not (self.in_metres and self.stochastic):
+            return
+        self.eval()
+        parts = []
+        for batch in loader:
+            mean, cov = self.forecast(batch.ego_past).predictive(0)
+            parts.append((mean, cov, batch.ego_future))
+        mean, cov, target = (torch.cat(p) for p in zip(*parts, strict=True))
+        self.temperature.fill_(fit_temperature(mean, cov, target, EGO_MIN_VARIANCE))
 
     def test_curve_results(self) -> dict[str, list[float]] | None:
         """minADE / minFDE (m) for K = 1 .. 20, or None for deterministic rows."""

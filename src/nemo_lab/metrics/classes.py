@@ -6,33 +6,48 @@ from __future__ import annotations
 import torch
 from torchmetrics import Metric
 
-from nemo_lab.metrics.functional import best_of_k, calibration, final_iou
+from nemo_lab.metrics.functional import (
+    best_of_k,
+    calibration,
+    chosen,
+    displacement,
+    final_ious,
+)
 
 
 class BestOfK(Metric):
-    """Mean best-of-K ADE and FDE (and FIOU when boxes are given) over all samples seen.
+    """Displacement errors of K-mode forecasts, oracle and not, over all samples seen.
 
     ``update(trajectories (B, K, T, 2), target (B, T, 2), boxes=None (B, K, T, 4),
-    target_boxes=None (B, T, 4))``; ``compute()`` -> ``{"ade", "fde"[, "fiou"]}``.
+    target_boxes=None (B, T, 4), scores=None (B, K))``. ``compute()`` returns the means of:
+    - ``ade``, ``fde`` (and ``fiou``): best-of-K, the mode with the lowest ADE (it needs the
+      truth to be chosen: an oracle), its FDE and final IoU;
+    - ``ade_top1``, ``fde_top1`` (and ``fiou_top1``): the mode the model itself ranks first
+      (highest ``scores``; the first mode when no scores are given): what a driver would get;
+    - ``min_fde`` (and ``max_fiou``): the independent minimum FDE (maximum final IoU) over modes.
 
     Example:
         >>> m = BestOfK()
         >>> pred = torch.tensor([[[[0., 0.], [1., 0.]], [[0., 1.], [1., 1.]]]])
-        >>> m.update(pred, torch.tensor([[[0., 1.], [1., 2.]]]))
+        >>> m.update(pred, torch.tensor([[[0., 1.], [1., 2.]]]), scores=torch.tensor([[1., 0.]]))
         >>> {k: round(v.item(), 3) for k, v in m.compute().items()}
-        {'ade': 0.5, 'fde': 1.0}
+        {'ade': 0.5, 'fde': 1.0, 'ade_top1': 1.5, 'fde_top1': 2.0, 'min_fde': 1.0}
     """
 
     is_differentiable = False
     higher_is_better = False
     full_state_update = False
+    DISPLACEMENT = ("ade", "fde", "ade_top1", "fde_top1", "min_fde")
+    OVERLAP = ("fiou", "fiou_top1", "max_fiou")
 
     def __init__(self, with_iou: bool = False, **kwargs):
         super().__init__(**kwargs)
         self.with_iou = with_iou
-        for name in ("ade_sum", "fde_sum", "fiou_sum", "count"):
+        for name in (*self.DISPLACEMENT, *self.OVERLAP, "count"):
             self.add_state(
-                name, default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum"
+                f"{name}_sum" if name != "count" else name,
+                default=torch.tensor(0.0, dtype=torch.float64),
+                dist_reduce_fx="sum",
             )
 
     def update(
@@ -41,6 +56,7 @@ class BestOfK(Metric):
         target: torch.Tensor,
         boxes: torch.Tensor | None = None,
         target_boxes: torch.Tensor | None = None,
+        scores: torch.Tensor | None = None,
     ) -> None:
         if trajectories.ndim != 4 or target.ndim != 3 or trajectories.shape[0] != target.shape[0]:
             raise ValueError(
@@ -49,19 +65,33 @@ class BestOfK(Metric):
             )
         if self.with_iou != (boxes is not None):
             raise ValueError("boxes must be given exactly when the metric was built with_iou=True")
+        if scores is not None and scores.shape != trajectories.shape[:2]:
+            raise ValueError(f"scores must be (B, K), got {tuple(scores.shape)}")
+        dist = displacement(trajectories, target)
         ade, fde, best = best_of_k(trajectories, target)
-        self.ade_sum += ade.double().sum()
-        self.fde_sum += fde.double().sum()
-        self.count += ade.shape[0]
+        top = torch.zeros_like(best) if scores is None else scores.argmax(1)
+        ade_top, fde_top = chosen(dist, top)
+        values = {
+            "ade": ade,
+            "fde": fde,
+            "ade_top1": ade_top,
+            "fde_top1": fde_top,
+            "min_fde": dist[..., -1].amin(1),
+        }
         if boxes is not None:
-            self.fiou_sum += final_iou(boxes, target_boxes, best).double().sum()
+            ious = final_ious(boxes, target_boxes)
+            rows = torch.arange(ious.shape[0], device=ious.device)
+            values.update(fiou=ious[rows, best], fiou_top1=ious[rows, top], max_fiou=ious.amax(1))
+        for name, value in values.items():
+            state = getattr(self, f"{name}_sum")
+            state += value.double().sum()
+        self.count += ade.shape[0]
 
     def compute(self) -> dict[str, torch.Tensor]:
         n = self.count.clamp_min(1)
-        out = {"ade": self.ade_sum / n, "fde": self.fde_sum / n}
-        if self.with_iou:
-            out["fiou"] = self.fiou_sum / n
-        return out
+        names = self.DISPLACEMENT + (self.OVERLAP if self.with_iou else ())
+        order = ("ade", "fde", "fiou", "ade_top1", "fde_top1", "fiou_top1", "min_fde", "max_fiou")
+        return {name: getattr(self, f"{name}_sum") / n for name in order if name in names}
 
 
 class GaussianCalibration(Metric):

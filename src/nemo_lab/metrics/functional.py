@@ -1,6 +1,8 @@
-"""Pure metric functions (tensors in, per-sample values out)."""
+"""Pure metric functions (tensors in, per-sample values out): the maths of every metric."""
 
 from __future__ import annotations
+
+import math
 
 import torch
 
@@ -10,6 +12,16 @@ from nemo_lab.core.geometry import box_iou, cxcywh_to_xyxy
 # Squared Mahalanobis radii of the 1-sigma and 2-sigma ellipses of a 2-D normal; the ideal
 # fractions inside are 1 - exp(-r^2 / 2): 0.3935 and 0.8647.
 SIGMA_RADII_SQ = (1.0, 4.0)
+IDEAL_COVERAGE = tuple(1 - math.exp(-r / 2) for r in SIGMA_RADII_SQ)
+
+
+def _rows(x: torch.Tensor) -> torch.Tensor:
+    return torch.arange(x.shape[0], device=x.device)
+
+
+def displacement(trajectories: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(B, K, T) Euclidean distance of every mode's every step from the truth (B, T, 2)."""
+    return torch.linalg.vector_norm(trajectories - target[:, None], dim=-1)
 
 
 def best_of_k(
@@ -25,23 +37,33 @@ def best_of_k(
         ``ade`` (B,), ``fde`` (B,) and the chosen mode ``best`` (B,): the mode with the lowest
         ADE (mean Euclidean distance over steps); FDE is that same mode's final-step distance.
     """
-    dist = torch.linalg.vector_norm(trajectories - target[:, None], dim=-1)  # (B, K, T)
+    dist = displacement(trajectories, target)
     ade_all = dist.mean(-1)
     best = ade_all.argmin(1)
-    rows = torch.arange(trajectories.shape[0], device=trajectories.device)
+    rows = _rows(trajectories)
     return ade_all[rows, best], dist[rows, best, -1], best
 
 
-def final_iou(boxes: torch.Tensor, target: torch.Tensor, best: torch.Tensor) -> torch.Tensor:
-    """IoU (B,) of the chosen mode's final box with the true final box.
+def chosen(dist: torch.Tensor, mode: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """ADE (B,) and FDE (B,) of ``mode`` (B,) from distances (B, K, T)."""
+    rows = _rows(dist)
+    return dist[rows, mode].mean(-1), dist[rows, mode, -1]
+
+
+def final_ious(boxes: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(B, K) IoU of every mode's final box with the true final box.
 
     ``boxes`` (B, K, T, 4) and ``target`` (B, T, 4) are centre x, centre y, width, height;
     widths and heights are floored at 1 px before the IoU.
     """
-    rows = torch.arange(boxes.shape[0], device=boxes.device)
-    final = boxes[rows, best, -1]
-    final = torch.cat([final[:, :2], final[:, 2:].clamp_min(1.0)], -1)
-    return box_iou(cxcywh_to_xyxy(final), cxcywh_to_xyxy(target[:, -1]))
+    final = boxes[:, :, -1]
+    final = torch.cat([final[..., :2], final[..., 2:].clamp_min(1.0)], -1)
+    return box_iou(cxcywh_to_xyxy(final), cxcywh_to_xyxy(target[:, None, -1]))
+
+
+def final_iou(boxes: torch.Tensor, target: torch.Tensor, best: torch.Tensor) -> torch.Tensor:
+    """IoU (B,) of the chosen mode's final box with the true final box (see ``final_ious``)."""
+    return final_ious(boxes, target)[_rows(boxes), best]
 
 
 def calibration(
@@ -55,3 +77,24 @@ def calibration(
     dist = Bivariate.from_moments(mean, cov, min_variance)
     d2 = dist.mahalanobis_sq(target)
     return dist.nll(target), d2 <= SIGMA_RADII_SQ[0], d2 <= SIGMA_RADII_SQ[1]
+
+
+def fit_temperature(
+    mean: torch.Tensor,
+    cov: torch.Tensor,
+    target: torch.Tensor,
+    min_variance: float,
+    grid: torch.Tensor | None = None,
+) -> float:
+    """The scale tau of the predicted standard deviations (cov * tau^2) whose 1- and 2-sigma
+    coverage of ``target`` is closest to the ideal 0.393 / 0.865 (least squares over a log
+    grid, 0.05 to 20); fitted on validation data, then applied unchanged to test."""
+    grid = torch.logspace(math.log10(0.05), math.log10(20.0), 241) if grid is None else grid
+    mean, cov, target = mean.double(), cov.double(), target.double()
+    errors = []
+    for tau in grid.tolist():
+        _, in1, in2 = calibration(mean, cov * tau**2, target, min_variance)
+        gap1 = in1.double().mean() - IDEAL_COVERAGE[0]
+        gap2 = in2.double().mean() - IDEAL_COVERAGE[1]
+        errors.append(float(gap1**2 + gap2**2))
+    return float(grid[int(torch.tensor(errors).argmin())])

@@ -31,11 +31,21 @@ class ConstVelBox(nn.Module):
         self.t_pred, self.scaling = t_pred, scaling
 
     def forward(self, box_past: torch.Tensor) -> Forecast:
-        last = xyxy_to_cxcywh(box_past[:, -1])
-        step = last - xyxy_to_cxcywh(box_past[:, -2])
-        if not self.scaling:
-            step = torch.cat([step[:, :2], torch.zeros_like(step[:, 2:])], -1)
-        ahead = torch.arange(1, self.t_pred + 1, dtype=last.dtype, device=last.device)
-        values = last[:, None] + ahead[None, :, None] * step[:, None]
-        values = torch.cat([values[..., :2], values[..., 2:].clamp_min(1.0)], -1).unsqueeze(1)
+        values = floor_size(constant_velocity(box_past, self.t_pred, self.scaling)).unsqueeze(1)
         return Forecast(values, values, None, stochastic=False)
+
+
+def constant_velocity(box_past: torch.Tensor, t_pred: int, scaling: bool) -> torch.Tensor:
+    """(B, t_pred, 4) centre x, centre y, width, height px: the last observed box moved by its
+    last observed step each frame (width and height too with ``scaling``)."""
+    last = xyxy_to_cxcywh(box_past[:, -1])
+    step = last - xyxy_to_cxcywh(box_past[:, -2])
+    if not scaling:
+        step = torch.cat([step[:, :2], torch.zeros_like(step[:, 2:])], -1)
+    ahead = torch.arange(1, t_pred + 1, dtype=last.dtype, device=last.device)
+    return last[:, None] + ahead[None, :, None] * step[:, None]
+
+
+def floor_size(boxes: torch.Tensor) -> torch.Tensor:
+    """Widths and heights of (..., 4) cx cy w h boxes floored at 1 px."""
+    return torch.cat([boxes[..., :2], boxes[..., 2:].clamp_min(1.0)], -1)

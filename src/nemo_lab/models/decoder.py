@@ -1,9 +1,20 @@
 """The autoregressive GRU decoder both streams share (one decode step, written once).
 
-Each step embeds the previous output (and, for the box stream, the step's ego prior), runs the
-GRU cell, applies the mode's dropout mask and the head. The head is a point (``dim`` numbers,
-MSE) or ``pairs`` bivariate Gaussians (5 raw numbers each, NLL): then each mode feeds back its
-mean, or with ``sample`` its own draw. ``teacher`` replaces what is fed back by the truth.
+Each step embeds what is fed back (and, for the box stream, the step's ego prior), runs the GRU
+cell, applies the mode's dropout mask and the head. The head is a point (``dim`` numbers, MSE)
+or ``pairs`` bivariate Gaussians (5 raw numbers each, NLL). ``base`` (N, dim) is added to the
+head's means (residual heads: the head predicts a change from it; zero weights give ``base``).
+
+How a Gaussian head's K modes are drawn, ``sampler`` (docs/SAMPLERS.md has the maths):
+- ``per_mode``: one standard-normal draw eps per mode and pair, shared by every step:
+  x_t = mu_t + L_t eps, L_t the Cholesky factor of Sigma_t; the mean is fed back, as in
+  training, so each step's marginal is exactly N(mu_t, Sigma_t) and a mode is one coherent
+  trajectory.
+- ``per_step``: a fresh draw every step, fed back (the paper's description); training feeds the
+  mean, so at test the decoder sees inputs it never saw (kept for comparison).
+- ``scheduled``: as ``per_step`` at test, and trained for it: each training step feeds the
+  truth with probability ``teacher_prob`` and else the model's own (detached) draw, so sigma is
+  the one-step conditional noise that chained draws at test assume.
 """
 
 from __future__ import annotations
@@ -14,6 +25,8 @@ from torch import nn
 from nemo_lab.core.gaussian import RAW_SIZE, Bivariate
 from nemo_lab.models.forecast import StreamOutput
 from nemo_lab.models.layers import ModeDropout
+
+SAMPLERS = ("per_step", "per_mode", "scheduled")
 
 
 class Decoder(nn.Module):
@@ -27,14 +40,21 @@ class Decoder(nn.Module):
         dropout: float,
         mc_dropout: bool,
         prior_embed: nn.Module | None = None,
+        sampler: str = "per_step",
+        sampled_pairs: int | None = None,
     ):
         super().__init__()
+        if sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
         self.feedback_embed = feedback_embed  # the ego stream shares it with its encoder
         self.prior_embed = prior_embed
         self.cell = nn.GRUCell(input_dim, hidden_dim)
         self.dropout = ModeDropout(dropout, mc_dropout)
         self.pairs = pairs
         self.head = nn.Linear(hidden_dim, RAW_SIZE * pairs if pairs else dim)
+        self.sampler = sampler
+        # Pairs beyond this are not drawn (their mean is the mode's value): e.g. the box size.
+        self.sampled_pairs = pairs if sampled_pairs is None else sampled_pairs
 
     def forward(
         self,
@@ -45,10 +65,22 @@ class Decoder(nn.Module):
         sample: bool = False,
         teacher: torch.Tensor | None = None,
         prior: torch.Tensor | None = None,
+        base: torch.Tensor | None = None,
+        teacher_prob: float = 1.0,
     ) -> StreamOutput:
-        """Decode ``steps`` steps from hidden state ``h`` (N, H) and first input ``prev`` (N, D);
-        ``prior`` (N, steps, P) is the per-step ego prior, ``teacher`` (N, steps, D)."""
+        """Decode ``steps`` steps from hidden state ``h`` (N, H) and first input ``prev`` (N, D).
+
+        ``prior`` (N, steps, P): the per-step ego prior. ``teacher`` (N, steps, D): the truth,
+        fed back instead of the own output with probability ``teacher_prob`` (1: teacher
+        forcing). ``sample``: Gaussian heads draw their modes as ``self.sampler`` says.
+        """
         mask = self.dropout.mask(h)
+        noise = None
+        if sample and self.pairs and self.sampler == "per_mode":
+            noise = [
+                torch.randn(h.shape[0], 2, dtype=h.dtype, device=h.device)
+                for _ in range(self.pairs)
+            ]
         values, means, raws = [], [], []
         for t in range(steps):
             inp = self.feedback_embed(prev)
@@ -57,25 +89,45 @@ class Decoder(nn.Module):
             h = self.cell(inp, h)
             raw = self.head(self.dropout(h, mask))
             if self.pairs:
-                dists = [self._pair(raw, i) for i in range(self.pairs)]
+                dists = [self._pair(raw, i, base) for i in range(self.pairs)]
                 mean = _joined([d.mu for d in dists])
-                prev = _joined([d.sample() for d in dists]) if sample else mean
+                value = mean
+                if sample:
+                    eps = [None] * self.pairs if noise is None else noise
+                    drawn = [
+                        d.sample(e) if i < self.sampled_pairs else d.mu
+                        for i, (d, e) in enumerate(zip(dists, eps, strict=True))
+                    ]
+                    value = _joined(drawn)
+                prev = mean if self.sampler == "per_mode" else value
                 raws.append(raw)
             else:
-                mean = prev = raw
-            values.append(prev)
+                mean = prev = value = raw if base is None else raw + base
+            values.append(value)
             means.append(mean)
             if teacher is not None:
-                prev = teacher[:, t]
+                prev = _teach(prev, teacher[:, t], teacher_prob)
         dists = None
         if self.pairs:
             raw = torch.stack(raws, 1)
-            dists = tuple(self._pair(raw, i) for i in range(self.pairs))
+            stacked_base = None if base is None else base[:, None]
+            dists = tuple(self._pair(raw, i, stacked_base) for i in range(self.pairs))
         return StreamOutput(torch.stack(values, 1), torch.stack(means, 1), dists, modes)
 
     @staticmethod
-    def _pair(raw: torch.Tensor, i: int) -> Bivariate:
-        return Bivariate.from_raw(raw[..., RAW_SIZE * i : RAW_SIZE * (i + 1)])
+    def _pair(raw: torch.Tensor, i: int, base: torch.Tensor | None) -> Bivariate:
+        dist = Bivariate.from_raw(raw[..., RAW_SIZE * i : RAW_SIZE * (i + 1)])
+        if base is None:
+            return dist
+        return Bivariate(dist.mu + base[..., 2 * i : 2 * i + 2], dist.sigma, dist.rho)
+
+
+def _teach(own: torch.Tensor, truth: torch.Tensor, probability: float) -> torch.Tensor:
+    """The truth with ``probability`` per row, else the own output (no gradient through it)."""
+    if probability >= 1.0:
+        return truth
+    keep_truth = torch.rand(own.shape[0], 1, dtype=own.dtype, device=own.device) < probability
+    return torch.where(keep_truth, truth, own.detach())
 
 
 def _joined(parts: list[torch.Tensor]) -> torch.Tensor:

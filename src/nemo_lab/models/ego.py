@@ -14,9 +14,11 @@ class EgoMotionNet(nn.Module):
     """MLP embedding -> GRU encoder over past odometry -> autoregressive GRU decoder.
 
     The past is encoded once per agent; the K modes are folded into the batch and decoded
-    together. Each mode has its own dropout mask (epistemic) and, when ``sample``, feeds its own
-    Gaussian draw back at every step (aleatoric). The head is a point (D numbers, MSE) or a
-    bivariate Gaussian over (speed, yaw rate) (5 numbers, NLL).
+    together. Each mode has its own dropout mask (epistemic) and, when ``sample``, its own
+    Gaussian draws (aleatoric, as ``sampler`` says: see ``models.decoder``). The head is a point
+    (D numbers, MSE) or a bivariate Gaussian over (speed, yaw rate) (5 numbers, NLL).
+    ``head="residual"``: the head predicts the change from the last observed odometry, so an
+    untrained head forecasts Const-Vel; ``"absolute"`` predicts the odometry itself.
     """
 
     def __init__(
@@ -28,19 +30,25 @@ class EgoMotionNet(nn.Module):
         gaussian: bool,
         dropout: float,
         mc_dropout: bool,
+        head: str = "absolute",
+        sampler: str = "per_step",
     ):
         super().__init__()
+        if head not in ("absolute", "residual"):
+            raise ValueError(f"ego head must be 'absolute' or 'residual', got {head!r}")
         if gaussian and dim != 2:
             raise ValueError(
                 f"the Gaussian ego head models (speed, yaw rate) pairs: dim must be 2, "
                 f"got {dim} (ORB odometry has 3; use a point head)"
             )
         self.dim, self.t_pred, self.gaussian = dim, t_pred, gaussian
+        self.residual = head == "residual"
         self.norm = Standardizer(dim)
         self.embed = embedding(dim, embed_dim)
         self.encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
+        pairs = 1 if gaussian else 0
         self.decoder = Decoder(
-            self.embed, embed_dim, hidden_dim, dim, 1 if gaussian else 0, dropout, mc_dropout
+            self.embed, embed_dim, hidden_dim, dim, pairs, dropout, mc_dropout, sampler=sampler
         )
 
     @property
@@ -54,15 +62,20 @@ class EgoMotionNet(nn.Module):
         modes: int = 1,
         sample: bool = False,
         teacher: torch.Tensor | None = None,
+        teacher_prob: float = 1.0,
     ) -> StreamOutput:
         """Decode ``modes`` futures per agent; ``teacher`` (B, T_pred, D), the normalised true
-        future, replaces the fed-back output (teacher forcing: Gaussian heads learn the
-        one-step conditional that ancestral sampling at test then chains)."""
+        future, is fed back instead of the own output with probability ``teacher_prob``."""
         x = self.norm(past)
         _, h = self.encoder(self.embed(x))
         h = h[-1].repeat_interleave(modes, 0)
         prev = x[:, -1].repeat_interleave(modes, 0)
-        return self.decoder(h, prev, self.t_pred, modes, sample, teacher)
+        base = prev if self.residual else None
+        if teacher is not None:
+            teacher = teacher.repeat_interleave(modes, 0)
+        return self.decoder(
+            h, prev, self.t_pred, modes, sample, teacher, base=base, teacher_prob=teacher_prob
+        )
 
     def loss(self, out: StreamOutput, future: torch.Tensor) -> torch.Tensor:
         """Gaussian NLL (aleatoric rows) or MSE, in normalised units, averaged over steps."""
@@ -70,6 +83,10 @@ class EgoMotionNet(nn.Module):
         if out.dists is not None:
             return out.dists[0].nll(target).mean()
         return (out.means - target).pow(2).mean()
+
+    @property
+    def sampler(self) -> str:
+        return self.decoder.sampler
 
     def forecast(self, out: StreamOutput, stochastic: bool) -> Forecast:
         """Physical units, unfolded to (B, K, T, D)."""

@@ -7,6 +7,7 @@ import torch
 from torch import nn
 
 from nemo_lab.core.geometry import xyxy_to_cxcywh
+from nemo_lab.models.baselines import constant_velocity, floor_size
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
@@ -19,9 +20,16 @@ class FOLNet(nn.Module):
 
     At each future step the decoder's input holds the embedding of its own previous output
     and, with an ego prior, the embedding of that step of one sampled ego future (mode k of the
-    ego stream conditions mode k of the boxes). Outputs are offsets from the last observed box,
-    normalised by image size and by their training-split scale. Head: 4 numbers (MSE) or two
-    bivariate Gaussians, centre and size (10 numbers, NLL).
+    ego stream conditions mode k of the boxes). Head: 4 numbers (MSE) or two bivariate
+    Gaussians, centre and size (10 numbers, NLL), on targets normalised by image size and their
+    training-split scale:
+    - ``head="offset"``: each step's offset from the last observed box (the FOL target);
+    - ``head="residual"``: each step's increment beyond constant-velocity extrapolation of
+      centre and size; the path is Const-Vel plus the running sum of the increments, so an
+      untrained (zero) head is exactly Const-Vel with scaling. The Gaussian is on increments:
+      a mode's position covariance is (sum_s L_s)(sum_s L_s)^T when a mode shares one draw
+      over all steps (``sampler="per_mode"``), sum_s Sigma_s when draws are independent.
+    ``sample_size=False``: modes differ in their centre only (each mode's size is its mean).
     """
 
     def __init__(
@@ -35,9 +43,15 @@ class FOLNet(nn.Module):
         mc_dropout: bool,
         flow_dim: int = 0,
         ego_dim: int = 0,
+        head: str = "offset",
+        sampler: str = "per_step",
+        sample_size: bool = True,
     ):
         super().__init__()
+        if head not in ("offset", "residual"):
+            raise ValueError(f"box head must be 'offset' or 'residual', got {head!r}")
         self.t_pred, self.gaussian = t_pred, gaussian
+        self.residual = head == "residual"
         self.flow_dim, self.ego_dim = flow_dim, ego_dim
         width, height = image_size
         self.register_buffer(
@@ -67,6 +81,8 @@ class FOLNet(nn.Module):
             dropout,
             mc_dropout,
             prior_embed=ego_embed,
+            sampler=sampler,
+            sampled_pairs=None if sample_size else 1,
         )
 
     @property
@@ -80,13 +96,23 @@ class FOLNet(nn.Module):
         change = torch.cat([torch.zeros_like(boxes[:, :1]), boxes[:, 1:] - boxes[:, :-1]], 1)
         return torch.cat([boxes, change], -1)
 
+    @property
+    def sampler(self) -> str:
+        return self.decoder.sampler
+
     def offsets(self, box_past: torch.Tensor, box_future: torch.Tensor) -> torch.Tensor:
-        """Targets: future cxcywh minus the last observed one, over the image size."""
+        """Targets over the image size: future cxcywh minus the last observed one (offset
+        head), or each step's increment minus the last observed step (residual head)."""
         last = xyxy_to_cxcywh(box_past[:, -1:]) / self.image_scale
-        return xyxy_to_cxcywh(box_future) / self.image_scale - last
+        future = xyxy_to_cxcywh(box_future) / self.image_scale
+        if not self.residual:
+            return future - last
+        before = xyxy_to_cxcywh(box_past[:, -2:-1]) / self.image_scale
+        increments = torch.diff(torch.cat([last, future], 1), dim=1)
+        return increments - (last - before)
 
     def targets(self, box_past: torch.Tensor, box_future: torch.Tensor) -> torch.Tensor:
-        """What the decoder predicts: normalised offsets from the last observed box."""
+        """What the decoder predicts: the normalised offsets or increments."""
         return self.offset_norm(self.offsets(box_past, box_future))
 
     def fit_normalisation(
@@ -106,10 +132,11 @@ class FOLNet(nn.Module):
         modes: int = 1,
         sample: bool = False,
         teacher: torch.Tensor | None = None,
+        teacher_prob: float = 1.0,
     ) -> StreamOutput:
         """``ego_prior`` (B * modes, T_pred, ego_dim) is the ego stream's normalised output;
-        ``teacher`` (B, T_pred, 4), the normalised true offsets, replaces the fed-back output
-        (teacher forcing, for Gaussian heads)."""
+        ``teacher`` (B, T_pred, 4), the normalised true targets, is fed back instead of the
+        own output with probability ``teacher_prob``."""
         _, h = self.box_encoder(self.box_embed(self.box_norm(self.box_features(box_past))))
         h = h[-1]
         if self.flow_dim:
@@ -123,7 +150,11 @@ class FOLNet(nn.Module):
             )
         h = h.repeat_interleave(modes, 0)
         prev = torch.zeros(h.shape[0], 4, dtype=h.dtype, device=h.device)
-        return self.decoder(h, prev, self.t_pred, modes, sample, teacher, ego_prior)
+        if teacher is not None:
+            teacher = teacher.repeat_interleave(modes, 0)
+        return self.decoder(
+            h, prev, self.t_pred, modes, sample, teacher, ego_prior, teacher_prob=teacher_prob
+        )
 
     def loss(
         self, out: StreamOutput, box_past: torch.Tensor, box_future: torch.Tensor
@@ -137,13 +168,30 @@ class FOLNet(nn.Module):
     def forecast(self, out: StreamOutput, box_past: torch.Tensor, stochastic: bool) -> Forecast:
         """Modes as centre x, centre y, width, height in pixels: (B, K, T, 4)."""
         scale = self.offset_norm.std * self.image_scale
-        last = xyxy_to_cxcywh(box_past[:, -1:]).repeat_interleave(out.modes, 0)
         unfold = lambda t: t.reshape(-1, out.modes, *t.shape[1:])  # noqa: E731
-        values = unfold(out.values * scale + last)
-        means = unfold(out.means * scale + last)
+        if not self.residual:
+            last = xyxy_to_cxcywh(box_past[:, -1:]).repeat_interleave(out.modes, 0)
+            values = unfold(out.values * scale + last)
+            means = unfold(out.means * scale + last)
+            covs = None
+            if out.dists is not None:
+                centre = out.dists[0].affine(scale[:2], last[..., :2]).covariance()
+                size = out.dists[1].affine(scale[2:], last[..., 2:]).covariance()
+                covs = unfold(torch.stack([centre, size], 2))
+            return Forecast(values, means, covs, stochastic)
+        path = constant_velocity(box_past, self.t_pred, scaling=True)
+        path = path.repeat_interleave(out.modes, 0)
+        values = floor_size(path + torch.cumsum(out.values * scale, 1))
+        means = floor_size(path + torch.cumsum(out.means * scale, 1))
         covs = None
         if out.dists is not None:
-            centre = out.dists[0].affine(scale[:2], last[..., :2]).covariance()
-            size = out.dists[1].affine(scale[2:], last[..., 2:]).covariance()
-            covs = unfold(torch.stack([centre, size], 2))
-        return Forecast(values, means, covs, stochastic)
+            pairs = []
+            for i, dist in enumerate(out.dists):
+                step = dist.affine(scale[2 * i : 2 * i + 2], torch.zeros(2, device=scale.device))
+                if self.sampler == "per_mode":
+                    chol = torch.cumsum(step.cholesky(), 1)
+                    pairs.append(chol @ chol.transpose(-1, -2))
+                else:
+                    pairs.append(torch.cumsum(step.covariance(), 1))
+            covs = unfold(torch.stack(pairs, 2))
+        return Forecast(unfold(values), unfold(means), covs, stochastic)

@@ -15,10 +15,11 @@ from typing import Any
 import torch
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import read_bytes
+from nemo_lab.core.files import atomic_write, read_bytes
 from nemo_lab.core.runfolder import CHECKPOINTS, LAST_CHECKPOINT
 
 MAX_CHECKPOINT_BYTES = 4 << 30  # the paper profile's checkpoints are tens of MB
+FINAL_CHECKPOINT = "final.ckpt"  # a run's final, calibrated models (what eval/predict/export use)
 STAGE_PREFERENCE = ("joint", "box", "ego")  # a run folder's final models: its last stage's
 
 
@@ -64,11 +65,13 @@ def checkpoint_stage(content: dict[str, Any]) -> str:
 
 
 def final_checkpoint(path: str | Path) -> Path:
-    """A checkpoint file as given, or a run folder's final model: the best checkpoint of its
-    last stage (joint, box, then ego)."""
+    """A checkpoint file as given, or a run folder's final model: ``checkpoints/final.ckpt``
+    (the trained, calibrated task), else the best checkpoint of its last stage."""
     path = local_path(path)
     if not path.is_dir():
         return path
+    if (path / CHECKPOINTS / FINAL_CHECKPOINT).is_file():
+        return path / CHECKPOINTS / FINAL_CHECKPOINT
     for stage in STAGE_PREFERENCE:
         folder = path / CHECKPOINTS / stage
         best = sorted(p for p in folder.glob("best-*.ckpt")) if folder.is_dir() else []
@@ -98,3 +101,12 @@ def load_task(path: str | Path) -> tuple[Any, dict[str, Any]]:
             str(file), "state_dict", f"does not fit its own description ({err})"
         ) from err
     return task.eval(), dict(hparams.get("meta") or {})
+
+
+def save_final(task: Any, folder: Any) -> Path:
+    """Write the run's final task (trained and calibrated) as ``checkpoints/final.ckpt``: its
+    weights, buffers (normalisation, temperature) and the description that rebuilds it."""
+    path = folder.path / CHECKPOINTS / FINAL_CHECKPOINT
+    content = {"state_dict": task.state_dict(), "hyper_parameters": dict(task.hparams)}
+    atomic_write(path, lambda handle: torch.save(content, handle))
+    return path

@@ -72,6 +72,14 @@ class BoxConfig:
 
 
 @dataclass
+class SamplerConfig:
+    """``sampler``: how Gaussian heads draw their K modes (models/decoder.py, conf/sampler/)."""
+
+    kind: str = "per_step"  # per_mode | per_step | scheduled
+    teacher: list[float] | None = None  # scheduled sampling: truth probability, start and end
+
+
+@dataclass
 class TrainerConfig:
     """Passed to ``lightning.Trainer`` for every stage (each stage sets its own max_epochs)."""
 
@@ -121,6 +129,7 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     ego: EgoConfig = field(default_factory=EgoConfig)
     box: BoxConfig = field(default_factory=BoxConfig)
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     logger: Any = None  # name -> _partial_ Lightning logger config
     callbacks: Any = None  # name -> _partial_ Lightning callback config

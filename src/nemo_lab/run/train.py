@@ -28,7 +28,7 @@ from nemo_lab.core.instantiate import plain
 from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, config_hash, git_revision
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.run import build
-from nemo_lab.run.checkpoint import checkpoint_stage, local_path, read_checkpoint
+from nemo_lab.run.checkpoint import checkpoint_stage, local_path, read_checkpoint, save_final
 from nemo_lab.run.checks import check_config
 from nemo_lab.run.figures import write_figures
 from nemo_lab.run.schema import Stream
@@ -119,6 +119,12 @@ def _test(
     trainer, _ = build.trainer(cfg, folder.path, stage, 1, None, attempt)
     torch.manual_seed(seed_for(int(cfg.seed), stage))
     trainer.test(task, datamodule=datamodule, verbose=False)
+
+
+def _calibrate(cfg: DictConfig, task: L.LightningModule, dm: Any, stream: str) -> None:
+    """Fit the task's temperature on the validation split (seeded like every other pass)."""
+    torch.manual_seed(seed_for(int(cfg.seed), "calibrate", stream))
+    task.calibrate(dm.loader("val"))
 
 
 def _skip_to_checkpoint(task: L.LightningModule, resume: Resume) -> None:
@@ -219,11 +225,16 @@ def _run_stages(
             best_val = _fit(cfg, box_task, box_dm, folder, stage, epochs, resume, attempt)
             if box_task.ego is not None:
                 ego_task.model.load_state_dict(box_task.ego.state_dict())
+        _calibrate(cfg, box_task, box_dm, "box")
+        save_final(box_task, folder)
         _test(cfg, box_task, box_dm, folder, "test_box", attempt)
         results["box"] = box_task.test_results()
         results["box"]["flow"] = box_dm.use_flow
         curves["box"] = box_task.test_curve_results()
     if ego_dm is not None:
+        _calibrate(cfg, ego_task, ego_dm, "ego")
+        if box_dm is None:
+            save_final(ego_task, folder)
         _test(cfg, ego_task, ego_dm, folder, "test_ego", attempt)
         results["ego"] = ego_task.test_results()
         curves["ego"] = ego_task.test_curve_results()

@@ -15,8 +15,7 @@ task:
   _target_: nemo_lab.lit.box_task.BoxTask
   ego_weight: 0.2     # paper, V-B: loss = 0.2 ego + 1.0 box in the joint stage
   box_weight: 1.0
-  box_teacher_forcing: false
-  ego_teacher_forcing: ${oc.select:ego.task.teacher_forcing,false}
+  teacher_schedule: ${sampler.teacher}
 net:
   _target_: nemo_lab.models.fol.FOLNet
   t_pred: ${data.t_pred}
@@ -26,6 +25,9 @@ net:
   dropout: 0.0
   mc_dropout: false
   ego_dim: 0
+  head: offset          # offset (from the last box, FOL's) | residual (increments beyond Const-Vel)
+  sampler: ${sampler.kind}
+  sample_size: true     # false: modes differ in their centre only
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true

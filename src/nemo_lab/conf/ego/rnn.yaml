@@ -21,9 +21,11 @@ net:
   gaussian: false      # uncertainty: aleatoric -> bivariate Gaussian head, NLL
   dropout: 0.0         # uncertainty: epistemic -> 0.2, one mask per mode
   mc_dropout: false    # uncertainty: epistemic -> dropout kept on at test
+  head: absolute       # absolute | residual (changes from the last observed odometry)
+  sampler: ${sampler.kind}
 task:
   _target_: nemo_lab.lit.ego_task.EgoTask
-  teacher_forcing: false  # Gaussian head: feed the true previous step while training
+  teacher_schedule: ${sampler.teacher}
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true

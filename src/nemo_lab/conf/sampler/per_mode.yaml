@@ -1,0 +1,5 @@
+# One standard-normal draw per mode (and Gaussian pair) shared by all steps: x_t = mu_t + L_t eps
+# with the mean fed back, as in training. Each step's marginal is exactly N(mu_t, Sigma_t) and a
+# mode is one coherent trajectory.
+kind: per_mode
+teacher: null

@@ -1,0 +1,160 @@
+"""Coherent modes: the samplers' statistics, the residual heads, non-oracle metrics and the
+temperature fit, each against what its documentation says."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from nemo_lab.metrics import BestOfK
+from nemo_lab.metrics.functional import IDEAL_COVERAGE, calibration, fit_temperature
+from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
+from nemo_lab.models.ego import EgoMotionNet
+from nemo_lab.models.fol import FOLNet
+
+
+def _ego(sampler: str, head: str = "absolute") -> EgoMotionNet:
+    torch.manual_seed(0)
+    net = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False, head=head,
+                       sampler=sampler)  # fmt: skip
+    with torch.no_grad():  # wide enough noise to see it
+        net.decoder.head.bias[2:4] = -0.5
+    return net.eval()
+
+
+def _boxes(batch: int, steps: int, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    corner = torch.rand(batch, 1, 2, generator=g) * 500 + 100
+    drift = torch.randn(batch, 1, 2, generator=g) * 3
+    size = torch.rand(batch, 1, 2, generator=g) * 80 + 20
+    t = torch.arange(steps, dtype=torch.float32)[None, :, None]
+    x1y1 = corner + drift * t + 0.05 * t**2
+    return torch.cat([x1y1, x1y1 + size + 0.5 * t], -1)
+
+
+def test_per_mode_draws_have_the_predicted_mean_and_covariance_at_every_step():
+    net = _ego("per_mode")
+    past = torch.randn(1, 10, 2)
+    torch.manual_seed(1)
+    out = net(past, modes=40_000, sample=True)
+    dist = out.dists[0]
+    mu, cov = dist.mu[0], dist.covariance()[0]  # every mode feeds its mean back: one rollout
+    torch.testing.assert_close(dist.mu, mu.expand_as(dist.mu))
+    values = out.values  # (K, T, 2)
+    centred = values - values.mean(0)
+    empirical = torch.einsum("ktd,kte->tde", centred, centred) / (values.shape[0] - 1)
+    torch.testing.assert_close(values.mean(0), mu, atol=0.02, rtol=0)
+    torch.testing.assert_close(empirical, cov, atol=0.02, rtol=0.05)
+
+
+def test_per_mode_trajectories_are_smoother_than_per_step_draws():
+    past = torch.randn(8, 10, 2)
+    rough = []
+    for sampler in ("per_mode", "per_step"):
+        torch.manual_seed(2)
+        values = _ego(sampler)(past, modes=50, sample=True).values
+        second = values[:, 2:] - 2 * values[:, 1:-1] + values[:, :-2]
+        rough.append(second.pow(2).mean().item())
+    assert rough[0] < 0.25 * rough[1], rough
+
+
+def test_residual_heads_with_zero_weights_are_const_vel_exactly():
+    boxes = _boxes(6, 10)
+    for gaussian in (False, True):
+        torch.manual_seed(3)
+        net = FOLNet((1920, 1200), 20, 8, 16, gaussian=gaussian, dropout=0.0, mc_dropout=False,
+                     flow_dim=50, ego_dim=2, head="residual")  # fmt: skip
+        net.fit_normalisation(boxes, _boxes(6, 20, seed=1), torch.randn(6, 10, 50))
+        with torch.no_grad():
+            net.decoder.head.weight.zero_()
+            net.decoder.head.bias.zero_()
+        out = net(boxes, torch.randn(6, 10, 50), torch.randn(6, 20, 2))
+        means = net.forecast(out, boxes, stochastic=False).means
+        assert torch.equal(means, ConstVelBox(20, scaling=True)(boxes).values)
+    ego = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False,
+                       head="residual")  # fmt: skip
+    ego.norm.fit(torch.randn(50, 30, 2) * 3 + 5)
+    with torch.no_grad():
+        ego.decoder.head.weight.zero_()
+        ego.decoder.head.bias.zero_()
+    past = torch.randn(4, 10, 2) + 5
+    means = ego.forecast(ego(past), stochastic=False).means
+    torch.testing.assert_close(means, ConstVelEgo(20)(past).values, rtol=0, atol=1e-5)
+
+
+def test_residual_box_position_covariance_matches_its_draws():
+    """Per-mode draws of increments, integrated: the position covariance the forecast reports
+    is that of the sampled paths (one shared draw per mode: (sum L)(sum L)^T)."""
+    boxes = _boxes(1, 10)
+    torch.manual_seed(4)
+    net = FOLNet((1920, 1200), 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False,
+                 head="residual", sampler="per_mode")  # fmt: skip
+    net.fit_normalisation(boxes, _boxes(1, 20, seed=2), None)
+    net.eval()
+    torch.manual_seed(5)
+    forecast = net.forecast(net(boxes, modes=30_000, sample=True), boxes, stochastic=True)
+    paths = forecast.values[0, :, :, :2].double()  # (K, T, 2)
+    centred = paths - paths.mean(0)
+    empirical = torch.einsum("ktd,kte->tde", centred, centred) / (paths.shape[0] - 1)
+    reported = forecast.covs[0, 0, :, 0].double()
+    torch.testing.assert_close(
+        empirical, reported, rtol=0.05, atol=0.05 * reported.abs().max().item()
+    )
+
+
+def test_top1_and_independent_minima_match_numpy():
+    rng = np.random.default_rng(0)
+    pred = rng.normal(size=(5, 4, 6, 2))
+    truth = rng.normal(size=(5, 6, 2))
+    scores = rng.normal(size=(5, 4))
+    boxes = np.concatenate([pred, np.abs(rng.normal(size=(5, 4, 6, 2))) + 0.5], -1)
+    target_boxes = np.concatenate([truth, np.abs(rng.normal(size=(5, 6, 2))) + 0.5], -1)
+    metric = BestOfK(with_iou=True)
+    t = lambda a: torch.as_tensor(a)  # noqa: E731
+    metric.update(t(pred), t(truth), t(boxes), t(target_boxes), scores=t(scores))
+    got = {k: v.item() for k, v in metric.compute().items()}
+    dist = np.linalg.norm(pred - truth[:, None], axis=-1)
+    top = scores.argmax(1)
+    rows = np.arange(5)
+    assert got["ade_top1"] == pytest.approx(dist[rows, top].mean(-1).mean())
+    assert got["fde_top1"] == pytest.approx(dist[rows, top, -1].mean())
+    assert got["min_fde"] == pytest.approx(dist[..., -1].min(1).mean())
+    best = dist.mean(-1).argmin(1)
+    assert got["fde"] == pytest.approx(dist[rows, best, -1].mean())
+
+    def iou(a, b):
+        ax1, ay1, ax2, ay2 = (
+            a[..., 0] - a[..., 2] / 2,
+            a[..., 1] - a[..., 3] / 2,
+            a[..., 0] + a[..., 2] / 2,
+            a[..., 1] + a[..., 3] / 2,
+        )  # noqa: E501
+        bx1, by1, bx2, by2 = (
+            b[..., 0] - b[..., 2] / 2,
+            b[..., 1] - b[..., 3] / 2,
+            b[..., 0] + b[..., 2] / 2,
+            b[..., 1] + b[..., 3] / 2,
+        )  # noqa: E501
+        iw = np.clip(np.minimum(ax2, bx2) - np.maximum(ax1, bx1), 0, None)
+        ih = np.clip(np.minimum(ay2, by2) - np.maximum(ay1, by1), 0, None)
+        inter = iw * ih
+        return inter / ((ax2 - ax1) * (ay2 - ay1) + (bx2 - bx1) * (by2 - by1) - inter)
+
+    final = np.maximum(boxes[:, :, -1], [[[-np.inf, -np.inf, 1.0, 1.0]]])
+    ious = iou(final, target_boxes[:, None, -1])
+    assert got["max_fiou"] == pytest.approx(ious.max(1).mean())
+    assert got["fiou_top1"] == pytest.approx(ious[rows, top].mean())
+
+
+def test_temperature_fit_recovers_a_miscalibrated_scale():
+    torch.manual_seed(6)
+    n = 20_000
+    cov = torch.tensor([[4.0, 1.0], [1.0, 2.0]]).expand(n, 2, 2)
+    truth = torch.distributions.MultivariateNormal(torch.zeros(2), cov[0]).sample((n,))
+    overconfident = cov / 9.0  # sigma three times too small
+    tau = fit_temperature(torch.zeros(n, 2), overconfident, truth, 1e-9)
+    assert tau == pytest.approx(3.0, rel=0.05)
+    _, in1, in2 = calibration(torch.zeros(n, 2), overconfident * tau**2, truth, 1e-9)
+    assert abs(in1.double().mean() - IDEAL_COVERAGE[0]) < 0.01
+    assert abs(in2.double().mean() - IDEAL_COVERAGE[1]) < 0.01
