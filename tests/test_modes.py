@@ -129,13 +129,13 @@ def test_top1_and_independent_minima_match_numpy():
             a[..., 1] - a[..., 3] / 2,
             a[..., 0] + a[..., 2] / 2,
             a[..., 1] + a[..., 3] / 2,
-        )  # noqa: E501
+        )
         bx1, by1, bx2, by2 = (
             b[..., 0] - b[..., 2] / 2,
             b[..., 1] - b[..., 3] / 2,
             b[..., 0] + b[..., 2] / 2,
             b[..., 1] + b[..., 3] / 2,
-        )  # noqa: E501
+        )
         iw = np.clip(np.minimum(ax2, bx2) - np.maximum(ax1, bx1), 0, None)
         ih = np.clip(np.minimum(ay2, by2) - np.maximum(ay1, by1), 0, None)
         inter = iw * ih
