@@ -8,8 +8,8 @@ COMMA := ,
 # The rows of each table, in the paper's order (one list: src/nemo_lab/report/paper.py).
 TABLE1 = $(shell $(PYTHON) -m nemo_lab.report.paper 1)
 TABLE2 = $(shell $(PYTHON) -m nemo_lab.report.paper 2)
-# Two jobs at a time with one torch thread each: small GRUs use two cores better this way.
-SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1 trainer.enable_progress_bar=false
+# Two jobs at a time, one torch thread each (the run default): small GRUs use two cores best so.
+SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.enable_progress_bar=false
 
 .PHONY: install test test-all train lint clean table1 table2 tables table-kitti bench
 
@@ -17,11 +17,14 @@ install:  ## torch first (the CPU build on disk by default; override TORCH=... f
 	$(PYTHON) -m pip install "$(TORCH)"
 	$(PYTHON) -m pip install -e ".[dev]"
 
+# One thread per process for the test suite: as fast on an idle machine, far faster on a busy one.
+THREADS_ENV = OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+
 test:  ## fast suite (well under 10 minutes on 2 cores)
-	$(PYTHON) -m pytest -q
+	$(THREADS_ENV) $(PYTHON) -m pytest -q
 
 test-all:  ## fast suite plus slow end-to-end checks
-	$(PYTHON) -m pytest -q -m "slow or not slow"
+	$(THREADS_ENV) $(PYTHON) -m pytest -q -m "slow or not slow"
 
 train:  ## full NEMO (RNN-AE) on the default synthetic world; pass overrides with ARGS="..."
 	$(PYTHON) -m nemo_lab experiment=rnn_ae $(ARGS)

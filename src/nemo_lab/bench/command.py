@@ -1,4 +1,6 @@
-"""``nemo-lab bench [json=FILE] [quick=true]``: run every measurement, print it, save it."""
+"""``nemo-lab bench [json=FILE] [quick=true] [compile=true]``: run every measurement, print it,
+save it. Eager and compiled are measured in the same run, each beside the matmul peak of this
+machine now; ``quick`` (under a minute) skips the compiled path and the sweep projection."""
 
 from __future__ import annotations
 
@@ -10,9 +12,12 @@ import torch
 
 from nemo_lab.bench.data import bench_data, bench_flow
 from nemo_lab.bench.inference import bench_inference
+from nemo_lab.bench.projection import project_sweeps
 from nemo_lab.bench.rows import row_config, row_tasks
 from nemo_lab.bench.timing import matmul_peak_gflops, peak_rss_mb
 from nemo_lab.bench.training import bench_training
+
+K = 10
 
 
 def _cpu() -> str:
@@ -32,8 +37,26 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def measure(quick: bool) -> dict[str, Any]:
+def _training(quick: bool, compiled: bool, cache: str) -> list[dict[str, Any]]:
+    steps = 10 if quick else 40
+    rows = []
+    for kind, experiment in (("ego", "ego/rnn_ae"), ("box", "rnn_e"), ("joint", "rnn_ae")):
+        if quick and kind == "box":
+            continue
+        for compile_ in (False, True) if compiled else (False,):
+            overrides = ["data.synthetic.videos=40", f"compile={str(compile_).lower()}"]
+            tasks = row_tasks(row_config(experiment, cache, *overrides))
+            dm, task = tasks["ego" if kind == "ego" else "box"]
+            if kind == "box":
+                task.ego = None  # the box stream alone (as a row without an ego prior trains)
+            row = bench_training(kind, task, dm, steps)
+            rows.append({"task": kind, "compiled": compile_, **row})
+    return rows
+
+
+def measure(quick: bool, compiled: bool) -> dict[str, Any]:
     repeats = 3 if quick else 9
+    compiled = compiled and not quick
     report: dict[str, Any] = {
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
@@ -43,32 +66,64 @@ def measure(quick: bool) -> dict[str, Any]:
     }
     with tempfile.TemporaryDirectory() as cache:
         cfg = row_config("rnn_ae", cache, "data.synthetic.videos=40")
-        tasks = row_tasks(cfg)
-        box_dm, box_task = tasks["box"]
+        box_dm, box_task = row_tasks(cfg)["box"]
+        twin = None
+        if compiled:
+            twin = row_tasks(
+                row_config("rnn_ae", cache, "data.synthetic.videos=40", "compile=true")
+            )
+            twin = twin["box"][1]
+            twin.load_state_dict(box_task.state_dict())
         agents = [1, 32] if quick else [1, 32, 128, 1024]
-        report["inference"] = bench_inference(box_task, box_dm, agents, 10, repeats)
+        report["inference"] = bench_inference(box_task, box_dm, agents, K, repeats, twin)
         for row in report["inference"]:
             share = row["batched_gflops"] / report["matmul_peak_gflops"]
             row["share_of_matmul_peak"] = round(share, 4)
-        steps = 10 if quick else 40
-        report["training"] = [
-            bench_training("ego", tasks["ego"][1], tasks["ego"][0], steps),
-            bench_training("joint", box_task, box_dm, steps),
-        ]
+        report["gpu"] = _gpu(box_task, box_dm, repeats)
+        report["training"] = _training(quick, compiled, cache)
+        if not quick:
+            eager = {r["task"]: r["step_ms"] for r in report["training"] if not r["compiled"]}
+            per_mode = next(r for r in report["inference"] if r["agents"] == 128)
+            mode_ms = per_mode.get("compiled_ms", per_mode["batched_ms"]) / (128 * K)
+            report["sweep_projection"] = project_sweeps(cache, eager, mode_ms)
     report["data"] = bench_data(quick)
     report["flow"] = bench_flow(1 if quick else 3)
     report["peak_rss_mb"] = peak_rss_mb()
     return report
 
 
-def bench_command(json: str | None, quick: bool, compile: bool) -> int:
-    report = measure(quick)
+def _gpu(task: Any, dm: Any, repeats: int) -> list[dict[str, Any]] | str:
+    """The same inference rows on a CUDA device (fp32 and bf16 autocast), or why not."""
+    if not torch.cuda.is_available():
+        return "skipped: no CUDA device"
+    task = task.to("cuda")
+    rows = []
+    for bf16 in (False, True):
+        for row in bench_inference(task, dm, [1, 32, 128, 1024], K, repeats, device="cuda",
+                                   bf16=bf16, reference_upto=32):  # fmt: skip
+            rows.append({**row, "bf16": bf16, "gpu": torch.cuda.get_device_name()})
+    task.to("cpu")
+    return rows
+
+
+def bench_command(json: str | None, quick: bool, compile: bool, threads: int) -> int:
+    if threads:
+        torch.set_num_threads(threads)
+    report = measure(quick, compile)
     print(f"torch {report['torch']}, {report['threads']} threads, {report['cpu']}")
     print(f"fp32 matmul peak (1024^3): {report['matmul_peak_gflops']} GFLOP/s\n")
-    print("Inference, full NEMO RNN-AE, K=10, MC dropout on (median ms):")
+    print(f"Inference, full NEMO RNN-AE, K={K}, MC dropout on (median ms):")
     print(_table(report["inference"]), "\n")
-    print("Training step, the default (CPU) sizing:")
+    if isinstance(report["gpu"], list):
+        print("The same on the GPU:")
+        print(_table(report["gpu"]), "\n")
+    else:
+        print(f"GPU: {report['gpu']}\n")
+    print("Training steps, the default (CPU) sizing:")
     print(_table(report["training"]), "\n")
+    if "sweep_projection" in report:
+        print("Table sweeps, projected from these figures:")
+        print(_table(report["sweep_projection"]), "\n")
     print("Optical flow + ROI pooling of 10 boxes, rendered synthetic frames:")
     print(_table(report["flow"]), "\n")
     print("Data:")

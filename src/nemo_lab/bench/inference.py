@@ -1,8 +1,11 @@
 """Forecast latency of a row's task: all agents and modes in one batched call against the
-straightforward loop over agents and modes at batch size 1 (the same task, the same code)."""
+straightforward loop over agents and modes at batch size 1 (the same task, the same code),
+eager and compiled, on the CPU and, when there is one, on a CUDA device."""
 
 from __future__ import annotations
 
+import time
+from contextlib import nullcontext
 from typing import Any
 
 import torch
@@ -12,16 +15,22 @@ from nemo_lab.bench.timing import median_ms
 from nemo_lab.data.batch import Batch
 
 
-def agents_batch(dm: Any, agents: int) -> Batch:
+def agents_batch(dm: Any, agents: int, device: str = "cpu") -> Batch:
     """``agents`` real windows of the data module (repeated if it has fewer)."""
     windows = dm.sets["train"].windows
-    return windows.select(torch.arange(agents) % len(windows))
+    batch = windows.select(torch.arange(agents) % len(windows))
+    fields = {k: getattr(batch, k) for k in ("ego_past", "box_past", "flow_past", "video")}
+    return Batch(**{k: None if v is None else v.to(device) for k, v in fields.items()})
 
 
-def batched(task: Any, batch: Batch, k: int) -> torch.Tensor:
+def batched(task: Any, batch: Batch, k: int, bf16: bool = False) -> torch.Tensor:
     task.k = k
-    with torch.inference_mode():
-        return task.forecast(batch).values
+    autocast = torch.autocast(batch.box_past.device.type, torch.bfloat16) if bf16 else nullcontext()
+    with torch.inference_mode(), autocast:
+        values = task.forecast(batch).values
+    if values.is_cuda:
+        torch.cuda.synchronize()
+    return values
 
 
 def reference(task: Any, batch: Batch, k: int) -> torch.Tensor:
@@ -29,7 +38,7 @@ def reference(task: Any, batch: Batch, k: int) -> torch.Tensor:
     rows = []
     with torch.inference_mode():
         for a in range(len(batch)):
-            one = batch.select(torch.tensor([a]))
+            one = batch.select(torch.tensor([a], device=batch.box_past.device))
             rows.append(torch.cat([task.forecast(one, modes=1).values for _ in range(k)], 1))
     return torch.cat(rows)
 
@@ -41,16 +50,14 @@ def _gru(inp: int, hidden: int) -> int:
 def _linears(module: nn.Module | None) -> int:
     if module is None:
         return 0
-    return sum(
-        2 * m.in_features * m.out_features for m in module.modules() if isinstance(m, nn.Linear)
-    )
+    layers = (m for m in module.modules() if isinstance(m, nn.Linear))
+    return sum(2 * m.in_features * m.out_features for m in layers)
 
 
 def forecast_flops(task: Any, agents: int, k: int, t_obs: int) -> int:
     """Multiply-adds x 2 of the GRUs and linear layers of one batched forecast."""
-    box, ego = task.box, task.ego
     per_agent, per_mode = 0, 0
-    for stream in (box, ego):
+    for stream in (task.box, task.ego):
         if stream is None:
             continue
         for encoder in (m for m in stream.children() if isinstance(m, nn.GRU)):
@@ -64,22 +71,48 @@ def forecast_flops(task: Any, agents: int, k: int, t_obs: int) -> int:
     return agents * per_agent + agents * k * per_mode
 
 
-def bench_inference(task: Any, dm: Any, agent_counts: list[int], k: int, repeats: int,
-                    reference_upto: int = 128) -> list[dict[str, Any]]:  # fmt: skip
+def bench_inference(
+    task: Any,
+    dm: Any,
+    agent_counts: list[int],
+    k: int,
+    repeats: int,
+    compiled: Any = None,
+    device: str = "cpu",
+    bf16: bool = False,
+    reference_upto: int = 128,
+) -> list[dict[str, Any]]:
+    """One row per agent count: ``batched_ms`` (eager), ``reference_ms`` and ``speedup`` (up
+    to ``reference_upto`` agents), ``compiled_ms`` and ``compile_s`` (the first compiled call,
+    shape by shape) when ``compiled`` (the same task with compiled decoders) is given."""
     task.eval()
     t_obs = int(dm.cfg.t_obs)
     rows = []
     for agents in agent_counts:
-        batch = agents_batch(dm, agents)
-        ms = median_ms(lambda b=batch: batched(task, b, k), repeats)
-        row: dict[str, Any] = {"agents": agents, "k": k, "batched_ms": round(ms, 2)}
+        batch = agents_batch(dm, agents, device)
+        ms = median_ms(lambda b=batch: batched(task, b, k, bf16), repeats)
+        row: dict[str, Any] = {
+            "device": device,
+            "agents": agents,
+            "k": k,
+            "batched_ms": round(ms, 2),
+        }
         if agents <= reference_upto:
             ref = median_ms(lambda b=batch: reference(task, b, k), max(1, repeats // 3), warmup=1)
             row.update(reference_ms=round(ref, 2), speedup=round(ref / ms, 1))
+        if compiled is not None:
+            compiled.eval()
+            start = time.perf_counter()
+            batched(compiled, batch, k, bf16)
+            row["compile_s"] = round(time.perf_counter() - start, 2)
+            row["compiled_ms"] = round(
+                median_ms(lambda b=batch: batched(compiled, b, k, bf16), repeats), 2
+            )
         flops = forecast_flops(task, agents, k, t_obs)
+        best = min(ms, row.get("compiled_ms", ms))
         row.update(
-            agents_per_s=round(agents / (ms / 1000), 1),
-            batched_gflops=round(flops / (ms / 1000) / 1e9, 3),
+            agents_per_s=round(agents / (best / 1000), 1),
+            batched_gflops=round(flops / (best / 1000) / 1e9, 3),
             forecast_mflop=round(flops / 1e6, 2),
         )
         rows.append(row)

@@ -71,8 +71,9 @@ class BenchSettings:
     """
 
     json: str | None = None
-    quick: bool = False
+    quick: bool = False  # under a minute: small batches only, no compiled path, no projection
     compile: bool = True  # also measure torch.compile (reports its compile time)
+    threads: int = 1  # torch intra-op threads, as a run uses by default
 
 
 @dataclass

@@ -24,7 +24,9 @@ tags: []                  # free labels recorded with the run
 seed: 0                   # seeds the model init, every epoch's shuffling, dropout and sampling
 k: 10                     # modes sampled at evaluation (best-of-K ADE/FDE/FIOU)
 ckpt_path: null           # resume: `last` (this run folder's last checkpoints) or a .ckpt file
-threads: 0                # torch intra-op threads; 0 keeps torch's default
+threads: 1                # torch intra-op threads (0: torch's default). 1 is as fast as 2 on an idle
+                          # 2-core machine and 3.5x faster on a loaded one (README, Performance)
+compile: false            # torch.compile the decoders (same numbers up to float rounding)
 figures: true             # write figures into the run folder at the end of test
 
 hydra:

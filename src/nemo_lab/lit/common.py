@@ -59,6 +59,18 @@ class EpochSeed(L.Callback):
         torch.manual_seed(seed_for(self.seed, self.stage, trainer.current_epoch))
 
 
+def compile_decoders(*nets: nn.Module | None) -> None:
+    """``torch.compile`` each learned stream's autoregressive decoder (the per-operator cost of
+    its 20-step loop); inductor draws random numbers as eager does (``fallback_random``), so a
+    compiled run differs from the eager one only by float rounding."""
+    import torch._inductor.config as inductor
+
+    inductor.fallback_random = True
+    for net in nets:
+        if net is not None and hasattr(net, "decoder"):
+            net.decoder.compile()
+
+
 def teacher_probability(schedule: list[float] | None, epoch: int, epochs: int) -> float | None:
     """The probability of feeding the truth at ``epoch`` of ``epochs``: linear from
     ``schedule[0]`` to ``schedule[1]`` (scheduled sampling); None without a schedule."""

@@ -89,11 +89,11 @@ class Decoder(nn.Module):
             h = self.cell(inp, h)
             raw = self.head(self.dropout(h, mask))
             if self.pairs:
-                dists = [self._pair(raw, i, base) for i in range(self.pairs)]
-                mean = _joined([d.mu for d in dists])
+                mean = self._means(raw, base)
                 value = mean
                 if sample:
                     eps = [None] * self.pairs if noise is None else noise
+                    dists = [self._pair(raw, i, base) for i in range(self.pairs)]
                     drawn = [
                         d.sample(e) if i < self.sampled_pairs else d.mu
                         for i, (d, e) in enumerate(zip(dists, eps, strict=True))
@@ -112,7 +112,15 @@ class Decoder(nn.Module):
             raw = torch.stack(raws, 1)
             stacked_base = None if base is None else base[:, None]
             dists = tuple(self._pair(raw, i, stacked_base) for i in range(self.pairs))
-        return StreamOutput(torch.stack(values, 1), torch.stack(means, 1), dists, modes)
+        stacked_means = torch.stack(means, 1)
+        stacked_values = torch.stack(values, 1) if sample else stacked_means
+        return StreamOutput(stacked_values, stacked_means, dists, modes)
+
+    def _means(self, raw: torch.Tensor, base: torch.Tensor | None) -> torch.Tensor:
+        """The head's means (each pair's first two numbers), plus ``base``: no distribution
+        needs building where nothing is drawn."""
+        mean = _joined([raw[..., RAW_SIZE * i : RAW_SIZE * i + 2] for i in range(self.pairs)])
+        return mean if base is None else mean + base
 
     @staticmethod
     def _pair(raw: torch.Tensor, i: int, base: torch.Tensor | None) -> Bivariate:

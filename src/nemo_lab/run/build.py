@@ -17,7 +17,7 @@ from nemo_lab.data.batch import Batch
 from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.loading import LoadedData
 from nemo_lab.lit.box_task import BoxTask
-from nemo_lab.lit.common import EpochSeed
+from nemo_lab.lit.common import EpochSeed, compile_decoders
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.run.schema import Prior, Stream
 
@@ -55,7 +55,7 @@ def meta(cfg: DictConfig, data: LoadedData, experiment: str | None, digest: str)
 
 
 def ego_task(cfg: DictConfig, data: LoadedData, meta_info: dict) -> EgoTask:
-    return build(
+    task = build(
         cfg.ego.task,
         "ego.task",
         nested=False,
@@ -67,6 +67,9 @@ def ego_task(cfg: DictConfig, data: LoadedData, meta_info: dict) -> EgoTask:
         lr_schedule=plain(cfg.ego.lr_schedule),
         meta=meta_info,
     )
+    if cfg.compile:
+        compile_decoders(task.model)
+    return task
 
 
 def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
@@ -77,7 +80,7 @@ def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
         flow_dim = train.flow_past.shape[-1] if dm.use_flow else 0
         net = {**net, "image_size": list(dm.data.image_size), "flow_dim": flow_dim}
     prior = has_prior(cfg)
-    return build(
+    task = build(
         cfg.box.task,
         "box.task",
         nested=False,
@@ -90,6 +93,9 @@ def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
         ego_lr_schedule=plain(cfg.ego.lr_schedule) if prior else None,
         meta=meta_info,
     )
+    if cfg.compile:
+        compile_decoders(task.box, task.ego)
+    return task
 
 
 def train_windows(dm: WindowDataModule) -> Batch:

@@ -123,7 +123,8 @@ class TrainConfig:
     seed: int = 0
     k: int = 10
     ckpt_path: str | None = None
-    threads: int = 0
+    threads: int = 1
+    compile: bool = False  # torch.compile the decoders (float rounding may differ from eager)
     figures: bool = True
     debug: str | None = None  # set by conf/debug/*: the report refuses such runs
     data: DataConfig = field(default_factory=DataConfig)
