@@ -104,7 +104,7 @@ def load_data(cfg: DictConfig) -> LoadedData:
     elif source == "kitti":
         from nemo_lab.data.sources.kitti import read_kitti
 
-        recordings = read_kitti(cfg.root, cfg.kitti)
+        recordings = read_kitti(cfg.root, cfg.kitti, cache_dir=cfg.cache_dir)
         description = {"source": "kitti", "root": str(cfg.root)}
     elif source == "hevi":
         from nemo_lab.data.sources.hevi import read_hevi

@@ -20,7 +20,6 @@ from nemo_lab.lit.common import (
 from nemo_lab.lit.ego_task import CURVE_MAX_K
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.metrics.functional import fit_temperature
-from nemo_lab.models.baselines import ConstVelBox
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import forecast_boxes
 
@@ -88,9 +87,25 @@ class BoxTask(L.LightningModule):
         return self.hparams.box_optimizer is not None
 
     @property
+    def learned(self) -> bool:
+        """A learned box stream (a decoder), not a baseline forecasting from its own forward."""
+        return hasattr(self.box, "decoder")
+
+    @property
     def stochastic(self) -> bool:
+        """Whether the K modes differ (sampled draws, dropout masks, or sampled ego priors)."""
         ego = self.ego is not None and (self.ego_aleatoric or self.ego_epistemic)
-        return ego or self.box_aleatoric or self.box_epistemic
+        return self.learned and (ego or self.box_aleatoric or self.box_epistemic)
+
+    @property
+    def uncertain(self) -> bool:
+        """Whether the forecast has a predictive distribution (to score and calibrate)."""
+        return self.stochastic or self.box_aleatoric
+
+    def fit_baseline(self, train: Batch, val: Batch) -> None:
+        """A fitted baseline (models/fitted.py) fits on train, chooses on val; else nothing."""
+        if hasattr(self.box, "fit"):
+            self.box.fit(train, val)
 
     def fit_normalisation(self, train: Batch) -> None:
         """Normalisation statistics of the training split (the ego net's come from its stage)."""
@@ -122,7 +137,7 @@ class BoxTask(L.LightningModule):
 
     def _forecast(self, batch: Batch, modes: int | None, deterministic: bool) -> Forecast:
         """``forecast`` in the image geometry the model was trained in."""
-        if isinstance(self.box, ConstVelBox):
+        if not self.learned:
             return self.box(batch.box_past)
         stochastic = self.stochastic and not deterministic
         modes = (modes or self.k) if stochastic else 1
@@ -259,7 +274,7 @@ class BoxTask(L.LightningModule):
     def calibrate(self, loader: Any) -> None:
         """Fit the centre and size temperatures on ``loader`` (the validation split); no-op
         for rows without uncertainty."""
-        if not self.stochastic:
+        if not self.uncertain:
             return
         self.eval()
         parts = []

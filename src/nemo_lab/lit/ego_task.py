@@ -19,7 +19,6 @@ from nemo_lab.lit.common import (
 )
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.metrics.functional import fit_temperature
-from nemo_lab.models.baselines import ConstVelEgo
 from nemo_lab.models.forecast import Forecast
 
 # Variance floor of the predicted (speed, yaw rate) distribution when scoring it: (0.01 m/s)^2
@@ -89,12 +88,27 @@ class EgoTask(L.LightningModule):
         return self.hparams.optimizer is not None
 
     @property
+    def learned(self) -> bool:
+        return hasattr(self.model, "decoder")
+
+    @property
     def stochastic(self) -> bool:
-        return self.aleatoric or self.epistemic
+        """Whether the K modes differ (Gaussian draws or dropout masks of a learned stream)."""
+        return self.learned and (self.aleatoric or self.epistemic)
+
+    @property
+    def uncertain(self) -> bool:
+        """Whether the forecast has a predictive distribution (to score and calibrate)."""
+        return self.stochastic or self.aleatoric
+
+    def fit_baseline(self, train: Batch, val: Batch) -> None:
+        """A fitted baseline (models/fitted.py) fits on train, chooses on val; else nothing."""
+        if hasattr(self.model, "fit"):
+            self.model.fit(train.ego_past, train.ego_future, val.ego_past, val.ego_future)
 
     def forecast(self, past: torch.Tensor, modes: int | None = None) -> Forecast:
         """K modes (or ``modes``) for stochastic rows, one trajectory for deterministic ones."""
-        if isinstance(self.model, ConstVelEgo):
+        if not self.learned:
             return self.model(past)
         modes = (modes or self.k) if self.stochastic else 1
         return self.model.forecast(self.model(past, modes, sample=self.aleatoric), self.stochastic)
@@ -188,7 +202,7 @@ class EgoTask(L.LightningModule):
     def calibrate(self, loader: Any) -> None:
         """Fit the temperature on ``loader`` (the validation split) so the predicted 1- and
         2-sigma ellipses hold 39.3 % and 86.5 % of the truth; no-op without uncertainty."""
-        if not (self.in_metres and self.stochastic):
+        if not (self.in_metres and self.uncertain):
             return
         self.eval()
         parts = []

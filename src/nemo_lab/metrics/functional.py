@@ -88,8 +88,8 @@ def fit_temperature(
 ) -> float:
     """The scale tau of the predicted standard deviations (cov * tau^2) whose 1- and 2-sigma
     coverage of ``target`` is closest to the ideal 0.393 / 0.865 (least squares over a log
-    grid, 0.05 to 20); fitted on validation data, then applied unchanged to test."""
-    grid = torch.logspace(math.log10(0.05), math.log10(20.0), 241) if grid is None else grid
+    grid, 0.01 to 100); fitted on validation data, then applied unchanged to test."""
+    grid = torch.logspace(-2.0, 2.0, 241) if grid is None else grid
     mean, cov, target = mean.double(), cov.double(), target.double()
     errors = []
     for tau in grid.tolist():

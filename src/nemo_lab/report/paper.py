@@ -15,7 +15,8 @@ class Row:
     experiment: str  # conf/experiment name
     task_name: str  # what the experiment sets as task_name (how a run folder names its row)
     label: str  # the paper's name for the row
-    paper: tuple[float, ...]  # the paper's reported values, in the table's metric order
+    paper: tuple[float, ...] | None  # the paper's values in the table's metric order; None for
+    # the baselines we add (not in the paper)
 
 
 TABLE1_METRICS = (("ade_m", "ADE (m)", False), ("fde_m", "FDE (m)", False))
@@ -30,6 +31,7 @@ TABLES = {
         TABLE1_METRICS,
         (
             Row("ego/const_vel", "ego_const_vel", "Const-Vel", (0.3089, 0.8386)),
+            Row("ego/ridge", "ego_ridge", "Ridge (ours, not in the paper)", None),
             Row("ego/rnn", "ego_rnn", "RNN", (0.1824, 0.4275)),
             Row("ego/rnn_e", "ego_rnn_e", "RNN-E", (0.1530, 0.3907)),
             Row("ego/rnn_a", "ego_rnn_a", "RNN-A", (0.1501, 0.3279)),
@@ -47,6 +49,8 @@ TABLES = {
                 "Const-Vel (w/ scaling)",
                 (92.27, 203.84, 0.2999),
             ),
+            Row("kalman", "kalman", "Kalman CV (ours, not in the paper)", None),
+            Row("ridge", "ridge", "Ridge (ours, not in the paper)", None),
             Row("rnn_np", "rnn_np", "RNN-NP", (70.97, 146.23, 0.2703)),
             Row("rnn_p_orb", "rnn_p_orb", "RNN-P (ORB)", (59.06, 123.81, 0.2985)),
             Row("rnn_p_imu", "rnn_p_imu", "RNN-P (IMU)", (54.81, 113.35, 0.3544)),

@@ -220,21 +220,21 @@ def render(
         line = [res.row.label, res.row.experiment, len(res.seeds), status]
         for i, (key, _, _) in enumerate(metrics):
             digits = 2 if key.endswith("_px") else 4
-            paper = res.row.paper[i]
-            paper_ratio = paper / baseline.row.paper[i]
+            paper = None if res.row.paper is None else res.row.paper[i]
+            paper_ratio = None if paper is None else paper / baseline.row.paper[i]
             mean, std = res.mean(key), res.std(key)
             base = baseline.mean(key)
             ratio = None if mean is None or not base else mean / base
             cells += [
-                f"{paper:.{digits}f}",
+                _fmt(paper, digits),
                 f"{_fmt(mean, digits)} ± {_fmt(std, digits)}",
-                f"{paper_ratio:.2f}, {_fmt(ratio, 2)}",
+                f"{_fmt(paper_ratio, 2)}, {_fmt(ratio, 2)}",
             ]
             line += [
                 paper,
                 mean,
                 std,
-                round(paper_ratio, 4),
+                None if paper_ratio is None else round(paper_ratio, 4),
                 None if ratio is None else round(ratio, 4),
             ]
         for key in extra:

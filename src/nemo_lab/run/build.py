@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+from hydra.utils import get_object
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.instantiate import build, plain
@@ -75,10 +76,12 @@ def ego_task(cfg: DictConfig, data: LoadedData, meta_info: dict) -> EgoTask:
 def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
     """The row's Table II task; a learned box net gets the image size and flow size of the data."""
     net = plain(cfg.box.net)
-    if cfg.box.stream == Stream.rnn:
+    accepts = inspect.signature(get_object(net["_target_"])).parameters
+    if "image_size" in accepts:
+        net["image_size"] = list(dm.data.image_size)
+    if "flow_dim" in accepts:
         train = dm.sets["train"].windows
-        flow_dim = train.flow_past.shape[-1] if dm.use_flow else 0
-        net = {**net, "image_size": list(dm.data.image_size), "flow_dim": flow_dim}
+        net["flow_dim"] = train.flow_past.shape[-1] if dm.use_flow else 0
     prior = has_prior(cfg)
     task = build(
         cfg.box.task,

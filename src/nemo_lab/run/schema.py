@@ -21,6 +21,8 @@ from nemo_lab.data.config import DataConfig
 class Stream(StrEnum):
     none = "none"
     const_vel = "const_vel"
+    kalman = "kalman"  # fitted baselines (models/fitted.py): no gradient training
+    ridge = "ridge"
     rnn = "rnn"
 
 

@@ -205,6 +205,7 @@ def _run_stages(
         torch.manual_seed(seed_for(int(cfg.seed), "init ego"))
         ego_task = build.ego_task(cfg, ego_dm.data, info)
         ego_task.fit_normalisation(build.train_windows(ego_dm))
+        ego_task.fit_baseline(build.train_windows(ego_dm), ego_dm.sets["val"].windows)
         if "ego" in stages:
             if resume.skips("ego", stages):
                 _skip_to_checkpoint(ego_task, resume)
@@ -217,6 +218,7 @@ def _run_stages(
         torch.manual_seed(seed_for(int(cfg.seed), "init box"))
         box_task = build.box_task(cfg, box_dm, info)
         box_task.fit_normalisation(build.train_windows(box_dm))
+        box_task.fit_baseline(build.train_windows(box_dm), box_dm.sets["val"].windows)
         if box_task.ego is not None:
             box_task.ego.load_state_dict(ego_task.model.state_dict())
         if box_task.trainable:

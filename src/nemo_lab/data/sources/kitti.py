@@ -37,6 +37,7 @@ from nemo_lab.data.sources.kitti_motion import (
     read_oxts_file,
     read_pose_file,
 )
+from nemo_lab.data.video import FlowConfig
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +56,8 @@ class KittiConfig:
     orb_unit_translation: bool = True
     image_size: list[int] = field(default_factory=lambda: [1242, 375])
     dt: float = 0.1
+    images: bool = True  # compute ROI-pooled flow from image_02/ when the folder has it
+    flow: FlowConfig = field(default_factory=FlowConfig)
 
 
 @dataclass(frozen=True)
@@ -237,15 +240,28 @@ def read_sequence(layout: KittiLayout, sequence: int, cfg: Any) -> Recording:
 
 
 def read_kitti(
-    root: str | Path, cfg: Any, sequences: Iterable[int] | None = None
+    root: str | Path,
+    cfg: Any,
+    sequences: Iterable[int] | None = None,
+    cache_dir: str | Path | None = None,
 ) -> tuple[Recording, ...]:
-    """Every (or the given) sequence of a KITTI tracking folder (``cfg``: ``data.kitti``)."""
+    """Every (or the given) sequence of a KITTI tracking folder (``cfg``: ``data.kitti``).
+    With images (official layout, ``cfg.images``) and a ``cache_dir``, tracks get their flow."""
     layout = find_layout(root, str(cfg.layout))
     present = available_sequences(layout)
     wanted = present if sequences is None else list(sequences)
     missing = sorted(set(wanted) - set(present))
     if missing:
         raise DataError(str(root), "sequences", f"{missing} not found", f"some of {present}")
-    recordings = tuple(read_sequence(layout, s, cfg) for s in wanted)
+    recordings = [read_sequence(layout, s, cfg) for s in wanted]
+    if layout.images is not None and cfg.images and cache_dir is not None:
+        from nemo_lab.data.sources.kitti_flow import with_kitti_flow
+
+        flow = cfg.flow if isinstance(cfg.flow, FlowConfig) else FlowConfig(**dict(cfg.flow))
+        for i, rec in enumerate(recordings):
+            folder = layout.images / rec.video_id
+            if not folder.is_dir():
+                raise DataError(str(folder), "images", "missing", "image_02/NNNN/ per sequence")
+            recordings[i] = with_kitti_flow(rec, folder, flow, Path(cache_dir))
     log.info("KITTI %s layout: %d sequences from %s", layout.name, len(recordings), root)
-    return recordings
+    return tuple(recordings)

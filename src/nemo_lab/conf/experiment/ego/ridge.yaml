@@ -1,0 +1,6 @@
+# @package _global_
+# Baseline (not in the paper): ridge regression of future speed and yaw rate.
+defaults:
+  - override /ego: ridge
+
+task_name: ego_ridge
