@@ -23,6 +23,15 @@ from nemo_lab.metrics.functional import fit_temperature
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import forecast_boxes
 
+# Metric names in metrics.json per the BestOfK keys (units in the name).
+UNITS = {
+    "ade": "ade_px",
+    "fde": "fde_px",
+    "ade_top1": "ade_px_top1",
+    "fde_top1": "fde_px_top1",
+    "min_fde": "min_fde_px",
+}
+
 # Variance floor of the predicted box distribution when scoring it: one square pixel, the
 # resolution of the labels, so a collapsed covariance cannot make the NLL unbounded.
 BOX_MIN_VARIANCE_PX2 = 1.0
@@ -204,7 +213,9 @@ class BoxTask(L.LightningModule):
         target = xyxy_to_cxcywh(batch.box_future)
         scores = forecast.mode_scores(BOX_MIN_VARIANCE_PX2)
         centres = forecast.values[..., :2]
-        metric.update(centres, target[..., :2], forecast.values, target, scores=scores)
+        metric.update(
+            centres, target[..., :2], forecast.values, target, scores=scores, group=batch.video
+        )
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         self.log(
@@ -288,6 +299,26 @@ class BoxTask(L.LightningModule):
         floor = BOX_MIN_VARIANCE_PX2
         self.temperature[0] = fit_temperature(centre_mean, centre_cov, target[..., :2], floor)
         self.temperature[1] = fit_temperature(size_mean, size_cov, target[..., 2:], floor)
+
+    def set_videos(self, names: list[str]) -> None:
+        """Break the test metrics down by video (``metrics.json``: ``per_video``)."""
+        self.video_names = list(names)
+        self.test_error = BestOfK(with_iou=True, groups=len(names))
+
+    def per_video(self) -> dict[str, dict[str, float]] | None:
+        """Per test video: its windows and its metrics (None unless ``set_videos`` was called)."""
+        if not getattr(self, "video_names", None) or not self.test_error.update_called:
+            return None
+        parts = self.test_error.by_group()
+        out = {}
+        for i, name in enumerate(self.video_names):
+            count = int(parts["count"][i])
+            if count:
+                values = {
+                    UNITS.get(k, k): round(float(v[i]), 4) for k, v in parts.items() if k != "count"
+                }
+                out[name] = {"windows": count, **values}
+        return out
 
     def test_curve_results(self) -> dict[str, list[float]] | None:
         """minADE / minFDE (px) for K = 1 .. 20, or None for deterministic rows."""

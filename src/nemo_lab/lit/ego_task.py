@@ -21,6 +21,15 @@ from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.metrics.functional import fit_temperature
 from nemo_lab.models.forecast import Forecast
 
+# Metric names in metrics.json per the BestOfK keys (units in the name).
+UNITS = {
+    "ade": "ade_m",
+    "fde": "fde_m",
+    "ade_top1": "ade_m_top1",
+    "fde_top1": "fde_m_top1",
+    "min_fde": "min_fde_m",
+}
+
 # Variance floor of the predicted (speed, yaw rate) distribution when scoring it: (0.01 m/s)^2
 # and (0.01 rad/s)^2, below what a vehicle's odometry resolves.
 EGO_MIN_VARIANCE = 1e-4
@@ -167,7 +176,8 @@ class EgoTask(L.LightningModule):
             return
         forecast = self.forecast(past)
         scores = forecast.mode_scores(EGO_MIN_VARIANCE)
-        self.test_error.update(self.path(forecast.values), self.path(future), scores=scores)
+        paths, truth = self.path(forecast.values), self.path(future)
+        self.test_error.update(paths, truth, scores=scores, group=batch.video)
         predictive = forecast.predictive(0)
         if predictive is not None:
             mean, cov = predictive
@@ -211,6 +221,26 @@ class EgoTask(L.LightningModule):
             parts.append((mean, cov, batch.ego_future))
         mean, cov, target = (torch.cat(p) for p in zip(*parts, strict=True))
         self.temperature.fill_(fit_temperature(mean, cov, target, EGO_MIN_VARIANCE))
+
+    def set_videos(self, names: list[str]) -> None:
+        """Break the test metrics down by video (``metrics.json``: ``per_video``)."""
+        self.video_names = list(names)
+        self.test_error = BestOfK(with_iou=False, groups=len(names))
+
+    def per_video(self) -> dict[str, dict[str, float]] | None:
+        """Per test video: its windows and its metrics (None unless ``set_videos`` was called)."""
+        if not getattr(self, "video_names", None) or not self.test_error.update_called:
+            return None
+        parts = self.test_error.by_group()
+        out = {}
+        for i, name in enumerate(self.video_names):
+            count = int(parts["count"][i])
+            if count:
+                values = {
+                    UNITS.get(k, k): round(float(v[i]), 4) for k, v in parts.items() if k != "count"
+                }
+                out[name] = {"windows": count, **values}
+        return out
 
     def test_curve_results(self) -> dict[str, list[float]] | None:
         """minADE / minFDE (m) for K = 1 .. 20, or None for deterministic rows."""

@@ -40,15 +40,22 @@ class BestOfK(Metric):
     DISPLACEMENT = ("ade", "fde", "ade_top1", "fde_top1", "min_fde")
     OVERLAP = ("fiou", "fiou_top1", "max_fiou")
 
-    def __init__(self, with_iou: bool = False, **kwargs):
+    def __init__(self, with_iou: bool = False, groups: int = 0, **kwargs):
         super().__init__(**kwargs)
         self.with_iou = with_iou
+        self.groups = groups  # > 0: also sums per group (``update(..., group=)``, e.g. videos)
         for name in (*self.DISPLACEMENT, *self.OVERLAP, "count"):
             self.add_state(
                 f"{name}_sum" if name != "count" else name,
                 default=torch.tensor(0.0, dtype=torch.float64),
                 dist_reduce_fx="sum",
             )
+            if groups:
+                self.add_state(
+                    f"{name}_by_group",
+                    default=torch.zeros(groups, dtype=torch.float64),
+                    dist_reduce_fx="sum",
+                )
 
     def update(
         self,
@@ -57,6 +64,7 @@ class BestOfK(Metric):
         boxes: torch.Tensor | None = None,
         target_boxes: torch.Tensor | None = None,
         scores: torch.Tensor | None = None,
+        group: torch.Tensor | None = None,
     ) -> None:
         if trajectories.ndim != 4 or target.ndim != 3 or trajectories.shape[0] != target.shape[0]:
             raise ValueError(
@@ -86,6 +94,17 @@ class BestOfK(Metric):
             state = getattr(self, f"{name}_sum")
             state += value.double().sum()
         self.count += ade.shape[0]
+        if self.groups and group is not None:
+            for name, value in {**values, "count": torch.ones_like(ade)}.items():
+                getattr(self, f"{name}_by_group").index_add_(0, group, value.double())
+
+    def by_group(self) -> dict[str, torch.Tensor]:
+        """Per group (G,): ``count`` and the mean of every value ``compute`` returns."""
+        n = self.count_by_group.clamp_min(1)
+        names = self.DISPLACEMENT + (self.OVERLAP if self.with_iou else ())
+        out = {"count": self.count_by_group}
+        out.update({name: getattr(self, f"{name}_by_group") / n for name in names})
+        return out
 
     def compute(self) -> dict[str, torch.Tensor]:
         n = self.count.clamp_min(1)

@@ -68,8 +68,10 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         )
         seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
         torch.manual_seed(seed_for(seed, f"test_{kind}"))  # as the training run's test
+        task.set_videos([rec.video_id for rec in dm.data.recordings])
         trainer.test(task, dataloaders=dm.loader(cfg.split), verbose=False)
         results = task.test_results()
+        results["per_video"] = task.per_video()
         if kind == "box":
             results["flow"] = dm.use_flow
         payload = {

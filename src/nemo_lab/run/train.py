@@ -117,6 +117,7 @@ def _test(
     attempt: int,
 ) -> None:
     trainer, _ = build.trainer(cfg, folder.path, stage, 1, None, attempt)
+    task.set_videos([rec.video_id for rec in datamodule.data.recordings])
     torch.manual_seed(seed_for(int(cfg.seed), stage))
     trainer.test(task, datamodule=datamodule, verbose=False)
 
@@ -232,6 +233,7 @@ def _run_stages(
         _test(cfg, box_task, box_dm, folder, "test_box", attempt)
         results["box"] = box_task.test_results()
         results["box"]["flow"] = box_dm.use_flow
+        results["box"]["per_video"] = box_task.per_video()
         curves["box"] = box_task.test_curve_results()
     if ego_dm is not None:
         _calibrate(cfg, ego_task, ego_dm, "ego")
@@ -239,6 +241,7 @@ def _run_stages(
             save_final(ego_task, folder)
         _test(cfg, ego_task, ego_dm, folder, "test_ego", attempt)
         results["ego"] = ego_task.test_results()
+        results["ego"]["per_video"] = ego_task.per_video()
         curves["ego"] = ego_task.test_curve_results()
     name = experiment or str(cfg.task_name)
     if cfg.figures and rank_zero_only.rank == 0:
