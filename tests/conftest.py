@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -31,6 +32,11 @@ def compose_config(*overrides: str, config: str = "train") -> DictConfig:
 
 
 TINY_WORLD = WorldConfig(videos=6, min_frames=50, max_frames=60, agents_per_video=8, seed=3)
+
+
+def pytest_unconfigure(config):
+    """The dataset cache of this test session goes when the session ends (nothing left in /tmp)."""
+    shutil.rmtree(_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
 import pytest
 
 from nemo_lab.core.runfolder import CONFIG_DIR
+from nemo_lab.report.cli import report
+from nemo_lab.report.paper import TABLES
 from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
@@ -17,23 +20,7 @@ EXPERIMENTS = sorted(
     str(p.relative_to(CONFIG_DIR / "experiment").with_suffix(""))
     for p in (CONFIG_DIR / "experiment").rglob("*.yaml")
 )
-TABLE_ROWS = [
-    "ego/const_vel",
-    "ego/rnn",
-    "ego/rnn_e",
-    "ego/rnn_a",
-    "ego/rnn_ae",
-    "const_vel",
-    "const_vel_scaled",
-    "rnn_np",
-    "rnn_p_orb",
-    "rnn_p_imu",
-    "rnn_ap",
-    "rnn_ep",
-    "rnn_a",
-    "rnn_e",
-    "rnn_ae",
-]
+TABLE_ROWS = [row.experiment for number in (1, 2) for row in TABLES[number][2]]
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
@@ -89,22 +76,23 @@ def test_cli_entry_point_writes_metrics_and_prints_table(tmp_path):
 
 def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
     """rnn_p_orb with ego.epochs=0 cannot train (the two Const-Vel rows do not train): that job
-    fails, the other two still finish, the command exits non-zero, the report marks the row."""
-    sweep = tmp_path / "sweep"
-    proc = _cli(
-        "-m",
-        "+experiment=const_vel,rnn_p_orb,ego/const_vel",
-        "ego.epochs=0",
-        "debug=smoke",
-        f"hydra.sweep.dir={sweep}",
+    fails, the other two still finish, the command exits non-zero, the report marks the row.
+    No ``hydra.sweep.dir`` is given: the rows (three task names) share the one sweep folder."""
+    rows = "+experiment=const_vel,rnn_p_orb,ego/const_vel"
+    proc = subprocess.run(
+        [sys.executable, "-m", "nemo_lab", "-m", rows, "ego.epochs=0", "debug=smoke"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env={**os.environ, "NEMO_LAB_ROOT": str(tmp_path)},
     )
     assert proc.returncode != 0
     assert "1 job(s) of the sweep" in proc.stderr
+    (sweep,) = (tmp_path / "multirun").iterdir()
+    assert sorted(p.name for p in sweep.iterdir() if p.is_dir()) == ["0", "1", "2"]
     assert (sweep / "0" / "metrics.json").is_file() and (sweep / "2" / "metrics.json").is_file()
     assert "ego.epochs: 0" in json.loads((sweep / "1" / "error.json").read_text())["error"]
-    from nemo_lab.report.tables import main as report_main
-
-    assert report_main([str(sweep), "--table", "2", "--out", str(tmp_path / "report")]) == 0
+    report([str(sweep)], 2, str(tmp_path / "report"), allow_debug=True)
     md = (tmp_path / "report" / "results.md").read_text()
     assert "RNN-P (ORB) **FAILED**" in md and "ego.epochs: 0" in md
 
@@ -121,9 +109,7 @@ def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(list(sweep.rglob("metrics.json"))) == len(EXPERIMENTS)
-    from nemo_lab.report.tables import main as report_main
-
-    assert report_main([str(sweep), "--out", str(tmp_path / "report")]) == 0
+    report([str(sweep)], None, str(tmp_path / "report"), allow_debug=True)
     for table in (1, 2):
         md = (tmp_path / "report" / f"results_table{table}.md").read_text()
         assert "FAILED" not in md and "MISSING" not in md

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from nemo_lab.metrics import BestOfK
-from nemo_lab.metrics.functional import IDEAL_COVERAGE, calibration, fit_temperature
+from nemo_lab.metrics.functional import IDEAL_COVERAGE, calibration, fit_calibration
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
@@ -16,8 +16,9 @@ from nemo_lab.models.fol import FOLNet
 
 def _ego(sampler: str, head: str = "absolute") -> EgoMotionNet:
     torch.manual_seed(0)
-    net = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False, head=head,
-                       sampler=sampler)  # fmt: skip
+    net = EgoMotionNet(
+        2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False, head=head, sampler=sampler
+    )
     with torch.no_grad():  # wide enough noise to see it
         net.decoder.head.bias[2:4] = -0.5
     return net.eval()
@@ -63,8 +64,18 @@ def test_residual_heads_with_zero_weights_are_const_vel_exactly():
     boxes = _boxes(6, 10)
     for gaussian in (False, True):
         torch.manual_seed(3)
-        net = FOLNet((1920, 1200), 20, 8, 16, gaussian=gaussian, dropout=0.0, mc_dropout=False,
-                     flow_dim=50, ego_dim=2, head="residual")  # fmt: skip
+        net = FOLNet(
+            (1920, 1200),
+            20,
+            8,
+            16,
+            gaussian=gaussian,
+            dropout=0.0,
+            mc_dropout=False,
+            flow_dim=50,
+            ego_dim=2,
+            head="residual",
+        )
         net.fit_normalisation(boxes, _boxes(6, 20, seed=1), torch.randn(6, 10, 50))
         with torch.no_grad():
             net.decoder.head.weight.zero_()
@@ -72,8 +83,7 @@ def test_residual_heads_with_zero_weights_are_const_vel_exactly():
         out = net(boxes, torch.randn(6, 10, 50), torch.randn(6, 20, 2))
         means = net.forecast(out, boxes, stochastic=False).means
         assert torch.equal(means, ConstVelBox(20, scaling=True)(boxes).values)
-    ego = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False,
-                       head="residual")  # fmt: skip
+    ego = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False, head="residual")
     ego.norm.fit(torch.randn(50, 30, 2) * 3 + 5)
     with torch.no_grad():
         ego.decoder.head.weight.zero_()
@@ -88,8 +98,17 @@ def test_residual_box_position_covariance_matches_its_draws():
     is that of the sampled paths (one shared draw per mode: (sum L)(sum L)^T)."""
     boxes = _boxes(1, 10)
     torch.manual_seed(4)
-    net = FOLNet((1920, 1200), 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False,
-                 head="residual", sampler="per_mode")  # fmt: skip
+    net = FOLNet(
+        (1920, 1200),
+        20,
+        8,
+        16,
+        gaussian=True,
+        dropout=0.0,
+        mc_dropout=False,
+        head="residual",
+        sampler="per_mode",
+    )
     net.fit_normalisation(boxes, _boxes(1, 20, seed=2), None)
     net.eval()
     torch.manual_seed(5)
@@ -147,14 +166,34 @@ def test_top1_and_independent_minima_match_numpy():
     assert got["fiou_top1"] == pytest.approx(ious[rows, top].mean())
 
 
-def test_temperature_fit_recovers_a_miscalibrated_scale():
+def test_calibration_recovers_a_miscalibrated_scale():
     torch.manual_seed(6)
     n = 20_000
     cov = torch.tensor([[4.0, 1.0], [1.0, 2.0]]).expand(n, 2, 2)
     truth = torch.distributions.MultivariateNormal(torch.zeros(2), cov[0]).sample((n,))
     overconfident = cov / 9.0  # sigma three times too small
-    tau = fit_temperature(torch.zeros(n, 2), overconfident, truth, 1e-9)
-    assert tau == pytest.approx(3.0, rel=0.05)
-    _, in1, in2 = calibration(torch.zeros(n, 2), overconfident * tau**2, truth, 1e-9)
+    scales = fit_calibration(torch.zeros(n, 2), overconfident, truth, 1e-9)
+    assert scales == pytest.approx((3.0, 3.0, 3.0), rel=0.05)  # a normal: one scale fits all
+    _, in1, in2 = calibration(torch.zeros(n, 2), overconfident, truth, 1e-9, scales)
     assert abs(in1.double().mean() - IDEAL_COVERAGE[0]) < 0.01
     assert abs(in2.double().mean() - IDEAL_COVERAGE[1]) < 0.01
+
+
+def test_calibration_of_heavy_tailed_errors_fits_each_ellipse():
+    """Errors from a scale mixture (heavier tails than the predicted normal): no single scale
+    gives both coverages, the per-ellipse scales do, and the NLL scale is the NLL's minimum."""
+    torch.manual_seed(7)
+    n = 40_000
+    scale = torch.where(torch.rand(n) < 0.8, 1.0, 4.0)[:, None]
+    truth = torch.randn(n, 2) * scale
+    cov = torch.eye(2).expand(n, 2, 2)
+    nll_tau, tau1, tau2 = fit_calibration(torch.zeros(n, 2), cov, truth, 1e-9)
+    assert tau2 > 1.5 * tau1
+    _, in1, in2 = calibration(torch.zeros(n, 2), cov, truth, 1e-9, (nll_tau, tau1, tau2))
+    assert abs(in1.double().mean() - IDEAL_COVERAGE[0]) < 0.01
+    assert abs(in2.double().mean() - IDEAL_COVERAGE[1]) < 0.01
+    grid = [nll_tau * f for f in (0.9, 1.1)]
+    best = calibration(torch.zeros(n, 2), cov, truth, 1e-9, (nll_tau, 1, 1))[0].mean()
+    assert all(
+        calibration(torch.zeros(n, 2), cov, truth, 1e-9, (g, 1, 1))[0].mean() > best for g in grid
+    )

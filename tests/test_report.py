@@ -1,38 +1,47 @@
-"""The report reads run folders only, keeps the paper's order, and marks failed/missing rows."""
+"""The report reads run folders only, keeps the paper's order, marks failed and missing rows,
+never averages runs of different configs or data, refuses debug runs, and says which K."""
 
 from __future__ import annotations
 
+import csv
 import json
 
-from nemo_lab.report.tables import TABLES, main
+import pytest
+import yaml
+
+from nemo_lab.cli.main import main as cli
+from nemo_lab.core.errors import DataError
+from nemo_lab.report.cli import report
+from nemo_lab.report.paper import TABLES
 
 
-def _run(folder, task_name, seed, metrics=None):
+def _run(folder, task_name, seed, metrics=None, k=10, fold=None, **config):
     (folder / ".hydra").mkdir(parents=True)
-    (folder / ".hydra" / "config.yaml").write_text(f"task_name: {task_name}\nseed: {seed}\n")
+    cfg = {
+        "task_name": task_name,
+        "seed": seed,
+        "k": k,
+        "debug": None,
+        "trainer": {"max_epochs": None, "max_steps": -1},
+        "data": {
+            "source": "synthetic",
+            "folds": None if fold is None else {"count": 3, "index": fold},
+        },
+        "box": {"stream": "rnn", "size": {"hidden_dim": 64}},
+        **config,
+    }
+    (folder / ".hydra" / "config.yaml").write_text(yaml.safe_dump(cfg))
     if metrics is not None:
-        payload = {
-            "experiment": task_name,
-            "seed": seed,
-            "data": {"source": "synthetic"},
-            "k": 10,
-            **metrics,
-        }
+        payload = {"experiment": task_name, "seed": seed, "k": k, **metrics}
+        payload["data"] = {"source": "synthetic", "videos": 10, "tracks": 40}
         (folder / "metrics.json").write_text(json.dumps(payload))
 
 
-def box(ade: float, fde: float, fiou: float) -> dict:
-    return {
-        "box": {
-            "ade_px": ade,
-            "fde_px": fde,
-            "fiou": fiou,
-            "nll": None,
-            "coverage_1sigma": None,
-            "coverage_2sigma": None,
-            "flow": True,
-        }
-    }
+def box(ade: float, fde: float, fiou: float, top1: float | None = None) -> dict:
+    values = {"ade_px": ade, "fde_px": fde, "fiou": fiou, "nll": None, "flow": True}
+    if top1 is not None:
+        values["ade_px_top1"] = top1
+    return {"box": values}
 
 
 def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
@@ -41,21 +50,75 @@ def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
     for seed in (0, 1):
         _run(sweep / str(n), "const_vel", seed, box(40.0, 120.0, 0.30))
         _run(sweep / str(n + 1), "const_vel_scaled", seed, box(40.0, 120.0, 0.35))
-        _run(sweep / str(n + 2), "rnn_p_imu", seed, box(30.0 + seed, 90.0, 0.40))
-        _run(sweep / str(n + 3), "rnn_p_orb", seed, box(35.0, 95.0, 0.38))
+        _run(sweep / str(n + 2), "rnn_p_imu", seed, box(30.0 + seed, 90.0, 0.40, top1=35.0))
+        _run(sweep / str(n + 3), "rnn_p_orb", seed, box(35.0, 95.0, 0.38, top1=45.0))
         n += 4
     _run(sweep / str(n), "rnn_ae", 0)  # the deliberately failed run: no metrics.json
     out = tmp_path / "report"
-    assert main([str(sweep), "--table", "2", "--out", str(out)]) == 0
+    report([str(sweep)], 2, str(out))
     md = (out / "results.md").read_text()
-    lines = (out / "results.csv").read_text().splitlines()
-    assert len(lines) == 1 + len(TABLES[2][2])
-    order = [line.split(",")[1] for line in lines[1:]]
+    with (out / "results.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == len(TABLES[2][2])
+    order = [row["experiment"] for row in rows]
     assert order == [row.experiment for row in TABLES[2][2]]
-    rnn_ae = next(line for line in lines if line.split(",")[1] == "rnn_ae")
-    assert ",0,FAILED," in rnn_ae
     assert "RNN-AE (Ours) **FAILED**" in md and "RNN-NP **MISSING**" in md
     assert "30.50 ± 0.71" in md  # mean +- std over the two seeds
+    assert "**K = 10**" in md
     assert "the IMU prior is better than the ORB prior: **holds**" in md
     assert "linear box scaling improves Const-Vel's FIOU: **holds**" in md
     assert "no metrics.json" in md
+    assert "RNN-P (IMU): top-1 ade_px 35 **beats** Const-Vel 40" in md
+    assert "RNN-P (ORB): top-1 ade_px 45 **does not beat**" in md
+    page = (out / "results.html").read_text()
+    assert page.startswith("<!doctype html>") and "data:image/png;base64," in page
+    assert (out / "figures" / "paper_vs_ours_box.png").is_file()
+
+
+def test_runs_of_different_configs_are_never_averaged(tmp_path):
+    """A full run, a smoke run and a fast-dev run of one row, all seed 0: not three seeds."""
+    sweep = tmp_path / "runs"
+    _run(sweep / "full", "rnn_ae", 0, box(30.0, 80.0, 0.5))
+    _run(sweep / "smoke", "rnn_ae", 0, box(120.0, 200.0, 0.1), debug="smoke")
+    _run(sweep / "fdr", "rnn_ae", 0, box(175.0, 300.0, 0.0), trainer={"fast_dev_run": True})
+    _run(
+        sweep / "bigger",
+        "rnn_ae",
+        0,
+        box(28.0, 78.0, 0.5),
+        box={"stream": "rnn", "size": {"hidden_dim": 512}},
+    )
+    _run(sweep / "cv", "const_vel", 0, box(40.0, 120.0, 0.3))
+    out = tmp_path / "report"
+    report([str(sweep)], 2, str(out))
+    md = (out / "results.md").read_text()
+    assert "fast dev run run" in md and "smoke run" in md  # left out, and said so
+    assert "[protocol 1]" in md and "[protocol 2]" in md  # two configs: two lines, no average
+    assert "108.33" not in md and "± 64" not in md
+    assert "RNN-AE is best" not in md  # no claim across mixed protocols
+    report([str(sweep)], 2, str(out), allow_debug=True)
+    md = (out / "results.md").read_text()
+    assert "(debug: smoke)" in md and "(debug: fast dev run)" in md
+
+
+def test_folds_of_one_config_are_averaged_and_k_comes_from_the_runs(tmp_path):
+    sweep = tmp_path / "folds"
+    for fold, ade in enumerate((10.0, 20.0, 30.0)):
+        _run(sweep / f"f{fold}", "rnn_ae", 0, box(ade, 50.0, 0.5), k=20, fold=fold)
+        _run(sweep / f"c{fold}", "const_vel", 0, box(40.0, 90.0, 0.3), k=20, fold=fold)
+    out = tmp_path / "report"
+    report([str(sweep)], 2, str(out))
+    md = (out / "results.md").read_text()
+    assert "20.00 ± 10.00" in md and "**K = 20**" in md and "seeds x folds" in md
+
+
+def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="no run folder inside"):
+        report([str(tmp_path / "empty")], None, str(tmp_path / "out"))
+    assert cli(["report", f"runs={tmp_path / 'nowhere'}", f"out={tmp_path / 'out'}"]) == 1
+    assert "no such run or multirun folder" in capsys.readouterr().err
+    only_debug = tmp_path / "debug"
+    _run(only_debug / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5), debug="smoke")
+    assert cli(["report", f"runs={only_debug}", "table=2", f"out={tmp_path / 'o2'}"]) == 1
+    assert "only debug runs" in capsys.readouterr().err

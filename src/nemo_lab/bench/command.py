@@ -99,8 +99,9 @@ def _gpu(task: Any, dm: Any, repeats: int) -> list[dict[str, Any]] | str:
     task = task.to("cuda")
     rows = []
     for bf16 in (False, True):
-        for row in bench_inference(task, dm, [1, 32, 128, 1024], K, repeats, device="cuda",
-                                   bf16=bf16, reference_upto=32):  # fmt: skip
+        for row in bench_inference(
+            task, dm, [1, 32, 128, 1024], K, repeats, device="cuda", bf16=bf16, reference_upto=32
+        ):
             rows.append({**row, "bf16": bf16, "gpu": torch.cuda.get_device_name()})
     task.to("cpu")
     return rows

@@ -70,7 +70,12 @@ def parse_settings(cls: type, argv: Sequence[str]) -> Any:
     if loose:
         raise ValueError(f"expected key=value, got {' '.join(loose)}")
     try:
-        merged = OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.from_dotlist(list(argv)))
+        given = OmegaConf.to_container(OmegaConf.from_dotlist(list(argv)))
+        hints = typing.get_type_hints(cls)
+        for key, value in given.items():  # a list setting given one value: a list of one
+            if typing.get_origin(hints.get(key)) is list and not isinstance(value, list):
+                given[key] = [value]
+        merged = OmegaConf.merge(OmegaConf.structured(cls), given)
         missing = [k for k in merged if OmegaConf.is_missing(merged, k)]
         if missing:
             raise ValueError(f"missing required setting(s): {', '.join(missing)}")

@@ -11,15 +11,15 @@ from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.core.instantiate import build
 from nemo_lab.data.batch import Batch
 from nemo_lab.lit.common import (
-    calibrated,
     check_finite,
     curve_results,
     optimisers,
     teacher_probability,
+    temperature_results,
 )
 from nemo_lab.lit.ego_task import CURVE_MAX_K
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
-from nemo_lab.metrics.functional import fit_temperature
+from nemo_lab.metrics.functional import fit_calibration
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import forecast_boxes
 
@@ -49,7 +49,8 @@ class BoxTask(L.LightningModule):
     from the ego stage or a checkpoint. Both streams decode in training as in the ego stage:
     the mean fed back, or scheduled sampling (``teacher_schedule``) for Gaussian heads; the box
     decoder is conditioned on the ego stream's draws (the noisy prior) from that same rollout.
-    ``temperature`` (centre, size) scales the predicted standard deviations (``calibrate``).
+    ``temperature`` (centre, size) x (NLL, 1-sigma, 2-sigma) scales the predicted standard
+    deviations (``calibrate``, fitted on validation; 1 until then).
     """
 
     def __init__(
@@ -81,7 +82,7 @@ class BoxTask(L.LightningModule):
         self.ego_epistemic = self.ego is not None and self.ego.mc_dropout
         self.ego_weight, self.box_weight = ego_weight, box_weight
         self.teacher_schedule = teacher_schedule
-        self.register_buffer("temperature", torch.ones(2))  # centre, size
+        self.register_buffer("temperature", torch.ones(2, 3))  # centre, size x fit_calibration
         self.val_error = BestOfK(with_iou=True)
         self.test_error = BestOfK(with_iou=True)
         self.test_centre = GaussianCalibration(min_variance=BOX_MIN_VARIANCE_PX2)
@@ -241,9 +242,9 @@ class BoxTask(L.LightningModule):
         centre = forecast.predictive(0)
         if centre is not None:
             mean, cov = centre
-            self.test_centre.update(mean, calibrated(cov, self.temperature[0]), target[..., :2])
+            self.test_centre.update(mean, cov, target[..., :2], self.temperature[0])
             mean, cov = forecast.predictive(1)
-            self.test_size.update(mean, calibrated(cov, self.temperature[1]), target[..., 2:])
+            self.test_size.update(mean, cov, target[..., 2:], self.temperature[1])
         if self.stochastic:
             curve = self.forecast(batch, CURVE_MAX_K).values[..., :2]
             self.test_curve.update(curve, target[..., :2])
@@ -278,7 +279,10 @@ class BoxTask(L.LightningModule):
             out["nll"] = float(centre["nll"] + size["nll"])
             out["coverage_1sigma"] = float(centre["coverage_1sigma"])
             out["coverage_2sigma"] = float(centre["coverage_2sigma"])
-            out["temperature"] = [round(float(t), 4) for t in self.temperature]
+            out["temperature"] = {
+                pair: temperature_results(t)
+                for pair, t in zip(("centre", "size"), self.temperature, strict=True)
+            }
         return out
 
     @torch.no_grad()
@@ -297,8 +301,12 @@ class BoxTask(L.LightningModule):
             torch.cat(p) for p in zip(*parts, strict=True)
         )
         floor = BOX_MIN_VARIANCE_PX2
-        self.temperature[0] = fit_temperature(centre_mean, centre_cov, target[..., :2], floor)
-        self.temperature[1] = fit_temperature(size_mean, size_cov, target[..., 2:], floor)
+        self.temperature[0] = torch.tensor(
+            fit_calibration(centre_mean, centre_cov, target[..., :2], floor)
+        )
+        self.temperature[1] = torch.tensor(
+            fit_calibration(size_mean, size_cov, target[..., 2:], floor)
+        )
 
     def set_videos(self, names: list[str]) -> None:
         """Break the test metrics down by video (``metrics.json``: ``per_video``)."""

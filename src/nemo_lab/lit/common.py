@@ -14,6 +14,7 @@ from nemo_lab.core.errors import TrainingDivergedError
 from nemo_lab.core.instantiate import build
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.metrics import MinErrorCurve
+from nemo_lab.metrics.functional import CALIBRATION_KEYS
 
 
 def check_finite(loss: torch.Tensor, name: str, epoch: int, step: int) -> None:
@@ -80,9 +81,9 @@ def teacher_probability(schedule: list[float] | None, epoch: int, epochs: int) -
     return start + (end - start) * min(1.0, epoch / max(1, epochs - 1))
 
 
-def calibrated(cov: torch.Tensor, temperature: torch.Tensor) -> torch.Tensor:
-    """A predictive covariance with its standard deviations scaled by ``temperature``."""
-    return cov * temperature**2
+def temperature_results(temperature: torch.Tensor) -> dict[str, float]:
+    """A pair's three fitted scales (``fit_calibration``) as ``metrics.json`` reports them."""
+    return {key: round(float(t), 4) for key, t in zip(CALIBRATION_KEYS, temperature, strict=True)}
 
 
 def curve_results(curve: MinErrorCurve, digits: int) -> dict[str, list[float]] | None:

@@ -11,14 +11,14 @@ from nemo_lab.core.geometry import path_from_speed_yaw_rate
 from nemo_lab.core.instantiate import build
 from nemo_lab.data.batch import Batch
 from nemo_lab.lit.common import (
-    calibrated,
     check_finite,
     curve_results,
     optimisers,
     teacher_probability,
+    temperature_results,
 )
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
-from nemo_lab.metrics.functional import fit_temperature
+from nemo_lab.metrics.functional import fit_calibration
 from nemo_lab.models.forecast import Forecast
 
 # Metric names in metrics.json per the BestOfK keys (units in the name).
@@ -56,8 +56,8 @@ class EgoTask(L.LightningModule):
     head; MC dropout). Training decodes free-running (each step fed the previous mean) unless
     ``teacher_schedule`` = (start, end) gives the probability of feeding the truth, linear over
     the stage's epochs, the own draws fed otherwise (the ``scheduled`` sampler).
-    ``odometry="orb"`` has no metric scale: only the loss is reported. ``temperature`` scales
-    the predicted standard deviations (fitted on validation by ``calibrate``, 1 until then).
+    ``odometry="orb"`` has no metric scale: only the loss is reported. ``temperature`` (NLL,
+    1-sigma, 2-sigma) scales the predicted standard deviations (``calibrate``, 1 until then).
     ``meta`` records where the task came from (experiment, data, config hash).
     """
 
@@ -81,7 +81,7 @@ class EgoTask(L.LightningModule):
         self.aleatoric = bool(getattr(self.model, "gaussian", False))
         self.epistemic = bool(getattr(self.model, "mc_dropout", False))
         self.teacher_schedule = teacher_schedule if self.aleatoric else None
-        self.register_buffer("temperature", torch.ones(1))
+        self.register_buffer("temperature", torch.ones(3))  # see fit_calibration
         self.val_error = BestOfK()
         self.test_error = BestOfK()
         self.test_calibration = GaussianCalibration(min_variance=EGO_MIN_VARIANCE)
@@ -181,7 +181,7 @@ class EgoTask(L.LightningModule):
         predictive = forecast.predictive(0)
         if predictive is not None:
             mean, cov = predictive
-            self.test_calibration.update(mean, calibrated(cov, self.temperature[0]), future)
+            self.test_calibration.update(mean, cov, future, self.temperature)
         if self.stochastic:
             self.test_curve.update(
                 self.path(self.forecast(past, CURVE_MAX_K).values), self.path(future)
@@ -205,13 +205,13 @@ class EgoTask(L.LightningModule):
         out["min_fde_m"] = float(errors["min_fde"])
         if self.test_calibration.update_called:
             out.update({k: float(v) for k, v in self.test_calibration.compute().items()})
-            out["temperature"] = round(float(self.temperature[0]), 4)
+            out["temperature"] = temperature_results(self.temperature)
         return out
 
     @torch.no_grad()
     def calibrate(self, loader: Any) -> None:
-        """Fit the temperature on ``loader`` (the validation split) so the predicted 1- and
-        2-sigma ellipses hold 39.3 % and 86.5 % of the truth; no-op without uncertainty."""
+        """Fit the three scales of ``fit_calibration`` on ``loader`` (the validation split): NLL,
+        1-sigma and 2-sigma ellipse; no-op without uncertainty."""
         if not (self.in_metres and self.uncertain):
             return
         self.eval()
@@ -220,7 +220,7 @@ class EgoTask(L.LightningModule):
             mean, cov = self.forecast(batch.ego_past).predictive(0)
             parts.append((mean, cov, batch.ego_future))
         mean, cov, target = (torch.cat(p) for p in zip(*parts, strict=True))
-        self.temperature.fill_(fit_temperature(mean, cov, target, EGO_MIN_VARIANCE))
+        self.temperature.copy_(torch.tensor(fit_calibration(mean, cov, target, EGO_MIN_VARIANCE)))
 
     def set_videos(self, names: list[str]) -> None:
         """Break the test metrics down by video (``metrics.json``: ``per_video``)."""

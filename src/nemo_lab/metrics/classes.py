@@ -136,13 +136,23 @@ class GaussianCalibration(Metric):
                 name, default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum"
             )
 
-    def update(self, mean: torch.Tensor, cov: torch.Tensor, target: torch.Tensor) -> None:
+    def update(
+        self,
+        mean: torch.Tensor,
+        cov: torch.Tensor,
+        target: torch.Tensor,
+        temperature: torch.Tensor | tuple[float, float, float] = (1.0, 1.0, 1.0),
+    ) -> None:
+        """``temperature``: the scales of the NLL, 1-sigma and 2-sigma (``fit_calibration``)."""
         if mean.shape != target.shape or cov.shape != (*mean.shape, 2):
             raise ValueError(
                 f"expected mean (..., 2), cov (..., 2, 2), target like mean; got "
                 f"{tuple(mean.shape)}, {tuple(cov.shape)}, {tuple(target.shape)}"
             )
-        nll, in1, in2 = calibration(mean.double(), cov.double(), target.double(), self.min_variance)
+        scales = tuple(float(t) for t in temperature)
+        nll, in1, in2 = calibration(
+            mean.double(), cov.double(), target.double(), self.min_variance, scales
+        )
         self.nll_sum += nll.sum()
         self.in1_sum += in1.sum()
         self.in2_sum += in2.sum()
@@ -158,10 +168,11 @@ class GaussianCalibration(Metric):
 
 
 class MinErrorCurve(Metric):
-    """minADE and minFDE as a function of K: best of the first k of K exchangeable samples.
+    """minADE and minFDE as a function of K: over the first k of K exchangeable samples, the
+    lowest ADE and (independently) the lowest FDE.
 
     ``update(trajectories (B, K, T, 2), target (B, T, 2))``; ``compute()`` ->
-    ``{"ade": (K,), "fde": (K,)}``, entry k-1 being best-of-k.
+    ``{"min_ade": (K,), "min_fde": (K,)}``, entry k-1 being the minimum over k samples.
     """
 
     is_differentiable = False
@@ -183,12 +194,13 @@ class MinErrorCurve(Metric):
     def update(self, trajectories: torch.Tensor, target: torch.Tensor) -> None:
         if trajectories.shape[1] != self.max_k:
             raise ValueError(f"expected {self.max_k} samples, got {trajectories.shape[1]}")
-        for k in range(1, self.max_k + 1):
-            ade, fde, _ = best_of_k(trajectories[:, :k], target)
-            self.ade_sum[k - 1] += ade.double().sum()
-            self.fde_sum[k - 1] += fde.double().sum()
+        dist = displacement(trajectories, target)  # (B, K, T)
+        ade = torch.cummin(dist.mean(-1), dim=1).values  # (B, K): best of the first k
+        fde = torch.cummin(dist[..., -1], dim=1).values
+        self.ade_sum += ade.double().sum(0)
+        self.fde_sum += fde.double().sum(0)
         self.count += target.shape[0]
 
     def compute(self) -> dict[str, torch.Tensor]:
         n = self.count.clamp_min(1)
-        return {"ade": self.ade_sum / n, "fde": self.fde_sum / n}
+        return {"min_ade": self.ade_sum / n, "min_fde": self.fde_sum / n}

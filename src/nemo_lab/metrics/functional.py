@@ -13,6 +13,7 @@ from nemo_lab.core.geometry import box_iou, cxcywh_to_xyxy
 # fractions inside are 1 - exp(-r^2 / 2): 0.3935 and 0.8647.
 SIGMA_RADII_SQ = (1.0, 4.0)
 IDEAL_COVERAGE = tuple(1 - math.exp(-r / 2) for r in SIGMA_RADII_SQ)
+CALIBRATION_KEYS = ("nll", "1sigma", "2sigma")  # what each of a pair's three scales is for
 
 
 def _rows(x: torch.Tensor) -> torch.Tensor:
@@ -67,34 +68,48 @@ def final_iou(boxes: torch.Tensor, target: torch.Tensor, best: torch.Tensor) -> 
 
 
 def calibration(
-    mean: torch.Tensor, cov: torch.Tensor, target: torch.Tensor, min_variance: float = 1e-9
+    mean: torch.Tensor,
+    cov: torch.Tensor,
+    target: torch.Tensor,
+    min_variance: float = 1e-9,
+    temperature: tuple[float, float, float] = (1.0, 1.0, 1.0),
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-point NLL and whether the truth lies inside the 1- and 2-sigma ellipses.
 
     ``mean`` (..., 2), ``cov`` (..., 2, 2), ``target`` (..., 2) -> three tensors of shape (...);
-    ``min_variance`` is added to both variances first.
+    ``temperature`` scales the standard deviations for the NLL, the 1-sigma and the 2-sigma
+    ellipse (see ``fit_calibration``); ``min_variance`` is added to both variances after that.
     """
-    dist = Bivariate.from_moments(mean, cov, min_variance)
-    d2 = dist.mahalanobis_sq(target)
-    return dist.nll(target), d2 <= SIGMA_RADII_SQ[0], d2 <= SIGMA_RADII_SQ[1]
+    scored = []
+    for tau in temperature:
+        dist = Bivariate.from_moments(mean, cov * float(tau) ** 2, min_variance)
+        scored.append(dist)
+    nll = scored[0].nll(target)
+    inside = [
+        d.mahalanobis_sq(target) <= r for d, r in zip(scored[1:], SIGMA_RADII_SQ, strict=True)
+    ]
+    return nll, inside[0], inside[1]
 
 
-def fit_temperature(
+def fit_calibration(
     mean: torch.Tensor,
     cov: torch.Tensor,
     target: torch.Tensor,
     min_variance: float,
     grid: torch.Tensor | None = None,
-) -> float:
-    """The scale tau of the predicted standard deviations (cov * tau^2) whose 1- and 2-sigma
-    coverage of ``target`` is closest to the ideal 0.393 / 0.865 (least squares over a log
-    grid, 0.01 to 100); fitted on validation data, then applied unchanged to test."""
+) -> tuple[float, float, float]:
+    """Three scales of the predicted standard deviations (cov * tau^2), fitted on validation
+    data and then applied unchanged to test: the one with the lowest mean NLL (temperature
+    scaling), and for each of the 1- and 2-sigma ellipses the one whose ellipse holds the ideal
+    share of the truth, 0.393 and 0.865 (quantile recalibration). One scale cannot do all three
+    when the errors are heavier-tailed than a normal, as forecast errors are. Log grid 0.01-100.
+    """
     grid = torch.logspace(-2.0, 2.0, 241) if grid is None else grid
     mean, cov, target = mean.double(), cov.double(), target.double()
-    errors = []
+    nlls, gaps1, gaps2 = [], [], []
     for tau in grid.tolist():
-        _, in1, in2 = calibration(mean, cov * tau**2, target, min_variance)
-        gap1 = in1.double().mean() - IDEAL_COVERAGE[0]
-        gap2 = in2.double().mean() - IDEAL_COVERAGE[1]
-        errors.append(float(gap1**2 + gap2**2))
-    return float(grid[int(torch.tensor(errors).argmin())])
+        nll, in1, in2 = calibration(mean, cov, target, min_variance, (tau, tau, tau))
+        nlls.append(float(nll.mean()))
+        gaps1.append(abs(float(in1.double().mean()) - IDEAL_COVERAGE[0]))
+        gaps2.append(abs(float(in2.double().mean()) - IDEAL_COVERAGE[1]))
+    return tuple(float(grid[int(torch.tensor(v).argmin())]) for v in (nlls, gaps1, gaps2))

@@ -1,6 +1,53 @@
-"""``nemo-lab report runs=DIR [table=2] [out=DIR]``: tabulate run folders against the paper."""
+"""``nemo-lab report runs=DIR [table=2] [out=DIR]``: tabulate run folders against the paper,
+writing ``results.md``, ``results.csv`` and ``results.html`` (``results_table1.*`` ... when
+both tables are written) and ``figures/`` into ``out``."""
 
 from __future__ import annotations
+
+from pathlib import Path
+
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import atomic_write_text
+from nemo_lab.report.aggregate import rows_of
+from nemo_lab.report.collect import find_runs
+from nemo_lab.report.figures import report_figures
+from nemo_lab.report.render import render
+
+
+def report(
+    runs: list[str],
+    table: int | None,
+    out: str,
+    command: str | None = None,
+    wall_time_s: float | None = None,
+    allow_debug: bool = False,
+) -> list[Path]:
+    """Write the report of every requested table (default: each that has runs); the files."""
+    records = find_runs(runs)
+    tables = [table] if table is not None else [1, 2]
+    if any(t not in (1, 2) for t in tables):
+        raise DataError("report", "table", f"{table}", "1 or 2")
+    folder = Path(out)
+    written = []
+    for number in tables:
+        results, left_out = rows_of(number, records, allow_debug)
+        if not any(r.groups or r.failed for r in results):
+            if table is not None or left_out:
+                why = "only debug runs (allow_debug=true to include them)" if left_out else "no run"
+                raise DataError(", ".join(runs), "runs", f"{why} of Table {number}")
+            continue
+        figures = report_figures(number, results, folder)
+        doc, table_csv = render(number, results, left_out, command, wall_time_s, figures)
+        stem = "results" if len(tables) == 1 else f"results_table{number}"
+        for suffix, text in (
+            (".md", doc.markdown()),
+            (".csv", table_csv),
+            (".html", doc.html(folder)),
+        ):
+            written.append(atomic_write_text(folder / f"{stem}{suffix}", text))
+    if not written:
+        raise DataError(", ".join(runs), "runs", "no run of Table I or II")
+    return written
 
 
 def report_command(
@@ -11,13 +58,6 @@ def report_command(
     wall_time_s: float | None,
     allow_debug: bool,
 ) -> int:
-    from nemo_lab.report.tables import main
-
-    argv = [*runs, "--out", out]
-    if table is not None:
-        argv += ["--table", str(table)]
-    if command:
-        argv += ["--command", command]
-    if wall_time_s is not None:
-        argv += ["--wall-time-s", str(wall_time_s)]
-    return main(argv)
+    for path in report(runs, table, out, command, wall_time_s, allow_debug):
+        print(f"wrote {path}")
+    return 0

@@ -17,6 +17,7 @@ class Row:
     label: str  # the paper's name for the row
     paper: tuple[float, ...] | None  # the paper's values in the table's metric order; None for
     # the baselines we add (not in the paper)
+    baseline: bool = False  # a fixed or fitted baseline (one deterministic forecast)
 
 
 TABLE1_METRICS = (("ade_m", "ADE (m)", False), ("fde_m", "FDE (m)", False))
@@ -25,13 +26,36 @@ TABLE2_METRICS = (
     ("fde_px", "FDE (px)", False),
     ("fiou", "FIOU", True),
 )
+# Ours beyond the paper's columns: the model's own top mode (no oracle), independent minima,
+# and the uncertainty's quality (NLL, coverage of the 1- and 2-sigma ellipses: ideal 0.393 /
+# 0.865). (key, label, higher is better or None when neither).
+EXTRA_METRICS = {
+    1: (
+        ("ade_m_top1", "ADE top-1 (m)", False),
+        ("fde_m_top1", "FDE top-1 (m)", False),
+        ("min_fde_m", "minFDE (m)", False),
+        ("nll", "NLL", False),
+        ("coverage_1sigma", "cov 1σ", None),
+        ("coverage_2sigma", "cov 2σ", None),
+    ),
+    2: (
+        ("ade_px_top1", "ADE top-1 (px)", False),
+        ("fde_px_top1", "FDE top-1 (px)", False),
+        ("fiou_top1", "FIOU top-1", True),
+        ("min_fde_px", "minFDE (px)", False),
+        ("max_fiou", "max FIOU", True),
+        ("nll", "NLL", False),
+        ("coverage_1sigma", "cov 1σ", None),
+        ("coverage_2sigma", "cov 2σ", None),
+    ),
+}
 TABLES = {
     1: (
         "ego",
         TABLE1_METRICS,
         (
-            Row("ego/const_vel", "ego_const_vel", "Const-Vel", (0.3089, 0.8386)),
-            Row("ego/ridge", "ego_ridge", "Ridge (ours, not in the paper)", None),
+            Row("ego/const_vel", "ego_const_vel", "Const-Vel", (0.3089, 0.8386), baseline=True),
+            Row("ego/ridge", "ego_ridge", "Ridge (ours, not in the paper)", None, baseline=True),
             Row("ego/rnn", "ego_rnn", "RNN", (0.1824, 0.4275)),
             Row("ego/rnn_e", "ego_rnn_e", "RNN-E", (0.1530, 0.3907)),
             Row("ego/rnn_a", "ego_rnn_a", "RNN-A", (0.1501, 0.3279)),
@@ -42,15 +66,22 @@ TABLES = {
         "box",
         TABLE2_METRICS,
         (
-            Row("const_vel", "const_vel", "Const-Vel (w/o scaling)", (92.27, 203.84, 0.2660)),
+            Row(
+                "const_vel",
+                "const_vel",
+                "Const-Vel (w/o scaling)",
+                (92.27, 203.84, 0.2660),
+                baseline=True,
+            ),
             Row(
                 "const_vel_scaled",
                 "const_vel_scaled",
                 "Const-Vel (w/ scaling)",
                 (92.27, 203.84, 0.2999),
+                baseline=True,
             ),
-            Row("kalman", "kalman", "Kalman CV (ours, not in the paper)", None),
-            Row("ridge", "ridge", "Ridge (ours, not in the paper)", None),
+            Row("kalman", "kalman", "Kalman CV (ours, not in the paper)", None, baseline=True),
+            Row("ridge", "ridge", "Ridge (ours, not in the paper)", None, baseline=True),
             Row("rnn_np", "rnn_np", "RNN-NP", (70.97, 146.23, 0.2703)),
             Row("rnn_p_orb", "rnn_p_orb", "RNN-P (ORB)", (59.06, 123.81, 0.2985)),
             Row("rnn_p_imu", "rnn_p_imu", "RNN-P (IMU)", (54.81, 113.35, 0.3544)),

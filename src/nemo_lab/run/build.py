@@ -109,10 +109,12 @@ def _stage_kwargs(partial: Any, stage: str, attempt: int) -> dict[str, Any]:
     """Each logger writes to its own place per stage and attempt (nothing overwritten)."""
     params = inspect.signature(partial.func).parameters
     name = f"{stage}/attempt_{attempt}"
-    if "version" in params:
-        return {"version": name}
-    if "run_name" in params:
+    if "run_name" in params:  # MLflow: a run per stage and attempt
         return {"run_name": name}
+    if "id" in params and "name" in params:  # W&B: ids may not hold '/', it makes its own
+        return {"name": name}
+    if "version" in params:  # CSV, TensorBoard: a sub-folder per stage and attempt
+        return {"version": name}
     return {}
 
 

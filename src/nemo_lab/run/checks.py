@@ -106,6 +106,7 @@ def check_targets(cfg: DictConfig, skip: tuple[str, ...] = ("hydra",)) -> None:
             target = get_object(str(node._target_))
         except Exception as err:  # Hydra raises plain ImportError/ValueError variants
             raise ConfigError(f"{path}._target_", f"cannot import {node._target_}") from err
+        _check_requirement(path, target)
         try:
             params = inspect.signature(target).parameters
         except (TypeError, ValueError):
@@ -119,6 +120,18 @@ def check_targets(cfg: DictConfig, skip: tuple[str, ...] = ("hydra",)) -> None:
                     f"not a parameter of {node._target_}",
                     "one of " + ", ".join(p for p in params if p not in ("self", "args")),
                 )
+
+
+def _check_requirement(path: str, target: Any) -> None:
+    """Lightning's optional loggers (wandb, mlflow, comet, neptune) name their package in a
+    module flag ``_<NAME>_AVAILABLE``: a missing package is an error now, not after training."""
+    name = getattr(target, "__name__", "")
+    if not name.endswith("Logger"):
+        return
+    module = inspect.getmodule(target)
+    available = getattr(module, f"_{name.removesuffix('Logger').upper()}_AVAILABLE", True)
+    if not available:
+        raise ConfigError(path, f"needs a package that is not installed: {available}")
 
 
 def check_config(cfg: DictConfig) -> None:

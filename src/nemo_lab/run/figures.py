@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from nemo_lab.core.geometry import xyxy_to_cxcywh
+from nemo_lab.lit.box_task import BOX_MIN_VARIANCE_PX2
 from nemo_lab.models.baselines import ConstVelEgo
 
 
@@ -28,7 +30,12 @@ def write_figures(
     curves: dict[str, Any],
 ) -> None:
     """Ego forecasts with +-1 sigma, box modes around their track, min error vs K."""
-    from nemo_lab.viz.figures import box_forecast_figure, ego_forecast_figure, min_error_vs_k_figure
+    from nemo_lab.viz.figures import (
+        box_forecast_figure,
+        ego_forecast_figure,
+        min_error_vs_k_figure,
+        training_curves_figure,
+    )
 
     if ego_task is not None and ego_task.in_metres:
         ego_task.eval()
@@ -58,17 +65,48 @@ def write_figures(
         motion = torch.linalg.vector_norm(target[:, -1, :2] - target[:, 0, :2], dim=-1)
         pick = examples(motion)
         batch = test.select(pick)
-        modes = box_task.forecast(batch).values
+        forecast = box_task.forecast(batch)
+        order = torch.argsort(forecast.mode_scores(BOX_MIN_VARIANCE_PX2), 1, descending=True)
         box_forecast_figure(
             folder / "box_forecast.png",
             box_dm.data.image_size,
             xyxy_to_cxcywh(batch.box_past).numpy(),
             target[pick].numpy(),
-            modes.numpy(),
+            forecast.values.numpy(),
             name,
+            ranks=torch.argsort(order, 1).numpy(),
         )
     for stream, unit in (("box", "px"), ("ego", "m")):
         if curves.get(stream):
             min_error_vs_k_figure(
                 folder / f"min_error_vs_k_{stream}.png", {name: curves[stream]}, unit
             )
+    stages = training_curves(folder.parent)
+    if stages:
+        training_curves_figure(folder / "training_curves.png", stages)
+
+
+def training_curves(run_folder: Path) -> dict[str, dict[str, list]]:
+    """Per training stage, from its CSV log (the latest attempt): epoch, train and validation
+    loss, and the validation ADE."""
+    stages = {}
+    for stage in ("ego", "box", "joint"):
+        attempts = sorted((run_folder / "csv" / stage).glob("attempt_*/metrics.csv"))
+        if not attempts:
+            continue
+        with attempts[-1].open() as handle:
+            rows = list(csv.DictReader(handle))
+        series: dict[str, list] = {"epoch": [], "train/loss": [], "val/loss": [], "val/ade": []}
+        for epoch in sorted({int(r["epoch"]) for r in rows if r.get("epoch")}):
+            series["epoch"].append(epoch)
+            at = [r for r in rows if r.get("epoch") and int(r["epoch"]) == epoch]
+            for key, column in (("train/loss", "train/loss"), ("val/loss", "val/loss")):
+                values = [float(r[column]) for r in at if r.get(column)]
+                if values:
+                    series[key].append(sum(values) / len(values))
+            ade = [float(r[c]) for r in at for c in ("val/ade_px", "val/ade_m") if r.get(c)]
+            if ade:
+                series["val/ade"].append(ade[-1])
+        series["unit"] = "px" if stage != "ego" else "m"
+        stages[stage] = series
+    return stages

@@ -1,6 +1,7 @@
 """Figures like the paper's: ego speed / yaw rate forecasts with their +-1 sigma band (Figs. 4,
-6), box-centre forecasts on the image canvas with K modes coloured by ego mode and the final
-boxes (Figs. 3, 5, 7), and minADE / minFDE against K."""
+6), box-centre forecasts around their track with K modes coloured by ego mode and the final
+boxes (Figs. 3, 5, 7); and ours: minADE / minFDE against K, paper against ours, and a run's
+training curves."""
 
 from __future__ import annotations
 
@@ -65,21 +66,32 @@ def box_forecast_figure(
     future: np.ndarray,
     modes: np.ndarray,
     title: str,
+    ranks: np.ndarray | None = None,
 ) -> Path:
-    """Box centres on the image canvas, one panel per example.
+    """Box centres, one panel per example, cropped around the track (with the image edges
+    drawn where they are in view).
 
     ``past`` (N, T_obs, 4), ``future`` (N, T_pred, 4), ``modes`` (N, K, T_pred, 4), all as
-    centre x, centre y, width, height in pixels; mode k is drawn in colour k (ego mode k
-    conditioned box mode k), its final box as a thin rectangle.
+    centre x, centre y, width, height in pixels. Mode k is drawn in colour k (ego mode k
+    conditioned box mode k: the key below the panels), its final box as a thin rectangle; with
+    ``ranks`` (N, K), the model's own most likely mode is drawn thicker.
     """
     width, height = image_size
-    n = past.shape[0]
-    fig, axes = plt.subplots(1, n, figsize=(5 * n, 5 * height / width + 0.8), squeeze=False)
+    n, k_modes = past.shape[0], modes.shape[1]
+    fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.6), squeeze=False)
     for col in range(n):
         ax = axes[0, col]
-        for k in range(modes.shape[1]):
+        for k in range(k_modes):
             colour = MODE_COLOURS(k % 10)
-            ax.plot(modes[col, k, :, 0], modes[col, k, :, 1], "-", color=colour, lw=1, alpha=0.8)
+            top = ranks is not None and ranks[col, k] == 0
+            ax.plot(
+                modes[col, k, :, 0],
+                modes[col, k, :, 1],
+                "-",
+                color=colour,
+                lw=2.4 if top else 1.0,
+                alpha=0.9,
+            )
             cx, cy, w, h = modes[col, k, -1]
             ax.add_patch(
                 Rectangle(
@@ -88,39 +100,135 @@ def box_forecast_figure(
                     max(h, 1),
                     fill=False,
                     ec=colour,
-                    lw=0.6,
-                    alpha=0.7,
+                    lw=1.2 if top else 0.6,
+                    alpha=0.8,
                 )
             )
         ax.plot(past[col, :, 0], past[col, :, 1], "k.-", label="past")
         ax.plot(future[col, :, 0], future[col, :, 1], "g.-", label="ground truth")
-        cx, cy, w, h = future[col, -1]
-        ax.add_patch(Rectangle((cx - w / 2, cy - h / 2), w, h, fill=False, ec="g", lw=1.5))
-        ax.set_xlim(0, width)
-        ax.set_ylim(height, 0)
+        for box, style in ((past[col, -1], "k"), (future[col, -1], "g")):
+            cx, cy, w, h = box
+            ax.add_patch(Rectangle((cx - w / 2, cy - h / 2), w, h, fill=False, ec=style, lw=1.6))
+        everything = np.concatenate([past[col], future[col], modes[col].reshape(-1, 4)])
+        x1 = (everything[:, 0] - everything[:, 2] / 2).min()
+        x2 = (everything[:, 0] + everything[:, 2] / 2).max()
+        y1 = (everything[:, 1] - everything[:, 3] / 2).min()
+        y2 = (everything[:, 1] + everything[:, 3] / 2).max()
+        side = max(x2 - x1, y2 - y1) * 1.15 + 10
+        mx, my = (x1 + x2) / 2, (y1 + y2) / 2
+        ax.add_patch(Rectangle((0, 0), width, height, fill=False, ec="0.6", ls=":", lw=1))
+        ax.set_xlim(mx - side / 2, mx + side / 2)
+        ax.set_ylim(my + side / 2, my - side / 2)
         ax.set_aspect("equal")
         ax.set_xlabel("x [px]")
+        ax.grid(alpha=0.2)
     axes[0, 0].set_ylabel("y [px]")
-    axes[0, 0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"{title}: K={modes.shape[1]} modes (colour = ego mode), final boxes")
-    fig.tight_layout()
+    axes[0, 0].legend(fontsize=7, loc="best")
+    handles = [plt.Line2D([], [], color=MODE_COLOURS(k % 10), lw=2) for k in range(k_modes)]
+    labels = [f"mode {k + 1}" for k in range(k_modes)]
+    fig.legend(
+        handles,
+        labels,
+        loc="lower center",
+        ncol=min(k_modes, 10),
+        fontsize=7,
+        title="colour = ego mode k -> box mode k (thick: the model's most likely)",
+        title_fontsize=7,
+        frameon=False,
+    )
+    fig.suptitle(f"{title}: K={k_modes} modes and their final boxes (dotted: image edge)")
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     return _save(fig, path)
 
 
 def min_error_vs_k_figure(
-    path: str | Path, curves: Mapping[str, Mapping[str, Sequence[float]]], unit: str
+    path: str | Path,
+    curves: Mapping[str, Mapping[str, Sequence[float]]],
+    unit: str,
+    references: Mapping[str, tuple[float, float]] | None = None,
 ) -> Path:
-    """``curves[name] = {"ade": [...], "fde": [...]}`` for K = 1, 2, ...; one panel each."""
+    """``curves[name] = {"min_ade": [...], "min_fde": [...]}`` for K = 1, 2, ...: the lowest
+    ADE and the lowest FDE among the first K samples; ``references[name] = (ADE, FDE)`` of
+    deterministic rows (e.g. Const-Vel) as horizontal lines."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    longest = 1
     for i, (name, curve) in enumerate(curves.items()):
-        for ax, key in zip(axes, ("ade", "fde"), strict=True):
+        for ax, key in zip(axes, ("min_ade", "min_fde"), strict=True):
             values = curve[key]
+            longest = max(longest, len(values))
             ax.plot(np.arange(1, len(values) + 1), values, ".-", color=f"C{i}", label=name)
+    for j, (name, (ade, fde)) in enumerate((references or {}).items()):
+        for ax, value in zip(axes, (ade, fde), strict=True):
+            ax.axhline(value, color="0.3", ls=("--", ":", "-.")[j % 3], lw=1, label=name)
     for ax, key in zip(axes, ("minADE", "minFDE"), strict=True):
         ax.set_xlabel("K (samples)")
         ax.set_ylabel(f"{key} [{unit}]")
+        ax.set_xticks(range(1, longest + 1, max(1, longest // 10)))
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def paper_vs_ours_figure(
+    path: str | Path,
+    labels: Sequence[str],
+    metrics: Sequence[str],
+    paper: Sequence[Sequence[float | None]],
+    ours: Sequence[Sequence[float | None]],
+    spread: Sequence[Sequence[float | None]],
+) -> Path:
+    """One panel per metric: the paper's value and ours (mean, +- std) for every row."""
+    fig, axes = plt.subplots(
+        1, len(metrics), figsize=(5.5 * len(metrics), 0.45 * len(labels) + 1.6), squeeze=False
+    )
+    y = np.arange(len(labels))
+    for m, ax in enumerate(axes[0]):
+        ours_m = np.array([np.nan if v[m] is None else v[m] for v in ours], dtype=float)
+        err = np.array([0 if v[m] is None else v[m] for v in spread], dtype=float)
+        paper_m = np.array(
+            [np.nan if v is None or v[m] is None else v[m] for v in paper], dtype=float
+        )
+        ax.barh(y - 0.2, paper_m, height=0.38, color="0.7", label="paper (HEV-I)")
+        ax.barh(y + 0.2, ours_m, height=0.38, xerr=err, color="C0", label="ours")
+        ax.set_yticks(y, labels, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_title(metrics[m], fontsize=9)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def training_curves_figure(path: str | Path, stages: Mapping[str, Mapping[str, Sequence]]) -> Path:
+    """``stages[stage] = {"epoch": [...], "train/loss": [...], "val/loss": [...], "val/ade":
+    [...]}``: losses (left) and the validation ADE that picks the checkpoint (right)."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for i, (stage, series) in enumerate(stages.items()):
+        epoch = series["epoch"]
+        for key, style in (("train/loss", "-"), ("val/loss", "--")):
+            if series.get(key):
+                axes[0].plot(
+                    epoch[: len(series[key])],
+                    series[key],
+                    style,
+                    color=f"C{i}",
+                    label=f"{stage} {key}",
+                )
+        if series.get("val/ade"):
+            axes[1].plot(
+                epoch[: len(series["val/ade"])],
+                series["val/ade"],
+                ".-",
+                color=f"C{i}",
+                label=f"{stage} ({series.get('unit', '')})",
+            )
+    axes[0].set_ylabel("loss")
+    axes[1].set_ylabel("validation ADE (best-of-K)")
+    for ax in axes:
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
 

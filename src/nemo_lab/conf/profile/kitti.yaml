@@ -1,0 +1,22 @@
+# @package _global_
+# Training sized for KITTI tracking: a 4-fold split trains on ~5100 box and ~2500 ego windows,
+# so the CPU defaults (batch 128, 8 epochs, lr / 5 every 3 epochs: ~300 box steps) stop long
+# before the model has learned anything. Batch 32 (~160 box steps an epoch), up to 60 epochs
+# (~10k box steps), the lr halved every 20 epochs (no collapse early on), and each stage stops
+# when its validation ADE has not improved for `patience` epochs (the best checkpoint is kept).
+# Sizes and weight decay were chosen on validation folds (experiments/README.md).
+#   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
+defaults:
+  - override /callbacks: stop_early
+
+data:
+  batch_size: 32
+ego:
+  epochs: 60
+  lr_schedule: {every_epochs: 20, factor: 0.5}
+box:
+  epochs: 60
+  lr_schedule: {every_epochs: 20, factor: 0.5}
+callbacks:
+  early_stopping:
+    patience: 8

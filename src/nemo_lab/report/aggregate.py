@@ -1,0 +1,171 @@
+"""Runs of a table -> its rows: each row's groups of comparable runs, their statistics, and
+whether the paper's claims hold between rows of one protocol."""
+
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass, field
+from typing import Any
+
+from nemo_lab.report.collect import RunRecord, group_key, protocol_key
+from nemo_lab.report.paper import CLAIMS, TABLES, Row
+
+
+@dataclass
+class Group:
+    """Comparable runs of one row (seeds and folds of one config on one dataset)."""
+
+    key: str
+    runs: list[RunRecord] = field(default_factory=list)
+
+    @property
+    def protocol(self) -> str:
+        return protocol_key(self.runs[0])
+
+    def values(self, stream: str, key: str) -> list[float]:
+        parts = ((run.payload or {}).get(stream) or {} for run in self.runs)
+        return [float(part[key]) for part in parts if isinstance(part.get(key), int | float)]
+
+    def mean(self, stream: str, key: str) -> float | None:
+        values = self.values(stream, key)
+        return statistics.fmean(values) if values else None
+
+    def std(self, stream: str, key: str) -> float | None:
+        values = self.values(stream, key)
+        return statistics.stdev(values) if len(values) > 1 else None  # one run: no spread
+
+    @property
+    def seeds(self) -> list[int]:
+        return sorted({int(run.config.get("seed", 0)) for run in self.runs})
+
+    @property
+    def folds(self) -> list[int]:
+        folds = {
+            ((run.config.get("data") or {}).get("folds") or {}).get("index") for run in self.runs
+        }
+        return sorted(f for f in folds if f is not None)
+
+    @property
+    def ks(self) -> set[int]:
+        return {int(run.payload["k"]) for run in self.runs if run.payload}
+
+    @property
+    def debug(self) -> str | None:
+        return self.runs[0].debug
+
+    @property
+    def first(self) -> RunRecord:
+        return min(self.runs, key=lambda run: (int(run.config.get("seed", 0)), str(run.folder)))
+
+
+@dataclass
+class RowResult:
+    """A table row: its groups of successful runs and its failed runs."""
+
+    row: Row
+    stream: str
+    groups: list[Group] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+
+    @property
+    def group(self) -> Group | None:
+        """The row's one group, or None when it has none or several (then nothing is
+        averaged across them, and the row takes part in no claim)."""
+        return self.groups[0] if len(self.groups) == 1 else None
+
+
+def rows_of(
+    table: int, runs: list[RunRecord], allow_debug: bool
+) -> tuple[list[RowResult], list[str]]:
+    """The table's rows in the paper's order, and the runs left out (debug runs, when not
+    allowed). Runs of other tables are ignored."""
+    stream, metrics, rows = TABLES[table]
+    by_task = {row.task_name: RowResult(row, stream) for row in rows}
+    by_experiment = {row.experiment: by_task[row.task_name] for row in rows}
+    left_out = []
+    for run in runs:
+        result = by_task.get(run.task_name) or by_experiment.get(run.experiment)
+        if result is None:
+            continue
+        if run.error is not None:
+            result.failed.append(f"{run.folder} (seed {run.config.get('seed')}): {run.error}")
+            continue
+        part = (run.payload or {}).get(stream) or {}
+        if any(part.get(key) is None for key, _, _ in metrics):
+            result.failed.append(f"{run.folder}: metrics.json lacks {stream} metrics")
+            continue
+        if run.debug and not allow_debug:
+            left_out.append(f"{run.folder}: {run.debug} run")
+            continue
+        key = group_key(run)
+        group = next((g for g in result.groups if g.key == key), None)
+        if group is None:
+            group = Group(key)
+            result.groups.append(group)
+        group.runs.append(run)
+    return [by_task[row.task_name] for row in rows], left_out
+
+
+def claims(table: int, results: list[RowResult]) -> list[tuple[str, str, str]]:
+    """(what the paper says, verdict, detail) for each claim of ``table``."""
+    _, metrics, _ = TABLES[table]
+    by_exp = {r.row.experiment: r for r in results}
+    out = []
+    for better, worse, text, *only in CLAIMS[table]:
+        keys = None if not only else ((only[0],) if isinstance(only[0], str) else only[0])
+        a, b = by_exp[better], by_exp[worse]
+        out.append((text, *_compare(a, b, metrics, keys)))
+    last = results[-1]
+    learned = [r for r in results if r.group is not None]
+    if last.group is not None and _one_protocol(learned):
+        wins = []
+        for key, _, higher in metrics:
+            values = {r.row.label: r.group.mean(r.stream, key) for r in learned}
+            winner = (max if higher else min)(values, key=values.get)
+            wins.append((key, winner == last.row.label, winner))
+        verdict = "holds" if all(w for _, w, _ in wins) else "does not hold"
+        detail = "; ".join(f"{k}: best is {w}" for k, _, w in wins)
+        out.append(("RNN-AE is best on every metric", verdict, detail))
+    return out
+
+
+def _one_protocol(results: list[RowResult]) -> bool:
+    return len({r.group.protocol for r in results}) <= 1
+
+
+def _compare(a: RowResult, b: RowResult, metrics: tuple, only: tuple | None) -> tuple[str, str]:
+    if a.group is None or b.group is None:
+        why = "a row has no run" if not (a.groups and b.groups) else "a row mixes protocols"
+        return "not checked", why
+    if a.group.protocol != b.group.protocol:
+        return "not checked", "the two rows were run under different protocols"
+    details, verdicts = [], []
+    for key, _, higher in metrics:
+        if only is not None and key not in only:
+            continue
+        x, y = a.group.mean(a.stream, key), b.group.mean(b.stream, key)
+        verdicts.append(x > y if higher else x < y)
+        details.append(f"{key} {x:.4g} vs {y:.4g}")
+    verdict = "holds" if all(verdicts) else ("partly" if any(verdicts) else "does not hold")
+    return verdict, "; ".join(details)
+
+
+def per_video(results: list[RowResult], keys: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """Per test video: its windows (as tested, summed over runs of one row) and, per row, the
+    mean of ``keys`` over the runs that tested it."""
+    table: dict[str, dict[str, Any]] = {}
+    for res in results:
+        if res.group is None:
+            continue
+        for run in res.group.runs:
+            videos = ((run.payload or {}).get(res.stream) or {}).get("per_video") or {}
+            for video, values in videos.items():
+                entry = table.setdefault(video, {"windows": values["windows"], "rows": {}})
+                cell = entry["rows"].setdefault(res.row.label, {k: [] for k in keys})
+                for key in keys:
+                    if key in values:
+                        cell[key].append(values[key])
+    for entry in table.values():
+        for label, cell in entry["rows"].items():
+            entry["rows"][label] = {k: statistics.fmean(v) if v else None for k, v in cell.items()}
+    return table

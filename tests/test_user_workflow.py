@@ -1,0 +1,185 @@
+"""What a Hydra + Lightning user does around a run: evaluate its checkpoint with another K or
+split, read its logs, try the debug presets, optional loggers, Optuna with a failing trial, and
+install the wheel into a fresh environment and run it from another directory."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(
+    *args: str, cwd: Path | None = None, env: dict | None = None, python: str = sys.executable
+):
+    return subprocess.run(
+        [python, "-m", "nemo_lab", *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        cwd=cwd,
+        env=None if env is None else {**os.environ, **env},
+    )
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """A smoke rnn_ae run with the default loggers (CSV + TensorBoard)."""
+    folder = tmp_path_factory.mktemp("trained") / "rnn_ae"
+    proc = _cli("+experiment=rnn_ae", "debug=smoke", f"hydra.run.dir={folder}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return folder
+
+
+def test_eval_reproduces_the_run_and_takes_another_k_and_split(trained, tmp_path):
+    before = {p: p.stat().st_mtime_ns for p in trained.rglob("*") if p.is_file()}
+    same = _cli("eval", f"ckpt={trained}", f"hydra.run.dir={tmp_path / 'same'}")
+    assert same.returncode == 0, same.stderr[-3000:]
+    ran = json.loads((trained / "metrics.json").read_text())["box"]
+    again = json.loads((tmp_path / "same" / "metrics.json").read_text())
+    for key in ("ade_px", "fde_px", "fiou", "ade_px_top1", "nll", "coverage_1sigma"):
+        assert again["box"][key] == ran[key], key
+    other = _cli("eval", f"ckpt={trained}", "k=7", "split=val", f"hydra.run.dir={tmp_path / 'o'}")
+    assert other.returncode == 0, other.stderr[-3000:]
+    payload = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert payload["evaluated"]["split"] == "val" and payload["k"] == 7
+    assert payload["box"]["ade_px"] != ran["ade_px"]
+    after = {p: p.stat().st_mtime_ns for p in trained.rglob("*") if p.is_file()}
+    assert after == before  # evaluation never writes into the training run
+
+
+def _csv_columns(path: Path) -> set[str]:
+    with path.open() as handle:
+        return set(next(csv.reader(handle)))
+
+
+def test_loggers_hold_test_metrics_hparams_learning_rate_and_stream_losses(trained):
+    joint = trained / "csv" / "joint" / "attempt_1"
+    columns = _csv_columns(joint / "metrics.csv")
+    assert {"train/loss", "train/loss_box", "train/loss_ego", "val/ade_px"} <= columns
+    assert any(c.startswith("lr-") for c in columns), columns
+    hparams = yaml.safe_load((joint / "hparams.yaml").read_text())
+    assert isinstance(hparams, dict) and hparams, "hparams.yaml is empty"
+    test_columns = _csv_columns(trained / "csv" / "test_box" / "attempt_1" / "metrics.csv")
+    assert {"test/ade_px", "test/fde_px", "test/fiou"} <= test_columns
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(trained / "tensorboard" / "test_box" / "attempt_1")).Reload()
+    assert "test/ade_px" in events.Tags()["scalars"]
+    value = events.Scalars("test/ade_px")[-1].value
+    ran = json.loads((trained / "metrics.json").read_text())["box"]["ade_px"]
+    assert value == pytest.approx(ran, rel=1e-5)
+
+
+@pytest.mark.parametrize("preset", ["fdr", "overfit", "profiler"])
+def test_debug_presets_run(preset, tmp_path):
+    small = ["data.synthetic.videos=12", "ego.size.hidden_dim=16", "box.size.hidden_dim=16"]
+    proc = _cli("+experiment=rnn_p_imu", f"debug={preset}", *small, f"hydra.run.dir={tmp_path}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["debug"] == preset
+    if preset == "profiler":
+        assert "Action" in proc.stdout + proc.stderr  # the profiler's summary table
+
+
+def test_optional_loggers_compose_and_a_missing_package_is_named(tmp_path):
+    for name, module in (("wandb", "wandb"), ("mlflow", "mlflow")):
+        out = tmp_path / name
+        proc = _cli(
+            "+experiment=const_vel", "debug=smoke", f"logger={name}", f"hydra.run.dir={out}"
+        )
+        try:
+            __import__(module)
+        except ImportError:
+            assert proc.returncode == 1 and f"logger.{name}" in proc.stderr
+            assert "not installed" in proc.stderr and not out.exists()
+            continue
+        assert proc.returncode == 0, proc.stderr[-3000:]  # offline: no account, no server
+        assert (out / "metrics.json").is_file()
+
+
+def test_optuna_records_a_failed_trial_and_goes_on(tmp_path):
+    """A trial with ego.epochs=0 cannot run: it is recorded as failed (inf) and the search
+    runs its other trials; the command still says that a job failed."""
+    proc = _cli(
+        "-m",
+        "hparams_search=optuna",
+        "+experiment=rnn_p_imu",
+        "debug=smoke",
+        "hydra.sweeper.n_trials=4",
+        "ego.epochs=choice(0,1)",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    assert proc.returncode != 0 and "job(s) of the sweep" in proc.stderr
+    failed = list(tmp_path.rglob("error.json"))
+    finished = list(tmp_path.rglob("metrics.json"))
+    assert failed and finished and len(failed) + len(finished) == 4
+    best = yaml.safe_load((tmp_path / "optimization_results.yaml").read_text())
+    assert best["best_params"]["ego.epochs"] == 1
+
+
+def test_wheel_installs_into_a_fresh_environment_and_runs_from_elsewhere(tmp_path):
+    """The configs travel inside the package: a non-editable install works from any folder."""
+    wheels = tmp_path / "wheels"
+    build = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            wheels,
+            ROOT,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert build.returncode == 0, build.stderr[-3000:]
+    fresh = tmp_path / "fresh"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", fresh], check=True)
+    site = Path(sysconfig.get_path("purelib", vars={"base": str(fresh), "platbase": str(fresh)}))
+    install = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "--target",
+            site,
+            *wheels.glob("*.whl"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert install.returncode == 0, install.stderr[-3000:]
+    # The dependencies come from this environment; its editable nemo_lab does not (a path
+    # entry in a .pth file adds the folder only, not the .pth files inside it).
+    (site / "deps.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    python = str(fresh / "bin" / "python")
+    where = subprocess.run(
+        [python, "-c", "import nemo_lab; print(nemo_lab.__file__)"],
+        capture_output=True,
+        text=True,
+        cwd=elsewhere,
+    )
+    assert where.stdout.startswith(str(site)), where.stdout + where.stderr
+    env = {"NEMO_LAB_ROOT": str(elsewhere)}
+    proc = _cli("+experiment=const_vel", "debug=smoke", cwd=elsewhere, env=env, python=python)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert list((elsewhere / "outputs" / "const_vel").glob("*/metrics.json"))
