@@ -4,6 +4,10 @@ TORCH ?= torch==2.13.0
 ARGS ?=
 
 SEEDS ?= 0,1,2
+# KITTI: every row on each sequence fold (test on the fold, validate on the next, train on the
+# rest); one seed a fold keeps `make table-kitti` inside 30 min on 2 cores.
+KITTI_FOLDS ?= 0,1,2,3
+KITTI_SEEDS ?= 0
 COMMA := ,
 # The rows of each table, in the paper's order (one list: src/nemo_lab/report/paper.py).
 TABLE1 = $(shell $(PYTHON) -m nemo_lab.report.paper 1)
@@ -30,21 +34,23 @@ train:  ## full NEMO (RNN-AE) on the default synthetic world; pass overrides wit
 	$(PYTHON) -m nemo_lab experiment=rnn_ae $(ARGS)
 
 table1:  ## every row of Table I x seeds on the synthetic world, then the report
-	$(call sweep,table1,experiments/table1,$(TABLE1),table=1,)
+	$(call sweep,table1,experiments/table1,$(TABLE1),table=1,,$(SEEDS))
 
 table2:  ## every row of Table II x seeds on the synthetic world, then the report
-	$(call sweep,table2,experiments/table2,$(TABLE2),table=2,)
+	$(call sweep,table2,experiments/table2,$(TABLE2),table=2,,$(SEEDS))
 
 tables: table1 table2
 
-table-kitti:  ## Tables I and II rows on KITTI tracking (sequence folds), then the report
-	$(call sweep,kitti,experiments/kitti,$(TABLE1)$(COMMA)$(TABLE2),,data=kitti)
+table-kitti:  ## Tables I and II rows on KITTI tracking x sequence folds, then the report
+	$(call sweep,kitti,experiments/kitti,$(TABLE1)$(COMMA)$(TABLE2),,data=kitti profile=kitti \
+		data.folds.index=$(KITTI_FOLDS),$(KITTI_SEEDS))
 
-# $(1) sweep name, $(2) report folder, $(3) experiments, $(4) report options, $(5) overrides.
+# $(1) sweep name, $(2) report folder, $(3) experiments, $(4) report options, $(5) overrides,
+# $(6) seeds.
 # The report runs even when a job failed; the target still fails then.
 define sweep
 	@start=$$(date +%s); rc=0; rm -rf $(CURDIR)/multirun/$(1); \
-	$(PYTHON) -m nemo_lab -m experiment=$(3) seed=$(SEEDS) $(5) \
+	$(PYTHON) -m nemo_lab -m experiment=$(3) seed=$(6) $(5) \
 		hydra.sweep.dir=$(CURDIR)/multirun/$(1) $(SWEEP) $(ARGS) || rc=$$?; \
 	$(PYTHON) -m nemo_lab report runs=$(CURDIR)/multirun/$(1) $(4) out=$(2) \
 		wall_time_s=$$(( $$(date +%s) - start )) "command='make $@ $(ARGS)'"; exit $$rc

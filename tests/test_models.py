@@ -3,6 +3,7 @@ overfits a tiny batch, and the Const-Vel baselines do what the paper says."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
@@ -89,7 +90,9 @@ def test_batched_modes_equal_a_loop_over_agents_and_modes():
             torch.testing.assert_close(joint[row : row + 1], alone, rtol=1e-5, atol=1e-6)
 
 
-def test_tiny_model_overfits_a_tiny_batch():
+@pytest.mark.parametrize(("head", "ratio"), [("offset", 0.02), ("residual", 0.05)])
+def test_tiny_model_overfits_a_tiny_batch(head, ratio):
+    """The residual head starts at Const-Vel, so its first loss is already small."""
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(1)
     boxes = _boxes(8, 30, g)
@@ -105,6 +108,7 @@ def test_tiny_model_overfits_a_tiny_batch():
         mc_dropout=False,
         flow_dim=50,
         ego_dim=2,
+        head=head,
     )
     box.fit_normalisation(boxes[:, :10], boxes[:, 10:], flow)
     past, future = torch.randn(8, 10, 2), torch.randn(8, 20, 2)
@@ -119,7 +123,7 @@ def test_tiny_model_overfits_a_tiny_batch():
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert box_loss.item() < 0.02 * first, (first, box_loss.item())
+    assert box_loss.item() < ratio * first, (first, box_loss.item())
 
 
 def test_const_vel_baselines():

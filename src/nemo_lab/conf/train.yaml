@@ -8,7 +8,7 @@ defaults:
   - data: synthetic       # synthetic | kitti | hevi | folder
   - ego: none             # ego-motion stream: none | const_vel | rnn (+ ego/uncertainty, ego/odometry)
   - box: none             # box stream: none | const_vel | rnn (+ box/uncertainty, box/prior)
-  - sampler: per_step     # how Gaussian heads draw modes: per_mode | per_step | scheduled
+  - sampler: per_mode     # how Gaussian heads draw modes: per_mode | per_step | scheduled
   - trainer: cpu          # cpu | gpu | ddp (any Lightning Trainer flag: trainer.max_steps=...)
   - logger: default       # default (csv + tensorboard) | csv | tensorboard | wandb | mlflow | none
   - callbacks: default    # checkpoints + lr monitor; callbacks/early_stopping.yaml to add

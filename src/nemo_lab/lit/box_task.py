@@ -180,11 +180,15 @@ class BoxTask(L.LightningModule):
             past, future = batch.ego_past, batch.ego_future
             noisy = self.ego_aleatoric and not validating
             if prob is None or not self.ego_aleatoric:
-                ego_out = self.ego(past, sample=noisy)
+                ego_out = loss_out = self.ego(past, sample=noisy)
+                if noisy and self.ego.decoder.sampler == "per_step":
+                    # Its draws are fed back, so that rollout is not the one the ego stage
+                    # trained on (the mean fed back): the ego loss stays on the mean rollout.
+                    loss_out = self.ego(past)
             else:
                 teacher = self.ego.norm(future)
-                ego_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
-            ego_loss, prior = self.ego.loss(ego_out, future), ego_out.values
+                ego_out = loss_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
+            ego_loss, prior = self.ego.loss(loss_out, future), ego_out.values
         box_past, box_future = batch.box_past, batch.box_future
         if prob is None or not self.box_aleatoric:
             box_out = self.box(box_past, batch.flow_past, prior)

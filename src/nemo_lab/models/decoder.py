@@ -40,7 +40,7 @@ class Decoder(nn.Module):
         dropout: float,
         mc_dropout: bool,
         prior_embed: nn.Module | None = None,
-        sampler: str = "per_step",
+        sampler: str = "per_mode",
         sampled_pairs: int | None = None,
     ):
         super().__init__()

@@ -30,8 +30,8 @@ class EgoMotionNet(nn.Module):
         gaussian: bool,
         dropout: float,
         mc_dropout: bool,
-        head: str = "absolute",
-        sampler: str = "per_step",
+        head: str = "residual",
+        sampler: str = "per_mode",
     ):
         super().__init__()
         if head not in ("absolute", "residual"):

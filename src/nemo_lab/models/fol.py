@@ -43,9 +43,9 @@ class FOLNet(nn.Module):
         mc_dropout: bool,
         flow_dim: int = 0,
         ego_dim: int = 0,
-        head: str = "offset",
-        sampler: str = "per_step",
-        sample_size: bool = True,
+        head: str = "residual",
+        sampler: str = "per_mode",
+        sample_size: bool = False,
     ):
         super().__init__()
         if head not in ("offset", "residual"):

@@ -25,9 +25,9 @@ net:
   dropout: 0.0
   mc_dropout: false
   ego_dim: 0
-  head: offset          # offset (from the last box, FOL's) | residual (increments beyond Const-Vel)
+  head: residual        # residual (increments beyond Const-Vel) | offset (from the last box, FOL)
   sampler: ${sampler.kind}
-  sample_size: true     # false: modes differ in their centre only
+  sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true

@@ -21,7 +21,8 @@ net:
   gaussian: false      # uncertainty: aleatoric -> bivariate Gaussian head, NLL
   dropout: 0.0         # uncertainty: epistemic -> 0.2, one mask per mode
   mc_dropout: false    # uncertainty: epistemic -> dropout kept on at test
-  head: absolute       # absolute | residual (changes from the last observed odometry)
+  head: residual       # residual (change from the last observed odometry) | absolute; chosen
+                       # on validation (experiments/README.md)
   sampler: ${sampler.kind}
 task:
   _target_: nemo_lab.lit.ego_task.EgoTask
