@@ -45,6 +45,24 @@ def test_eq4_on_known_samples():
     torch.testing.assert_close(epistemic_only, torch.tensor([[[1.0, 1.0], [1.0, 1.0]]]))
 
 
+def test_eq4_of_nearly_equal_modes_far_from_the_origin_stays_a_covariance():
+    """Ten modes of a box centre at (1500, 900) px that differ by a few hundredths of a pixel
+    along one line (float32, as the models give them): the spread is positive semi-definite
+    and the NLL of a point off that line is finite and what float64 gives."""
+    torch.manual_seed(2)
+    spread = torch.randn(1, 10, 1) * 0.03
+    means = torch.tensor([1500.0, 900.0]) + spread * torch.tensor([0.8, 0.6])
+    mu, total = mixture_moments(means.float(), None, dim=1)
+    assert torch.linalg.eigvalsh(total.double()).min() >= -1e-9
+    exact = mixture_moments(means.double(), None, dim=1)[1]
+    torch.testing.assert_close(total.double(), exact, atol=1e-6, rtol=1e-3)
+    target = mu.double() + torch.tensor([[3.0, -4.0]])
+    nll = Bivariate.from_moments(mu.double(), total.double(), 1.0).nll(target)
+    reference = Bivariate.from_moments(mu.double(), exact, 1.0).nll(target)
+    assert torch.isfinite(nll).all()
+    torch.testing.assert_close(nll, reference, atol=1e-4, rtol=1e-5)
+
+
 finite = st.floats(allow_nan=False, allow_infinity=False, width=32)
 
 

@@ -108,11 +108,13 @@ def mixture_moments(
 
     ``means`` (..., N, ..., 2) are the N dropout samples' predictions and ``covs`` their
     aleatoric covariances (..., N, ..., 2, 2) or None for point predictions. Returns the mean
-    and ``E[y y^T] - mu mu^T + E[Sigma]`` (the epistemic spread plus the mean aleatoric part).
+    and ``E[(y - mu)(y - mu)^T] + E[Sigma]`` (the epistemic spread plus the mean aleatoric
+    part). Centred first: ``E[y y^T] - mu mu^T`` cancels catastrophically for modes that nearly
+    agree far from the origin (boxes at 1000 px) and can come out indefinite.
     """
     mu = means.mean(dim)
-    outer = (means.unsqueeze(-1) * means.unsqueeze(-2)).mean(dim)
-    total = outer - mu.unsqueeze(-1) * mu.unsqueeze(-2)
+    centred = means - mu.unsqueeze(dim)
+    total = (centred.unsqueeze(-1) * centred.unsqueeze(-2)).mean(dim)
     if covs is not None:
         total = total + covs.mean(dim)
     return mu, total

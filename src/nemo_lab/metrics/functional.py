@@ -102,14 +102,16 @@ def fit_calibration(
     data and then applied unchanged to test: the one with the lowest mean NLL (temperature
     scaling), and for each of the 1- and 2-sigma ellipses the one whose ellipse holds the ideal
     share of the truth, 0.393 and 0.865 (quantile recalibration). One scale cannot do all three
-    when the errors are heavier-tailed than a normal, as forecast errors are. Log grid 0.01-100.
+    when the errors are heavier-tailed than a normal, as forecast errors are. Log grid 1e-3-1e4
+    (a deterministic box stream's spread comes from the ego modes alone and can be tiny).
     """
-    grid = torch.logspace(-2.0, 2.0, 241) if grid is None else grid
+    grid = torch.logspace(-3.0, 4.0, 281) if grid is None else grid
     mean, cov, target = mean.double(), cov.double(), target.double()
     nlls, gaps1, gaps2 = [], [], []
     for tau in grid.tolist():
-        nll, in1, in2 = calibration(mean, cov, target, min_variance, (tau, tau, tau))
-        nlls.append(float(nll.mean()))
-        gaps1.append(abs(float(in1.double().mean()) - IDEAL_COVERAGE[0]))
-        gaps2.append(abs(float(in2.double().mean()) - IDEAL_COVERAGE[1]))
+        dist = Bivariate.from_moments(mean, cov * tau**2, min_variance)
+        d2 = dist.mahalanobis_sq(target)
+        nlls.append(float(dist.nll(target).mean()))
+        gaps1.append(abs(float((d2 <= SIGMA_RADII_SQ[0]).double().mean()) - IDEAL_COVERAGE[0]))
+        gaps2.append(abs(float((d2 <= SIGMA_RADII_SQ[1]).double().mean()) - IDEAL_COVERAGE[1]))
     return tuple(float(grid[int(torch.tensor(v).argmin())]) for v in (nlls, gaps1, gaps2))
