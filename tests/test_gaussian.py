@@ -63,6 +63,20 @@ def test_eq4_of_nearly_equal_modes_far_from_the_origin_stays_a_covariance():
     torch.testing.assert_close(nll, reference, atol=1e-4, rtol=1e-5)
 
 
+def test_beta_nll_weights_each_point_by_its_spread_without_its_gradient():
+    sigma = torch.tensor([[0.5, 2.0], [3.0, 0.1]], requires_grad=True)
+    rho = torch.tensor([0.3, -0.6])
+    y = torch.tensor([[1.0, -1.0], [0.5, 0.2]])
+    dist = Bivariate(torch.zeros(2, 2), sigma, rho)
+    assert torch.equal(dist.weighted_nll(y, 0.0), dist.nll(y))
+    spread = (sigma.prod(-1) * torch.sqrt(1 - rho**2)).detach()
+    weighted = dist.weighted_nll(y, 0.5)
+    torch.testing.assert_close(weighted, dist.nll(y) * spread**0.5)
+    (grad,) = torch.autograd.grad(weighted.sum(), sigma)
+    (plain,) = torch.autograd.grad((dist.nll(y) * spread**0.5).sum(), sigma)
+    torch.testing.assert_close(grad, plain)  # the weight is a constant of the step
+
+
 finite = st.floats(allow_nan=False, allow_infinity=False, width=32)
 
 

@@ -49,6 +49,26 @@ def test_per_mode_draws_have_the_predicted_mean_and_covariance_at_every_step():
     torch.testing.assert_close(empirical, cov, atol=0.02, rtol=0.05)
 
 
+def test_mean_first_makes_mode_zero_the_mean_path_in_evaluation_only():
+    past = torch.randn(4, 10, 2)
+    net = _ego("per_mode")
+    net.decoder.mean_first = True
+    torch.manual_seed(3)
+    out = net(past, modes=5, sample=True)
+    first = out.values.reshape(4, 5, 20, 2)[:, 0]
+    torch.testing.assert_close(first, out.means.reshape(4, 5, 20, 2)[:, 0])
+    assert (out.values.reshape(4, 5, 20, 2)[:, 1:] != first[:, None]).all()
+    without = _ego("per_mode")
+    torch.manual_seed(3)
+    plain = without(past, modes=5, sample=True)  # the same draws for modes 1..K-1
+    torch.testing.assert_close(
+        out.values.reshape(4, 5, 20, 2)[:, 1:], plain.values.reshape(4, 5, 20, 2)[:, 1:]
+    )
+    net.train()
+    drawn = net(past, modes=5, sample=True).values.reshape(4, 5, 20, 2)
+    assert (drawn[:, 0] != out.means.reshape(4, 5, 20, 2)[:, 0]).any()  # training: all draws
+
+
 def test_per_mode_trajectories_are_smoother_than_per_step_draws():
     past = torch.randn(8, 10, 2)
     rough = []

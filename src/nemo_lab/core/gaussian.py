@@ -49,6 +49,15 @@ class Bivariate:
             + 0.5 * self._quad(y, one_minus)
         )
 
+    def weighted_nll(self, y: torch.Tensor, beta: float) -> torch.Tensor:
+        """The beta-NLL training loss (Seitzer et al., ICLR 2022), elementwise: the NLL times
+        the distribution's spread det(Sigma)^(beta / 2), held constant (no gradient). beta = 0
+        is the NLL; beta > 0 stops large-sigma samples from opting out of fitting the mean."""
+        if beta == 0:
+            return self.nll(y)
+        spread = (self.sigma.prod(-1) * torch.sqrt(1.0 - self.rho**2)).detach()
+        return self.nll(y) * spread**beta
+
     def covariance(self) -> torch.Tensor:
         """(..., 2, 2) covariance matrices."""
         s1, s2 = self.sigma[..., 0], self.sigma[..., 1]

@@ -9,7 +9,8 @@ How a Gaussian head's K modes are drawn, ``sampler`` (docs/SAMPLERS.md has the m
 - ``per_mode``: one standard-normal draw eps per mode and pair, shared by every step:
   x_t = mu_t + L_t eps, L_t the Cholesky factor of Sigma_t; the mean is fed back, as in
   training, so each step's marginal is exactly N(mu_t, Sigma_t) and a mode is one coherent
-  trajectory.
+  trajectory. ``mean_first``: in evaluation, mode 0 of every agent takes eps = 0, the
+  distribution's own mode (the mean path), and the other K - 1 modes are draws.
 - ``per_step``: a fresh draw every step, fed back (the paper's description); training feeds the
   mean, so at test the decoder sees inputs it never saw (kept for comparison).
 - ``scheduled``: as ``per_step`` at test, and trained for it: each training step feeds the
@@ -42,6 +43,7 @@ class Decoder(nn.Module):
         prior_embed: nn.Module | None = None,
         sampler: str = "per_mode",
         sampled_pairs: int | None = None,
+        mean_first: bool = False,
     ):
         super().__init__()
         if sampler not in SAMPLERS:
@@ -53,6 +55,7 @@ class Decoder(nn.Module):
         self.pairs = pairs
         self.head = nn.Linear(hidden_dim, RAW_SIZE * pairs if pairs else dim)
         self.sampler = sampler
+        self.mean_first = mean_first
         # Pairs beyond this are not drawn (their mean is the mode's value): e.g. the box size.
         self.sampled_pairs = pairs if sampled_pairs is None else sampled_pairs
 
@@ -81,6 +84,9 @@ class Decoder(nn.Module):
                 torch.randn(h.shape[0], 2, dtype=h.dtype, device=h.device)
                 for _ in range(self.pairs)
             ]
+            if self.mean_first and not self.training and modes > 1:
+                first = torch.arange(h.shape[0], device=h.device) % modes == 0
+                noise = [torch.where(first[:, None], 0.0, eps) for eps in noise]
         values, means, raws = [], [], []
         for t in range(steps):
             inp = self.feedback_embed(prev)

@@ -32,6 +32,8 @@ class EgoMotionNet(nn.Module):
         mc_dropout: bool,
         head: str = "residual",
         sampler: str = "per_mode",
+        mean_first: bool = False,
+        nll_beta: float = 0.0,
     ):
         super().__init__()
         if head not in ("absolute", "residual"):
@@ -43,12 +45,21 @@ class EgoMotionNet(nn.Module):
             )
         self.dim, self.t_pred, self.gaussian = dim, t_pred, gaussian
         self.residual = head == "residual"
+        self.nll_beta = nll_beta  # the beta-NLL weight of the Gaussian loss (0: the NLL)
         self.norm = Standardizer(dim)
         self.embed = embedding(dim, embed_dim)
         self.encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
         pairs = 1 if gaussian else 0
         self.decoder = Decoder(
-            self.embed, embed_dim, hidden_dim, dim, pairs, dropout, mc_dropout, sampler=sampler
+            self.embed,
+            embed_dim,
+            hidden_dim,
+            dim,
+            pairs,
+            dropout,
+            mc_dropout,
+            sampler=sampler,
+            mean_first=mean_first,
         )
 
     @property
@@ -81,7 +92,7 @@ class EgoMotionNet(nn.Module):
         """Gaussian NLL (aleatoric rows) or MSE, in normalised units, averaged over steps."""
         target = self.norm(future).repeat_interleave(out.modes, 0)
         if out.dists is not None:
-            return out.dists[0].nll(target).mean()
+            return out.dists[0].weighted_nll(target, self.nll_beta).mean()
         return (out.means - target).pow(2).mean()
 
     @property

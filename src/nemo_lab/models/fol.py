@@ -30,6 +30,7 @@ class FOLNet(nn.Module):
       a mode's position covariance is (sum_s L_s)(sum_s L_s)^T when a mode shares one draw
       over all steps (``sampler="per_mode"``), sum_s Sigma_s when draws are independent.
     ``sample_size=False``: modes differ in their centre only (each mode's size is its mean).
+    ``nll_beta``: the beta-NLL weight of the Gaussian loss (0: the NLL; ``Bivariate``).
     """
 
     def __init__(
@@ -46,12 +47,15 @@ class FOLNet(nn.Module):
         head: str = "residual",
         sampler: str = "per_mode",
         sample_size: bool = False,
+        mean_first: bool = False,
+        nll_beta: float = 0.0,
     ):
         super().__init__()
         if head not in ("offset", "residual"):
             raise ValueError(f"box head must be 'offset' or 'residual', got {head!r}")
         self.t_pred, self.gaussian = t_pred, gaussian
         self.residual = head == "residual"
+        self.nll_beta = nll_beta
         self.flow_dim, self.ego_dim = flow_dim, ego_dim
         width, height = image_size
         self.register_buffer(
@@ -82,6 +86,7 @@ class FOLNet(nn.Module):
             mc_dropout,
             prior_embed=ego_embed,
             sampler=sampler,
+            mean_first=mean_first,
             sampled_pairs=None if sample_size else 1,
         )
 
@@ -162,7 +167,11 @@ class FOLNet(nn.Module):
         target = self.targets(box_past, box_future).repeat_interleave(out.modes, 0)
         if out.dists is not None:
             centre, size = out.dists
-            return (centre.nll(target[..., :2]) + size.nll(target[..., 2:])).mean()
+            beta = self.nll_beta
+            return (
+                centre.weighted_nll(target[..., :2], beta)
+                + size.weighted_nll(target[..., 2:], beta)
+            ).mean()
         return (out.means - target).pow(2).mean()
 
     def forecast(self, out: StreamOutput, box_past: torch.Tensor, stochastic: bool) -> Forecast:

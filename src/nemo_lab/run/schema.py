@@ -77,8 +77,9 @@ class BoxConfig:
 class SamplerConfig:
     """``sampler``: how Gaussian heads draw their K modes (models/decoder.py, conf/sampler/)."""
 
-    kind: str = "per_step"  # per_mode | per_step | scheduled
+    kind: str = "per_mode"  # per_mode | per_step | scheduled
     teacher: list[float] | None = None  # scheduled sampling: truth probability, start and end
+    mean_first: bool = False  # per_mode: in evaluation mode 0 is the mean path (eps = 0)
 
 
 @dataclass

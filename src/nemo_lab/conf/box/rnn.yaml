@@ -27,7 +27,9 @@ net:
   ego_dim: 0
   head: residual        # residual (increments beyond Const-Vel) | offset (from the last box, FOL)
   sampler: ${sampler.kind}
+  mean_first: ${sampler.mean_first}
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
+  nll_beta: 0.0         # beta-NLL weight of the Gaussian loss (0: the paper's NLL)
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true

@@ -24,6 +24,8 @@ net:
   head: residual       # residual (change from the last observed odometry) | absolute; chosen
                        # on validation (experiments/README.md)
   sampler: ${sampler.kind}
+  mean_first: ${sampler.mean_first}
+  nll_beta: 0.0        # beta-NLL weight of the Gaussian loss (0: the paper's NLL)
 task:
   _target_: nemo_lab.lit.ego_task.EgoTask
   teacher_schedule: ${sampler.teacher}

@@ -3,3 +3,6 @@
 # mode is one coherent trajectory.
 kind: per_mode
 teacher: null
+# In evaluation, mode 0 of each agent is the mean path (eps = 0), the distribution's own mode;
+# the other K - 1 modes are draws. Chosen on validation (experiments/README.md).
+mean_first: true

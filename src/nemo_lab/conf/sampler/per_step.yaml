@@ -2,3 +2,4 @@
 # feeds the mean, so at test the decoder sees inputs it never saw: kept for comparison.
 kind: per_step
 teacher: null
+mean_first: false

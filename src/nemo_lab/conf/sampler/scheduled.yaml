@@ -3,3 +3,4 @@
 # stage's epochs, the model's own (detached) draws otherwise, so sigma is the one-step noise.
 kind: scheduled
 teacher: [1.0, 0.0]
+mean_first: false
