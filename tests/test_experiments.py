@@ -47,7 +47,8 @@ def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
         box = written["box"]
         assert all(math.isfinite(box[k]) for k in ("ade_px", "fde_px", "fiou"))
         net, ego = cfg.box.net, cfg.ego.get("net") or {}
-        stochastic = bool(net.get("gaussian") or net.get("mc_dropout")) or (
+        fitted_gaussian = cfg.box.stream in ("kalman", "ridge")
+        stochastic = fitted_gaussian or bool(net.get("gaussian") or net.get("mc_dropout")) or (
             cfg.box.prior == "ego" and bool(ego.get("gaussian") or ego.get("mc_dropout"))
         )
         assert (box["nll"] is not None) == stochastic
