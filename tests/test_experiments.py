@@ -48,8 +48,10 @@ def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
         assert all(math.isfinite(box[k]) for k in ("ade_px", "fde_px", "fiou"))
         net, ego = cfg.box.net, cfg.ego.get("net") or {}
         fitted_gaussian = cfg.box.stream in ("kalman", "ridge")
-        stochastic = fitted_gaussian or bool(net.get("gaussian") or net.get("mc_dropout")) or (
-            cfg.box.prior == "ego" and bool(ego.get("gaussian") or ego.get("mc_dropout"))
+        stochastic = (
+            fitted_gaussian
+            or bool(net.get("gaussian") or net.get("mc_dropout"))
+            or (cfg.box.prior == "ego" and bool(ego.get("gaussian") or ego.get("mc_dropout")))
         )
         assert (box["nll"] is not None) == stochastic
     if has_ego and cfg.ego.odometry.source == "imu":
