@@ -33,7 +33,7 @@ class EgoMotionNet(nn.Module):
         head: str = "residual",
         sampler: str = "per_mode",
         mean_first: bool = False,
-        nll_beta: float = 0.0,
+        nll_beta: float = 0.5,
     ):
         super().__init__()
         if head not in ("absolute", "residual"):

@@ -48,7 +48,7 @@ class FOLNet(nn.Module):
         sampler: str = "per_mode",
         sample_size: bool = False,
         mean_first: bool = False,
-        nll_beta: float = 0.0,
+        nll_beta: float = 0.5,
     ):
         super().__init__()
         if head not in ("offset", "residual"):

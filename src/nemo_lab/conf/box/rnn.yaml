@@ -29,7 +29,7 @@ net:
   sampler: ${sampler.kind}
   mean_first: ${sampler.mean_first}
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
-  nll_beta: 0.0         # beta-NLL weight of the Gaussian loss (0: the paper's NLL)
+  nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true

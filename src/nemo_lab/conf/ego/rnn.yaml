@@ -25,7 +25,7 @@ net:
                        # on validation (experiments/README.md)
   sampler: ${sampler.kind}
   mean_first: ${sampler.mean_first}
-  nll_beta: 0.0        # beta-NLL weight of the Gaussian loss (0: the paper's NLL)
+  nll_beta: 0.5        # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
 task:
   _target_: nemo_lab.lit.ego_task.EgoTask
   teacher_schedule: ${sampler.teacher}
