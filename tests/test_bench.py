@@ -3,6 +3,9 @@ numbers, and the benchmark's figures come out."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import torch
 
 from nemo_lab.bench.inference import agents_batch, batched, bench_inference, reference
@@ -25,3 +28,20 @@ def test_inference_benchmark_reports_speedup_and_flops(tmp_path):
     dm, task = row_tasks(cfg)["box"]
     rows = bench_inference(task, dm, [2], k=2, repeats=1)
     assert rows[0]["agents"] == 2 and rows[0]["speedup"] > 0 and rows[0]["forecast_mflop"] > 0
+
+
+def test_module_entry_point_takes_the_dashed_spelling():
+    from nemo_lab.cli.main import dashed_to_settings
+
+    assert dashed_to_settings(["--json", "b.json", "--quick", "threads=2"]) == [
+        "json=b.json",
+        "quick=true",
+        "threads=2",
+    ]
+    assert dashed_to_settings(["--json=b.json", "--help"]) == ["json=b.json", "--help"]
+    ok = subprocess.run([sys.executable, "-m", "nemo_lab.bench", "--help"], capture_output=True)
+    assert ok.returncode == 0 and b"quick" in ok.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "nemo_lab.bench", "--jsn", "x"], capture_output=True
+    )
+    assert bad.returncode == 2 and b"jsn" in bad.stderr

@@ -84,6 +84,25 @@ def parse_settings(cls: type, argv: Sequence[str]) -> Any:
         raise ValueError(str(err).splitlines()[0]) from err
 
 
+def dashed_to_settings(argv: Sequence[str]) -> list[str]:
+    """``--key value``, ``--key=value`` and a bare ``--flag`` as ``key=value`` pairs, so module
+    entry points such as ``python -m nemo_lab.bench --json F --quick`` take the usual spelling
+    of Python tools and still go through the one settings parser; ``--help`` is kept."""
+    out: list[str] = []
+    rest = list(argv)
+    while rest:
+        arg = rest.pop(0)
+        if not arg.startswith("--") or arg == "--help":
+            out.append(arg)
+        elif "=" in arg:
+            out.append(arg[2:].replace("-", "_", arg.index("=") - 2))
+        elif rest and not rest[0].startswith("--") and "=" not in rest[0]:
+            out.append(f"{arg[2:].replace('-', '_')}={rest.pop(0)}")
+        else:
+            out.append(f"{arg[2:].replace('-', '_')}=true")
+    return out
+
+
 def _resolve(argv: list[str]) -> tuple[str, list[str]]:
     if len(argv) >= 2 and f"{argv[0]} {argv[1]}" in COMMANDS:
         return f"{argv[0]} {argv[1]}", argv[2:]
