@@ -1,4 +1,9 @@
-"""Table II: future object localisation, optionally conditioned on the ego stream (joint)."""
+"""Table II: future object localisation, optionally conditioned on the ego stream (joint).
+
+Longer than 250 lines on purpose: it is one LightningModule, and Lightning wants the train,
+validation, test and calibration hooks and the optimiser on the one class; the maths lives in
+``models`` and ``metrics``, what is left here is wiring of the two streams per hook.
+"""
 
 from __future__ import annotations
 

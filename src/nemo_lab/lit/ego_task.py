@@ -1,4 +1,8 @@
-"""Table I: future ego-motion prediction (speed and yaw rate; ADE/FDE in metres via Eq. 7)."""
+"""Table I: future ego-motion prediction (speed and yaw rate; ADE/FDE in metres via Eq. 7).
+
+About 250 lines because Lightning wants every hook (train, validation, test, calibration,
+optimiser) on one class; the maths lives in ``models`` and ``metrics``.
+"""
 
 from __future__ import annotations
 

@@ -14,7 +14,8 @@ have whole-number frame and track ids, a frame inside the pose file, a finite bo
 and y2 > y1, and no (frame, track) pair twice; each problem is named by file and line. Frame 0
 has no odometry (backward differences): it is kept for boxes but marked not measured, so ego
 windows start at frame 1. Files in the label folder not named ``NNNN.txt`` are skipped (with a
-warning), hidden ones (``._0000.txt``) silently.
+warning), hidden ones (``._0000.txt``) silently. Over 250 lines because two layouts share one
+label reader and one set of line checks; odometry maths and flow live in their own modules.
 """
 
 from __future__ import annotations

@@ -8,7 +8,9 @@
                                        flow (T, 5, 5, 2) when the dataset has flow
     DIR/<video>/tracks/<track>.pkl     legacy: a dict with the same keys, read restricted
 
-Full description with units: docs/DATA_LAYOUT.md.
+Full description with units: docs/DATA_LAYOUT.md. Near 300 lines because the writer and the
+reader of one format belong together, and the reader carries every bound and check a hostile
+folder needs (sizes before reading, counts against the manifest, names) next to what it reads.
 """
 
 from __future__ import annotations
