@@ -4,7 +4,8 @@
 # before the model has learned anything. Batch 32 (~160 box steps an epoch), up to 60 epochs
 # (~10k box steps), the lr halved every 20 epochs (no collapse early on), and each stage stops
 # when its validation ADE has not improved for `patience` epochs (the best checkpoint is kept).
-# Sizes and weight decay were chosen on validation folds (experiments/README.md).
+# Box hidden size (64), weight decay (0), patience (8) and beta-NLL were chosen on fold 0's
+# validation sequences (experiments/README.md).
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: stop_early
