@@ -38,7 +38,7 @@ def test_module_entry_point_takes_the_dashed_spelling():
         "quick=true",
         "threads=2",
     ]
-    assert dashed_to_settings(["--json=b.json", "--help"]) == ["json=b.json", "--help"]
+    assert dashed_to_settings(["--json=my-b.json", "--help"]) == ["json=my-b.json", "--help"]
     ok = subprocess.run([sys.executable, "-m", "nemo_lab.bench", "--help"], capture_output=True)
     assert ok.returncode == 0 and b"quick" in ok.stdout
     bad = subprocess.run(

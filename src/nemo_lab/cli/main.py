@@ -95,7 +95,8 @@ def dashed_to_settings(argv: Sequence[str]) -> list[str]:
         if not arg.startswith("--") or arg == "--help":
             out.append(arg)
         elif "=" in arg:
-            out.append(arg[2:].replace("-", "_", arg.index("=") - 2))
+            key, value = arg[2:].split("=", 1)
+            out.append(f"{key.replace('-', '_')}={value}")
         elif rest and not rest[0].startswith("--") and "=" not in rest[0]:
             out.append(f"{arg[2:].replace('-', '_')}={rest.pop(0)}")
         else:
