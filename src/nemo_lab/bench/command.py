@@ -40,15 +40,13 @@ def _table(rows: list[dict[str, Any]]) -> str:
 def _training(quick: bool, compiled: bool, cache: str) -> list[dict[str, Any]]:
     steps = 10 if quick else 40
     rows = []
-    for kind, experiment in (("ego", "ego/rnn_ae"), ("box", "rnn_e"), ("joint", "rnn_ae")):
+    for kind, experiment in (("ego", "ego/rnn_ae"), ("box", "rnn_np"), ("joint", "rnn_ae")):
         if quick and kind == "box":
             continue
         for compile_ in (False, True) if compiled else (False,):
             overrides = ["data.synthetic.videos=40", f"compile={str(compile_).lower()}"]
             tasks = row_tasks(row_config(experiment, cache, *overrides))
             dm, task = tasks["ego" if kind == "ego" else "box"]
-            if kind == "box":
-                task.ego = None  # the box stream alone (as a row without an ego prior trains)
             row = bench_training(kind, task, dm, steps)
             rows.append({"task": kind, "compiled": compile_, **row})
     return rows
