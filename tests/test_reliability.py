@@ -104,3 +104,16 @@ def test_sigkill_mid_epoch_then_resume_gives_identical_metrics(tmp_path):
     assert resumed.wait(timeout=600) == 0, resumed.stderr.read()[-2000:]
     got = json.loads((crashed / "metrics.json").read_text())
     assert _numbers(got) == _numbers(expected)
+
+
+@pytest.mark.slow
+def test_compiled_decoders_give_the_eager_metrics_up_to_rounding(tmp_path):
+    eager = run(compose_config("+experiment=rnn_ae", "debug=smoke", "logger=csv"), tmp_path / "e")
+    compiled = run(
+        compose_config("+experiment=rnn_ae", "debug=smoke", "logger=csv", "compile=true"),
+        tmp_path / "c",
+    )
+    for stream in ("ego", "box"):
+        for key, value in eager[stream].items():
+            if isinstance(value, float):
+                assert compiled[stream][key] == pytest.approx(value, rel=1e-4), (stream, key)
