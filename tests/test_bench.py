@@ -45,3 +45,11 @@ def test_module_entry_point_takes_the_dashed_spelling():
         [sys.executable, "-m", "nemo_lab.bench", "--jsn", "x"], capture_output=True
     )
     assert bad.returncode == 2 and b"jsn" in bad.stderr
+
+
+def test_training_benchmark_runs_every_stage_kind(tmp_path):
+    from nemo_lab.bench.command import _training
+
+    rows = _training(quick=False, compiled=False, cache=str(tmp_path), overrides=("debug=smoke",))
+    assert [r["task"] for r in rows] == ["ego", "box", "joint"]
+    assert all(r["samples_per_s"] > 0 for r in rows)

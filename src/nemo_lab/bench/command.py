@@ -37,15 +37,21 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _training(quick: bool, compiled: bool, cache: str) -> list[dict[str, Any]]:
+def _training(
+    quick: bool,
+    compiled: bool,
+    cache: str,
+    overrides: tuple[str, ...] = ("data.synthetic.videos=40",),
+) -> list[dict[str, Any]]:
+    """Training throughput of each stage kind: ego, box alone (a row without a prior), joint."""
     steps = 10 if quick else 40
     rows = []
     for kind, experiment in (("ego", "ego/rnn_ae"), ("box", "rnn_np"), ("joint", "rnn_ae")):
         if quick and kind == "box":
             continue
         for compile_ in (False, True) if compiled else (False,):
-            overrides = ["data.synthetic.videos=40", f"compile={str(compile_).lower()}"]
-            tasks = row_tasks(row_config(experiment, cache, *overrides))
+            switch = f"compile={str(compile_).lower()}"
+            tasks = row_tasks(row_config(experiment, cache, *overrides, switch))
             dm, task = tasks["ego" if kind == "ego" else "box"]
             row = bench_training(kind, task, dm, steps)
             rows.append({"task": kind, "compiled": compile_, **row})
