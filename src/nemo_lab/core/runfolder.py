@@ -23,6 +23,7 @@ import os
 import shutil
 import subprocess
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
 
@@ -66,16 +67,22 @@ def git_revision() -> str | None:
     return rev + ("-dirty" if dirty else "")
 
 
-def config_hash(config: dict[str, Any]) -> str:
-    """sha256 of a resolved config (plain dict) without the ``VOLATILE_KEYS``."""
+def drop_keys(config: dict[str, Any], keys: Iterable[str]) -> dict[str, Any]:
+    """A JSON copy of a resolved config (plain dict) without the dotted ``keys``."""
     trimmed = json.loads(json.dumps(config, default=str))
-    for key in VOLATILE_KEYS:
+    for key in keys:
         *parents, leaf = key.split(".")
         holder: Any = trimmed
         for part in parents:
             holder = holder.get(part) if isinstance(holder, dict) else None
         if isinstance(holder, dict):
             holder.pop(leaf, None)
+    return trimmed
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """sha256 of a resolved config (plain dict) without the ``VOLATILE_KEYS``."""
+    trimmed = drop_keys(config, VOLATILE_KEYS)
     return hashlib.sha256(json.dumps(trimmed, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -22,7 +22,13 @@ from omegaconf import OmegaConf
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import read_json
-from nemo_lab.core.runfolder import CONFIG_FILE, ERROR_FILE, METRICS_FILE, VOLATILE_KEYS
+from nemo_lab.core.runfolder import (
+    CONFIG_FILE,
+    ERROR_FILE,
+    METRICS_FILE,
+    VOLATILE_KEYS,
+    drop_keys,
+)
 
 ROW_KEYS = ("ego", "box", "task_name")  # what makes a row a row (excluded from the protocol)
 RUN_KEYS = ("seed", "data.folds.index")  # what varies between the runs of one row
@@ -63,18 +69,6 @@ class RunRecord:
         return None
 
 
-def _drop(config: dict[str, Any], keys: Iterable[str]) -> dict[str, Any]:
-    trimmed = json.loads(json.dumps(config, default=str))
-    for key in keys:
-        *parents, leaf = key.split(".")
-        holder: Any = trimmed
-        for part in parents:
-            holder = holder.get(part) if isinstance(holder, dict) else None
-        if isinstance(holder, dict):
-            holder.pop(leaf, None)
-    return trimmed
-
-
 def _digest(value: Any) -> str:
     return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()[:10]
 
@@ -87,14 +81,14 @@ def data_fingerprint(run: RunRecord) -> str:
 
 def group_key(run: RunRecord) -> str:
     """Runs with the same key are seeds (and folds) of one experiment, and only those."""
-    config = _drop(run.config, (*VOLATILE_KEYS, *RUN_KEYS))
+    config = drop_keys(run.config, (*VOLATILE_KEYS, *RUN_KEYS))
     return _digest([config, data_fingerprint(run)])
 
 
 def protocol_key(run: RunRecord) -> str:
     """Rows with the same key were run under one protocol (data, sizes, K, trainer...)."""
     return _digest(
-        [_drop(run.config, (*VOLATILE_KEYS, *RUN_KEYS, *ROW_KEYS)), data_fingerprint(run)]
+        [drop_keys(run.config, (*VOLATILE_KEYS, *RUN_KEYS, *ROW_KEYS)), data_fingerprint(run)]
     )
 
 
