@@ -29,14 +29,17 @@ TABLE2_METRICS = (
 # Ours beyond the paper's columns: the model's own top mode (no oracle), independent minima,
 # and the uncertainty's quality (NLL, coverage of the 1- and 2-sigma ellipses: ideal 0.393 /
 # 0.865). (key, label, higher is better or None when neither).
+_UNCERTAINTY_METRICS = (
+    ("nll", "NLL", False),
+    ("coverage_1sigma", "cov 1σ", None),
+    ("coverage_2sigma", "cov 2σ", None),
+)
 EXTRA_METRICS = {
     1: (
         ("ade_m_top1", "ADE top-1 (m)", False),
         ("fde_m_top1", "FDE top-1 (m)", False),
         ("min_fde_m", "minFDE (m)", False),
-        ("nll", "NLL", False),
-        ("coverage_1sigma", "cov 1σ", None),
-        ("coverage_2sigma", "cov 2σ", None),
+        *_UNCERTAINTY_METRICS,
     ),
     2: (
         ("ade_px_top1", "ADE top-1 (px)", False),
@@ -44,9 +47,7 @@ EXTRA_METRICS = {
         ("fiou_top1", "FIOU top-1", True),
         ("min_fde_px", "minFDE (px)", False),
         ("max_fiou", "max FIOU", True),
-        ("nll", "NLL", False),
-        ("coverage_1sigma", "cov 1σ", None),
-        ("coverage_2sigma", "cov 2σ", None),
+        *_UNCERTAINTY_METRICS,
     ),
 }
 TABLES = {
