@@ -28,6 +28,8 @@ threads: 1                # torch intra-op threads (0: torch's default). 1 is as
                           # 2-core machine and 3.5x faster on a loaded one (README, Performance)
 compile: false            # torch.compile the decoders (same numbers up to float rounding)
 figures: true             # write figures into the run folder at the end of test
+reuse_stages: true        # in a multirun, rows with an identical ego stage (same data, ego config
+                          # and seed) train it once and share it: SWEEP_DIR/stages/ (same numbers)
 
 hydra:
   run:

@@ -42,7 +42,15 @@ FIGURES = "figures"
 LOCK_FILE = ".lock"
 LAST_CHECKPOINT = "last.ckpt"
 # Config keys that do not change what a run computes: a resume may differ in these.
-VOLATILE_KEYS = ("ckpt_path", "paths", "logger", "trainer.enable_progress_bar", "figures", "tags")
+VOLATILE_KEYS = (
+    "ckpt_path",
+    "paths",
+    "logger",
+    "trainer.enable_progress_bar",
+    "figures",
+    "tags",
+    "reuse_stages",
+)
 
 
 def git_revision() -> str | None:

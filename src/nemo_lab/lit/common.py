@@ -60,13 +60,21 @@ class EpochSeed(L.Callback):
         torch.manual_seed(seed_for(self.seed, self.stage, trainer.current_epoch))
 
 
+DECODER_RECOMPILE_LIMIT = 64  # distinct decoder graphs a process may compile (see below)
+
+
 def compile_decoders(*nets: nn.Module | None) -> None:
     """``torch.compile`` each learned stream's autoregressive decoder (the per-operator cost of
     its 20-step loop); inductor draws random numbers as eager does (``fallback_random``), so a
-    compiled run differs from the eager one only by float rounding."""
+    compiled run differs from the eager one only by float rounding. Both streams' decoders share
+    one ``forward`` and each stage decodes several shapes (training, validation and test
+    batches, K and the curve's 20 modes), so the recompile limit is raised from dynamo's 8:
+    past the limit dynamo silently decodes in eager mode."""
+    import torch._dynamo.config as dynamo
     import torch._inductor.config as inductor
 
     inductor.fallback_random = True
+    dynamo.recompile_limit = max(dynamo.recompile_limit, DECODER_RECOMPILE_LIMIT)
     for net in nets:
         if net is not None and hasattr(net, "decoder"):
             net.decoder.compile()

@@ -24,6 +24,7 @@ from nemo_lab.run.schema import register_configs
 from nemo_lab.run.sweep import record_failure
 
 log = logging.getLogger(__name__)
+SHARED_STAGES = "stages"  # in a sweep's folder: the stages its jobs share (run/stage_cache.py)
 
 
 def normalise_overrides(argv: list[str]) -> list[str]:
@@ -72,7 +73,13 @@ def run_job(job, cfg: DictConfig) -> float | None:
 def _train_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> float | None:
     from nemo_lab.run.train import format_metrics, run
 
-    payload = run(cfg, output_dir, experiment=experiment, hydra_files=_hydra_files())
+    hc = HydraConfig.get()
+    shared = None
+    if hc.mode == RunMode.MULTIRUN and cfg.reuse_stages:
+        shared = Path(hc.sweep.dir) / SHARED_STAGES
+    payload = run(
+        cfg, output_dir, experiment=experiment, hydra_files=_hydra_files(), stage_cache=shared
+    )
     print(format_metrics(payload))
     return (payload.get("best_val") or {}).get("value")
 

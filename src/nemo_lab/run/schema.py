@@ -129,6 +129,7 @@ class TrainConfig:
     threads: int = 1
     compile: bool = False  # torch.compile the decoders (float rounding may differ from eager)
     figures: bool = True
+    reuse_stages: bool = True  # a multirun trains an ego stage that rows share once
     debug: str | None = None  # set by conf/debug/*: the report refuses such runs
     data: DataConfig = field(default_factory=DataConfig)
     ego: EgoConfig = field(default_factory=EgoConfig)

@@ -33,6 +33,7 @@ from nemo_lab.run.checkpoint import checkpoint_stage, local_path, read_checkpoin
 from nemo_lab.run.checks import check_config
 from nemo_lab.run.figures import write_figures
 from nemo_lab.run.schema import Stream
+from nemo_lab.run.stage_cache import StageCache, stage_key
 
 log = logging.getLogger(__name__)
 
@@ -109,6 +110,36 @@ def _fit(
     return best
 
 
+def _fit_shared(
+    cfg: DictConfig,
+    task: L.LightningModule,
+    datamodule: Any,
+    folder: RunFolder,
+    stage: str,
+    resume: Resume,
+    attempt: int,
+    shared: StageCache | None,
+    reused: dict[str, str],
+) -> dict[str, Any]:
+    """``_fit``, or the same stage another job of the sweep trained (``stage_cache``): an
+    identical stage of another row is loaded, not trained again (``reused`` names its run)."""
+    epochs = int(cfg[stage].epochs)
+    if shared is None or resume.file is not None:
+        return _fit(cfg, task, datamodule, folder, stage, epochs, resume, attempt)
+    key = stage_key(plain(cfg), stage)
+    with shared.claim(stage, key):
+        entry = shared.load(stage, key)
+        if entry is None:
+            best = _fit(cfg, task, datamodule, folder, stage, epochs, resume, attempt)
+            shared.store(stage, key, task, best, folder.path)
+            return best
+    task.load_state_dict(entry.state_dict)
+    shared.copy_logs(entry, folder.path, stage)
+    reused[stage] = entry.source
+    log.info("%s: the identical stage of %s, reused", stage, entry.source)
+    return entry.best
+
+
 def _test(
     cfg: DictConfig,
     task: L.LightningModule,
@@ -141,11 +172,13 @@ def run(
     output_dir: str | Path,
     experiment: str | None = None,
     hydra_files: dict[str, str] | None = None,
+    stage_cache: str | Path | None = None,
 ) -> dict[str, Any]:
     """Train and test the row ``cfg`` describes; write and return its ``metrics.json`` payload.
 
     The run folder is claimed first (lock; a resume must have the recorded config's hash);
     nothing is written before that. ``hydra_files`` (name -> text) go into ``RUN/.hydra/``.
+    ``stage_cache``: a folder of stages shared with the other jobs of a sweep (``StageCache``).
     """
     started = time.perf_counter()
     check_config(cfg)
@@ -160,8 +193,9 @@ def run(
     digest = config_hash(resolved)
     stages = _stages(cfg)
     resume = _resume(cfg, stages)
+    shared = None if stage_cache is None else StageCache(stage_cache)
     if _worker_process():  # a DDP worker: the rank-0 process owns and records the folder
-        return _run_stages(cfg, folder, experiment, digest, stages, resume, 1, started)
+        return _run_stages(cfg, folder, experiment, digest, stages, resume, 1, started, shared)
     folder.lock()
     try:
         identity = {"experiment": experiment or str(cfg.task_name), "seed": int(cfg.seed)}
@@ -170,7 +204,9 @@ def run(
         for name, text in (hydra_files or {}).items():
             atomic_write_text(folder.path / CONFIG_FILE.replace("config.yaml", name), text)
         try:
-            return _run_stages(cfg, folder, experiment, digest, stages, resume, attempt, started)
+            return _run_stages(
+                cfg, folder, experiment, digest, stages, resume, attempt, started, shared
+            )
         except Exception:
             if attempt == 1:
                 folder.forget_if_nothing_saved()
@@ -193,11 +229,13 @@ def _run_stages(
     resume: Resume,
     attempt: int,
     started: float,
+    shared: StageCache | None,
 ) -> dict[str, Any]:
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     results: dict[str, Any] = {}
+    reused: dict[str, str] = {}  # stage -> the run folder that trained it (stage_cache)
     best_val: dict[str, Any] | None = None  # best validation score of the last trained stage
     curves: dict[str, dict[str, list[float]] | None] = {}
     ego_dm = box_dm = ego_task = box_task = None
@@ -212,8 +250,9 @@ def _run_stages(
             if resume.skips("ego", stages):
                 _skip_to_checkpoint(ego_task, resume)
             else:
-                epochs = int(cfg.ego.epochs)
-                best_val = _fit(cfg, ego_task, ego_dm, folder, "ego", epochs, resume, attempt)
+                best_val = _fit_shared(
+                    cfg, ego_task, ego_dm, folder, "ego", resume, attempt, shared, reused
+                )
     if cfg.box.stream != Stream.none:
         box_dm = build.data_module(cfg, "box")
         info = build.meta(cfg, box_dm.data, experiment, digest)
@@ -260,6 +299,7 @@ def _run_stages(
         **{key: results[key] for key in ("ego", "box") if key in results},
         "min_error_vs_k": {k: v for k, v in curves.items() if v is not None},
         "best_val": best_val,
+        "reused_stages": reused,
     }
     if rank_zero_only.rank == 0:  # under DDP every process has the synchronised numbers
         atomic_write_json(folder.path / METRICS_FILE, payload)

@@ -1,0 +1,116 @@
+"""Stages shared by the jobs of one sweep: a stage whose inputs are identical in two rows is
+trained once. Table II's rows start from the ego stream of a Table I row (RNN-A from the
+aleatoric ego stage, RNN-E and RNN-EP from the epistemic one, ...), and training is seeded and
+deterministic, so the second row would only repeat the first row's work, bit for bit.
+
+An entry is ``<folder>/<stage>-<key>/``: ``stage.ckpt`` (the stage's best weights, read back
+with ``weights_only``), ``stage.json`` (its best validation score and the run that trained it)
+and ``csv/`` (that run's training log of the stage, for the curves of the row that reuses it).
+The key hashes every config section the stage reads and the code revision; an entry is
+published whole (renamed into place) or not at all, so a killed job leaves nothing half-written.
+A job holds the key's lock while it trains, so a second job that needs the same stage waits for
+it instead of training it again.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import logging
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from nemo_lab.core.files import atomic_directory, atomic_write_json, read_json
+from nemo_lab.core.runfolder import config_hash, git_revision
+from nemo_lab.run.checkpoint import read_checkpoint
+
+log = logging.getLogger(__name__)
+
+# The config sections the ego stage reads (data, model, schedule, trainer and its callbacks,
+# seed, the K of its validation metric, threads and compilation, which round floats).
+EGO_STAGE_INPUTS = (
+    "data",
+    "ego",
+    "sampler",
+    "trainer",
+    "callbacks",
+    "k",
+    "seed",
+    "threads",
+    "compile",
+    "debug",
+)
+STAGE_FILE, RECORD_FILE, LOG_DIR = "stage.ckpt", "stage.json", "csv"
+
+
+def stage_key(resolved: dict[str, Any], stage: str) -> str:
+    """The key of ``stage`` of the row whose resolved config is ``resolved``."""
+    if stage != "ego":
+        raise ValueError(f"only the ego stage is shared between rows, not {stage!r}")
+    inputs = {name: resolved.get(name) for name in EGO_STAGE_INPUTS}
+    return config_hash({"stage": stage, "inputs": inputs, "code": git_revision()})
+
+
+@dataclass
+class Entry:
+    state_dict: dict[str, torch.Tensor]
+    best: dict[str, Any]
+    source: str
+    logs: Path
+
+
+class StageCache:
+    """The shared stages of one sweep, in ``folder`` (the Makefile's sweeps: the sweep's own
+    ``stages/``, removed with it)."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+
+    def _entry_dir(self, stage: str, key: str) -> Path:
+        return self.folder / f"{stage}-{key}"
+
+    @contextmanager
+    def claim(self, stage: str, key: str) -> Iterator[None]:
+        """Hold the key's lock (blocking: another job may be training this stage now)."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        with open(self.folder / f"{stage}-{key}.lock", "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+    def load(self, stage: str, key: str) -> Entry | None:
+        """The published entry, or None."""
+        entry = self._entry_dir(stage, key)
+        if not (entry / RECORD_FILE).is_file():
+            return None
+        record = read_json(entry / RECORD_FILE, what="stage record")
+        state = read_checkpoint(entry / STAGE_FILE)["state_dict"]
+        return Entry(state, record["best"], record["source"], entry / LOG_DIR)
+
+    def store(
+        self, stage: str, key: str, task: Any, best: dict[str, Any], run_folder: Path
+    ) -> None:
+        """Publish ``task``'s weights (its best checkpoint, restored), the best score and the
+        stage's CSV log of ``run_folder``."""
+        with atomic_directory(self._entry_dir(stage, key)) as tmp:
+            content = {"state_dict": task.state_dict(), "hyper_parameters": dict(task.hparams)}
+            torch.save(content, tmp / STAGE_FILE)
+            logs = run_folder / LOG_DIR / stage
+            if logs.is_dir():
+                shutil.copytree(logs, tmp / LOG_DIR)
+            atomic_write_json(tmp / RECORD_FILE, {"best": best, "source": str(run_folder)})
+        log.info("%s stage shared as %s", stage, self._entry_dir(stage, key))
+
+    @staticmethod
+    def copy_logs(entry: Entry, run_folder: Path, stage: str) -> None:
+        """The training log of a reused stage, into the run folder (where its curves are read)."""
+        target = run_folder / LOG_DIR / stage
+        if entry.logs.is_dir() and not target.exists():
+            shutil.copytree(entry.logs, target)

@@ -1,0 +1,68 @@
+"""Shared stages: rows of one sweep with an identical ego stage train it once, and every row's
+numbers are those of a sweep that trains each stage itself."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from omegaconf import OmegaConf
+
+from nemo_lab.run.stage_cache import stage_key
+from tests.conftest import compose_config
+
+
+def _key(*overrides: str) -> str:
+    return stage_key(OmegaConf.to_container(compose_config(*overrides), resolve=True), "ego")
+
+
+def test_the_key_is_the_ego_stage_not_the_row():
+    table1 = _key("experiment=ego/rnn_e")
+    assert table1 == _key("experiment=rnn_e") == _key("experiment=rnn_ep")
+    assert _key("experiment=ego/rnn_a") == _key("experiment=rnn_a") == _key("experiment=rnn_ap")
+    assert table1 != _key("experiment=ego/rnn_a")
+    assert table1 != _key("experiment=rnn_e", "seed=1")
+    assert table1 != _key("experiment=rnn_e", "ego.epochs=3")
+    assert table1 != _key("experiment=rnn_e", "data.synthetic.videos=40")
+    assert table1 == _key("experiment=rnn_e", "box.epochs=3", "figures=false")
+
+
+def _sweep(folder, *extra: str) -> list[dict]:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nemo_lab",
+            "-m",
+            "experiment=ego/rnn_e,rnn_ep,rnn_e",
+            "debug=smoke",
+            "logger=csv",
+            "hydra/launcher=joblib",
+            "hydra.launcher.n_jobs=2",
+            f"hydra.sweep.dir={folder}",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return [json.loads((folder / str(i) / "metrics.json").read_text()) for i in range(3)]
+
+
+def test_a_shared_stage_gives_the_numbers_of_training_it_again(tmp_path):
+    shared = _sweep(tmp_path / "shared")
+    alone = _sweep(tmp_path / "alone", "reuse_stages=false")
+    reused = [m["reused_stages"] for m in shared]
+    assert sum("ego" in r for r in reused) == 2, reused  # two jobs at once: one waited
+    assert all(m["reused_stages"] == {} for m in alone)
+    for mine, theirs in zip(shared, alone, strict=True):
+        for payload in (mine, theirs):
+            for key in ("runtime_s", "reused_stages", "git_rev"):
+                payload.pop(key)
+        assert mine == theirs
+    for source in (r["ego"] for r in reused if "ego" in r):
+        assert source.startswith(str(tmp_path / "shared")), source
+    row = next(i for i, r in enumerate(reused) if "ego" in r)
+    assert list((tmp_path / "shared" / str(row) / "csv" / "ego").rglob("metrics.csv"))
