@@ -13,10 +13,10 @@ COMMA := ,
 TABLE1 = $(shell $(PYTHON) -m nemo_lab.report.paper 1)
 TABLE2 = $(shell $(PYTHON) -m nemo_lab.report.paper 2)
 # Two jobs at a time, one torch thread each (the run default): small GRUs use two cores best so.
-# Decoders compiled (1.3x a joint step at batch 128, 1.5x at KITTI's 32; inductor's on-disk
-# cache makes the compiling a one-off per machine); rows that share an ego stage train it once.
-SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.enable_progress_bar=false \
-	compile=true
+# Eager: compiled decoders make a step faster but a whole Table I job slower (84 s eager, 113 s
+# compiled, README Performance); the committed tables ran compiled: ARGS=compile=true redoes
+# them exactly. Rows that share an ego stage train it once (run/stage_cache.py).
+SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.enable_progress_bar=false
 
 .PHONY: install test test-all train lint clean table1 table2 tables table-kitti bench
 

@@ -9,6 +9,7 @@ import sys
 
 from omegaconf import OmegaConf
 
+from nemo_lab.report.cli import report
 from nemo_lab.run.stage_cache import stage_key
 from tests.conftest import compose_config
 
@@ -66,3 +67,5 @@ def test_a_shared_stage_gives_the_numbers_of_training_it_again(tmp_path):
         assert source.startswith(str(tmp_path / "shared")), source
     row = next(i for i, r in enumerate(reused) if "ego" in r)
     assert list((tmp_path / "shared" / str(row) / "csv" / "ego").rglob("metrics.csv"))
+    report([str(tmp_path / "shared")], 2, str(tmp_path / "report"), allow_debug=True)
+    assert "of 2 runs loaded their ego stage" in (tmp_path / "report" / "results.md").read_text()

@@ -18,6 +18,8 @@ from nemo_lab.bench.timing import matmul_peak_gflops, peak_rss_mb
 from nemo_lab.bench.training import bench_training
 
 K = 10
+KITTI_BATCH = 32  # conf/profile/kitti.yaml
+KITTI_JOINT = f"joint, batch {KITTI_BATCH}"
 
 
 def _cpu() -> str:
@@ -43,15 +45,23 @@ def _training(
     cache: str,
     overrides: tuple[str, ...] = ("data.synthetic.videos=40",),
 ) -> list[dict[str, Any]]:
-    """Training throughput of each stage kind: ego, box alone (a row without a prior), joint."""
+    """Training throughput of each stage kind: ego, box alone (a row without a prior), joint,
+    at the CPU profile's batch; and the joint step at ``profile=kitti``'s batch of 32, where
+    per-operator overhead weighs most."""
     steps = 10 if quick else 40
+    kinds = [
+        ("ego", "ego/rnn_ae", ()),
+        ("box", "rnn_np", ()),
+        ("joint", "rnn_ae", ()),
+        (KITTI_JOINT, "rnn_ae", (f"data.batch_size={KITTI_BATCH}",)),
+    ]
     rows = []
-    for kind, experiment in (("ego", "ego/rnn_ae"), ("box", "rnn_np"), ("joint", "rnn_ae")):
-        if quick and kind == "box":
+    for kind, experiment, extra in kinds:
+        if quick and kind in ("box", KITTI_JOINT):
             continue
         for compile_ in (False, True) if compiled else (False,):
             switch = f"compile={str(compile_).lower()}"
-            tasks = row_tasks(row_config(experiment, cache, *overrides, switch))
+            tasks = row_tasks(row_config(experiment, cache, *overrides, *extra, switch))
             dm, task = tasks["ego" if kind == "ego" else "box"]
             row = bench_training(kind, task, dm, steps)
             rows.append({"task": kind, "compiled": compile_, **row})
@@ -85,11 +95,15 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
             row["share_of_matmul_peak"] = round(share, 4)
         report["gpu"] = _gpu(box_task, box_dm, repeats)
         report["training"] = _training(quick, compiled, cache)
-        if not quick:
-            eager = {r["task"]: r["step_ms"] for r in report["training"] if not r["compiled"]}
+        if not quick:  # the sweeps' own path: eager (the Makefile's default)
+            sweep = {
+                r["task"]: r["step_ms"]
+                for r in report["training"]
+                if not r["compiled"] and r["task"] != KITTI_JOINT
+            }
             per_mode = next(r for r in report["inference"] if r["agents"] == 128)
-            mode_ms = per_mode.get("compiled_ms", per_mode["batched_ms"]) / (128 * K)
-            report["sweep_projection"] = project_sweeps(cache, eager, mode_ms)
+            mode_ms = per_mode["batched_ms"] / (128 * K)
+            report["sweep_projection"] = project_sweeps(cache, sweep, mode_ms)
     report["data"] = bench_data(quick)
     report["flow"] = bench_flow(1 if quick else 3)
     report["peak_rss_mb"] = peak_rss_mb()

@@ -4,7 +4,8 @@ A job's time is modelled from its stages: each epoch trains ``train windows / ba
 measured step of that kind: ego, box alone, or joint) and forecasts every validation window
 with its modes (K for rows with uncertainty, 1 otherwise) at the measured cost of one agent's
 one mode; the test forecasts the test windows with those modes and with the 20 of the
-min-error curve, after calibrating on validation. Const-Vel rows cost nothing. Jobs run
+min-error curve, after calibrating on validation. Const-Vel rows cost nothing; an ego stage
+that an earlier row of the table trains is not trained again (``run.stage_cache``). Jobs run
 ``jobs`` at a time. A model of the sweep, not a measurement of it: ``make table1`` / ``make
 table2`` give the real wall time.
 """
@@ -14,8 +15,10 @@ from __future__ import annotations
 from typing import Any
 
 from nemo_lab.bench.rows import row_config
+from nemo_lab.core.instantiate import plain
 from nemo_lab.report.paper import experiments
 from nemo_lab.run import build
+from nemo_lab.run.stage_cache import stage_key
 
 
 def _stochastic(net: Any) -> bool:
@@ -31,6 +34,7 @@ def project_sweeps(
     rows = []
     for table in (1, 2):
         total_s = 0.0
+        trained: set[str] = set()  # the ego stages of this table so far
         for experiment in experiments(table):
             cfg = row_config(experiment, cache)
             prior = build.has_prior(cfg)
@@ -47,9 +51,13 @@ def project_sweeps(
                     counts[key] = {s: len(dm.sets[s]) for s in ("train", "val", "test")}
                 n = counts[key]
                 kind = "ego" if stream == "ego" else ("joint" if prior else "box")
-                train = n["train"] / cfg.data.batch_size * step_ms[kind]
-                validate = n["val"] * modes * mode_ms
-                seconds += int(node.epochs) * (train + validate) / 1000
+                shared = stage_key(plain(cfg), "ego") if stream == "ego" else None
+                if shared is None or shared not in trained:  # box stages are never shared
+                    train = n["train"] / cfg.data.batch_size * step_ms[kind]
+                    validate = n["val"] * modes * mode_ms
+                    seconds += int(node.epochs) * (train + validate) / 1000
+                if shared is not None:
+                    trained.add(shared)
                 test = n["test"] * (modes + (20 if stochastic else 0)) + n["val"] * modes
                 seconds += test * mode_ms / 1000
             total_s += seconds * seeds

@@ -209,6 +209,12 @@ def _provenance(
     if wall_time_s:
         text += f"; wall clock of the sweep: {wall_time_s / 60:.1f} min"
     lines.append(text)
+    shared = sum(bool(run.payload.get("reused_stages")) for run in runs if run.payload)
+    if shared:
+        lines.append(
+            f"{shared} of {len(runs)} runs loaded their ego stage from another row's run of "
+            "the sweep (identical stage, the same numbers; `reused_stages` in metrics.json)"
+        )
     doc.items(lines)
 
 
