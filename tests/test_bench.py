@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 import torch
 
 from nemo_lab.bench.inference import agents_batch, batched, bench_inference, reference
@@ -54,3 +55,25 @@ def test_training_benchmark_runs_every_stage_kind(tmp_path):
     assert [r["task"] for r in rows] == ["ego", "box", "joint", "joint, batch 32"]
     assert rows[-1]["batch"] == 32
     assert all(r["samples_per_s"] > 0 for r in rows)
+
+
+def test_projection_counts_a_shared_ego_stage_once_and_every_box_stage(tmp_path, monkeypatch):
+    from nemo_lab.bench import projection
+    from nemo_lab.bench.rows import row_config
+
+    monkeypatch.setattr(
+        projection, "row_config", lambda exp, cache: row_config(exp, cache, "debug=smoke")
+    )
+    steps = {"ego": 1000.0, "box": 1000.0, "joint": 1000.0}
+
+    def minutes(rows: list[str]) -> float:
+        monkeypatch.setattr(projection, "experiments", lambda table: rows)
+        return projection.project_sweeps(str(tmp_path), steps, 0.0, seeds=1, jobs=1)[1][
+            "projected_wall_min"
+        ]
+
+    one_box = minutes(["rnn_np"])
+    assert one_box > 0 and minutes(["rnn_np", "rnn_np"]) == pytest.approx(2 * one_box, abs=0.11)
+    joint = minutes(["rnn_ap"])
+    ego = minutes(["ego/rnn_a"])
+    assert minutes(["rnn_ap", "rnn_a"]) == pytest.approx(2 * joint - ego, abs=0.11)

@@ -4,8 +4,9 @@
 Stages: ``ego`` (a learned ego stream: Table I rows and stage 1 of Table II rows with an ego
 prior), then ``box`` or ``joint`` (a learned box stream, joint with the ego stream when it is the
 prior). Each stage restores its best checkpoint (lowest validation ADE) before the next; the
-test uses the final models of every stream. Near 300 lines: the stage sequence, resume rules
-and calibration share one run folder and one resume state, which is clearer read in one place.
+test uses the final models of every stream. Over 300 lines: the stage sequence, resume rules
+and calibration share one run folder, one resume state and the shared stages of a sweep, which
+is clearer read in one place.
 """
 
 from __future__ import annotations
