@@ -18,8 +18,7 @@ from nemo_lab.bench.timing import matmul_peak_gflops, peak_rss_mb
 from nemo_lab.bench.training import bench_training
 
 K = 10
-KITTI_BATCH = 32  # conf/profile/kitti.yaml
-KITTI_JOINT = f"joint, batch {KITTI_BATCH}"
+STAGE_KINDS = ("ego", "box", "joint")  # at the CPU profile's sizes: what the sweeps run
 
 
 def _cpu() -> str:
@@ -46,25 +45,26 @@ def _training(
     overrides: tuple[str, ...] = ("data.synthetic.videos=40",),
 ) -> list[dict[str, Any]]:
     """Training throughput of each stage kind: ego, box alone (a row without a prior), joint,
-    at the CPU profile's batch; and the joint step at ``profile=kitti``'s batch of 32, where
-    per-operator overhead weighs most."""
+    at the CPU profile's batch; and the joint step at ``profile=kitti``'s batch (labelled
+    ``joint, batch B``), where per-operator overhead weighs most."""
     steps = 10 if quick else 40
     kinds = [
         ("ego", "ego/rnn_ae", ()),
         ("box", "rnn_np", ()),
         ("joint", "rnn_ae", ()),
-        (KITTI_JOINT, "rnn_ae", (f"data.batch_size={KITTI_BATCH}",)),
+        ("joint", "rnn_ae", ("profile=kitti",)),
     ]
     rows = []
     for kind, experiment, extra in kinds:
-        if quick and kind in ("box", KITTI_JOINT):
+        if quick and (kind == "box" or extra):
             continue
         for compile_ in (False, True) if compiled else (False,):
             switch = f"compile={str(compile_).lower()}"
-            tasks = row_tasks(row_config(experiment, cache, *overrides, *extra, switch))
-            dm, task = tasks["ego" if kind == "ego" else "box"]
-            row = bench_training(kind, task, dm, steps)
-            rows.append({"task": kind, "compiled": compile_, **row})
+            cfg = row_config(experiment, cache, *overrides, *extra, switch)
+            dm, task = row_tasks(cfg)["ego" if kind == "ego" else "box"]
+            name = f"{kind}, batch {cfg.data.batch_size}" if extra else kind
+            row = bench_training(name, task, dm, steps)
+            rows.append({"task": name, "compiled": compile_, **row})
     return rows
 
 
@@ -99,7 +99,7 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
             sweep = {
                 r["task"]: r["step_ms"]
                 for r in report["training"]
-                if not r["compiled"] and r["task"] != KITTI_JOINT
+                if not r["compiled"] and r["task"] in STAGE_KINDS
             }
             per_mode = next(r for r in report["inference"] if r["agents"] == 128)
             mode_ms = per_mode["batched_ms"] / (128 * K)

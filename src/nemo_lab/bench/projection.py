@@ -52,12 +52,11 @@ def project_sweeps(
                 n = counts[key]
                 kind = "ego" if stream == "ego" else ("joint" if prior else "box")
                 shared = stage_key(plain(cfg), "ego") if stream == "ego" else None
-                if shared is None or shared not in trained:  # box stages are never shared
+                if shared not in trained:  # None (a box stage) never enters ``trained``
                     train = n["train"] / cfg.data.batch_size * step_ms[kind]
                     validate = n["val"] * modes * mode_ms
                     seconds += int(node.epochs) * (train + validate) / 1000
-                if shared is not None:
-                    trained.add(shared)
+                    trained.update({shared} - {None})
                 test = n["test"] * (modes + (20 if stochastic else 0)) + n["val"] * modes
                 seconds += test * mode_ms / 1000
             total_s += seconds * seeds

@@ -63,6 +63,12 @@ class Entry:
     source: str
     logs: Path
 
+    def copy_logs(self, run_folder: Path, stage: str) -> None:
+        """The training log of the stage, into the run folder that reuses it (its curves)."""
+        target = run_folder / LOG_DIR / stage
+        if self.logs.is_dir() and not target.exists():
+            shutil.copytree(self.logs, target)
+
 
 class StageCache:
     """The shared stages of one sweep, in ``folder`` (the Makefile's sweeps: the sweep's own
@@ -107,10 +113,3 @@ class StageCache:
                 shutil.copytree(logs, tmp / LOG_DIR)
             atomic_write_json(tmp / RECORD_FILE, {"best": best, "source": str(run_folder)})
         log.info("%s stage shared as %s", stage, self._entry_dir(stage, key))
-
-    @staticmethod
-    def copy_logs(entry: Entry, run_folder: Path, stage: str) -> None:
-        """The training log of a reused stage, into the run folder (where its curves are read)."""
-        target = run_folder / LOG_DIR / stage
-        if entry.logs.is_dir() and not target.exists():
-            shutil.copytree(entry.logs, target)

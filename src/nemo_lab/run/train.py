@@ -135,7 +135,7 @@ def _fit_shared(
             shared.store(stage, key, task, best, folder.path)
             return best
     task.load_state_dict(entry.state_dict)
-    shared.copy_logs(entry, folder.path, stage)
+    entry.copy_logs(folder.path, stage)
     reused[stage] = entry.source
     log.info("%s: the identical stage of %s, reused", stage, entry.source)
     return entry.best
