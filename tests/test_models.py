@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
@@ -140,3 +141,39 @@ def test_const_vel_baselines():
     torch.testing.assert_close(
         scaled, torch.tensor([[11.0, 9.0, 14.0, 14.0], [14.0, 11.0, 16.0, 16.0]])
     )
+
+
+@pytest.mark.parametrize("gaussian", [False, True])
+def test_relative_inputs_forecast_a_still_track_as_still(gaussian):
+    """``inputs="relative"``: a track that has not moved, seen from an ego at rest, is
+    forecast exactly where it is, even after training has moved every weight away from its
+    initial value (here: random weights and biases); ``"absolute"`` inputs are not."""
+    g = torch.Generator().manual_seed(3)
+    boxes = _boxes(16, 30, g)
+    ego = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False)
+    ego.norm.fit(torch.rand(16, 30, 2, generator=g) * torch.tensor([15.0, 0.2]) + 1.0)
+    still_box = boxes[:2, :1].expand(2, 10, 4)
+    at_rest = ego.norm(torch.zeros(2, 20, 2))  # the ego stream's normalised units
+    means = {}
+    for inputs in ("absolute", "relative"):
+        torch.manual_seed(0)
+        net = FOLNet((1920, 1200), 20, 8, 16, gaussian, 0.0, False, ego_dim=2, inputs=inputs)
+        noisy_future = boxes[:, 10:] + torch.randn(16, 20, 4, generator=g) * 5
+        net.fit_normalisation(boxes[:, :10], noisy_future, None, ego.norm)
+        with torch.no_grad():
+            for p in net.parameters():
+                p.copy_(torch.randn(p.shape, generator=g) * 0.5)
+        out = net(still_box, None, at_rest)
+        means[inputs] = net.forecast(out, still_box, stochastic=False).means[:, 0]
+    last = xyxy_to_cxcywh(still_box[:, -1:]).expand(2, 20, 4)
+    torch.testing.assert_close(means["relative"], last, rtol=0, atol=1e-4)
+    assert (means["absolute"] - last).abs().max() > 1.0
+
+
+def test_relative_inputs_with_a_prior_need_the_ego_normaliser():
+    net = FOLNet((1920, 1200), 20, 8, 16, False, 0.0, False, ego_dim=2, inputs="relative")
+    boxes = _boxes(4, 30, torch.Generator().manual_seed(0))
+    with pytest.raises(ValueError, match="ego normaliser"):
+        net.fit_normalisation(boxes[:, :10], boxes[:, 10:], None)
+    with pytest.raises(ValueError, match="box inputs"):
+        FOLNet((1920, 1200), 20, 8, 16, False, 0.0, False, inputs="centred")

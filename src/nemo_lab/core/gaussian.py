@@ -23,6 +23,13 @@ RHO_MAX = 0.99
 RAW_SIZE = 5
 
 
+def mean_outputs(pairs: int) -> torch.Tensor:
+    """Which of ``pairs`` raw parameter blocks' outputs (RAW_SIZE * pairs,) are means."""
+    block = torch.zeros(RAW_SIZE, dtype=torch.bool)
+    block[:2] = True
+    return block.repeat(pairs)
+
+
 @dataclass(frozen=True)
 class Bivariate:
     """Per-element bivariate normal: ``mu`` (..., 2), ``sigma`` (..., 2), ``rho`` (...)."""

@@ -123,9 +123,11 @@ class BoxTask(L.LightningModule):
             self.box.fit(train, val)
 
     def fit_normalisation(self, train: Batch) -> None:
-        """Normalisation statistics of the training split (the ego net's come from its stage)."""
+        """Normalisation statistics of the training split (the ego net's come from its stage:
+        load it first, the box net reads them)."""
         if hasattr(self.box, "fit_normalisation"):
-            self.box.fit_normalisation(train.box_past, train.box_future, train.flow_past)
+            ego_norm = None if self.ego is None else self.ego.norm
+            self.box.fit_normalisation(train.box_past, train.box_future, train.flow_past, ego_norm)
 
     def use_image_size(self, image_size: tuple[int, int]) -> None:
         """Forecast boxes of images of ``image_size`` with a model trained on another size:

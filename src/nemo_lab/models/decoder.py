@@ -23,9 +23,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from nemo_lab.core.gaussian import RAW_SIZE, Bivariate
+from nemo_lab.core.gaussian import RAW_SIZE, Bivariate, mean_outputs
 from nemo_lab.models.forecast import StreamOutput
-from nemo_lab.models.layers import ModeDropout
+from nemo_lab.models.layers import ModeDropout, PartlyBiasedLinear
 
 SAMPLERS = ("per_step", "per_mode", "scheduled")
 
@@ -44,16 +44,26 @@ class Decoder(nn.Module):
         sampler: str = "per_mode",
         sampled_pairs: int | None = None,
         mean_first: bool = False,
+        bias: bool = True,
     ):
+        """``bias=False``: no bias on the path to the head's means (the GRU cell, the means'
+        rows of the head; the embeddings passed in must match), so a zero state fed zeros
+        decodes zero means at every step; a Gaussian head's spreads keep their bias."""
         super().__init__()
         if sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
         self.feedback_embed = feedback_embed  # the ego stream shares it with its encoder
         self.prior_embed = prior_embed
-        self.cell = nn.GRUCell(input_dim, hidden_dim)
+        self.cell = nn.GRUCell(input_dim, hidden_dim, bias=bias)
         self.dropout = ModeDropout(dropout, mc_dropout)
         self.pairs = pairs
-        self.head = nn.Linear(hidden_dim, RAW_SIZE * pairs if pairs else dim)
+        outputs = RAW_SIZE * pairs if pairs else dim
+        if bias:
+            self.head = nn.Linear(hidden_dim, outputs)
+        elif pairs:
+            self.head = PartlyBiasedLinear(hidden_dim, outputs, mean_outputs(pairs))
+        else:
+            self.head = nn.Linear(hidden_dim, outputs, bias=False)
         self.sampler = sampler
         self.mean_first = mean_first
         # Pairs beyond this are not drawn (their mean is the mode's value): e.g. the box size.

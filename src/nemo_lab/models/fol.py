@@ -13,6 +13,7 @@ from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
 
 BOX_FEATURES = 8  # normalised cx, cy, w, h and their change since the previous frame
+INPUTS = ("absolute", "relative")
 
 
 class FOLNet(nn.Module):
@@ -31,6 +32,14 @@ class FOLNet(nn.Module):
       over all steps (``sampler="per_mode"``), sum_s Sigma_s when draws are independent.
     ``sample_size=False``: modes differ in their centre only (each mode's size is its mean).
     ``nll_beta``: the beta-NLL weight of the Gaussian loss (0: the NLL; ``Bivariate``).
+    ``inputs``: what the encoder sees of the past boxes.
+    - ``"absolute"``: each frame's box over the image size and its change since the previous
+      frame, standardised (the paper's FOL input);
+    - ``"relative"``: each frame's box minus the last observed one and its change, scaled but
+      not centred, the ego prior and flow likewise, and no bias on the path to the head's means
+      (embeddings, GRUs, the means' head rows). A track that has not moved, seen from an ego at
+      rest, then decodes zero increments: it is forecast not to move, whatever the training
+      windows' mean motion (the ridge baseline has no intercept for the same reason).
     """
 
     def __init__(
@@ -49,10 +58,15 @@ class FOLNet(nn.Module):
         sample_size: bool = False,
         mean_first: bool = False,
         nll_beta: float = 0.5,
+        inputs: str = "absolute",
     ):
         super().__init__()
         if head not in ("offset", "residual"):
             raise ValueError(f"box head must be 'offset' or 'residual', got {head!r}")
+        if inputs not in INPUTS:
+            raise ValueError(f"box inputs must be one of {INPUTS}, got {inputs!r}")
+        self.relative = inputs == "relative"
+        bias = not self.relative
         self.t_pred, self.gaussian = t_pred, gaussian
         self.residual = head == "residual"
         self.nll_beta = nll_beta
@@ -63,19 +77,21 @@ class FOLNet(nn.Module):
         )
         self.box_norm = Standardizer(BOX_FEATURES)
         self.offset_norm = Standardizer(4)
-        self.box_embed = embedding(BOX_FEATURES, embed_dim)
-        self.box_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
+        self.box_embed = embedding(BOX_FEATURES, embed_dim, bias)
+        self.box_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True, bias=bias)
         decoder_hidden = hidden_dim
         if flow_dim:
             self.flow_norm = Standardizer(flow_dim)
-            self.flow_embed = embedding(flow_dim, embed_dim)
-            self.flow_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
+            self.flow_embed = embedding(flow_dim, embed_dim, bias)
+            self.flow_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True, bias=bias)
             decoder_hidden += hidden_dim
-        out_embed = embedding(4, embed_dim)
+        out_embed = embedding(4, embed_dim, bias)
         decoder_in, ego_embed = embed_dim, None
         if ego_dim:
-            ego_embed = embedding(ego_dim, embed_dim)
+            ego_embed = embedding(ego_dim, embed_dim, bias)
             decoder_in += embed_dim
+            if self.relative:  # the ego stream's normalised units + this = uncentred units
+                self.register_buffer("prior_shift", torch.zeros(ego_dim))
         self.decoder = Decoder(
             out_embed,
             decoder_in,
@@ -88,6 +104,7 @@ class FOLNet(nn.Module):
             sampler=sampler,
             mean_first=mean_first,
             sampled_pairs=None if sample_size else 1,
+            bias=bias,
         )
 
     @property
@@ -96,8 +113,11 @@ class FOLNet(nn.Module):
         return self.decoder.dropout.mc and self.decoder.dropout.p > 0
 
     def box_features(self, box_past: torch.Tensor) -> torch.Tensor:
-        """(B, T, 4) xyxy px -> (B, T, 8) normalised boxes and their per-frame change."""
+        """(B, T, 4) xyxy px -> (B, T, 8): boxes over the image size (minus the last observed
+        one when ``relative``) and their per-frame change."""
         boxes = xyxy_to_cxcywh(box_past) / self.image_scale
+        if self.relative:
+            boxes = boxes - boxes[:, -1:]
         change = torch.cat([torch.zeros_like(boxes[:, :1]), boxes[:, 1:] - boxes[:, :-1]], 1)
         return torch.cat([boxes, change], -1)
 
@@ -121,13 +141,23 @@ class FOLNet(nn.Module):
         return self.offset_norm(self.offsets(box_past, box_future))
 
     def fit_normalisation(
-        self, box_past: torch.Tensor, box_future: torch.Tensor, flow_past: torch.Tensor | None
+        self,
+        box_past: torch.Tensor,
+        box_future: torch.Tensor,
+        flow_past: torch.Tensor | None,
+        ego_norm: Standardizer | None = None,
     ) -> None:
-        """Fit every normaliser on the training split's windows."""
-        self.box_norm.fit(self.box_features(box_past))
+        """Fit every normaliser on the training split's windows; ``ego_norm``, the ego
+        stream's (fitted in its own stage), gives the prior's shift to uncentred units."""
+        center = not self.relative
+        self.box_norm.fit(self.box_features(box_past), center=center)
         self.offset_norm.fit(self.offsets(box_past, box_future), center=False)
         if self.flow_dim:
-            self.flow_norm.fit(flow_past)
+            self.flow_norm.fit(flow_past, center=center)
+        if self.ego_dim and self.relative:
+            if ego_norm is None:
+                raise ValueError("relative inputs with an ego prior need the ego normaliser")
+            self.prior_shift.copy_(ego_norm.mean / ego_norm.std)
 
     def forward(
         self,
@@ -153,6 +183,8 @@ class FOLNet(nn.Module):
             raise ValueError(
                 "this FOLNet is conditioned on the ego stream: pass one ego future per mode"
             )
+        if self.ego_dim and self.relative:
+            ego_prior = ego_prior + self.prior_shift
         h = h.repeat_interleave(modes, 0)
         prev = torch.zeros(h.shape[0], 4, dtype=h.dtype, device=h.device)
         if teacher is not None:

@@ -60,6 +60,23 @@ class ModeDropout(nn.Module):
         return x if mask is None else x * mask
 
 
-def embedding(in_dim: int, out_dim: int) -> nn.Sequential:
-    """The MLP that turns an input vector into a GRU input."""
-    return nn.Sequential(nn.Linear(in_dim, out_dim), nn.ReLU())
+def embedding(in_dim: int, out_dim: int, bias: bool = True) -> nn.Sequential:
+    """The MLP that turns an input vector into a GRU input (``bias=False``: zero in, zero out)."""
+    return nn.Sequential(nn.Linear(in_dim, out_dim, bias=bias), nn.ReLU())
+
+
+class PartlyBiasedLinear(nn.Linear):
+    """A linear layer whose bias is fixed at zero on the outputs ``unbiased`` marks, so those
+    outputs vanish when the input does (a Gaussian head's means), while the others (its
+    spreads) keep a bias."""
+
+    def __init__(self, in_dim: int, out_dim: int, unbiased: torch.Tensor):
+        super().__init__(in_dim, out_dim)
+        if unbiased.shape != (out_dim,):
+            raise ValueError(f"unbiased needs shape ({out_dim},), got {tuple(unbiased.shape)}")
+        self.register_buffer("bias_mask", (~unbiased).to(torch.float32))
+        with torch.no_grad():
+            self.bias.mul_(self.bias_mask)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.linear(x, self.weight, self.bias * self.bias_mask)

@@ -36,6 +36,13 @@ class Prior(StrEnum):
     ego = "ego"
 
 
+class BoxInputs(StrEnum):
+    """What a learned box stream sees of the past (models/fol.py, ``FOLNet``)."""
+
+    absolute = "absolute"  # boxes over the image size, standardised (the paper's FOL)
+    relative = "relative"  # boxes minus the last one, bias-free means: no motion in, none out
+
+
 @dataclass
 class OdometryConfig:
     """``ego/odometry``: which odometry the ego stream reads and how many numbers a step has."""
@@ -65,6 +72,7 @@ class BoxConfig:
     stream: Stream = Stream.none
     prior: Prior = Prior.none
     flow: bool = True  # use ROI-pooled flow when the data has it
+    inputs: BoxInputs = BoxInputs.absolute  # a learned stream's input encoding (BoxInputs)
     net: Any = None
     optimizer: Any = None
     lr_schedule: Any = None

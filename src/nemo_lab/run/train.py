@@ -259,10 +259,10 @@ def _run_stages(
         info = build.meta(cfg, box_dm.data, experiment, digest)
         torch.manual_seed(seed_for(int(cfg.seed), "init box"))
         box_task = build.box_task(cfg, box_dm, info)
-        box_task.fit_normalisation(build.train_windows(box_dm))
-        box_task.fit_baseline(build.train_windows(box_dm), box_dm.sets["val"].windows)
         if box_task.ego is not None:
             box_task.ego.load_state_dict(ego_task.model.state_dict())
+        box_task.fit_normalisation(build.train_windows(box_dm))
+        box_task.fit_baseline(build.train_windows(box_dm), box_dm.sets["val"].windows)
         if box_task.trainable:
             stage = "joint" if box_task.ego is not None else "box"
             epochs = int(cfg.box.epochs)

@@ -7,6 +7,7 @@ defaults:
   - uncertainty: none
   - prior: none
 stream: rnn
+inputs: absolute        # absolute (the paper's FOL) | relative (no motion in, none out: FOLNet)
 size:
   embed_dim: 32
   hidden_dim: 64
@@ -30,6 +31,7 @@ net:
   mean_first: ${sampler.mean_first}
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
   nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
+  inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true
