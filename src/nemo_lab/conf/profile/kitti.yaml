@@ -5,7 +5,8 @@
 # (~10k box steps), the lr halved every 20 epochs (no collapse early on), and each stage stops
 # when its validation ADE has not improved for `patience` epochs (the best checkpoint is kept).
 # Box hidden size (64), weight decay (0), patience (8) and beta-NLL were chosen on fold 0's
-# validation sequences (experiments/README.md).
+# validation sequences, the box inputs (relative: a still track seen from an ego at rest stays
+# still) on the validation sequences of all four folds (experiments/README.md).
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: stop_early
@@ -16,6 +17,7 @@ ego:
   epochs: 60
   lr_schedule: {every_epochs: 20, factor: 0.5}
 box:
+  inputs: relative
   epochs: 60
   lr_schedule: {every_epochs: 20, factor: 0.5}
 callbacks:
