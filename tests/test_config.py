@@ -18,6 +18,7 @@ from tests.conftest import compose_config
         ("ego=rnn ego/uncertainty=maybe", MissingConfigException, "ego/uncertainty/maybe"),
         ("box.prior=maybe", ConfigCompositionException, "box.prior"),
         ("data.t_obs=1.5", ConfigCompositionException, "data.t_obs"),
+        ("box.inputs=centred", ConfigCompositionException, "box.inputs"),
     ],
 )
 def test_bad_config_fails_at_compose(override, error, says):
@@ -37,3 +38,6 @@ def test_groups_override_the_main_file_and_experiments_pick_rows():
     assert paper.box.lr_schedule.factor == 0.2 and paper.ego.lr_schedule.every_epochs == 20
     orb = compose_config("experiment=rnn_p_orb")
     assert orb.ego.odometry.source == "orb" and orb.box.net.ego_dim == 3
+    assert orb.box.net.inputs == "absolute"
+    kitti = compose_config("experiment=rnn_np", "data=kitti", "profile=kitti")
+    assert kitti.box.net.inputs == "relative"  # chosen on KITTI validation
