@@ -3,6 +3,8 @@ Boxes are forecast as centre x, centre y, width, height in pixels."""
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 import torch
 from torch import nn
 
@@ -13,7 +15,13 @@ from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
 
 BOX_FEATURES = 8  # normalised cx, cy, w, h and their change since the previous frame
-INPUTS = ("absolute", "relative")
+
+
+class BoxInputs(StrEnum):
+    """What a learned box stream sees of the past (``FOLNet``'s ``inputs``)."""
+
+    absolute = "absolute"  # boxes over the image size, standardised (the paper's FOL)
+    relative = "relative"  # boxes minus the last one, bias-free means: no motion in, none out
 
 
 class FOLNet(nn.Module):
@@ -63,9 +71,11 @@ class FOLNet(nn.Module):
         super().__init__()
         if head not in ("offset", "residual"):
             raise ValueError(f"box head must be 'offset' or 'residual', got {head!r}")
-        if inputs not in INPUTS:
-            raise ValueError(f"box inputs must be one of {INPUTS}, got {inputs!r}")
-        self.relative = inputs == "relative"
+        if inputs not in tuple(BoxInputs):
+            raise ValueError(
+                f"box inputs must be one of {[str(i) for i in BoxInputs]}, got {inputs!r}"
+            )
+        self.relative = inputs == BoxInputs.relative
         bias = not self.relative
         self.t_pred, self.gaussian = t_pred, gaussian
         self.residual = head == "residual"

@@ -16,6 +16,7 @@ from omegaconf import MISSING, OmegaConf
 
 from nemo_lab.core.runfolder import PACKAGE_DIR
 from nemo_lab.data.config import DataConfig
+from nemo_lab.models.fol import BoxInputs
 
 
 class Stream(StrEnum):
@@ -34,13 +35,6 @@ class Odometry(StrEnum):
 class Prior(StrEnum):
     none = "none"
     ego = "ego"
-
-
-class BoxInputs(StrEnum):
-    """What a learned box stream sees of the past (models/fol.py, ``FOLNet``)."""
-
-    absolute = "absolute"  # boxes over the image size, standardised (the paper's FOL)
-    relative = "relative"  # boxes minus the last one, bias-free means: no motion in, none out
 
 
 @dataclass
