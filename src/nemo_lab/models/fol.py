@@ -100,8 +100,9 @@ class FOLNet(nn.Module):
         if ego_dim:
             ego_embed = embedding(ego_dim, embed_dim, bias)
             decoder_in += embed_dim
-            if self.relative:  # the ego stream's normalised units + this = uncentred units
-                self.register_buffer("prior_shift", torch.zeros(ego_dim))
+        # The ego stream's normalised units + this = uncentred units (relative inputs only).
+        shift = torch.zeros(ego_dim) if ego_dim and self.relative else None
+        self.register_buffer("prior_shift", shift)
         self.decoder = Decoder(
             out_embed,
             decoder_in,
@@ -164,7 +165,7 @@ class FOLNet(nn.Module):
         self.offset_norm.fit(self.offsets(box_past, box_future), center=False)
         if self.flow_dim:
             self.flow_norm.fit(flow_past, center=center)
-        if self.ego_dim and self.relative:
+        if self.prior_shift is not None:
             if ego_norm is None:
                 raise ValueError("relative inputs with an ego prior need the ego normaliser")
             self.prior_shift.copy_(ego_norm.mean / ego_norm.std)
@@ -193,7 +194,7 @@ class FOLNet(nn.Module):
             raise ValueError(
                 "this FOLNet is conditioned on the ego stream: pass one ego future per mode"
             )
-        if self.ego_dim and self.relative:
+        if self.prior_shift is not None:
             ego_prior = ego_prior + self.prior_shift
         h = h.repeat_interleave(modes, 0)
         prev = torch.zeros(h.shape[0], 4, dtype=h.dtype, device=h.device)
