@@ -9,7 +9,8 @@ How a Gaussian head's K modes are drawn, ``sampler`` (docs/SAMPLERS.md has the m
 - ``per_mode``: one standard-normal draw eps per mode and pair, shared by every step:
   x_t = mu_t + L_t eps, L_t the Cholesky factor of Sigma_t; the mean is fed back, as in
   training, so each step's marginal is exactly N(mu_t, Sigma_t) and a mode is one coherent
-  trajectory. ``mean_first``: in evaluation, mode 0 of every agent takes eps = 0, the
+  trajectory (its draws are not fed back, so they are taken once, after the loop, from the
+  stacked parameters). ``mean_first``: in evaluation, mode 0 of every agent takes eps = 0, the
   distribution's own mode (the mean path), and the other K - 1 modes are draws.
 - ``per_step``: a fresh draw every step, fed back (the paper's description); training feeds the
   mean, so at test the decoder sees inputs it never saw (kept for comparison).
@@ -19,6 +20,8 @@ How a Gaussian head's K modes are drawn, ``sampler`` (docs/SAMPLERS.md has the m
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -97,24 +100,21 @@ class Decoder(nn.Module):
             if self.mean_first and not self.training and modes > 1:
                 first = torch.arange(h.shape[0], device=h.device) % modes == 0
                 noise = [torch.where(first[:, None], 0.0, eps) for eps in noise]
+        draw_after = noise is not None  # per-mode draws are not fed back: drawn once, below
+        if self.prior_embed is not None:
+            prior = self.prior_embed(prior)
         values, means, raws = [], [], []
         for t in range(steps):
             inp = self.feedback_embed(prev)
             if self.prior_embed is not None:
-                inp = torch.cat([inp, self.prior_embed(prior[:, t])], -1)
+                inp = torch.cat([inp, prior[:, t]], -1)
             h = self.cell(inp, h)
             raw = self.head(self.dropout(h, mask))
             if self.pairs:
-                mean = self._means(raw, base)
-                value = mean
-                if sample:
-                    eps = [None] * self.pairs if noise is None else noise
+                mean = value = self._means(raw, base)
+                if sample and not draw_after:
                     dists = [self._pair(raw, i, base) for i in range(self.pairs)]
-                    drawn = [
-                        d.sample(e) if i < self.sampled_pairs else d.mu
-                        for i, (d, e) in enumerate(zip(dists, eps, strict=True))
-                    ]
-                    value = _joined(drawn)
+                    value = self._drawn(dists, [None] * self.pairs)
                 prev = mean if self.sampler == "per_mode" else value
                 raws.append(raw)
             else:
@@ -129,8 +129,19 @@ class Decoder(nn.Module):
             stacked_base = None if base is None else base[:, None]
             dists = tuple(self._pair(raw, i, stacked_base) for i in range(self.pairs))
         stacked_means = torch.stack(means, 1)
-        stacked_values = torch.stack(values, 1) if sample else stacked_means
+        if draw_after:
+            stacked_values = self._drawn(dists, [eps[:, None] for eps in noise])
+        else:
+            stacked_values = torch.stack(values, 1) if sample else stacked_means
         return StreamOutput(stacked_values, stacked_means, dists, modes)
+
+    def _drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:
+        """One draw of each sampled pair (``noise`` per pair, None: fresh), the others' means."""
+        drawn = [
+            d.sample(e) if i < self.sampled_pairs else d.mu
+            for i, (d, e) in enumerate(zip(dists, noise, strict=True))
+        ]
+        return _joined(drawn)
 
     def _means(self, raw: torch.Tensor, base: torch.Tensor | None) -> torch.Tensor:
         """The head's means (each pair's first two numbers), plus ``base``: no distribution
