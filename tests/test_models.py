@@ -6,10 +6,13 @@ from __future__ import annotations
 import pytest
 import torch
 
+from nemo_lab.core.gaussian import Bivariate
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
+from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
+from nemo_lab.models.layers import embedding
 
 
 def _boxes(batch: int, steps: int, generator: torch.Generator) -> torch.Tensor:
@@ -177,3 +180,73 @@ def test_relative_inputs_with_a_prior_need_the_ego_normaliser():
         net.fit_normalisation(boxes[:, :10], boxes[:, 10:], None)
     with pytest.raises(ValueError, match="box inputs"):
         FOLNet((1920, 1200), 20, 8, 16, False, 0.0, False, inputs="centred")
+
+
+def _reference_decode(dec, h, prev, steps, prior, base, per_mode):
+    """The decoder written plainly, step by step: the prior embedded and each pair's
+    distribution built and drawn every step (what ``Decoder`` computes in fewer operations)."""
+    mask = dec.dropout.mask(h)
+    noise = [torch.randn(h.shape[0], 2) for _ in range(dec.pairs)] if per_mode else None
+    means, values, mus, sigmas = [], [], [], []
+    for t in range(steps):
+        inp = torch.cat([dec.feedback_embed(prev), dec.prior_embed(prior[:, t])], -1)
+        h = dec.cell(inp, h)
+        raw = dec.head(dec.dropout(h, mask))
+        dists = [Bivariate.from_raw(raw[..., 5 * i : 5 * i + 5]) for i in range(dec.pairs)]
+        dists = [
+            Bivariate(d.mu + base[:, 2 * i : 2 * i + 2], d.sigma, d.rho)
+            for i, d in enumerate(dists)
+        ]
+        mean = torch.cat([d.mu for d in dists], -1)
+        drawn = [
+            d.sample(noise[i] if per_mode else None) if i < dec.sampled_pairs else d.mu
+            for i, d in enumerate(dists)
+        ]
+        value = torch.cat(drawn, -1)
+        prev = mean if per_mode else value
+        means.append(mean)
+        values.append(value)
+        mus.append(torch.cat([d.mu for d in dists], -1))
+        sigmas.append(torch.cat([torch.cat([d.sigma, d.rho[..., None]], -1) for d in dists], -1))
+    return [torch.stack(x, 1) for x in (means, values, mus, sigmas)]
+
+
+@pytest.mark.parametrize("sampler", ["per_mode", "per_step"])
+@pytest.mark.parametrize("bias", [True, False])
+def test_decoder_equals_a_plain_step_by_step_decode(sampler, bias):
+    """The decoder's shortcuts (the distributions and per-mode draws after the loop, the prior
+    embedded at once) change no number beyond float rounding."""
+    torch.manual_seed(3)
+    dec = Decoder(
+        embedding(4, 8, bias),
+        16,
+        12,
+        4,
+        2,
+        dropout=0.3,
+        mc_dropout=True,
+        prior_embed=embedding(2, 8, bias),
+        sampler=sampler,
+        sampled_pairs=1,
+        bias=bias,
+    ).eval()
+    with torch.no_grad():  # a bias on every output, so the partly biased head has one to mask
+        dec.head.bias.normal_()
+    h, prev, prior, base = (
+        torch.randn(6, 12),
+        torch.randn(6, 4),
+        torch.randn(6, 5, 2),
+        torch.randn(6, 4),
+    )
+    torch.manual_seed(7)
+    out = dec(h, prev, 5, modes=1, sample=True, prior=prior, base=base)
+    torch.manual_seed(7)
+    means, values, mus, spreads = _reference_decode(
+        dec, h, prev, 5, prior, base, sampler == "per_mode"
+    )
+    got_spreads = torch.cat([torch.cat([d.sigma, d.rho[..., None]], -1) for d in out.dists], -1)
+    torch.testing.assert_close(out.means, means, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out.values, values, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(torch.cat([d.mu for d in out.dists], -1), mus, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(got_spreads, spreads, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(out.values, out.means)  # the draws are there to compare

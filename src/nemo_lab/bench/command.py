@@ -62,7 +62,7 @@ def _training(
             switch = f"compile={str(compile_).lower()}"
             cfg = row_config(experiment, cache, *overrides, *extra, switch)
             dm, task = row_tasks(cfg)["ego" if kind == "ego" else "box"]
-            name = f"{kind}, batch {cfg.data.batch_size}" if extra else kind
+            name = f"{kind}, batch {dm.batch_size}" if extra else kind
             row = bench_training(name, task, dm, steps)
             rows.append({"task": name, "compiled": compile_, **row})
     return rows

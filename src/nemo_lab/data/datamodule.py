@@ -151,7 +151,10 @@ class WindowDataModule(L.LightningDataModule):
         ego_source: str | None = "imu",
         use_flow: bool = True,
         seed: int = 0,
+        batch_size: int | None = None,
     ):
+        """``batch_size``: the training batch (None: ``cfg.batch_size``; a stage may set its
+        own, ``ego.batch_size`` / ``box.batch_size``)."""
         super().__init__()
         if task not in ("ego", "box"):
             raise ValueError(f"task must be 'ego' or 'box', got {task!r}")
@@ -160,6 +163,7 @@ class WindowDataModule(L.LightningDataModule):
         self.ego_source = ego_source
         self.want_flow = use_flow
         self.seed = seed
+        self.batch_size = cfg.batch_size if batch_size is None else batch_size
         self.spec = WindowSpec(
             cfg.t_obs, cfg.t_pred, cfg.ego_stride if task == "ego" else cfg.box_stride
         )
@@ -200,7 +204,7 @@ class WindowDataModule(L.LightningDataModule):
         data = self.sets[split]
         return DataLoader(
             data,
-            batch_size=self.cfg.batch_size if train else self.cfg.eval_batch_size,
+            batch_size=self.batch_size if train else self.cfg.eval_batch_size,
             sampler=EpochShuffle(len(data), self.seed) if train else RankShard(len(data)),
             drop_last=False,
             collate_fn=_whole_batch,

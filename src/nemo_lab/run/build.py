@@ -6,6 +6,7 @@ build through these functions, so every path makes the same objects from the sam
 from __future__ import annotations
 
 import inspect
+import math
 from pathlib import Path
 from typing import Any
 
@@ -32,10 +33,15 @@ def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
     source = str(cfg.ego.odometry.source)
     if task == "box":
         dm = WindowDataModule(
-            cfg.data, "box", source if has_prior(cfg) else None, cfg.box.flow, cfg.seed
+            cfg.data,
+            "box",
+            source if has_prior(cfg) else None,
+            cfg.box.flow,
+            cfg.seed,
+            cfg.box.batch_size,
         )
     else:
-        dm = WindowDataModule(cfg.data, "ego", source, seed=cfg.seed)
+        dm = WindowDataModule(cfg.data, "ego", source, seed=cfg.seed, batch_size=cfg.ego.batch_size)
     dm.setup()
     return dm
 
@@ -126,7 +132,15 @@ def trainer(
     monitor: str | None,
     attempt: int = 1,
 ) -> tuple[L.Trainer, Any]:
-    """The Trainer of one stage; returns it and its checkpoint callback (or None)."""
+    """The Trainer of one stage; returns it and its checkpoint callback (or None). The stage's
+    stream may validate every n-th epoch (``validate_every``); early stopping's ``patience``
+    counts epochs, so it becomes patience / n validations."""
+    options = OmegaConf.to_container(cfg.trainer, resolve=True)
+    options["max_epochs"] = options.pop("max_epochs") or epochs
+    stream = cfg.ego if stage == "ego" else cfg.box
+    if stream.validate_every is not None:
+        options["check_val_every_n_epoch"] = int(stream.validate_every)
+    every = int(options["check_val_every_n_epoch"])
     loggers = []
     for key, node in (cfg.logger or {}).items():
         partial = build(node, f"logger.{key}")
@@ -147,12 +161,12 @@ def trainer(
             if monitor is None:
                 continue
             kwargs["monitor"] = monitor
+        if "patience" in params and "patience" in partial.keywords:
+            kwargs["patience"] = math.ceil(partial.keywords["patience"] / every)
         callback = partial(**kwargs)
         if "dirpath" in params:
             checkpoint = callback
         callbacks.append(callback)
-    options = OmegaConf.to_container(cfg.trainer, resolve=True)
-    options["max_epochs"] = options.pop("max_epochs") or epochs
     trainer_ = L.Trainer(
         **options,
         logger=loggers or False,

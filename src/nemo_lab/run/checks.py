@@ -52,6 +52,9 @@ def check_values(cfg: DictConfig) -> None:
     for stream in ("ego", "box"):
         if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
             _positive(cfg, f"{stream}.epochs")
+            for key in ("batch_size", "validate_every"):
+                if OmegaConf.select(cfg, f"{stream}.{key}") is not None:
+                    _positive(cfg, f"{stream}.{key}")
             _positive(cfg, f"{stream}.size.embed_dim")
             _positive(cfg, f"{stream}.size.hidden_dim")
             _fraction(cfg, f"{stream}.net.dropout")

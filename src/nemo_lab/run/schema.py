@@ -55,6 +55,8 @@ class EgoConfig:
     optimizer: Any = None  # a _partial_ torch.optim config
     lr_schedule: Any = None  # a per-epoch learning-rate factor (lit/schedules.py)
     epochs: int = 1  # the ego stage's epochs (Table I rows; stage 1 of Table II rows)
+    batch_size: int | None = None  # the stage's training batch (None: data.batch_size)
+    validate_every: int | None = None  # epochs (None: trainer.check_val_every_n_epoch)
     size: Any = None  # embed_dim, hidden_dim of a learned stream (profiles override them)
     task: Any = None  # the LightningModule's _target_ config and its own options
 
@@ -71,6 +73,8 @@ class BoxConfig:
     optimizer: Any = None
     lr_schedule: Any = None
     epochs: int = 1  # the box stage's epochs (joint with the ego stream when it has a prior)
+    batch_size: int | None = None  # the stage's training batch (None: data.batch_size)
+    validate_every: int | None = None  # epochs (None: trainer.check_val_every_n_epoch)
     size: Any = None
     task: Any = None
 

@@ -19,6 +19,8 @@ ego:
 box:
   inputs: relative
   epochs: 60
+  batch_size: 64
+  validate_every: 2
   lr_schedule: {every_epochs: 20, factor: 0.5}
 callbacks:
   early_stopping:
