@@ -41,3 +41,45 @@ def test_groups_override_the_main_file_and_experiments_pick_rows():
     assert orb.box.net.inputs == "absolute"
     kitti = compose_config("experiment=rnn_np", "data=kitti", "profile=kitti")
     assert kitti.box.net.inputs == "relative"  # chosen on KITTI validation
+
+
+def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_path):
+    """``box.batch_size`` / ``box.validate_every`` reach the box stage only; early stopping's
+    patience stays a number of epochs (8 epochs = 4 validations every 2nd epoch)."""
+    from nemo_lab.run import build
+
+    cfg = compose_config(
+        "experiment=rnn_ae",
+        "debug=smoke",
+        "callbacks=stop_early",
+        "callbacks.early_stopping.patience=8",
+        "box.batch_size=8",
+        "box.validate_every=2",
+        "logger=none",
+        f"paths.cache_dir={tmp_path}",
+    )
+    assert build.data_module(cfg, "box").train_dataloader().batch_size == 8
+    ego_dm = build.data_module(cfg, "ego")
+    assert ego_dm.train_dataloader().batch_size == cfg.data.batch_size != 8
+    assert ego_dm.val_dataloader().batch_size == cfg.data.eval_batch_size
+    for stage, every, patience in (("ego", 1, 8), ("joint", 2, 4)):
+        trainer, _ = build.trainer(cfg, tmp_path / stage, stage, 3, "val/ade_px")
+        assert trainer.check_val_every_n_epoch == every
+        assert trainer.early_stopping_callback.patience == patience
+    kitti = compose_config("experiment=rnn_ae", "data=kitti", "profile=kitti")
+    assert (kitti.box.batch_size, kitti.box.validate_every) == (64, 2)
+    assert kitti.box.optimizer.lr == 1.4e-3 and kitti.ego.optimizer.lr == 1e-3
+    assert (kitti.ego.batch_size, kitti.ego.validate_every) == (None, None)
+
+
+def test_a_baseline_row_ignores_the_learning_rate_a_profile_gives_the_learned_rows(tmp_path):
+    from nemo_lab.run import build
+
+    cfg = compose_config(
+        "experiment=ridge", "debug=smoke", "++box.optimizer.lr=1e-3", f"paths.cache_dir={tmp_path}"
+    )
+    dm = build.data_module(cfg, "box")
+    task = build.box_task(cfg, dm, build.meta(cfg, dm.data, None, "test"))
+    assert cfg.box.optimizer.lr == 1e-3 and not task.trainable
+    learned = compose_config("experiment=rnn_np", "debug=smoke", f"paths.cache_dir={tmp_path}")
+    assert build.box_task(learned, dm, build.meta(learned, dm.data, None, "test")).trainable

@@ -200,6 +200,8 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "k=0",
         "trainer.limit_train_batches=0",
         "trainer.check_val_every_n_epoch=0",
+        "box.batch_size=0",
+        "ego.validate_every=-1",
         "ego.net.dropout=1.0",
         "ego.optimizer.lr=-0.1",
         "data.t_obs=1",

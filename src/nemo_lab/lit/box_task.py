@@ -99,7 +99,9 @@ class BoxTask(L.LightningModule):
 
     @property
     def trainable(self) -> bool:
-        return self.hparams.box_optimizer is not None
+        """A learned stream with an optimizer (a baseline row ignores the optimizer settings a
+        profile gives the learned rows, e.g. ``profile=kitti``'s learning rate)."""
+        return self.learned and self.hparams.box_optimizer is not None
 
     @property
     def learned(self) -> bool:
