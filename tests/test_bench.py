@@ -52,8 +52,9 @@ def test_training_benchmark_runs_every_stage_kind(tmp_path):
     from nemo_lab.bench.command import _training
 
     rows = _training(quick=False, compiled=False, cache=str(tmp_path), overrides=("debug=smoke",))
-    assert [r["task"] for r in rows] == ["ego", "box", "joint", "joint, batch 32"]
-    assert rows[-1]["batch"] == 32
+    # profile=kitti's box stage trains at batch 64 (its ego stage at data.batch_size, 32)
+    assert [r["task"] for r in rows] == ["ego", "box", "joint", "joint, batch 64"]
+    assert rows[-1]["batch"] == 64
     assert all(r["samples_per_s"] > 0 for r in rows)
 
 
