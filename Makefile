@@ -5,7 +5,7 @@ ARGS ?=
 
 SEEDS ?= 0,1,2
 # KITTI: every row on each sequence fold (test on the fold, validate on the next, train on the
-# rest); one seed a fold: `make table-kitti` took 58 min on 2 cores (KITTI_FOLDS=0,1 halves it).
+# rest); one seed a fold: `make table-kitti` took 32.8 min on 2 cores (KITTI_FOLDS=0,1 halves it).
 KITTI_FOLDS ?= 0,1,2,3
 KITTI_SEEDS ?= 0
 COMMA := ,
@@ -56,7 +56,7 @@ define sweep
 	$(PYTHON) -m nemo_lab -m experiment=$(3) seed=$(6) $(5) \
 		hydra.sweep.dir=$(CURDIR)/multirun/$(1) $(SWEEP) $(ARGS) || rc=$$?; \
 	$(PYTHON) -m nemo_lab report runs=$(CURDIR)/multirun/$(1) $(4) out=$(2) \
-		wall_time_s=$$(( $$(date +%s) - start )) "command='make $@ $(ARGS)'"; exit $$rc
+		wall_time_s=$$(( $$(date +%s) - start )) "command='$(strip make $@ $(ARGS))'"; exit $$rc
 endef
 
 bench:  ## speed figures beside their baselines (writes bench.json)
