@@ -53,9 +53,8 @@ def project_sweeps(
                 kind = "ego" if stream == "ego" else ("joint" if prior else "box")
                 shared = stage_key(plain(cfg), "ego") if stream == "ego" else None
                 if shared not in trained:  # None (a box stage) never enters ``trained``
-                    batch = node.batch_size or cfg.data.batch_size
-                    train = n["train"] / batch * step_ms[kind]
-                    every = node.validate_every or cfg.trainer.check_val_every_n_epoch
+                    train = n["train"] / build.train_batch_size(cfg, stream) * step_ms[kind]
+                    every = build.validation_interval(cfg, stream)
                     validate = n["val"] * modes * mode_ms / every
                     seconds += int(node.epochs) * (train + validate) / 1000
                     trained.update({shared} - {None})

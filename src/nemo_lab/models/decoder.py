@@ -100,7 +100,7 @@ class Decoder(nn.Module):
             if self.mean_first and not self.training and modes > 1:
                 first = torch.arange(h.shape[0], device=h.device) % modes == 0
                 noise = [torch.where(first[:, None], 0.0, eps) for eps in noise]
-        draw_after = noise is not None  # per-mode draws are not fed back: drawn once, below
+        per_step_draws = bool(sample and self.pairs) and noise is None  # drawn, fed back
         if self.prior_embed is not None:
             prior = self.prior_embed(prior)
         values, means, raws = [], [], []
@@ -112,14 +112,14 @@ class Decoder(nn.Module):
             raw = self.head(self.dropout(h, mask))
             if self.pairs:
                 mean = value = self._means(raw, base)
-                if sample and not draw_after:
+                if per_step_draws:
                     dists = [self._pair(raw, i, base) for i in range(self.pairs)]
                     value = self._drawn(dists, [None] * self.pairs)
+                    values.append(value)
                 prev = mean if self.sampler == "per_mode" else value
                 raws.append(raw)
             else:
-                mean = prev = value = raw if base is None else raw + base
-            values.append(value)
+                mean = prev = raw if base is None else raw + base
             means.append(mean)
             if teacher is not None:
                 prev = _teach(prev, teacher[:, t], teacher_prob)
@@ -129,10 +129,9 @@ class Decoder(nn.Module):
             stacked_base = None if base is None else base[:, None]
             dists = tuple(self._pair(raw, i, stacked_base) for i in range(self.pairs))
         stacked_means = torch.stack(means, 1)
-        if draw_after:
+        stacked_values = torch.stack(values, 1) if per_step_draws else stacked_means
+        if noise is not None:  # per-mode draws are not fed back: taken once, from all steps
             stacked_values = self._drawn(dists, [eps[:, None] for eps in noise])
-        else:
-            stacked_values = torch.stack(values, 1) if sample else stacked_means
         return StreamOutput(stacked_values, stacked_means, dists, modes)
 
     def _drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:

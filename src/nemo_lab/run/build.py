@@ -28,6 +28,19 @@ def has_prior(cfg: DictConfig) -> bool:
     return cfg.box.stream == Stream.rnn and cfg.box.prior == Prior.ego
 
 
+def train_batch_size(cfg: DictConfig, stream: str) -> int:
+    """The training batch of ``stream``'s stage: its own ``batch_size`` or ``data.batch_size``."""
+    own = cfg[stream].batch_size
+    return int(cfg.data.batch_size if own is None else own)
+
+
+def validation_interval(cfg: DictConfig, stream: str) -> int:
+    """Epochs between validations of ``stream``'s stage: its own ``validate_every`` or the
+    trainer's ``check_val_every_n_epoch``."""
+    own = cfg[stream].validate_every
+    return int(cfg.trainer.check_val_every_n_epoch if own is None else own)
+
+
 def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
     """The ego or box windows of the configured data, set up (read and cut once per process)."""
     source = str(cfg.ego.odometry.source)
@@ -38,10 +51,12 @@ def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
             source if has_prior(cfg) else None,
             cfg.box.flow,
             cfg.seed,
-            cfg.box.batch_size,
+            train_batch_size(cfg, "box"),
         )
     else:
-        dm = WindowDataModule(cfg.data, "ego", source, seed=cfg.seed, batch_size=cfg.ego.batch_size)
+        dm = WindowDataModule(
+            cfg.data, "ego", source, seed=cfg.seed, batch_size=train_batch_size(cfg, "ego")
+        )
     dm.setup()
     return dm
 
@@ -137,10 +152,8 @@ def trainer(
     counts epochs, so it becomes patience / n validations."""
     options = OmegaConf.to_container(cfg.trainer, resolve=True)
     options["max_epochs"] = options.pop("max_epochs") or epochs
-    stream = cfg.ego if stage == "ego" else cfg.box
-    if stream.validate_every is not None:
-        options["check_val_every_n_epoch"] = int(stream.validate_every)
-    every = int(options["check_val_every_n_epoch"])
+    every = validation_interval(cfg, "ego" if stage == "ego" else "box")
+    options["check_val_every_n_epoch"] = every
     loggers = []
     for key, node in (cfg.logger or {}).items():
         partial = build(node, f"logger.{key}")
