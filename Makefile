@@ -8,10 +8,11 @@ SEEDS ?= 0,1,2
 # rest); one seed a fold: `make table-kitti` took 32.8 min on 2 cores (KITTI_FOLDS=0,1 halves it).
 KITTI_FOLDS ?= 0,1,2,3
 KITTI_SEEDS ?= 0
-COMMA := ,
-# The rows of each table, in the paper's order (one list: src/nemo_lab/report/paper.py).
+# The rows of the tables (one list: src/nemo_lab/report/paper.py), in the order a sweep launches
+# them: learned rows fullest first, baselines last (packing; the report keeps the paper's order).
 TABLE1 = $(shell $(PYTHON) -m nemo_lab.report.paper 1)
 TABLE2 = $(shell $(PYTHON) -m nemo_lab.report.paper 2)
+TABLES12 = $(shell $(PYTHON) -m nemo_lab.report.paper 1 2)
 # Two jobs at a time, one torch thread each (the run default): small GRUs use two cores best so.
 # Eager: compiled decoders make a step faster but a whole Table I job slower (84 s eager, 113 s
 # compiled, README Performance); the committed tables ran compiled: ARGS=compile=true redoes
@@ -45,7 +46,7 @@ table2:  ## every row of Table II x seeds on the synthetic world, then the repor
 tables: table1 table2
 
 table-kitti:  ## Tables I and II rows on KITTI tracking x sequence folds, then the report
-	$(call sweep,kitti,experiments/kitti,$(TABLE1)$(COMMA)$(TABLE2),,data=kitti profile=kitti \
+	$(call sweep,kitti,experiments/kitti,$(TABLES12),,data=kitti profile=kitti \
 		data.folds.index=$(KITTI_FOLDS),$(KITTI_SEEDS))
 
 # $(1) sweep name, $(2) report folder, $(3) experiments, $(4) report options, $(5) overrides,

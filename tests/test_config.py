@@ -67,7 +67,7 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
         assert trainer.check_val_every_n_epoch == every
         assert trainer.early_stopping_callback.patience == patience
     kitti = compose_config("experiment=rnn_ae", "data=kitti", "profile=kitti")
-    assert (kitti.box.batch_size, kitti.box.validate_every) == (64, 2)
+    assert (kitti.box.batch_size, kitti.box.validate_every) == (64, 4)
     assert kitti.box.optimizer.lr == 1.4e-3 and kitti.ego.optimizer.lr == 1e-3
     assert (kitti.ego.batch_size, kitti.ego.validate_every) == (None, None)
 

@@ -12,7 +12,7 @@ import pytest
 
 from nemo_lab.core.runfolder import CONFIG_DIR
 from nemo_lab.report.cli import report
-from nemo_lab.report.paper import TABLES
+from nemo_lab.report.paper import TABLES, sweep_order
 from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
@@ -32,6 +32,18 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 def test_every_table_row_has_an_experiment():
     assert sorted(TABLE_ROWS) == EXPERIMENTS
+
+
+def test_a_sweep_launches_every_row_once_learned_rows_first_table_one_first():
+    order = sweep_order([1, 2])
+    assert sorted(order) == sorted(TABLE_ROWS)
+    baseline = {row.experiment for n in (1, 2) for row in TABLES[n][2] if row.baseline}
+    first_baseline = min(order.index(name) for name in baseline)
+    assert set(order[first_baseline:]) == baseline
+    assert set(order[:first_baseline]).isdisjoint(baseline)
+    table1 = {row.experiment for row in TABLES[1][2]}
+    assert all(name in table1 for name in order[:4]) and order[0] == "ego/rnn_ae"
+    assert sweep_order([2])[0] == "rnn_ae" and sweep_order([2])[-1] == "ridge"
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)

@@ -117,3 +117,22 @@ def test_compiled_decoders_give_the_eager_metrics_up_to_rounding(tmp_path):
         for key, value in eager[stream].items():
             if isinstance(value, float):
                 assert compiled[stream][key] == pytest.approx(value, rel=1e-4), (stream, key)
+
+
+def test_training_losses_are_logged_on_the_steps_loggers_write(tmp_path):
+    """Without a progress bar a step's losses are logged only where a logger writes them: the
+    CSV logs equal those of a run that logs every step (progress bar on), and hold losses."""
+    every = ("+experiment=rnn_a", *SMOKE, "trainer.log_every_n_steps=2", "box.epochs=2")
+    quiet = run(compose_config(*every, "trainer.enable_progress_bar=false"), tmp_path / "a")
+    shown = run(compose_config(*every, "trainer.enable_progress_bar=true"), tmp_path / "b")
+    assert _numbers(quiet) == _numbers(shown)
+    for stage in ("ego", "joint"):
+        logs = [
+            tmp_path / run_dir / "csv" / stage / "attempt_1" / "metrics.csv" for run_dir in "ab"
+        ]
+        text = logs[0].read_text()
+        assert text == logs[1].read_text()
+        rows = [line for line in text.splitlines()[1:] if line.split(",")[0] != ""]
+        header = text.splitlines()[0].split(",")
+        losses = [r for r in rows if r.split(",")[header.index("train/loss")] != ""]
+        assert len(losses) >= 2, text

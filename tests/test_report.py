@@ -52,7 +52,8 @@ def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
         _run(sweep / str(n + 1), "const_vel_scaled", seed, box(40.0, 120.0, 0.35))
         _run(sweep / str(n + 2), "rnn_p_imu", seed, box(30.0 + seed, 90.0, 0.40, top1=35.0))
         _run(sweep / str(n + 3), "rnn_p_orb", seed, box(35.0, 95.0, 0.38, top1=45.0))
-        n += 4
+        _run(sweep / str(n + 4), "ridge", seed, box(33.0, 100.0, 0.39))
+        n += 5
     _run(sweep / str(n), "rnn_ae", 0)  # the deliberately failed run: no metrics.json
     out = tmp_path / "report"
     report([str(sweep)], 2, str(out))
@@ -70,6 +71,9 @@ def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
     assert "no metrics.json" in md
     assert "RNN-P (IMU): top-1 ade_px 35 **beats** Const-Vel 40" in md
     assert "RNN-P (ORB): top-1 ade_px 45 **does not beat**" in md
+    assert "RNN-P (IMU) (beats every baseline): ade_px 30.5 beats all;" in md
+    orb = "RNN-P (ORB) (**below a baseline**): ade_px 35 **does not beat** Ridge"
+    assert orb in md and "fde_px 95 beats all; fiou 0.38 **does not beat** Ridge" in md
     page = (out / "results.html").read_text()
     assert page.startswith("<!doctype html>") and "data:image/png;base64," in page
     assert (out / "figures" / "paper_vs_ours_box.png").is_file()

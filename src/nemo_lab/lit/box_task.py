@@ -18,6 +18,7 @@ from nemo_lab.data.batch import Batch
 from nemo_lab.lit.common import (
     check_finite,
     curve_results,
+    log_training_step,
     optimisers,
     teacher_probability,
     temperature_results,
@@ -216,11 +217,9 @@ class BoxTask(L.LightningModule):
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
         loss = self._loss(batch, validating=False)
         check_finite(loss, "joint loss", self.current_epoch, self.global_step)
-        size = len(batch)
-        self.log("train/loss", loss, prog_bar=True, batch_size=size)
-        self.log("train/loss_box", self._stream_losses["box"], batch_size=size)
-        if self._stream_losses["ego"] is not None:
-            self.log("train/loss_ego", self._stream_losses["ego"].detach(), batch_size=size)
+        streams = {f"train/loss_{name}": v for name, v in self._stream_losses.items()}
+        losses = {"train/loss": loss, **streams}
+        log_training_step(self, losses, len(batch))
         return loss
 
     def _update(self, metric: BestOfK, batch: Batch, forecast: Forecast) -> None:

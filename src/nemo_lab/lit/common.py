@@ -26,6 +26,32 @@ def check_finite(loss: torch.Tensor, name: str, epoch: int, step: int) -> None:
         )
 
 
+def log_training_step(
+    module: L.LightningModule, values: dict[str, torch.Tensor | None], batch_size: int
+) -> None:
+    """Log a training step's losses (``None``: not this row) on the steps where someone reads
+    them: every step while a progress bar shows ``train/loss``, else the steps a logger writes
+    (Lightning's rule: every ``log_every_n_steps``-th, the stopping one, all in a fast dev
+    run). ``self.log`` costs about a millisecond a call at our model sizes, a few percent of a
+    CPU training step, for values Lightning would otherwise drop unwritten. Outside a
+    Trainer (the benchmark steps the task itself) nothing reads them."""
+    try:
+        trainer = module.trainer
+    except RuntimeError:
+        return
+    every = trainer.log_every_n_steps
+    written = bool(trainer.loggers) and (
+        bool(trainer.fast_dev_run)
+        or trainer.should_stop
+        or (every > 0 and (module.global_step + 1) % every == 0)
+    )
+    if not written and trainer.progress_bar_callback is None:
+        return
+    for name, value in values.items():
+        if value is not None:
+            module.log(name, value.detach(), prog_bar=name == "train/loss", batch_size=batch_size)
+
+
 def optimisers(groups: list[tuple[str, nn.Module, dict, dict]]) -> dict[str, Any]:
     """One optimiser over ``(name, module, optimizer config, lr schedule config)`` groups.
 

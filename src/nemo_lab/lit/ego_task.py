@@ -17,6 +17,7 @@ from nemo_lab.data.batch import Batch
 from nemo_lab.lit.common import (
     check_finite,
     curve_results,
+    log_training_step,
     optimisers,
     teacher_probability,
     temperature_results,
@@ -157,7 +158,7 @@ class EgoTask(L.LightningModule):
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
         loss = self._loss(batch.ego_past, batch.ego_future, validating=False)
         check_finite(loss, "ego loss", self.current_epoch, self.global_step)
-        self.log("train/loss", loss, prog_bar=True, batch_size=len(batch))
+        log_training_step(self, {"train/loss": loss}, len(batch))
         return loss
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:

@@ -137,5 +137,16 @@ def experiments(table: int) -> list[str]:
     return [row.experiment for row in TABLES[table][2]]
 
 
+def sweep_order(tables: list[int]) -> list[str]:
+    """The tables' experiments in the order a sweep launches them (the report keeps the paper's
+    order): learned rows first, each table's fullest row first (the paper lists them simplest
+    first), Table I's before Table II's (whose rows load the ego stages Table I's train), then
+    the baselines, a few seconds each, which fill the workers' last minutes. What the order
+    buys is packing: the last long job no longer runs alone while the other worker idles."""
+    learned = [row for t in tables for row in reversed(TABLES[t][2]) if not row.baseline]
+    baselines = [row for t in tables for row in TABLES[t][2] if row.baseline]
+    return [row.experiment for row in (*learned, *baselines)]
+
+
 if __name__ == "__main__":
-    print(",".join(name for t in sys.argv[1:] for name in experiments(int(t))))
+    print(",".join(sweep_order([int(t) for t in sys.argv[1:]])))

@@ -113,6 +113,7 @@ def render(
     doc.items(
         [f"{text}: **{verdict}** ({detail})" for text, verdict, detail in claims(table, results)]
     )
+    _against_baselines(doc, table, results)
     _non_oracle(doc, table, results)
     _sequences(doc, table, results)
     failed = [f for r in results for f in r.failed]
@@ -146,6 +147,38 @@ def _identity(group) -> list:
     seeds = " ".join(map(str, group.seeds))
     folds = " ".join(map(str, group.folds))
     return [group.key, len(group.runs), seeds, folds, group.debug or ""]
+
+
+def _against_baselines(doc: Document, table: int, results: list[RowResult]) -> None:
+    """Each learned row against every baseline row of its protocol, metric by metric: the bar
+    a user would pick instead (issue 14), stated row by row rather than left to the reader."""
+    stream, metrics, _ = TABLES[table]
+    baselines = [r for r in results if r.row.baseline and r.group is not None]
+    lines = []
+    for res in results:
+        if res.row.baseline or res.group is None:
+            continue
+        peers = [b for b in baselines if b.group.protocol == res.group.protocol]
+        cells, lost = [], False
+        for key, _, higher_better in metrics:
+            ours = res.group.mean(stream, key)
+            theirs = [(b.row.label, b.group.mean(stream, key)) for b in peers]
+            theirs = [(label, v) for label, v in theirs if v is not None]
+            if ours is None or not theirs:
+                continue
+            better = [label for label, v in theirs if (v >= ours if higher_better else v <= ours)]
+            if better:
+                lost = True
+                beaten_by = ", ".join(f"{label} {v:.4g}" for label, v in theirs if label in better)
+                cells.append(f"{key} {ours:.4g} **does not beat** {beaten_by}")
+            else:
+                cells.append(f"{key} {ours:.4g} beats all")
+        if cells:
+            verdict = "**below a baseline**" if lost else "beats every baseline"
+            lines.append(f"{res.row.label} ({verdict}): " + "; ".join(cells))
+    if lines:
+        doc.heading("Learned rows against every baseline row (means of the same protocol)")
+        doc.items(lines)
 
 
 def _non_oracle(doc: Document, table: int, results: list[RowResult]) -> None:

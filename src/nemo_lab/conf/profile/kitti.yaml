@@ -3,14 +3,15 @@
 # so the CPU defaults (batch 128, 8 epochs, lr / 5 every 3 epochs: ~300 box steps) stop long
 # before the model has learned anything. The ego stage: batch 32 (~80 steps an epoch); the box
 # stage: batch 64 (~80 steps an epoch) at lr 1.4e-3 (sqrt(2) x the batch-32 lr), validated
-# every 2nd epoch. Both up to 60 epochs, the lr halved every 20 (no collapse early on), and
+# every 4th epoch. Both up to 60 epochs, the lr halved every 20 (no collapse early on), and
 # each stage stops when its validation ADE has not improved for `patience` epochs (the best
 # checkpoint is kept).
 # Box hidden size (64), weight decay (0), patience (8) and beta-NLL were chosen on fold 0's
 # validation sequences; the box inputs (relative: a still track seen from an ego at rest stays
 # still) and the box stage's batch / lr / validation interval (half the wall time of batch 32,
-# validated every epoch, for +1-5 % validation ADE) on the validation sequences of all four
-# folds (experiments/README.md).
+# validated every epoch, for +1-5 % validation ADE; every 4th epoch instead of every 2nd: the
+# same stopping epochs and checkpoints on most folds, replayed on the validation curves) on the
+# validation sequences of all four folds (experiments/README.md).
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: stop_early
@@ -24,7 +25,7 @@ box:
   inputs: relative
   epochs: 60
   batch_size: 64
-  validate_every: 2
+  validate_every: 4
   optimizer:
     lr: 1.4e-3
   lr_schedule: {every_epochs: 20, factor: 0.5}
