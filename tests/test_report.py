@@ -126,3 +126,13 @@ def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):
     _run(only_debug / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5), debug="smoke")
     assert cli(["report", f"runs={only_debug}", "table=2", f"out={tmp_path / 'o2'}"]) == 1
     assert "only debug runs" in capsys.readouterr().err
+
+
+def test_the_run_shown_is_the_lowest_seed_and_fold_whatever_the_job_number(tmp_path):
+    from nemo_lab.report.aggregate import Group
+    from nemo_lab.report.collect import find_runs
+
+    for job, (seed, fold) in enumerate(((1, 0), (0, 1), (0, 2), (1, 1))):
+        _run(tmp_path / str(job + 8), "rnn_ae", seed, box(20.0, 50.0, 0.5), fold=fold)
+    group = Group("rnn_ae", find_runs([str(tmp_path)]))
+    assert group.first.folder.name == "9"  # seed 0, fold 1; "10" (fold 2) sorts first as text

@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str | None, str, str]] = {
     "predict": ("PredictSettings", "nemo_lab.run.predict:predict_command", "forecast a video"),
     "export": ("ExportSettings", "nemo_lab.run.export:export_command", "TorchScript / ONNX"),
     "report": ("ReportSettings", "nemo_lab.report.cli:report_command", "runs vs the paper"),
+    "replay": ("ReplaySettings", "nemo_lab.run.replay:replay_command", "schedules on curves"),
     "bench": ("BenchSettings", "nemo_lab.bench.command:bench_command", "speed vs baselines"),
     "data synthetic": ("SyntheticSettings", "nemo_lab.data.commands:synthetic", "the world"),
     "data render": ("RenderSettings", "nemo_lab.data.commands:render", "a rendered video"),

@@ -64,6 +64,22 @@ class ReportSettings:
 
 
 @dataclass
+class ReplaySettings:
+    """Other validation schedules replayed on the validation curves runs logged: the epoch each
+    would have stopped at, its checkpoint's validation score, without training again.
+
+    example: nemo-lab replay runs=multirun/kitti every=[2,4] patience=[8] stage=box
+    every: validate every n-th epoch; patience: early stopping's, in epochs (each pair of the
+    two lists is one schedule); stage: box (the box or joint stage) or ego.
+    """
+
+    runs: list[str] = MISSING
+    every: list[int] = MISSING
+    patience: list[int] = MISSING
+    stage: str = "box"
+
+
+@dataclass
 class BenchSettings:
     """Speed figures, each beside its baseline measured in the same run.
 

@@ -55,7 +55,14 @@ class Group:
 
     @property
     def first(self) -> RunRecord:
-        return min(self.runs, key=lambda run: (int(run.config.get("seed", 0)), str(run.folder)))
+        """The run whose figures the report shows: the lowest seed, then the lowest fold (not
+        the job number, which depends on the order a sweep launched its jobs in)."""
+
+        def order(run: RunRecord) -> tuple[int, int, str]:
+            folds = (run.config.get("data") or {}).get("folds") or {}
+            return (int(run.config.get("seed", 0)), int(folds.get("index") or 0), str(run.folder))
+
+        return min(self.runs, key=order)
 
 
 @dataclass

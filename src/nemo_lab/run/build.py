@@ -41,6 +41,11 @@ def validation_interval(cfg: DictConfig, stream: str) -> int:
     return int(cfg.trainer.check_val_every_n_epoch if own is None else own)
 
 
+def patience_validations(patience_epochs: int, every: int) -> int:
+    """Early stopping's patience, given in epochs, as validations at one every ``every``."""
+    return math.ceil(patience_epochs / every)
+
+
 def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
     """The ego or box windows of the configured data, set up (read and cut once per process)."""
     source = str(cfg.ego.odometry.source)
@@ -175,7 +180,7 @@ def trainer(
                 continue
             kwargs["monitor"] = monitor
         if "patience" in params and "patience" in partial.keywords:
-            kwargs["patience"] = math.ceil(partial.keywords["patience"] / every)
+            kwargs["patience"] = patience_validations(partial.keywords["patience"], every)
         callback = partial(**kwargs)
         if "dirpath" in params:
             checkpoint = callback

@@ -1,0 +1,156 @@
+"""``nemo-lab replay runs=DIR every=[2,4] patience=[8] stage=box``: what other validation
+intervals and early-stopping patiences would have chosen, without training again.
+
+Training does not depend on validation: ``EpochSeed`` reseeds torch at every training epoch's
+start and a validation pass changes no weight, so the validation curve a run logged is the
+curve that any schedule validating a subset of its epochs would have seen. Replaying a schedule
+(validate every ``every``-th epoch, stop after ``patience`` epochs without a new best, as
+``run.build.trainer`` turns it into validations) on the curve gives that schedule's
+stopping epoch, its checkpoint and the checkpoint's validation score exactly, provided it
+validates only epochs the run validated and stops no later than the run did; otherwise the run
+cannot say (``?``). The current schedule replayed gives the run's own choice back.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import statistics
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.runfolder import CONFIG_FILE
+from nemo_lab.lit.box_task import BoxTask
+from nemo_lab.report.collect import find_runs
+from nemo_lab.run.build import patience_validations
+
+EGO_MONITORS = ("val/ade_m", "val/loss")  # EgoTask.monitor: ADE in metres where it exists
+STAGE_STREAM = {"ego": "ego", "box": "box", "joint": "box"}  # whose epochs a stage trains
+
+
+@dataclass(frozen=True)
+class Curve:
+    """One stage of one run: its monitored validation score per (0-based) epoch."""
+
+    folder: Path
+    experiment: str
+    fold: int | None
+    stage: str
+    values: dict[int, float]
+    last_epoch: int  # the last epoch the stage trained
+    max_epochs: int
+
+
+@dataclass(frozen=True)
+class Choice:
+    """What a schedule picks: the best score, its epoch, epochs trained, validations run."""
+
+    score: float
+    best_epoch: int
+    epochs: int
+    validations: int
+
+
+def replay(curve: Curve, every: int, patience_epochs: int) -> Choice | None:
+    """The schedule's choice on ``curve``, or None where the run cannot tell (see module)."""
+    patience = patience_validations(patience_epochs, every)
+    best, best_epoch, waited, validations = math.inf, -1, 0, 0
+    for epoch in range(every - 1, curve.max_epochs, every):
+        if epoch > curve.last_epoch or epoch not in curve.values:
+            return None
+        validations += 1
+        if curve.values[epoch] < best:  # ModelCheckpoint / EarlyStopping: strictly better
+            best, best_epoch, waited = curve.values[epoch], epoch, 0
+        else:
+            waited += 1
+            if waited >= patience:
+                return Choice(best, best_epoch, epoch + 1, validations)
+    if best_epoch < 0:
+        return None
+    return Choice(best, best_epoch, curve.max_epochs, validations)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def read_curves(runs: list[str], stage: str) -> list[Curve]:
+    """Every run's curve of ``stage`` (``ego``; ``box`` means the box or joint stage), all
+    attempts of a resumed run merged; a stage loaded from another run (``reused_stages``) is
+    that run's, not this one's, and is skipped."""
+    if stage not in ("ego", "box"):
+        raise DataError("replay", "stage", repr(stage), "ego or box")
+    curves = []
+    for record in find_runs(runs):
+        if record.payload is None or (record.payload.get("reused_stages") or {}).get(stage):
+            continue
+        cfg = OmegaConf.load(record.folder / CONFIG_FILE)
+        for name in ("ego",) if stage == "ego" else ("box", "joint"):
+            logs = sorted((record.folder / "csv" / name).glob("attempt_*/metrics.csv"))
+            rows = [row for log in logs for row in _rows(log)]
+            if not rows:
+                continue
+            monitors = EGO_MONITORS if name == "ego" else (BoxTask.monitor,)
+            key = next((m for m in monitors if m in rows[0]), None)
+            if key is None:
+                wanted = " or ".join(monitors)
+                raise DataError(str(logs[0]), "columns", "no validation score", wanted)
+            values = {int(r["epoch"]): float(r[key]) for r in rows if r.get(key)}
+            trained = [int(r["epoch"]) for r in rows if r.get("epoch")]
+            folds = cfg.data.get("folds")
+            curves.append(
+                Curve(
+                    folder=record.folder,
+                    experiment=str(record.experiment),
+                    fold=None if not folds else int(folds.index),
+                    stage=name,
+                    values=values,
+                    last_epoch=max(trained),
+                    max_epochs=int(cfg.trainer.max_epochs or cfg[STAGE_STREAM[name]].epochs),
+                )
+            )
+    return curves
+
+
+def replay_table(curves: list[Curve], schedules: list[tuple[int, int]]) -> list[str]:
+    """Per experiment and schedule: the mean chosen score (only where every run can tell),
+    epochs and validations summed, and each run's ``score@epochs`` (``?``: cannot tell)."""
+    lines = []
+    experiments = sorted({c.experiment for c in curves})
+    for experiment in experiments:
+        mine = sorted((c for c in curves if c.experiment == experiment), key=_order)
+        for every, patience in schedules:
+            choices = [replay(c, every, patience) for c in mine]
+            known = [c for c in choices if c is not None]
+            mean = (
+                f"{statistics.fmean(c.score for c in known):.4f}"
+                if len(known) == len(choices)
+                else "   ?  "
+            )
+            cells = " ".join("?" if c is None else f"{c.score:.4g}@{c.epochs}" for c in choices)
+            lines.append(
+                f"{experiment:<12} every {every} patience {patience:>2}: mean {mean} "
+                f"epochs {sum(c.epochs for c in known):>4} "
+                f"validations {sum(c.validations for c in known):>4} | {cells}"
+            )
+    return lines
+
+
+def _order(curve: Curve) -> tuple[int, str]:
+    return (-1 if curve.fold is None else curve.fold, str(curve.folder))
+
+
+def replay_command(runs: list[str], every: list[int], patience: list[int], stage: str) -> int:
+    for key, values in (("every", every), ("patience", patience)):
+        if not values or min(values) < 1:
+            raise DataError("replay settings", key, f"{values}", "a list of positive epochs")
+    curves = read_curves(runs, stage)
+    if not curves:
+        raise DataError(", ".join(runs), "runs", f"no run trained a {stage} stage")
+    for line in replay_table(curves, [(e, p) for e in every for p in patience]):
+        print(line)
+    return 0

@@ -1,0 +1,70 @@
+"""Replaying a validation schedule on a logged curve gives what that schedule would have chosen,
+because training does not depend on validation: checked against a real run at that schedule."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from nemo_lab.core.errors import DataError
+from nemo_lab.run.replay import Choice, Curve, read_curves, replay, replay_command
+from nemo_lab.run.train import run
+from tests.conftest import compose_config
+
+
+def _curve(values: dict[int, float], last: int, max_epochs: int = 60) -> Curve:
+    return Curve(None, "row", 0, "box", values, last, max_epochs)
+
+
+def test_replay_stops_after_patience_and_keeps_the_first_best():
+    curve = _curve({e: v for e, v in enumerate([5, 4, 4, 3, 3.5, 3, 3.2, 3.1, 2.9])}, last=8)
+    assert replay(curve, 1, 3) == Choice(3.0, 3, 7, 7)  # epochs 4-6 not below 3 (a tie): stop
+    assert replay(curve, 2, 2) == Choice(3.0, 3, 6, 3)  # epochs 1, 3, 5: 4, 3, 3 (a tie): stop
+    assert replay(curve, 1, 6) is None  # would go on past the last epoch the run trained
+    assert replay(curve, 3, 3) is None  # epochs 2, 5, 8 improve: the run stopped too early
+    short = _curve({1: 2.0, 3: 1.0}, last=3, max_epochs=4)
+    assert replay(short, 2, 8) == Choice(1.0, 3, 4, 2)  # ran to the last epoch
+    assert replay(_curve({1: 2.0, 3: 1.0}, last=3), 1, 8) is None  # epoch 0 never validated
+
+
+SMOKE_ROW = (
+    "+experiment=rnn_np",
+    "debug=smoke",
+    "logger=csv",
+    "callbacks=stop_early",
+    "box.epochs=12",
+    "box.optimizer.lr=1e-2",  # a noisy curve: schedules choose differently, one stops early
+)
+
+
+@pytest.fixture(scope="module")
+def every_epoch(tmp_path_factory) -> Curve:
+    """A run validated every epoch that never stops early: the whole curve."""
+    folder = tmp_path_factory.mktemp("every_epoch")
+    run(compose_config(*SMOKE_ROW, "callbacks.early_stopping.patience=30"), folder)
+    (curve,) = read_curves([str(folder)], "box")
+    return curve
+
+
+@pytest.mark.parametrize("every, patience", [(1, 2), (2, 2), (3, 2)])
+def test_a_replayed_schedule_is_what_a_run_at_that_schedule_chooses(
+    every_epoch, tmp_path, every, patience
+):
+    schedule = (f"box.validate_every={every}", f"callbacks.early_stopping.patience={patience}")
+    coarse = run(compose_config(*SMOKE_ROW, *schedule), tmp_path)
+    chosen = replay(every_epoch, every, patience)
+    assert chosen is not None
+    assert chosen.score == pytest.approx(coarse["best_val"]["value"], rel=1e-6)
+    with (tmp_path / "csv" / "box" / "attempt_1" / "metrics.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert max(int(row["epoch"]) for row in rows if row["epoch"]) + 1 == chosen.epochs
+    assert sum(1 for row in rows if row.get("val/ade_px")) == chosen.validations
+    assert list((tmp_path / "checkpoints" / "box").glob(f"best-epoch{chosen.best_epoch:03d}.ckpt"))
+
+
+def test_bad_settings_and_runs_without_the_stage_are_named(tmp_path):
+    with pytest.raises(DataError, match="every"):
+        replay_command([str(tmp_path)], [0], [8], "box")
+    with pytest.raises(DataError, match="stage"):
+        read_curves([str(tmp_path)], "decoder")
