@@ -15,8 +15,8 @@ TABLE2 = $(shell $(PYTHON) -m nemo_lab.report.paper 2)
 TABLES12 = $(shell $(PYTHON) -m nemo_lab.report.paper 1 2)
 # Two jobs at a time, one torch thread each (the run default): small GRUs use two cores best so.
 # Eager: compiled decoders make a step faster but a whole Table I job slower (84 s eager, 113 s
-# compiled, README Performance); the committed tables ran compiled: ARGS=compile=true redoes
-# them exactly. Rows that share an ego stage train it once (run/stage_cache.py).
+# compiled, README Performance); the committed tables ran eager (ARGS=compile=true compiles).
+# Rows that share an ego stage train it once (run/stage_cache.py).
 SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.enable_progress_bar=false
 
 .PHONY: install test test-all train lint clean table1 table2 tables table-kitti bench
