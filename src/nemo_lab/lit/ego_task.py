@@ -52,6 +52,9 @@ EGO_METRICS = (
 )
 
 
+EGO_MONITORS = ("val/ade_m", "val/loss")  # ADE in metres where it exists, else the loss
+
+
 class EgoTask(L.LightningModule):
     """Trains the ego stream (NLL or MSE) and evaluates best-of-K in metres.
 
@@ -95,7 +98,7 @@ class EgoTask(L.LightningModule):
     @property
     def monitor(self) -> str:
         """What picks the best checkpoint: the paper's metric where it exists."""
-        return "val/ade_m" if self.in_metres else "val/loss"
+        return EGO_MONITORS[0] if self.in_metres else EGO_MONITORS[1]
 
     @property
     def trainable(self) -> bool:

@@ -162,14 +162,14 @@ def _against_baselines(doc: Document, table: int, results: list[RowResult]) -> N
         cells, lost = [], False
         for key, _, higher_better in metrics:
             ours = res.group.mean(stream, key)
-            theirs = [(b.row.label, b.group.mean(stream, key)) for b in peers]
-            theirs = [(label, v) for label, v in theirs if v is not None]
+            means = ((b.row.label, b.group.mean(stream, key)) for b in peers)
+            theirs = [(label, v) for label, v in means if v is not None]
             if ours is None or not theirs:
                 continue
-            better = [label for label, v in theirs if (v >= ours if higher_better else v <= ours)]
+            better = [(lb, v) for lb, v in theirs if (v >= ours if higher_better else v <= ours)]
             if better:
                 lost = True
-                beaten_by = ", ".join(f"{label} {v:.4g}" for label, v in theirs if label in better)
+                beaten_by = ", ".join(f"{label} {v:.4g}" for label, v in better)
                 cells.append(f"{key} {ours:.4g} **does not beat** {beaten_by}")
             else:
                 cells.append(f"{key} {ours:.4g} beats all")

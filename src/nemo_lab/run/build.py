@@ -28,6 +28,12 @@ def has_prior(cfg: DictConfig) -> bool:
     return cfg.box.stream == Stream.rnn and cfg.box.prior == Prior.ego
 
 
+def stage_stream(stage: str) -> str:
+    """The stream whose settings (epochs, batch, validation interval) a stage trains with: the
+    ego stage the ego stream's, the box and the joint stage the box stream's."""
+    return "ego" if stage == "ego" else "box"
+
+
 def train_batch_size(cfg: DictConfig, stream: str) -> int:
     """The training batch of ``stream``'s stage: its own ``batch_size`` or ``data.batch_size``."""
     own = cfg[stream].batch_size
@@ -157,7 +163,7 @@ def trainer(
     counts epochs, so it becomes patience / n validations."""
     options = OmegaConf.to_container(cfg.trainer, resolve=True)
     options["max_epochs"] = options.pop("max_epochs") or epochs
-    every = validation_interval(cfg, "ego" if stage == "ego" else "box")
+    every = validation_interval(cfg, stage_stream(stage))
     options["check_val_every_n_epoch"] = every
     loggers = []
     for key, node in (cfg.logger or {}).items():

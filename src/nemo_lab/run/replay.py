@@ -24,11 +24,9 @@ from omegaconf import OmegaConf
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.runfolder import CONFIG_FILE
 from nemo_lab.lit.box_task import BoxTask
+from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.report.collect import find_runs
-from nemo_lab.run.build import patience_validations
-
-EGO_MONITORS = ("val/ade_m", "val/loss")  # EgoTask.monitor: ADE in metres where it exists
-STAGE_STREAM = {"ego": "ego", "box": "box", "joint": "box"}  # whose epochs a stage trains
+from nemo_lab.run.build import patience_validations, stage_stream
 
 
 @dataclass(frozen=True)
@@ -110,7 +108,7 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
                     stage=name,
                     values=values,
                     last_epoch=max(trained),
-                    max_epochs=int(cfg.trainer.max_epochs or cfg[STAGE_STREAM[name]].epochs),
+                    max_epochs=int(cfg.trainer.max_epochs or cfg[stage_stream(name)].epochs),
                 )
             )
     return curves
