@@ -43,7 +43,12 @@ table1:  ## every row of Table I x seeds on the synthetic world, then the report
 table2:  ## every row of Table II x seeds on the synthetic world, then the report
 	$(call sweep,table2,experiments/table2,$(TABLE2),table=2,,$(SEEDS))
 
-tables: table1 table2
+# One stage folder for both sweeps: Table II's rows load the ego stages Table I's rows trained
+# (a stage's key hashes every input it reads and the code revision: the same numbers).
+TABLES_STAGES = $(CURDIR)/multirun/stages-tables
+tables:  ## Tables I and II, Table II loading Table I's ego stages
+	rm -rf $(TABLES_STAGES)
+	$(MAKE) table1 table2 STAGES=$(TABLES_STAGES) VIA=tables
 
 table-kitti:  ## Tables I and II rows on KITTI tracking x sequence folds, then the report
 	$(call sweep,kitti,experiments/kitti,$(TABLES12),,data=kitti profile=kitti \
@@ -55,9 +60,11 @@ table-kitti:  ## Tables I and II rows on KITTI tracking x sequence folds, then t
 define sweep
 	@start=$$(date +%s); rc=0; rm -rf $(CURDIR)/multirun/$(1); \
 	$(PYTHON) -m nemo_lab -m experiment=$(3) seed=$(6) $(5) \
-		hydra.sweep.dir=$(CURDIR)/multirun/$(1) $(SWEEP) $(ARGS) || rc=$$?; \
+		hydra.sweep.dir=$(CURDIR)/multirun/$(1) $(if $(STAGES),paths.stage_dir=$(STAGES)) \
+		$(SWEEP) $(ARGS) || rc=$$?; \
 	$(PYTHON) -m nemo_lab report runs=$(CURDIR)/multirun/$(1) $(4) out=$(2) \
-		wall_time_s=$$(( $$(date +%s) - start )) "command='$(strip make $@ $(ARGS))'"; exit $$rc
+		wall_time_s=$$(( $$(date +%s) - start )) "command='$(strip make $(or $(VIA),$@) $(ARGS))'"; \
+	exit $$rc
 endef
 
 bench:  ## speed figures beside their baselines (writes bench.json)

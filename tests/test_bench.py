@@ -56,6 +56,8 @@ def test_training_benchmark_runs_every_stage_kind(tmp_path):
     assert [r["task"] for r in rows] == ["ego", "box", "joint", "joint, batch 64"]
     assert rows[-1]["batch"] == 64
     assert all(r["samples_per_s"] > 0 for r in rows)
+    # The joint step's arithmetic holds the ego stream's and the box stream's
+    assert rows[2]["step_mflop"] > max(rows[0]["step_mflop"], rows[1]["step_mflop"]) > 0
 
 
 def test_projection_counts_a_shared_ego_stage_once_and_every_box_stage(tmp_path, monkeypatch):
@@ -78,3 +80,9 @@ def test_projection_counts_a_shared_ego_stage_once_and_every_box_stage(tmp_path,
     joint = minutes(["rnn_ap"])
     ego = minutes(["ego/rnn_a"])
     assert minutes(["rnn_ap", "rnn_a"]) == pytest.approx(2 * joint - ego, abs=0.11)
+    # make tables: Table II's RNN-A loads the ego stage Table I's RNN-A trained (tests cost 0)
+    monkeypatch.setattr(projection, "experiments", {1: ["ego/rnn_a"], 2: ["rnn_a"]}.get)
+    table1, table2, both = projection.project_sweeps(str(tmp_path), steps, 0.0, seeds=1, jobs=1)
+    assert [r["sweep"] for r in (table1, table2, both)] == ["table1", "table2", "tables"]
+    assert both["projected_wall_min"] == pytest.approx(table2["projected_wall_min"], abs=0.11)
+    assert table1["projected_wall_min"] == pytest.approx(ego, abs=0.11)

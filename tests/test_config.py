@@ -66,6 +66,10 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
         trainer, _ = build.trainer(cfg, tmp_path / stage, stage, 3, "val/ade_px")
         assert trainer.check_val_every_n_epoch == every
         assert trainer.early_stopping_callback.patience == patience
+    # A stage shorter than its interval validates once, at its end (smoke: 1 epoch).
+    assert cfg.box.epochs == 1 and build.validation_interval(cfg, "box") == 1
+    synthetic = compose_config("experiment=rnn_ae")
+    assert (synthetic.box.validate_every, synthetic.ego.validate_every) == (2, None)
     kitti = compose_config("experiment=rnn_ae", "data=kitti", "profile=kitti")
     assert (kitti.box.batch_size, kitti.box.validate_every) == (64, 4)
     assert kitti.box.optimizer.lr == 1.4e-3 and kitti.ego.optimizer.lr == 1e-3

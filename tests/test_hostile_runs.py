@@ -215,6 +215,20 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (("box.epochs=5", "box.validate_every=2"), "box.validate_every"),
+        (("ego.epochs=4", "trainer.check_val_every_n_epoch=3"), "trainer.check_val_every_n_epoch"),
+        (("trainer.max_epochs=3", "box.validate_every=2"), "box.validate_every"),
+    ],
+)
+def test_a_validation_interval_that_skips_the_last_epoch_is_refused(overrides, key, tmp_path):
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, *overrides)
+    with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}: .* epochs"):
+        run(cfg, tmp_path / "run")
+
+
 def test_a_misspelled_argument_in_an_experiment_file_is_caught_before_data(tmp_path):
     cfg = compose_config("experiment=rnn_ae", *SMOKE, "+ego.net.hiden_dim=8")
     with pytest.raises(ConfigError, match=r"ego\.net\.hiden_dim: not a parameter of"):

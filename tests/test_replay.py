@@ -42,7 +42,8 @@ SMOKE_ROW = (
 def every_epoch(tmp_path_factory) -> Curve:
     """A run validated every epoch that never stops early: the whole curve."""
     folder = tmp_path_factory.mktemp("every_epoch")
-    run(compose_config(*SMOKE_ROW, "callbacks.early_stopping.patience=30"), folder)
+    every = ("box.validate_every=1", "callbacks.early_stopping.patience=30")
+    run(compose_config(*SMOKE_ROW, *every), folder)
     (curve,) = read_curves([str(folder)], "box")
     return curve
 

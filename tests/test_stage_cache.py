@@ -29,14 +29,14 @@ def test_the_key_is_the_ego_stage_not_the_row():
     assert table1 == _key("experiment=rnn_e", "box.epochs=3", "figures=false")
 
 
-def _sweep(folder, *extra: str) -> list[dict]:
+def _sweep(folder, *extra: str, experiments: str = "ego/rnn_e,rnn_ep,rnn_e") -> list[dict]:
     proc = subprocess.run(
         [
             sys.executable,
             "-m",
             "nemo_lab",
             "-m",
-            "experiment=ego/rnn_e,rnn_ep,rnn_e",
+            f"experiment={experiments}",
             "debug=smoke",
             "logger=csv",
             "hydra/launcher=joblib",
@@ -49,7 +49,8 @@ def _sweep(folder, *extra: str) -> list[dict]:
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return [json.loads((folder / str(i) / "metrics.json").read_text()) for i in range(3)]
+    jobs = len(experiments.split(","))
+    return [json.loads((folder / str(i) / "metrics.json").read_text()) for i in range(jobs)]
 
 
 def test_a_shared_stage_gives_the_numbers_of_training_it_again(tmp_path):
@@ -69,3 +70,13 @@ def test_a_shared_stage_gives_the_numbers_of_training_it_again(tmp_path):
     assert list((tmp_path / "shared" / str(row) / "csv" / "ego").rglob("metrics.csv"))
     report([str(tmp_path / "shared")], 2, str(tmp_path / "report"), allow_debug=True)
     assert "of 2 runs loaded their ego stage" in (tmp_path / "report" / "results.md").read_text()
+
+
+def test_a_later_sweep_loads_the_stages_of_an_earlier_one(tmp_path):
+    """``paths.stage_dir`` (``make tables``): Table II's sweep loads Table I's ego stages."""
+    stages = tmp_path / "stages"
+    (table1,) = _sweep(tmp_path / "t1", f"paths.stage_dir={stages}", experiments="ego/rnn_e")
+    (table2,) = _sweep(tmp_path / "t2", f"paths.stage_dir={stages}", experiments="rnn_ep")
+    assert table1["reused_stages"] == {}
+    assert table2["reused_stages"]["ego"] == str(tmp_path / "t1" / "0")
+    assert not (tmp_path / "t1" / "stages").exists() and list(stages.glob("ego-*/stage.ckpt"))

@@ -68,6 +68,15 @@ def _training(
     return rows
 
 
+def _against_peak(mflop: float, ms: float, peak_gflops: float) -> dict[str, float]:
+    """The share of this run's matmul peak that ``mflop`` in ``ms`` reach, and ``floor_ms``:
+    the time of that arithmetic at the peak, below which no kernel can go on this machine."""
+    return {
+        "share_of_matmul_peak": round(mflop / ms / peak_gflops, 4),
+        "floor_ms": round(mflop / peak_gflops, 2),
+    }
+
+
 def measure(quick: bool, compiled: bool) -> dict[str, Any]:
     repeats = 3 if quick else 9
     compiled = compiled and not quick
@@ -90,24 +99,35 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
             twin.load_state_dict(box_task.state_dict())
         agents = [1, 32] if quick else [1, 32, 128, 1024]
         report["inference"] = bench_inference(box_task, box_dm, agents, K, repeats, twin)
+        peak = report["matmul_peak_gflops"]
         for row in report["inference"]:
-            share = row["batched_gflops"] / report["matmul_peak_gflops"]
-            row["share_of_matmul_peak"] = round(share, 4)
+            fastest = min(row["batched_ms"], row.get("compiled_ms", row["batched_ms"]))
+            row.update(_against_peak(row["forecast_mflop"], fastest, peak))
         report["gpu"] = _gpu(box_task, box_dm, repeats)
         report["training"] = _training(quick, compiled, cache)
+        for row in report["training"]:
+            row.update(_against_peak(row["step_mflop"], row["step_ms"], peak))
         if not quick:  # the sweeps' own path: eager (the Makefile's default)
-            sweep = {
-                r["task"]: r["step_ms"]
-                for r in report["training"]
-                if not r["compiled"] and r["task"] in STAGE_KINDS
-            }
-            per_mode = next(r for r in report["inference"] if r["agents"] == 128)
-            mode_ms = per_mode["batched_ms"] / (128 * K)
-            report["sweep_projection"] = project_sweeps(cache, sweep, mode_ms)
+            report["sweep_projection"] = _projection(report, cache)
     report["data"] = bench_data(quick)
     report["flow"] = bench_flow(1 if quick else 3)
     report["peak_rss_mb"] = peak_rss_mb()
     return report
+
+
+def _projection(report: dict[str, Any], cache: str) -> list[dict[str, Any]]:
+    """The sweeps projected from the eager steps measured, and at their arithmetic floors."""
+    eager = [r for r in report["training"] if not r["compiled"] and r["task"] in STAGE_KINDS]
+    per_mode = next(r for r in report["inference"] if r["agents"] == 128)
+    rows = project_sweeps(
+        cache, {r["task"]: r["step_ms"] for r in eager}, per_mode["batched_ms"] / (128 * K)
+    )
+    floors = project_sweeps(
+        cache, {r["task"]: r["floor_ms"] for r in eager}, per_mode["floor_ms"] / (128 * K)
+    )
+    for row, floor in zip(rows, floors, strict=True):
+        row["floor_wall_min"] = floor["projected_wall_min"]
+    return rows
 
 
 def _gpu(task: Any, dm: Any, repeats: int) -> list[dict[str, Any]] | str:

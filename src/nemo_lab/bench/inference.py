@@ -54,12 +54,16 @@ def _linears(module: nn.Module | None) -> int:
     return sum(2 * m.in_features * m.out_features for m in layers)
 
 
+def task_streams(task: Any) -> list[nn.Module]:
+    """The learned streams a task runs: a box task's box (and ego) stream, an ego task's net."""
+    nets = [task.box, task.ego] if hasattr(task, "box") else [task.model]
+    return [net for net in nets if net is not None]
+
+
 def forecast_flops(task: Any, agents: int, k: int, t_obs: int) -> int:
     """Multiply-adds x 2 of the GRUs and linear layers of one batched forecast."""
     per_agent, per_mode = 0, 0
-    for stream in (task.box, task.ego):
-        if stream is None:
-            continue
+    for stream in task_streams(task):
         for encoder in (m for m in stream.children() if isinstance(m, nn.GRU)):
             per_agent += t_obs * _gru(encoder.input_size, encoder.hidden_size)
         embeds = [getattr(stream, n, None) for n in ("embed", "box_embed", "flow_embed")]

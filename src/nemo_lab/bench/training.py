@@ -5,7 +5,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from nemo_lab.bench.inference import forecast_flops
 from nemo_lab.bench.timing import median_ms
+
+# A training step's arithmetic: the forward's multiply-adds, then the backward's two products
+# per layer (the gradients of its input and of its weights), each as large as the forward's.
+BACKWARD_FACTOR = 3
 
 
 def bench_training(name: str, task: Any, dm: Any, steps: int) -> dict[str, Any]:
@@ -31,6 +36,7 @@ def bench_training(name: str, task: Any, dm: Any, steps: int) -> dict[str, Any]:
     fetch = median_ms(fetch_all, 3, warmup=1)
     total = median_ms(train_all, 3, warmup=1)
     batch = loader.batch_size
+    flops = BACKWARD_FACTOR * forecast_flops(task, batch, 1, int(dm.cfg.t_obs))
     return {
         "task": name,
         "batch": batch,
@@ -38,4 +44,5 @@ def bench_training(name: str, task: Any, dm: Any, steps: int) -> dict[str, Any]:
         "samples_per_s": round(steps * batch / (total / 1000), 1),
         "step_ms": round(total / steps, 2),
         "data_wait_share": round(fetch / total, 4),
+        "step_mflop": round(flops / 1e6, 2),
     }

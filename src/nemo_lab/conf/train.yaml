@@ -29,7 +29,7 @@ threads: 1                # torch intra-op threads (0: torch's default). 1 is as
 compile: false            # torch.compile the decoders (same numbers up to float rounding)
 figures: true             # write figures into the run folder at the end of test
 reuse_stages: true        # in a multirun, rows with an identical ego stage (same data, ego config
-                          # and seed) train it once and share it: SWEEP_DIR/stages/ (same numbers)
+                          # and seed) train it once and share it: paths.stage_dir (same numbers)
 
 hydra:
   run:

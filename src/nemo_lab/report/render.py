@@ -245,8 +245,8 @@ def _provenance(
     shared = sum(bool(run.payload.get("reused_stages")) for run in runs if run.payload)
     if shared:
         lines.append(
-            f"{shared} of {len(runs)} runs loaded their ego stage from another row's run of "
-            "the sweep (identical stage, the same numbers; `reused_stages` in metrics.json)"
+            f"{shared} of {len(runs)} runs loaded their ego stage from another row's run "
+            "(identical stage, the same numbers; `reused_stages` in metrics.json names it)"
         )
     doc.items(lines)
 

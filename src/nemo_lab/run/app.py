@@ -76,7 +76,7 @@ def _train_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> flo
     hc = HydraConfig.get()
     shared = None
     if hc.mode == RunMode.MULTIRUN and cfg.reuse_stages:
-        shared = Path(hc.sweep.dir) / SHARED_STAGES
+        shared = Path(cfg.paths.stage_dir or Path(hc.sweep.dir) / SHARED_STAGES)
     payload = run(
         cfg, output_dir, experiment=experiment, hydra_files=_hydra_files(), stage_cache=shared
     )

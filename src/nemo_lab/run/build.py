@@ -40,11 +40,18 @@ def train_batch_size(cfg: DictConfig, stream: str) -> int:
     return int(cfg.data.batch_size if own is None else own)
 
 
-def validation_interval(cfg: DictConfig, stream: str) -> int:
+def stage_epochs(cfg: DictConfig, stream: str) -> int:
+    """The epochs ``stream``'s stage trains: ``trainer.max_epochs`` when set, else its own."""
+    return int(cfg.trainer.max_epochs or cfg[stream].epochs)
+
+
+def validation_interval(cfg: DictConfig, stream: str, epochs: int | None = None) -> int:
     """Epochs between validations of ``stream``'s stage: its own ``validate_every`` or the
-    trainer's ``check_val_every_n_epoch``."""
+    trainer's ``check_val_every_n_epoch``, at most the stage's ``epochs`` (default: its
+    configured ones), so a stage shorter than the interval still validates, at its end."""
     own = cfg[stream].validate_every
-    return int(cfg.trainer.check_val_every_n_epoch if own is None else own)
+    every = int(cfg.trainer.check_val_every_n_epoch if own is None else own)
+    return min(every, stage_epochs(cfg, stream) if epochs is None else epochs)
 
 
 def patience_validations(patience_epochs: int, every: int) -> int:
@@ -163,7 +170,7 @@ def trainer(
     counts epochs, so it becomes patience / n validations."""
     options = OmegaConf.to_container(cfg.trainer, resolve=True)
     options["max_epochs"] = options.pop("max_epochs") or epochs
-    every = validation_interval(cfg, stage_stream(stage))
+    every = validation_interval(cfg, stage_stream(stage), options["max_epochs"])
     options["check_val_every_n_epoch"] = every
     loggers = []
     for key, node in (cfg.logger or {}).items():

@@ -16,6 +16,7 @@ from hydra.utils import get_object
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from nemo_lab.core.errors import ConfigError
+from nemo_lab.run.build import stage_epochs, validation_interval
 
 
 def _positive(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
@@ -35,6 +36,22 @@ def _fraction(cfg: DictConfig, key: str, high_inclusive: bool = False) -> None:
     if not ok:
         raise ConfigError(
             key, f"{value!r}", "a fraction in [0, 1" + ("]" if high_inclusive else ")")
+        )
+
+
+def _last_epoch_validated(cfg: DictConfig, stream: str) -> None:
+    """A stage keeps the checkpoint its validations score best, so its last epoch must be one
+    of them: the interval has to divide the stage's epochs."""
+    epochs = stage_epochs(cfg, stream)
+    every = validation_interval(cfg, stream)
+    if epochs % every:
+        own = OmegaConf.select(cfg, f"{stream}.validate_every") is not None
+        key = f"{stream}.validate_every" if own else "trainer.check_val_every_n_epoch"
+        raise ConfigError(
+            key,
+            f"{every} with {epochs} epochs",
+            "an interval that divides the stage's epochs (else its last epoch is never "
+            "validated and its weights are never a candidate for the kept checkpoint)",
         )
 
 
@@ -64,6 +81,9 @@ def check_values(cfg: DictConfig) -> None:
     max_epochs = OmegaConf.select(cfg, "trainer.max_epochs")
     if max_epochs is not None:
         _positive(cfg, "trainer.max_epochs")
+    for stream in ("ego", "box"):
+        if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
+            _last_epoch_validated(cfg, stream)
     max_steps = OmegaConf.select(cfg, "trainer.max_steps")
     if max_steps != -1:
         _positive(cfg, "trainer.max_steps")

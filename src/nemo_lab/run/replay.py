@@ -26,7 +26,7 @@ from nemo_lab.core.runfolder import CONFIG_FILE
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.report.collect import find_runs
-from nemo_lab.run.build import patience_validations, stage_stream
+from nemo_lab.run.build import patience_validations, stage_epochs, stage_stream
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,7 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
                     stage=name,
                     values=values,
                     last_epoch=max(trained),
-                    max_epochs=int(cfg.trainer.max_epochs or cfg[stage_stream(name)].epochs),
+                    max_epochs=stage_epochs(cfg, stage_stream(name)),
                 )
             )
     return curves

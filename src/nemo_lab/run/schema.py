@@ -123,6 +123,7 @@ class PathsConfig:
     log_dir: str = MISSING  # where run folders go
     cache_dir: str = MISSING  # generated datasets and flow caches
     output_dir: str | None = None  # this run's folder (set by the entry point)
+    stage_dir: str | None = None  # a multirun's shared stages (None: SWEEP_DIR/stages/)
 
 
 @dataclass

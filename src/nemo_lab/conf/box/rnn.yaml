@@ -12,6 +12,8 @@ size:
   embed_dim: 32
   hidden_dim: 64
 epochs: 8
+validate_every: 2       # epochs between validations (the best checkpoint is kept); chosen by
+                        # replaying the every-epoch validation curves (experiments/README.md)
 task:
   _target_: nemo_lab.lit.box_task.BoxTask
   ego_weight: 0.2     # paper, V-B: loss = 0.2 ego + 1.0 box in the joint stage
