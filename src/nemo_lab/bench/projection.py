@@ -14,6 +14,7 @@ table2`` / ``make tables`` give the real wall time.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from nemo_lab.bench.rows import row_config
@@ -39,9 +40,9 @@ def project_sweeps(
     for table in (1, 2):
         total_s, trained = 0.0, set()
         for experiment in experiments(table):
-            cfg = row_config(experiment, cache)
-            total_s += _job_s(cfg, step_ms, mode_ms, counts, trained) * seeds
-            both_s += _job_s(cfg, step_ms, mode_ms, counts, both_trained) * seeds
+            job = _job(row_config(experiment, cache), step_ms, mode_ms, counts)
+            total_s += job.seconds(trained) * seeds
+            both_s += job.seconds(both_trained) * seeds
         rows.append({"sweep": f"table{table}", "seeds": seeds, "jobs": jobs, "s": total_s})
     rows.append({"sweep": "tables", "seeds": seeds, "jobs": jobs, "s": both_s})
     for row in rows:
@@ -49,22 +50,33 @@ def project_sweeps(
     return rows
 
 
-def _job_s(
-    cfg: Any,
-    step_ms: dict[str, float],
-    mode_ms: float,
-    counts: dict[tuple, dict[str, int]],
-    trained: set[str],
-) -> float:
-    """One job's seconds; an ego stage already in ``trained`` (the shared stages so far) is
-    loaded, not trained, and a trained one is added."""
+@dataclass(frozen=True)
+class _Job:
+    """One job's cost: its ego stage's training (``ego_key`` names the stage, None: no ego
+    stream) and everything else (the box stage, the tests)."""
+
+    ego_key: str | None
+    ego_s: float
+    rest_s: float
+
+    def seconds(self, trained: set[str]) -> float:
+        """The job's seconds in a sweep whose shared stages so far are ``trained`` (updated: an
+        ego stage already there is loaded, not trained)."""
+        if self.ego_key is None or self.ego_key in trained:
+            return self.rest_s
+        trained.add(self.ego_key)
+        return self.ego_s + self.rest_s
+
+
+def _job(
+    cfg: Any, step_ms: dict[str, float], mode_ms: float, counts: dict[tuple, dict[str, int]]
+) -> _Job:
     prior = build.has_prior(cfg)
     stochastic = _stochastic(cfg.box.net) or _stochastic(cfg.ego.net)
     modes = int(cfg.k) if stochastic else 1
-    seconds = 0.0
+    ego_key, ego_s, rest_s = None, 0.0, 0.0
     for stream in ("ego", "box"):
-        node = cfg[stream]
-        if node.stream != "rnn":
+        if cfg[stream].stream != "rnn":
             continue
         key = (stream, str(cfg.ego.odometry.source))
         if key not in counts:
@@ -72,13 +84,13 @@ def _job_s(
             counts[key] = {s: len(dm.sets[s]) for s in ("train", "val", "test")}
         n = counts[key]
         kind = "ego" if stream == "ego" else ("joint" if prior else "box")
-        shared = stage_key(plain(cfg), "ego") if stream == "ego" else None
-        if shared not in trained:  # None (a box stage) never enters ``trained``
-            train = n["train"] / build.train_batch_size(cfg, stream) * step_ms[kind]
-            every = build.validation_interval(cfg, stream)
-            validate = n["val"] * modes * mode_ms / every
-            seconds += int(node.epochs) * (train + validate) / 1000
-            trained.update({shared} - {None})
+        train = n["train"] / build.train_batch_size(cfg, stream) * step_ms[kind]
+        validate = n["val"] * modes * mode_ms / build.validation_interval(cfg, stream)
+        stage_s = build.stage_epochs(cfg, stream) * (train + validate) / 1000
         test = n["test"] * (modes + (20 if stochastic else 0)) + n["val"] * modes
-        seconds += test * mode_ms / 1000
-    return seconds
+        rest_s += test * mode_ms / 1000
+        if stream == "ego":
+            ego_key, ego_s = stage_key(plain(cfg), "ego"), stage_s
+        else:
+            rest_s += stage_s
+    return _Job(ego_key, ego_s, rest_s)
