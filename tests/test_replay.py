@@ -8,7 +8,7 @@ import csv
 import pytest
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.run.replay import Choice, Curve, read_curves, replay, replay_command
+from nemo_lab.run.replay import Choice, Curve, read_curves, replay, replay_command, replay_table
 from nemo_lab.run.train import run
 from tests.conftest import compose_config
 
@@ -26,6 +26,16 @@ def test_replay_stops_after_patience_and_keeps_the_first_best():
     short = _curve({1: 2.0, 3: 1.0}, last=3, max_epochs=4)
     assert replay(short, 2, 8) == Choice(1.0, 3, 4, 2)  # ran to the last epoch
     assert replay(_curve({1: 2.0, 3: 1.0}, last=3), 1, 8) is None  # epoch 0 never validated
+
+
+def test_an_interval_is_replayed_as_the_trainer_runs_or_refuses_it():
+    whole = _curve({0: 3.0, 1: 2.0, 2: 2.5, 3: 1.5}, last=3, max_epochs=4)
+    assert replay(whole, 10, 8) == Choice(1.5, 3, 4, 1)  # longer than the stage: once, at its end
+    eight = _curve({e: 1.0 for e in range(8)}, last=7, max_epochs=8)
+    (line,) = replay_table([eight], [(3, 8)])
+    assert "refused" in line and "8 epochs" in line  # epochs 2 and 5 only: the trainer refuses
+    (line,) = replay_table([eight], [(4, 8)])
+    assert "refused" not in line and "1@8" in line
 
 
 SMOKE_ROW = (
@@ -48,7 +58,7 @@ def every_epoch(tmp_path_factory) -> Curve:
     return curve
 
 
-@pytest.mark.parametrize("every, patience", [(1, 2), (2, 2), (3, 2)])
+@pytest.mark.parametrize("every, patience", [(1, 2), (2, 2), (3, 2), (16, 2)])
 def test_a_replayed_schedule_is_what_a_run_at_that_schedule_chooses(
     every_epoch, tmp_path, every, patience
 ):

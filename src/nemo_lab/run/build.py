@@ -51,7 +51,18 @@ def validation_interval(cfg: DictConfig, stream: str, epochs: int | None = None)
     configured ones), so a stage shorter than the interval still validates, at its end."""
     own = cfg[stream].validate_every
     every = int(cfg.trainer.check_val_every_n_epoch if own is None else own)
-    return min(every, stage_epochs(cfg, stream) if epochs is None else epochs)
+    return clipped_interval(every, stage_epochs(cfg, stream) if epochs is None else epochs)
+
+
+def clipped_interval(every: int, epochs: int) -> int:
+    """A validation interval as a stage of ``epochs`` runs it: at most its epochs."""
+    return min(every, epochs)
+
+
+def interval_divides(every: int, epochs: int) -> bool:
+    """Whether validating every ``every`` epochs validates a stage's last epoch, so its final
+    weights are a candidate for the kept checkpoint (``run.checks`` refuses it otherwise)."""
+    return epochs % clipped_interval(every, epochs) == 0
 
 
 def patience_validations(patience_epochs: int, every: int) -> int:

@@ -16,7 +16,7 @@ from hydra.utils import get_object
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from nemo_lab.core.errors import ConfigError
-from nemo_lab.run.build import stage_epochs, validation_interval
+from nemo_lab.run.build import interval_divides, stage_epochs, validation_interval
 
 
 def _positive(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
@@ -44,7 +44,7 @@ def _last_epoch_validated(cfg: DictConfig, stream: str) -> None:
     of them: the interval has to divide the stage's epochs."""
     epochs = stage_epochs(cfg, stream)
     every = validation_interval(cfg, stream)
-    if epochs % every:
+    if not interval_divides(every, epochs):
         own = OmegaConf.select(cfg, f"{stream}.validate_every") is not None
         key = f"{stream}.validate_every" if own else "trainer.check_val_every_n_epoch"
         raise ConfigError(

@@ -8,7 +8,9 @@ curve that any schedule validating a subset of its epochs would have seen. Repla
 ``run.build.trainer`` turns it into validations) on the curve gives that schedule's
 stopping epoch, its checkpoint and the checkpoint's validation score exactly, provided it
 validates only epochs the run validated and stops no later than the run did; otherwise the run
-cannot say (``?``). The current schedule replayed gives the run's own choice back.
+cannot say (``?``). The current schedule replayed gives the run's own choice back. An interval
+is replayed as the trainer runs it (at most the stage's epochs), and one the trainer refuses
+(it does not divide the stage's epochs: ``run.checks``) is reported as refused, not replayed.
 """
 
 from __future__ import annotations
@@ -26,7 +28,13 @@ from nemo_lab.core.runfolder import CONFIG_FILE
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.report.collect import find_runs
-from nemo_lab.run.build import patience_validations, stage_epochs, stage_stream
+from nemo_lab.run.build import (
+    clipped_interval,
+    interval_divides,
+    patience_validations,
+    stage_epochs,
+    stage_stream,
+)
 
 
 @dataclass(frozen=True)
@@ -53,7 +61,9 @@ class Choice:
 
 
 def replay(curve: Curve, every: int, patience_epochs: int) -> Choice | None:
-    """The schedule's choice on ``curve``, or None where the run cannot tell (see module)."""
+    """The schedule's choice on ``curve``, or None where the run cannot tell (see module);
+    ``every`` must be an interval the trainer accepts for the stage (``interval_divides``)."""
+    every = clipped_interval(every, curve.max_epochs)
     patience = patience_validations(patience_epochs, every)
     best, best_epoch, waited, validations = math.inf, -1, 0, 0
     for epoch in range(every - 1, curve.max_epochs, every):
@@ -116,12 +126,20 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
 
 def replay_table(curves: list[Curve], schedules: list[tuple[int, int]]) -> list[str]:
     """Per experiment and schedule: the mean chosen score (only where every run can tell),
-    epochs and validations summed, and each run's ``score@epochs`` (``?``: cannot tell)."""
+    epochs and validations summed, and each run's ``score@epochs`` (``?``: cannot tell); a
+    schedule whose interval the trainer refuses for the runs' stage is one ``refused`` line."""
     lines = []
     experiments = sorted({c.experiment for c in curves})
     for experiment in experiments:
         mine = sorted((c for c in curves if c.experiment == experiment), key=_order)
         for every, patience in schedules:
+            refused = [c.max_epochs for c in mine if not interval_divides(every, c.max_epochs)]
+            if refused:
+                lines.append(
+                    f"{experiment:<12} every {every} patience {patience:>2}: refused "
+                    f"(does not divide the stage's {refused[0]} epochs)"
+                )
+                continue
             choices = [replay(c, every, patience) for c in mine]
             known = [c for c in choices if c is not None]
             mean = (
