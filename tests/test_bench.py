@@ -53,8 +53,9 @@ def test_training_benchmark_runs_every_stage_kind(tmp_path):
 
     rows = _training(quick=False, compiled=False, cache=str(tmp_path), overrides=("debug=smoke",))
     # profile=kitti's box stage trains at batch 64 (its ego stage at data.batch_size, 32)
-    assert [r["task"] for r in rows] == ["ego", "box", "joint", "joint, batch 64"]
-    assert rows[-1]["batch"] == 64
+    assert [r["task"] for r in rows] == ["ego", "box", "joint", "joint, batch 64", "joint"]
+    assert rows[3]["batch"] == 64
+    assert [r["bf16"] for r in rows] == [False] * 4 + [True]  # the joint step under autocast
     assert all(r["samples_per_s"] > 0 for r in rows)
     # The joint step's arithmetic holds the ego stream's and the box stream's
     assert rows[2]["step_mflop"] > max(rows[0]["step_mflop"], rows[1]["step_mflop"]) > 0

@@ -1,6 +1,7 @@
 """``nemo-lab bench [json=FILE] [quick=true] [compile=true]``: run every measurement, print it,
 save it. Eager and compiled are measured in the same run, each beside the matmul peak of this
-machine now; ``quick`` (under a minute) skips the compiled path and the sweep projection."""
+machine now; ``quick`` (under a minute) skips the compiled path, the bfloat16 autocast figures
+and the sweep projection. bfloat16 is measured, not used: the sweeps run in float32."""
 
 from __future__ import annotations
 
@@ -11,10 +12,10 @@ from typing import Any
 import torch
 
 from nemo_lab.bench.data import bench_data, bench_flow
-from nemo_lab.bench.inference import bench_inference
+from nemo_lab.bench.inference import agents_batch, batched, bench_inference
 from nemo_lab.bench.projection import project_sweeps
 from nemo_lab.bench.rows import row_config, row_tasks
-from nemo_lab.bench.timing import matmul_peak_gflops, peak_rss_mb
+from nemo_lab.bench.timing import matmul_peak_gflops, median_ms, peak_rss_mb
 from nemo_lab.bench.training import bench_training
 
 K = 10
@@ -45,8 +46,9 @@ def _training(
     overrides: tuple[str, ...] = ("data.synthetic.videos=40",),
 ) -> list[dict[str, Any]]:
     """Training throughput of each stage kind: ego, box alone (a row without a prior), joint,
-    at the CPU profile's batch; and the joint step at ``profile=kitti``'s batch (labelled
-    ``joint, batch B``), where per-operator overhead weighs most."""
+    at the CPU profile's batch; the joint step at ``profile=kitti``'s batch (labelled
+    ``joint, batch B``), where per-operator overhead weighs most; and (not ``quick``) the joint
+    step under bfloat16 autocast, eager."""
     steps = 10 if quick else 40
     kinds = [
         ("ego", "ego/rnn_ae", ()),
@@ -54,18 +56,30 @@ def _training(
         ("joint", "rnn_ae", ()),
         ("joint", "rnn_ae", ("profile=kitti",)),
     ]
+    runs = [
+        (kind, experiment, extra, compile_, False)
+        for kind, experiment, extra in kinds
+        if not (quick and (kind == "box" or extra))
+        for compile_ in ((False, True) if compiled else (False,))
+    ]
+    if not quick:
+        runs.append(("joint", "rnn_ae", (), False, True))
     rows = []
-    for kind, experiment, extra in kinds:
-        if quick and (kind == "box" or extra):
-            continue
-        for compile_ in (False, True) if compiled else (False,):
-            switch = f"compile={str(compile_).lower()}"
-            cfg = row_config(experiment, cache, *overrides, *extra, switch)
-            dm, task = row_tasks(cfg)["ego" if kind == "ego" else "box"]
-            name = f"{kind}, batch {dm.batch_size}" if extra else kind
-            row = bench_training(name, task, dm, steps)
-            rows.append({"task": name, "compiled": compile_, **row})
+    for kind, experiment, extra, compile_, bf16 in runs:
+        switch = f"compile={str(compile_).lower()}"
+        cfg = row_config(experiment, cache, *overrides, *extra, switch)
+        dm, task = row_tasks(cfg)["ego" if kind == "ego" else "box"]
+        name = f"{kind}, batch {dm.batch_size}" if extra else kind
+        row = bench_training(name, task, dm, steps, bf16)
+        rows.append({"task": name, "compiled": compile_, "bf16": bf16, **row})
     return rows
+
+
+def _bf16_column(rows: list[dict[str, Any]], task: Any, dm: Any, repeats: int) -> None:
+    """``bf16_ms``: each inference row's eager forecast under bfloat16 autocast."""
+    for row in rows:
+        batch = agents_batch(dm, row["agents"])
+        row["bf16_ms"] = round(median_ms(lambda b=batch: batched(task, b, K, True), repeats), 2)
 
 
 def _against_peak(mflop: float, ms: float, peak_gflops: float) -> dict[str, float]:
@@ -86,6 +100,7 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
         "cpu": _cpu(),
         "python": platform.python_version(),
         "matmul_peak_gflops": round(matmul_peak_gflops(), 2),
+        "matmul_peak_bf16_gflops": round(matmul_peak_gflops(dtype=torch.bfloat16), 2),
     }
     with tempfile.TemporaryDirectory() as cache:
         cfg = row_config("rnn_ae", cache, "data.synthetic.videos=40")
@@ -99,14 +114,17 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
             twin.load_state_dict(box_task.state_dict())
         agents = [1, 32] if quick else [1, 32, 128, 1024]
         report["inference"] = bench_inference(box_task, box_dm, agents, K, repeats, twin)
+        if not quick:
+            _bf16_column(report["inference"], box_task, box_dm, repeats)
         peak = report["matmul_peak_gflops"]
         for row in report["inference"]:
             fastest = min(row["batched_ms"], row.get("compiled_ms", row["batched_ms"]))
             row.update(_against_peak(row["forecast_mflop"], fastest, peak))
         report["gpu"] = _gpu(box_task, box_dm, repeats)
         report["training"] = _training(quick, compiled, cache)
-        for row in report["training"]:
-            row.update(_against_peak(row["step_mflop"], row["step_ms"], peak))
+        for row in report["training"]:  # a bfloat16 step against the bfloat16 peak
+            own = report["matmul_peak_bf16_gflops"] if row["bf16"] else peak
+            row.update(_against_peak(row["step_mflop"], row["step_ms"], own))
         if not quick:  # the sweeps' own path: eager (the Makefile's default)
             report["sweep_projection"] = _projection(report, cache)
     report["data"] = bench_data(quick)
@@ -117,7 +135,11 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
 
 def _projection(report: dict[str, Any], cache: str) -> list[dict[str, Any]]:
     """The sweeps projected from the eager steps measured, and at their arithmetic floors."""
-    eager = [r for r in report["training"] if not r["compiled"] and r["task"] in STAGE_KINDS]
+    eager = [
+        r
+        for r in report["training"]
+        if not (r["compiled"] or r["bf16"]) and r["task"] in STAGE_KINDS
+    ]
     per_mode = next(r for r in report["inference"] if r["agents"] == 128)
     rows = project_sweeps(
         cache, {r["task"]: r["step_ms"] for r in eager}, per_mode["batched_ms"] / (128 * K)
@@ -150,7 +172,10 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
         torch.set_num_threads(threads)
     report = measure(quick, compile)
     print(f"torch {report['torch']}, {report['threads']} threads, {report['cpu']}")
-    print(f"fp32 matmul peak (1024^3): {report['matmul_peak_gflops']} GFLOP/s\n")
+    print(
+        f"matmul peak (1024^3): fp32 {report['matmul_peak_gflops']} GFLOP/s, "
+        f"bf16 {report['matmul_peak_bf16_gflops']} GFLOP/s\n"
+    )
     print(f"Inference, full NEMO RNN-AE, K={K}, MC dropout on (median ms):")
     print(_table(report["inference"]), "\n")
     if isinstance(report["gpu"], list):

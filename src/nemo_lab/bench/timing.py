@@ -1,4 +1,4 @@
-"""Timing helpers: warm-up then median of repeats; the same-run fp32 matmul peak; peak memory."""
+"""Timing helpers: warm-up then median of repeats; the same-run matmul peak; peak memory."""
 
 from __future__ import annotations
 
@@ -23,9 +23,11 @@ def median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 2) -> float:
     return statistics.median(times)
 
 
-def matmul_peak_gflops(n: int = 1024, repeats: int = 5) -> float:
-    """What this machine's fp32 GEMM reaches now (the arithmetic limit to compare with)."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def matmul_peak_gflops(
+    n: int = 1024, repeats: int = 5, dtype: torch.dtype = torch.float32
+) -> float:
+    """What this machine's GEMM in ``dtype`` reaches now (the arithmetic limit to compare with)."""
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     ms = median_ms(lambda: a @ b, repeats)
     return 2 * n**3 / (ms / 1000) / 1e9
 

@@ -3,7 +3,10 @@ steps against the time spent only fetching their batches (the data-wait share)."
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from typing import Any
+
+import torch
 
 from nemo_lab.bench.inference import forecast_flops
 from nemo_lab.bench.timing import median_ms
@@ -13,7 +16,8 @@ from nemo_lab.bench.timing import median_ms
 BACKWARD_FACTOR = 3
 
 
-def bench_training(name: str, task: Any, dm: Any, steps: int) -> dict[str, Any]:
+def bench_training(name: str, task: Any, dm: Any, steps: int, bf16: bool = False) -> dict[str, Any]:
+    """``bf16``: the forward under bfloat16 autocast (the backward follows its dtypes)."""
     task.train()
     optimizer = task.configure_optimizers()["optimizer"]
     task.log = lambda *args, **kwargs: None  # outside a Trainer: nothing to log to
@@ -26,7 +30,8 @@ def bench_training(name: str, task: Any, dm: Any, steps: int) -> dict[str, Any]:
 
     def train_all() -> None:
         for i, batch in enumerate(loader):
-            loss = task.training_step(batch, i)
+            with torch.autocast("cpu", torch.bfloat16) if bf16 else nullcontext():
+                loss = task.training_step(batch, i)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
