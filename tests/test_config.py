@@ -76,6 +76,22 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
     assert (kitti.ego.batch_size, kitti.ego.validate_every) == (None, None)
 
 
+def test_an_evaluation_batch_holds_at_most_eval_rollouts_agent_modes(tmp_path):
+    from nemo_lab.core.errors import ConfigError
+    from nemo_lab.data.datamodule import eval_batch_size
+    from nemo_lab.run import build
+
+    cfg = compose_config("experiment=rnn_ae")
+    # the tables' K (10, and the min-error curve's 20) keep the configured 512 agents a batch
+    assert build.eval_modes(cfg.k) == 20 and eval_batch_size(cfg.data, 20) == 512
+    assert eval_batch_size(cfg.data, 100) == 163 and eval_batch_size(cfg.data, 16384) == 1
+    with pytest.raises(ConfigError, match=r"data\.eval_rollouts: 16384 < the 16385 modes"):
+        eval_batch_size(cfg.data, 16385)
+    big = compose_config("experiment=rnn_ae", "debug=smoke", "k=200", f"paths.cache_dir={tmp_path}")
+    dm = build.data_module(big, "box")
+    assert dm.val_dataloader().batch_size == dm.test_dataloader().batch_size == 16384 // 200
+
+
 def test_a_baseline_row_ignores_the_learning_rate_a_profile_gives_the_learned_rows(tmp_path):
     from nemo_lab.run import build
 

@@ -479,6 +479,46 @@ def test_outputs_refuse_unrelated_non_empty_folders_and_keep_inputs(tmp_path, ca
     assert [p.name for p in out.iterdir() if p.is_dir()] == ["0001"]
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["bench", "quick=true", "json={bad}/bench.json"],
+        ["report", "runs={tmp}", "out={bad}/report"],
+        ["export", "ckpt={tmp}/run", "out={bad}/forecaster.pt"],
+        ["predict", "ckpt={tmp}/run", "video=v.mp4", "tracks=t.csv", "imu=i.csv", "out={bad}/p"],
+        ["data", "synthetic", "out={bad}/world", "videos=3"],
+    ],
+    ids=lambda c: c[0] if c[0] != "data" else c[1],
+)
+def test_an_output_under_a_file_is_refused_before_any_work(tmp_path, capsys, command):
+    (tmp_path / "notes.txt").write_text("a file, not a folder")
+    bad = tmp_path / "notes.txt"
+    args = [a.format(bad=bad, tmp=tmp_path) for a in command]
+    assert cli(args) == 1
+    err = capsys.readouterr().err
+    assert f"{bad} is a file, not a folder" in err and "Traceback" not in err
+    assert (tmp_path / "notes.txt").read_text() == "a file, not a folder"
+
+
+def test_bench_refuses_a_folder_as_its_json_and_negative_threads(tmp_path, capsys):
+    assert cli(["bench", "quick=true", f"json={tmp_path}"]) == 1
+    assert "json: is a folder" in capsys.readouterr().err
+    assert cli(["bench", "quick=true", "threads=-1"]) == 1
+    assert "config: threads: -1" in capsys.readouterr().err
+
+
+def test_a_failed_write_names_the_file_instead_of_a_traceback(tmp_path, capsys, monkeypatch):
+    from nemo_lab.data.synthetic import demo
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(tmp_path / "demo" / "video.mp4"))
+
+    monkeypatch.setattr(demo, "write_video_inputs", full_disk)
+    assert cli(["data", "render", f"out={tmp_path / 'demo'}", "videos=3"]) == 1
+    err = capsys.readouterr().err
+    assert "demo/video.mp4: No space left on device" in err and "Traceback" not in err
+
+
 def test_from_video_refuses_to_write_over_its_inputs(tmp_path):
     from nemo_lab.data.synthetic.config import WorldConfig
     from nemo_lab.data.synthetic.demo import write_video_inputs

@@ -205,6 +205,10 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "ego.net.dropout=1.0",
         "ego.optimizer.lr=-0.1",
         "data.t_obs=1",
+        "seed=-1",
+        "threads=4096",  # more threads than CPUs only wait for each other
+        "data.eval_rollouts=0",
+        "data.eval_rollouts=19",  # fewer than one agent's 20 modes of the min-error curve
     ],
 )
 def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tmp_path):

@@ -17,6 +17,8 @@ from nemo_lab.bench.projection import project_sweeps
 from nemo_lab.bench.rows import row_config, row_tasks
 from nemo_lab.bench.timing import matmul_peak_gflops, median_ms, peak_rss_mb
 from nemo_lab.bench.training import bench_training
+from nemo_lab.core.cpus import check_threads
+from nemo_lab.core.files import atomic_write_json, writable_output
 
 K = 10
 STAGE_KINDS = ("ego", "box", "joint")  # at the CPU profile's sizes: what the sweeps run
@@ -168,6 +170,9 @@ def _gpu(task: Any, dm: Any, repeats: int) -> list[dict[str, Any]] | str:
 
 
 def bench_command(json: str | None, quick: bool, compile: bool, threads: int) -> int:
+    check_threads(threads)
+    if json:  # refused now, not after minutes of measuring
+        writable_output(json, "json", folder=False)
     if threads:
         torch.set_num_threads(threads)
     report = measure(quick, compile)
@@ -195,7 +200,5 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
         print("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
     print(f"\npeak memory (RSS): {report['peak_rss_mb']} MB")
     if json:
-        from nemo_lab.core.files import atomic_write_json
-
         atomic_write_json(json, report)
     return 0

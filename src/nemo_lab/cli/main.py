@@ -134,12 +134,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as err:
         print(f"nemo-lab {name}: bad arguments: {err}\n(nemo-lab {name} --help)", file=sys.stderr)
         return USAGE_ERROR
-    from nemo_lab.core.errors import DataError
+    from nemo_lab.core.errors import UserError
 
     try:
         return _load(target)(**dataclasses.asdict(settings))
-    except DataError as err:
+    except UserError as err:
         print(f"nemo-lab {name}: {err}", file=sys.stderr)
+        return DATA_ERROR
+    except OSError as err:  # a file it could not read or write: which, and why, not a traceback
+        where = err.filename or "a file"
+        print(f"nemo-lab {name}: {where}: {err.strerror or err}", file=sys.stderr)
         return DATA_ERROR
 
 

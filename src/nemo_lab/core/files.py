@@ -160,6 +160,26 @@ def atomic_write_json(path: str | Path, payload: Any) -> Path:
     return atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
 
 
+def writable_output(out: str | Path, key: str, folder: bool) -> Path:
+    """Refuse, before any work, an output that cannot be written: a ``folder`` to write into
+    that is a file, a file that is a folder, or a path whose nearest existing ancestor is a file
+    or a folder this user may not write in. Returns the resolved path."""
+    target = Path(out).expanduser().resolve()
+    if target.exists() and target.is_dir() != folder:
+        found, wanted = ("a folder", "a file path") if target.is_dir() else ("a file", "a folder")
+        raise DataError(str(out), key, f"is {found}", wanted)
+    ancestor = target if target.exists() else target.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise DataError(
+            str(out), key, f"{ancestor} is a file, not a folder", "a path whose folders can be made"
+        )
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise DataError(str(out), key, f"{ancestor} is not writable", "a folder you may write in")
+    return target
+
+
 def guard_output(
     out: str | Path,
     inputs: Iterable[str | Path] = (),
@@ -196,7 +216,7 @@ def guard_output(
                 "is a non-empty folder nemo_lab did not write",
                 "a new or empty folder, or an earlier output of the same command",
             )
-    return target
+    return writable_output(out, "out", folder=True)
 
 
 @contextmanager

@@ -67,6 +67,9 @@ class DataConfig:
     box_stride: int = 1
     batch_size: int = 32
     eval_batch_size: int = 512
+    # The most agent-modes one evaluation batch decodes at once: a larger K takes fewer agents
+    # per batch (memory grows with agents x modes), a K beyond it is refused.
+    eval_rollouts: int = 16384
     bad_tracks: BadTrackPolicy = BadTrackPolicy.error
     split: SplitConfig = field(default_factory=SplitConfig)
     # Optional splits (checked when used; typed Any so a whole node can be given on the command

@@ -12,7 +12,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.loading import LoadedData, load_data
@@ -26,6 +26,25 @@ from nemo_lab.data.windows import (
 
 log = logging.getLogger(__name__)
 SPLITS = ("train", "val", "test")
+
+
+def agents_per_batch(agents: int, modes: int, rollouts: int) -> int:
+    """At most ``agents`` per batch, fewer where their ``modes`` each would decode more than
+    ``rollouts`` agent-modes at once (memory grows with both); 0 where not one agent fits."""
+    return min(agents, rollouts // modes)
+
+
+def eval_batch_size(cfg: DictConfig, modes: int) -> int:
+    """Agents per evaluation batch: ``eval_batch_size``, fewer where ``modes`` per agent would
+    decode more than ``eval_rollouts`` agent-modes at once; more modes than that are refused."""
+    agents = agents_per_batch(cfg.eval_batch_size, modes, cfg.eval_rollouts)
+    if agents < 1:
+        raise ConfigError(
+            "data.eval_rollouts",
+            f"{cfg.eval_rollouts} < the {modes} modes an evaluation decodes per agent",
+            f">= {modes} (memory grows with it), or a smaller k",
+        )
+    return agents
 
 
 class WindowSet(Dataset):
@@ -152,9 +171,11 @@ class WindowDataModule(L.LightningDataModule):
         use_flow: bool = True,
         seed: int = 0,
         batch_size: int | None = None,
+        modes: int = 1,
     ):
         """``batch_size``: the training batch (None: ``cfg.batch_size``; a stage may set its
-        own, ``ego.batch_size`` / ``box.batch_size``)."""
+        own, ``ego.batch_size`` / ``box.batch_size``); ``modes``: the most modes an evaluation
+        pass decodes per agent (``eval_batch_size``)."""
         super().__init__()
         if task not in ("ego", "box"):
             raise ValueError(f"task must be 'ego' or 'box', got {task!r}")
@@ -164,6 +185,7 @@ class WindowDataModule(L.LightningDataModule):
         self.want_flow = use_flow
         self.seed = seed
         self.batch_size = cfg.batch_size if batch_size is None else batch_size
+        self.eval_batch_size = eval_batch_size(cfg, modes)
         self.spec = WindowSpec(
             cfg.t_obs, cfg.t_pred, cfg.ego_stride if task == "ego" else cfg.box_stride
         )
@@ -204,7 +226,7 @@ class WindowDataModule(L.LightningDataModule):
         data = self.sets[split]
         return DataLoader(
             data,
-            batch_size=self.batch_size if train else self.cfg.eval_batch_size,
+            batch_size=self.batch_size if train else self.eval_batch_size,
             sampler=EpochShuffle(len(data), self.seed) if train else RankShard(len(data)),
             drop_last=False,
             collate_fn=_whole_batch,

@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write_text
+from nemo_lab.core.files import atomic_write_text, writable_output
 from nemo_lab.report.aggregate import rows_of
 from nemo_lab.report.collect import find_runs
 from nemo_lab.report.figures import report_figures
@@ -23,6 +23,7 @@ def report(
     allow_debug: bool = False,
 ) -> list[Path]:
     """Write the report of every requested table (default: each that has runs); the files."""
+    writable_output(out, "out", folder=True)
     records = find_runs(runs)
     tables = [table] if table is not None else [1, 2]
     if any(t not in (1, 2) for t in tables):

@@ -20,7 +20,7 @@ from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.loading import LoadedData
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.common import EpochSeed, compile_decoders
-from nemo_lab.lit.ego_task import EgoTask
+from nemo_lab.lit.ego_task import CURVE_MAX_K, EgoTask
 from nemo_lab.run.schema import Prior, Stream
 
 
@@ -70,6 +70,11 @@ def patience_validations(patience_epochs: int, every: int) -> int:
     return math.ceil(patience_epochs / every)
 
 
+def eval_modes(k: int) -> int:
+    """The most modes an evaluation decodes per agent: K, or the min-error curve's."""
+    return max(int(k), CURVE_MAX_K)
+
+
 def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
     """The ego or box windows of the configured data, set up (read and cut once per process)."""
     source = str(cfg.ego.odometry.source)
@@ -81,10 +86,16 @@ def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
             cfg.box.flow,
             cfg.seed,
             train_batch_size(cfg, "box"),
+            eval_modes(cfg.k),
         )
     else:
         dm = WindowDataModule(
-            cfg.data, "ego", source, seed=cfg.seed, batch_size=train_batch_size(cfg, "ego")
+            cfg.data,
+            "ego",
+            source,
+            seed=cfg.seed,
+            batch_size=train_batch_size(cfg, "ego"),
+            modes=eval_modes(cfg.k),
         )
     dm.setup()
     return dm

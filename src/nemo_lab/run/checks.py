@@ -15,8 +15,11 @@ from typing import Any
 from hydra.utils import get_object
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError
-from nemo_lab.run.build import interval_divides, stage_epochs, validation_interval
+from nemo_lab.core.seeding import check_seed
+from nemo_lab.data.datamodule import eval_batch_size
+from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
 
 
 def _positive(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
@@ -59,11 +62,14 @@ def check_values(cfg: DictConfig) -> None:
     """Refuse values that cannot run or would never end."""
     for key in ("k", "data.t_pred", "data.batch_size", "data.eval_batch_size"):
         _positive(cfg, key)
+    _positive(cfg, "data.eval_rollouts")
+    eval_batch_size(cfg.data, eval_modes(cfg.k))  # refuses a K no evaluation batch can hold
     for key in ("data.ego_stride", "data.box_stride", "trainer.log_every_n_steps"):
         _positive(cfg, key)
     for key in ("trainer.check_val_every_n_epoch", "trainer.accumulate_grad_batches"):
         _positive(cfg, key)
-    _positive(cfg, "threads", allow_zero=True)
+    check_threads(OmegaConf.select(cfg, "threads"))
+    check_seed(OmegaConf.select(cfg, "seed"))
     if OmegaConf.select(cfg, "data.t_obs") < 2:
         raise ConfigError("data.t_obs", f"{cfg.data.t_obs}", ">= 2 (a velocity needs two frames)")
     for stream in ("ego", "box"):

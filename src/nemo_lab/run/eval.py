@@ -14,13 +14,15 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.files import atomic_write_json, atomic_write_text
 from nemo_lab.core.instantiate import plain
 from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, git_revision
-from nemo_lab.core.seeding import seed_for
+from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
+from nemo_lab.run.build import eval_modes
 from nemo_lab.run.checkpoint import final_checkpoint, load_task
 
 
@@ -41,6 +43,8 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         raise ConfigError("split", f"{cfg.split!r}", " | ".join(SPLITS))
     if cfg.k is not None and cfg.k < 1:
         raise ConfigError("k", f"{cfg.k}", ">= 1")
+    if cfg.seed is not None:
+        check_seed(cfg.seed)
     folder = RunFolder(output_dir)
     folder.lock()
     try:
@@ -49,12 +53,13 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         if cfg.k is not None:
             task.k = int(cfg.k)
         atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
+        check_threads(cfg.threads)
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         kind = "ego" if hasattr(task, "model") else "box"
         source = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
         use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
-        dm = WindowDataModule(data_cfg, kind, source, use_flow)
+        dm = WindowDataModule(data_cfg, kind, source, use_flow, modes=eval_modes(task.k))
         dm.setup()
         if kind == "box":
             if use_flow and not dm.use_flow:

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import writable_output
 from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.models.nemo import forecast_boxes
@@ -91,6 +92,7 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
     if format not in FORMATS:
         raise DataError(str(out), "format", f"{format!r}", " | ".join(FORMATS))
     out = Path(out)
+    writable_output(out, "out", folder=False)
     if out.resolve() == local_path(ckpt).resolve():
         raise DataError(str(out), "out", "is the checkpoint", "another file")
     model, t_obs = forecaster(ckpt)

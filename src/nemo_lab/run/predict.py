@@ -20,9 +20,10 @@ import numpy as np
 import torch
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write_text, name_from_path
+from nemo_lab.core.files import atomic_write_text, name_from_path, writable_output
 from nemo_lab.core.geometry import cxcywh_to_xyxy
-from nemo_lab.data.datamodule import box_batch
+from nemo_lab.data.config import DataConfig
+from nemo_lab.data.datamodule import agents_per_batch, box_batch
 from nemo_lab.data.sources.tables import recording_from_tables
 from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
 from nemo_lab.data.windows import BoxWindows, WindowSpec, cut_box_windows
@@ -39,10 +40,11 @@ def forecast_windows(
     (0 = the model's own most likely mode)."""
     batch = box_batch(windows, spec, "imu" if task.ego is not None else None, use_flow)
     task.k = k
+    chunk = agents_per_batch(CHUNK, k, DataConfig.eval_rollouts)
     modes, stds, ranks = [], [], []
     with torch.inference_mode():
-        for start in range(0, len(batch), CHUNK):
-            part = batch.select(torch.arange(start, min(start + CHUNK, len(batch))))
+        for start in range(0, len(batch), chunk):
+            part = batch.select(torch.arange(start, min(start + chunk, len(batch))))
             forecast = task.forecast(part)
             modes.append(cxcywh_to_xyxy(forecast.values))
             order = torch.argsort(forecast.mode_scores(BOX_MIN_VARIANCE_PX2), 1, descending=True)
@@ -100,6 +102,9 @@ def predict(
     """Forecast every track of the video; returns the paths written."""
     if k < 1 or top_modes < 1:
         raise DataError("arguments", "k / top_modes", f"{k} / {top_modes}", ">= 1")
+    if agents_per_batch(1, k, DataConfig.eval_rollouts) < 1:
+        raise DataError("arguments", "k", f"{k}", f"<= {DataConfig.eval_rollouts} modes")
+    writable_output(out, "out", folder=True)  # now, not after the flow of the whole video
     out_dir = Path(out)
     written = {"forecasts": out_dir / "forecasts.jsonl", "video": out_dir / "forecast.mp4"}
     inputs = {Path(p).resolve() for p in (ckpt, video, tracks, imu)}
