@@ -7,6 +7,7 @@ import csv
 
 import pytest
 
+from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
 from nemo_lab.run.replay import Choice, Curve, read_curves, replay, replay_command, replay_table
 from nemo_lab.run.train import run
@@ -72,6 +73,25 @@ def test_a_replayed_schedule_is_what_a_run_at_that_schedule_chooses(
     assert max(int(row["epoch"]) for row in rows if row["epoch"]) + 1 == chosen.epochs
     assert sum(1 for row in rows if row.get("val/ade_px")) == chosen.validations
     assert list((tmp_path / "checkpoints" / "box").glob(f"best-epoch{chosen.best_epoch:03d}.ckpt"))
+
+
+def test_a_logged_curve_that_is_not_numbers_is_named_with_its_line(every_epoch, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(every_epoch.folder, run)
+    log = run / "csv" / "box" / "attempt_1" / "metrics.csv"
+    lines = log.read_text().splitlines()
+    header = lines[0].split(",")
+    column = header.index("val/ade_px")
+    row = next(i for i in range(1, len(lines)) if lines[i].split(",")[column])
+    cells = lines[row].split(",")
+    cells[column] = "twelve"
+    lines[row] = ",".join(cells)
+    log.write_text("\n".join(lines) + "\n")
+    assert cli(["replay", f"runs={run}", "every=[1]", "patience=[5]"]) == 1
+    err = capsys.readouterr().err
+    assert f"metrics.csv:{row + 1}: val/ade_px: 'twelve' (expected float values)" in err
 
 
 def test_bad_settings_and_runs_without_the_stage_are_named(tmp_path):

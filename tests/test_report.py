@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import pytest
 import yaml
@@ -126,6 +127,39 @@ def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):
     _run(only_debug / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5), debug="smoke")
     assert cli(["report", f"runs={only_debug}", "table=2", f"out={tmp_path / 'o2'}"]) == 1
     assert "only debug runs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("damage", "says"),
+    [
+        (lambda m: [m], r"metrics\.json: file: holds a list"),
+        (lambda m: {**m, "box": {**m["box"], "ade_px": "NaN"}}, r"box\.ade_px: str 'NaN'"),
+        (lambda m: {**m, "box": [1.0]}, r"box: list"),
+        (lambda m: {k: v for k, v in m.items() if k != "k"}, r"k: missing"),
+        (lambda m: {**m, "seed": "0"}, r"seed: str '0'"),
+        (lambda m: {**m, "min_error_vs_k": {"box": {"min_ade": [1.0, "x"]}}}, r"min_ade: str"),
+        (lambda m: {**m, "box": {**m["box"], "per_video": {"v": {"windows": None}}}}, "windows"),
+    ],
+)
+def test_a_metrics_file_of_the_wrong_shape_is_named_not_averaged(tmp_path, capsys, damage, says):
+    """A run whose metrics.json parses but holds a field of the wrong type is an error naming
+    file and field (before: a traceback, or a row silently averaged over fewer runs)."""
+    for seed in (0, 1):
+        _run(tmp_path / "runs" / str(seed), "rnn_np", seed, box(20.0 + seed, 50.0, 0.5))
+    path = tmp_path / "runs" / "1" / "metrics.json"
+    path.write_text(json.dumps(damage(json.loads(path.read_text()))))
+    assert cli(["report", f"runs={tmp_path / 'runs'}", f"out={tmp_path / 'out'}"]) == 1
+    err = capsys.readouterr().err
+    assert str(path) in err and "Traceback" not in err
+    assert re.search(says, err), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_config_that_is_not_a_mapping_is_named(tmp_path, capsys):
+    _run(tmp_path / "runs" / "0", "rnn_np", 0, box(20.0, 50.0, 0.5))
+    (tmp_path / "runs" / "0" / ".hydra" / "config.yaml").write_text("- a\n- list\n")
+    assert cli(["report", f"runs={tmp_path / 'runs'}", f"out={tmp_path / 'out'}"]) == 1
+    assert "config.yaml: file: holds a list" in capsys.readouterr().err
 
 
 def test_the_run_shown_is_the_lowest_seed_and_fold_whatever_the_job_number(tmp_path):

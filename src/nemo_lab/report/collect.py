@@ -99,16 +99,76 @@ def _load_yaml(path: Path) -> dict[str, Any]:
         raise DataError(str(path), "file", f"not a readable config ({err})") from err
 
 
+# What a run's metrics.json holds where the report and replay read it: a field of the wrong type
+# is an error naming file and field, never a row averaged over fewer runs than it shows.
+_NUMBER = (int, float)
+_TOP_LEVEL = {
+    "experiment": (str,),
+    "seed": (int,),
+    "k": (int,),
+    "data": (dict,),
+    "runtime_s": _NUMBER,
+    "reused_stages": (dict,),
+    "min_error_vs_k": (dict,),
+    "ego": (dict,),
+    "box": (dict,),
+}
+_STREAM_PARTS = {"per_video": (dict,), "temperature": (dict,), "flow": (bool,)}
+
+
+def _expect(path: Path, field: str, value: Any, types: tuple[type, ...], nullable: bool) -> None:
+    ok = (value is None and nullable) or (
+        isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
+    )
+    if not ok:
+        names = " or ".join(t.__name__ for t in types) + (" or null" if nullable else "")
+        raise DataError(str(path), field, f"{type(value).__name__} {str(value)[:40]!r}", names)
+
+
+def _mapping(path: Path, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise DataError(str(path), "file", f"holds a {type(value).__name__}", "a mapping of fields")
+    return value
+
+
+def check_payload(path: Path, payload: Any) -> dict[str, Any]:
+    """``payload`` (a run's metrics.json) with every field the report reads of its type."""
+    payload = _mapping(path, payload)
+    if "k" not in payload:
+        raise DataError(str(path), "k", "missing", "the K the run was tested with")
+    for key, types in _TOP_LEVEL.items():
+        if key in payload:
+            _expect(path, key, payload[key], types, nullable=key not in ("k", "data"))
+    for stream in ("ego", "box"):
+        for key, value in (payload.get(stream) or {}).items():
+            _expect(path, f"{stream}.{key}", value, _STREAM_PARTS.get(key, _NUMBER), True)
+        for video, values in ((payload.get(stream) or {}).get("per_video") or {}).items():
+            _expect(path, f"{stream}.per_video.{video}", values, (dict,), False)
+            for key, value in values.items():
+                _expect(path, f"{stream}.per_video.{video}.{key}", value, _NUMBER, key != "windows")
+        curve = (payload.get("min_error_vs_k") or {}).get(stream)
+        _expect(path, f"min_error_vs_k.{stream}", curve, (dict,), True)
+        for key, values in (curve or {}).items():
+            field = f"min_error_vs_k.{stream}.{key}"
+            _expect(path, field, values, (list,), False)
+            for value in values:
+                _expect(path, field, value, _NUMBER, False)
+    return payload
+
+
 def read_run(folder: Path) -> RunRecord:
     config_path = folder / CONFIG_FILE
     error_path = folder / ERROR_FILE
-    config = _load_yaml(config_path) if config_path.is_file() else {}
+    config = _mapping(config_path, _load_yaml(config_path)) if config_path.is_file() else {}
     error = None
     if error_path.is_file():
-        failure = read_json(error_path)
+        failure = _mapping(error_path, read_json(error_path))
         error = str(failure.get("error"))
         config = config or {"experiment": failure.get("experiment"), "seed": failure.get("seed")}
-    payload = read_json(folder / METRICS_FILE) if (folder / METRICS_FILE).is_file() else None
+    metrics_path = folder / METRICS_FILE
+    payload = (
+        check_payload(metrics_path, read_json(metrics_path)) if metrics_path.is_file() else None
+    )
     if payload is None and error is None:
         error = "no metrics.json (killed, or still running)"
     return RunRecord(folder, config, payload, error)

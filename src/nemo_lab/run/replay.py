@@ -20,8 +20,10 @@ import math
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.runfolder import CONFIG_FILE
@@ -86,6 +88,26 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
+def _column(logs: list[Path], column: str, kind: type) -> list[tuple[int, Any]]:
+    """(epoch, value) of every row of ``logs`` with both filled, each checked: a value that is
+    not a number is an error naming file, line and column."""
+    pairs = []
+    for log in logs:
+        for line, row in enumerate(_rows(log), start=2):  # line 1: the header
+            if not row.get(column) or not row.get("epoch"):
+                continue
+            parsed = []
+            for key, cast in (("epoch", int), (column, kind)):
+                try:
+                    parsed.append(cast(row[key]))
+                except ValueError:
+                    raise DataError(
+                        f"{log}:{line}", key, repr(row[key]), f"{cast.__name__} values"
+                    ) from None
+            pairs.append((parsed[0], parsed[1]))
+    return pairs
+
+
 def read_curves(runs: list[str], stage: str) -> list[Curve]:
     """Every run's curve of ``stage`` (``ego``; ``box`` means the box or joint stage), all
     attempts of a resumed run merged; a stage loaded from another run (``reused_stages``) is
@@ -107,18 +129,24 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
             if key is None:
                 wanted = " or ".join(monitors)
                 raise DataError(str(logs[0]), "columns", "no validation score", wanted)
-            values = {int(r["epoch"]): float(r[key]) for r in rows if r.get(key)}
-            trained = [int(r["epoch"]) for r in rows if r.get("epoch")]
-            folds = cfg.data.get("folds")
+            values = dict(_column(logs, key, float))
+            trained = [epoch for epoch, _ in _column(logs, "epoch", int)]
+            try:
+                folds = cfg.data.get("folds")
+                fold = None if not folds else int(folds.index)
+                max_epochs = stage_epochs(cfg, stage_stream(name))
+            except OmegaConfBaseException as err:
+                where, problem = str(record.folder / CONFIG_FILE), str(err).splitlines()[0]
+                raise DataError(where, "config", problem, "a run's config") from None
             curves.append(
                 Curve(
                     folder=record.folder,
                     experiment=str(record.experiment),
-                    fold=None if not folds else int(folds.index),
+                    fold=fold,
                     stage=name,
                     values=values,
                     last_epoch=max(trained),
-                    max_epochs=stage_epochs(cfg, stage_stream(name)),
+                    max_epochs=max_epochs,
                 )
             )
     return curves
