@@ -209,6 +209,8 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "threads=4096",  # more threads than CPUs only wait for each other
         "data.eval_rollouts=0",
         "data.eval_rollouts=19",  # fewer than one agent's 20 modes of the min-error curve
+        "box.net.nll_beta=-1",
+        "sampler.teacher=[2.0,-1.0]",
     ],
 )
 def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tmp_path):
@@ -254,6 +256,7 @@ def _main(*args: str) -> subprocess.CompletedProcess:
         (("experiment=rnn_np", "data=folder", "data.root=/no/such/dataset"), "no such folder"),
         (("experiment=rnn_np", "trainer.max_epochs=-1"), "trainer.max_epochs: -1"),
         (("experiment=rnn_np", "data=kitti", "data.root=/no/kitti"), "no such folder"),
+        (("experiment=rnn_np", "data.split.val_fraction=0.9"), "leaving no training video"),
     ],
 )
 def test_cli_user_errors_are_one_line_and_leave_no_run_folder(tmp_path, args, says):

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import ConfigError, DataError
 
 
 def split_videos(
@@ -26,6 +26,13 @@ def split_videos(
     order = np.random.default_rng(seed).permutation(n_videos)
     n_test = max(1, round(test_fraction * n_videos))
     n_val = max(1, round(val_fraction * n_videos))
+    if n_test + n_val >= n_videos:
+        raise ConfigError(
+            "data.split.val_fraction",
+            f"{val_fraction} with test_fraction {test_fraction} of {n_videos} videos take "
+            f"{n_val} + {n_test}, leaving no training video",
+            "fractions that leave the training split at least one video",
+        )
     return {
         "test": sorted(order[:n_test].tolist()),
         "val": sorted(order[n_test : n_test + n_val].tolist()),

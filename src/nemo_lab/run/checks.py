@@ -81,9 +81,16 @@ def check_values(cfg: DictConfig) -> None:
             _positive(cfg, f"{stream}.size.embed_dim")
             _positive(cfg, f"{stream}.size.hidden_dim")
             _fraction(cfg, f"{stream}.net.dropout")
+            _fraction(cfg, f"{stream}.net.nll_beta", high_inclusive=True)
             lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
             if lr is not None and not lr > 0:
                 raise ConfigError(f"{stream}.optimizer.lr", f"{lr!r}", "a positive learning rate")
+    teacher = OmegaConf.select(cfg, "sampler.teacher")
+    probabilities = [isinstance(p, int | float) and 0 <= p <= 1 for p in teacher or ()]
+    if teacher is not None and (len(teacher) != 2 or not all(probabilities)):
+        raise ConfigError(
+            "sampler.teacher", f"{list(teacher)}", "[start, end] probabilities in [0, 1]"
+        )
     max_epochs = OmegaConf.select(cfg, "trainer.max_epochs")
     if max_epochs is not None:
         _positive(cfg, "trainer.max_epochs")
