@@ -5,6 +5,7 @@ and the sweep projection. bfloat16 is measured, not used: the sweeps run in floa
 
 from __future__ import annotations
 
+import logging
 import platform
 import tempfile
 from typing import Any
@@ -19,6 +20,8 @@ from nemo_lab.bench.timing import matmul_peak_gflops, median_ms, peak_rss_mb
 from nemo_lab.bench.training import bench_training
 from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.files import atomic_write_json, writable_output
+
+log = logging.getLogger(__name__)
 
 K = 10
 STAGE_KINDS = ("ego", "box", "joint")  # at the CPU profile's sizes: what the sweeps run
@@ -115,6 +118,8 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
             twin = twin["box"][1]
             twin.load_state_dict(box_task.state_dict())
         agents = [1, 32] if quick else [1, 32, 128, 1024]
+        paths = "eager and compiled" if compiled else "eager"
+        log.info("bench: inference at %s agents, %s", agents, paths)
         report["inference"] = bench_inference(box_task, box_dm, agents, K, repeats, twin)
         if not quick:
             _bf16_column(report["inference"], box_task, box_dm, repeats)
@@ -123,12 +128,15 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
             fastest = min(row["batched_ms"], row.get("compiled_ms", row["batched_ms"]))
             row.update(_against_peak(row["forecast_mflop"], fastest, peak))
         report["gpu"] = _gpu(box_task, box_dm, repeats)
+        log.info("bench: training steps of each stage kind")
         report["training"] = _training(quick, compiled, cache)
         for row in report["training"]:  # a bfloat16 step against the bfloat16 peak
             own = report["matmul_peak_bf16_gflops"] if row["bf16"] else peak
             row.update(_against_peak(row["step_mflop"], row["step_ms"], own))
         if not quick:  # the sweeps' own path: eager (the Makefile's default)
+            log.info("bench: the table sweeps projected")
             report["sweep_projection"] = _projection(report, cache)
+    log.info("bench: data preparation, then optical flow")
     report["data"] = bench_data(quick)
     report["flow"] = bench_flow(1 if quick else 3)
     report["peak_rss_mb"] = peak_rss_mb()
@@ -171,6 +179,7 @@ def _gpu(task: Any, dm: Any, repeats: int) -> list[dict[str, Any]] | str:
 
 def bench_command(json: str | None, quick: bool, compile: bool, threads: int) -> int:
     check_threads(threads)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress, on stderr
     if json:  # refused now, not after minutes of measuring
         writable_output(json, "json", folder=False)
     if threads:
