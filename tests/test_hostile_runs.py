@@ -101,6 +101,18 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
     assert not (tmp_path / "pwned").exists() and not (tmp_path / "ev").exists()
 
 
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [(("k=20000",), "data.eval_rollouts: 16384 < the 20000 modes"), (("threads=4096",), "threads")],
+)
+def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):
+    """The config copy it wrote first is no result: the folder goes, as after a train error."""
+    out = tmp_path / "ev"
+    assert cli(["eval", f"ckpt={trained}", *args, f"hydra.run.dir={out}"]) == 1
+    assert says in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_resume_loads_with_weights_only(trained, monkeypatch, tmp_path):
     """The resume path too: Lightning is asked for weights_only loading."""
     import lightning as L

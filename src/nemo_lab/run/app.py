@@ -19,7 +19,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.errors import UserError
-from nemo_lab.core.runfolder import CONFIG_DIR, RUN_RECORD
+from nemo_lab.core.runfolder import CONFIG_DIR, HYDRA_DIR, RUN_RECORD
 from nemo_lab.run.schema import register_configs
 from nemo_lab.run.sweep import record_failure
 
@@ -42,9 +42,10 @@ def _hydra_files() -> dict[str, str]:
 
 
 def _forget_empty_folder(folder: Path) -> None:
-    """After an error before any run started there, remove the folder Hydra made for it."""
+    """After an error before any run started there, remove the folder Hydra made for it: one
+    that holds nothing but logs and the copy of the config (no run record, no result)."""
     if folder.is_dir() and not (folder / RUN_RECORD).exists():
-        left = {p.name for p in folder.iterdir()} - {".lock"}
+        left = {p.name for p in folder.iterdir()} - {".lock", HYDRA_DIR}
         if all(name.endswith(".log") for name in left):
             shutil.rmtree(folder, ignore_errors=True)
 
