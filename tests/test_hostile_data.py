@@ -507,6 +507,33 @@ def test_bench_refuses_a_folder_as_its_json_and_negative_threads(tmp_path, capsy
     assert "config: threads: -1" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("command", "says"),
+    [
+        (["data", "synthetic", "videos=0"], "config: videos: 0"),
+        (["data", "render", "videos=3", "video=99"], "config: video: 99"),
+        (["data", "render", "scale=0"], "config: scale: 0.0"),
+    ],
+)
+def test_a_world_that_cannot_be_made_is_refused(tmp_path, capsys, command, says):
+    assert cli([*command, f"out={tmp_path / 'out'}"]) == 1
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_running_out_of_memory_is_one_line(tmp_path, capsys, monkeypatch):
+    from nemo_lab.data.synthetic import generate
+
+    def too_big(*args, **kwargs):
+        raise MemoryError("Unable to allocate 763. MiB")
+
+    monkeypatch.setattr(generate, "write_world", too_big)
+    assert cli(["data", "synthetic", f"out={tmp_path / 'w'}", "videos=3"]) == 1
+    err = capsys.readouterr().err
+    assert "out of memory" in err and "763. MiB" in err and "Traceback" not in err
+
+
 def test_a_failed_write_names_the_file_instead_of_a_traceback(tmp_path, capsys, monkeypatch):
     from nemo_lab.data.synthetic import demo
 

@@ -222,6 +222,8 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "data.eval_rollouts=0",
         "data.eval_rollouts=19",  # fewer than one agent's 20 modes of the min-error curve
         "box.net.nll_beta=-1",
+        "data.synthetic.min_frames=0",
+        "data.synthetic.render_scale=0",
         "sampler.teacher=[2.0,-1.0]",
     ],
 )

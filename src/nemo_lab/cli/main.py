@@ -134,7 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as err:
         print(f"nemo-lab {name}: bad arguments: {err}\n(nemo-lab {name} --help)", file=sys.stderr)
         return USAGE_ERROR
-    from nemo_lab.core.errors import UserError
+    from nemo_lab.core.errors import OUT_OF_MEMORY, UserError
 
     try:
         return _load(target)(**dataclasses.asdict(settings))
@@ -144,6 +144,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as err:  # a file it could not read or write: which, and why, not a traceback
         where = err.filename or "a file"
         print(f"nemo-lab {name}: {where}: {err.strerror or err}", file=sys.stderr)
+        return DATA_ERROR
+    except MemoryError as err:
+        print(f"nemo-lab {name}: {OUT_OF_MEMORY} ({err})", file=sys.stderr)
         return DATA_ERROR
 
 

@@ -3,6 +3,9 @@ the command line prints them as one line instead of a traceback."""
 
 from __future__ import annotations
 
+# What a command says when its settings need more memory than the machine has (not a traceback).
+OUT_OF_MEMORY = "out of memory: settings larger than this machine holds (fewer videos or modes?)"
+
 
 class UserError(ValueError):
     """``where: field: problem (expected ...)``: bad input, not a bug of nemo_lab."""

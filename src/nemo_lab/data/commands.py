@@ -17,22 +17,30 @@ def _logging() -> None:
 
 def synthetic(out: str, seed: int, videos: int) -> int:
     from nemo_lab.data.sources.store import read_manifest
-    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.config import WorldConfig, check_world
     from nemo_lab.data.synthetic.generate import write_world
 
     _logging()
     start = time.perf_counter()
-    root = write_world(WorldConfig(videos=videos, seed=seed), out)
+    world = WorldConfig(videos=videos, seed=seed)
+    check_world(world, "")
+    root = write_world(world, out)
     counts = read_manifest(root)["counts"]
     print(f"wrote {root}: {counts} in {time.perf_counter() - start:.1f} s")
     return 0
 
 
 def render(out: str, seed: int, videos: int, video: int, scale: float, frames: bool) -> int:
-    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.core.errors import ConfigError
+    from nemo_lab.data.synthetic.config import WorldConfig, check_scale, check_world
     from nemo_lab.data.synthetic.demo import write_video_inputs
 
-    paths = write_video_inputs(WorldConfig(videos=videos, seed=seed), video, out, scale, frames)
+    world = WorldConfig(videos=videos, seed=seed)
+    check_world(world, "")
+    if not 0 <= video < videos:
+        raise ConfigError("video", f"{video}", f"an index of the world's {videos} videos")
+    check_scale(scale, "scale")
+    paths = write_video_inputs(world, video, out, scale, frames)
     print("wrote " + ", ".join(f"{k}: {v}" for k, v in paths.items()))
     return 0
 

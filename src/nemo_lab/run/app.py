@@ -18,7 +18,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.core.errors import UserError
+from nemo_lab.core.errors import OUT_OF_MEMORY, UserError
 from nemo_lab.core.runfolder import CONFIG_DIR, HYDRA_DIR, RUN_RECORD
 from nemo_lab.run.schema import register_configs
 from nemo_lab.run.sweep import record_failure
@@ -67,6 +67,10 @@ def run_job(job, cfg: DictConfig) -> float | None:
         if isinstance(error, UserError):
             _forget_empty_folder(output_dir)
             print(f"error: {error}", file=sys.stderr)
+            raise SystemExit(1) from None
+        if isinstance(error, MemoryError):  # a folder with results so far stays
+            _forget_empty_folder(output_dir)
+            print(f"error: {OUT_OF_MEMORY} ({error})", file=sys.stderr)
             raise SystemExit(1) from None
         raise
 

@@ -19,6 +19,7 @@ from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import eval_batch_size
+from nemo_lab.data.synthetic.config import check_world
 from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
 
 
@@ -108,13 +109,7 @@ def check_values(cfg: DictConfig) -> None:
             )
     world = OmegaConf.select(cfg, "data.synthetic")
     if cfg.data.source == "synthetic" and world is not None:
-        _positive(cfg, "data.synthetic.videos")
-        if world.videos < 3:
-            raise ConfigError("data.synthetic.videos", f"{world.videos}", ">= 3 (train/val/test)")
-        if world.min_frames > world.max_frames:
-            raise ConfigError(
-                "data.synthetic.min_frames", f"{world.min_frames} > max_frames", "<= max_frames"
-            )
+        check_world(world, "data.synthetic", min_videos=3)  # train, val and test a video each
     for key in ("data.split.val_fraction", "data.split.test_fraction"):
         _fraction(cfg, key)
 

@@ -4,6 +4,9 @@ generated from these and nothing else, so a config is a dataset's identity)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
+
+from nemo_lab.core.errors import ConfigError
 
 MANOEUVRES = ("straight", "left", "right", "stop_and_go", "slow_down")
 BEHAVIOURS = ("lead", "oncoming", "crossing", "turning", "parked")
@@ -46,3 +49,24 @@ class WorldConfig:
     flow: str = "analytic"  # analytic motion field, or "rendered": OpenCV flow on rendered frames
     render_scale: float = 0.25  # rendered frames are this fraction of the camera resolution
     camera: CameraConfig = field(default_factory=CameraConfig)
+
+
+def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
+    """Refuse a world that cannot be generated (``prefix``: where its settings live, for the
+    error, e.g. ``data.synthetic``); training needs ``min_videos=3`` (train/val/test)."""
+    where = f"{prefix}." if prefix else ""
+    if isinstance(world.videos, bool) or world.videos < min_videos:
+        raise ConfigError(f"{where}videos", f"{world.videos}", f">= {min_videos}")
+    if not 1 <= world.min_frames <= world.max_frames:
+        raise ConfigError(
+            f"{where}min_frames",
+            f"{world.min_frames} with max_frames {world.max_frames}",
+            "1 <= min_frames <= max_frames",
+        )
+    check_scale(world.render_scale, f"{where}render_scale")
+
+
+def check_scale(scale: float, key: str) -> None:
+    """A rendering scale is a fraction of the camera's resolution."""
+    if not 0 < scale <= 1:
+        raise ConfigError(key, f"{scale}", "a fraction of the camera resolution in (0, 1]")
