@@ -546,6 +546,43 @@ def test_a_failed_write_names_the_file_instead_of_a_traceback(tmp_path, capsys, 
     assert "demo/video.mp4: No space left on device" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    ("setting", "says"),
+    [
+        ("classes=[]", "data.kitti.classes: none"),
+        ("classes=[Bogus]", "['Bogus']: no KITTI label holds them"),
+        ("smoothing_frames=0", "data.kitti.smoothing_frames: 0"),
+        ("sequences=[]", "sequences: none given"),
+    ],
+)
+def test_kitti_settings_that_would_read_nothing_are_refused(tmp_path, capsys, setting, says):
+    """Before: a dataset of no track, or of unsmoothed odometry, written without a word."""
+    root = _kitti(tmp_path)
+    assert cli(["data", "kitti", f"root={root}", f"out={tmp_path / 'out'}", setting]) == 1
+    assert says in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("setting", "says"),
+    [
+        ("preset=bogus", "flow.dis_preset: 'bogus'"),
+        ("method=bogus", "flow.method: 'bogus'"),
+        ("downscale=5", "flow.downscale: 5.0"),
+    ],
+)
+def test_from_video_refuses_flow_settings_opencv_cannot_run(tmp_path, capsys, setting, says):
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    world = WorldConfig(videos=3, min_frames=40, max_frames=40)
+    inputs = write_video_inputs(world, 0, tmp_path / "demo", 0.1)
+    args = [f"{k}={inputs[k]}" for k in ("video", "tracks", "imu")]
+    assert cli(["data", "from-video", *args, f"out={tmp_path / 'out'}", setting]) == 1
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err
+
+
 def test_from_video_refuses_to_write_over_its_inputs(tmp_path):
     from nemo_lab.data.synthetic.config import WorldConfig
     from nemo_lab.data.synthetic.demo import write_video_inputs

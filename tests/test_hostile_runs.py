@@ -224,6 +224,7 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "box.net.nll_beta=-1",
         "data.synthetic.min_frames=0",
         "data.synthetic.render_scale=0",
+        "data.synthetic.flow=bogus",
         "sampler.teacher=[2.0,-1.0]",
     ],
 )

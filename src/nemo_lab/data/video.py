@@ -11,11 +11,12 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import require_regular_file
 from nemo_lab.data.recording import FLOW_GRID
 
@@ -34,20 +35,27 @@ class FlowConfig:
     downscale: float = 0.5  # flow is computed on frames resized by this factor (0 < s <= 1)
 
 
+FLOW_METHODS = ("dis", "farneback")
+
+
+def check_flow(cfg: Any, prefix: str) -> None:
+    """Refuse flow settings OpenCV cannot run (``prefix``: where they live, for the error)."""
+    where = f"{prefix}." if prefix else ""
+    if not 0 < cfg.downscale <= 1:
+        raise ConfigError(f"{where}downscale", f"{cfg.downscale}", "a factor in (0, 1]")
+    if cfg.method not in FLOW_METHODS:
+        raise ConfigError(f"{where}method", f"{cfg.method!r}", " | ".join(FLOW_METHODS))
+    if cfg.method == "dis" and cfg.dis_preset not in DIS_PRESETS:
+        raise ConfigError(f"{where}dis_preset", f"{cfg.dis_preset!r}", " | ".join(DIS_PRESETS))
+
+
 class DenseFlow:
     """Dense flow between consecutive grey frames, in full-resolution pixels per frame."""
 
     def __init__(self, cfg: FlowConfig):
-        if not 0 < cfg.downscale <= 1:
-            raise ValueError(f"flow downscale must be in (0, 1], got {cfg.downscale}")
+        check_flow(cfg, "flow")
         if cfg.method == "dis":
-            if cfg.dis_preset not in DIS_PRESETS:
-                raise ValueError(
-                    f"unknown DIS preset {cfg.dis_preset!r}; one of {list(DIS_PRESETS)}"
-                )
             self._dis = cv2.DISOpticalFlow_create(DIS_PRESETS[cfg.dis_preset])
-        elif cfg.method != "farneback":
-            raise ValueError(f"unknown flow method {cfg.method!r}: dis or farneback")
         self.cfg = cfg
 
     def _prepare(self, frame: np.ndarray) -> np.ndarray:

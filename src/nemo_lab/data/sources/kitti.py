@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import read_text
 from nemo_lab.data.recording import FRAME_ID_MAX, Recording, Track, check_recording
 from nemo_lab.data.sources.kitti_motion import (
@@ -38,12 +38,14 @@ from nemo_lab.data.sources.kitti_motion import (
     read_oxts_file,
     read_pose_file,
 )
-from nemo_lab.data.video import FlowConfig
+from nemo_lab.data.video import FlowConfig, check_flow
 
 log = logging.getLogger(__name__)
 
 LABEL_COLUMNS = 17
 LAYOUTS = ("auto", "official", "derived")
+# The object types of KITTI tracking labels (DontCare rows are skipped, never a track).
+KITTI_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc")
 _SEQUENCE_FILE = re.compile(r"(\d{1,6})\.txt")
 
 
@@ -240,6 +242,21 @@ def read_sequence(layout: KittiLayout, sequence: int, cfg: Any) -> Recording:
     return rec
 
 
+def check_kitti(cfg: Any) -> None:
+    """Refuse ``data.kitti`` settings that would read nothing or nonsense, silently: no class, a
+    class KITTI labels never hold, a smoothing window under one frame, a bad flow setting."""
+    classes = list(cfg.classes)
+    unknown = [c for c in classes if c not in KITTI_CLASSES]
+    if not classes or unknown:
+        problem = f"{unknown}: no KITTI label holds them" if unknown else "none"
+        raise ConfigError("data.kitti.classes", problem, f"some of {list(KITTI_CLASSES)}")
+    if isinstance(cfg.smoothing_frames, bool) or not cfg.smoothing_frames >= 1:
+        raise ConfigError(
+            "data.kitti.smoothing_frames", f"{cfg.smoothing_frames}", ">= 1 frame (1: no smoothing)"
+        )
+    check_flow(cfg.flow, "data.kitti.flow")
+
+
 def read_kitti(
     root: str | Path,
     cfg: Any,
@@ -248,12 +265,14 @@ def read_kitti(
 ) -> tuple[Recording, ...]:
     """Every (or the given) sequence of a KITTI tracking folder (``cfg``: ``data.kitti``).
     With images (official layout, ``cfg.images``) and a ``cache_dir``, tracks get their flow."""
+    check_kitti(cfg)
     layout = find_layout(root, str(cfg.layout))
     present = available_sequences(layout)
     wanted = present if sequences is None else list(sequences)
     missing = sorted(set(wanted) - set(present))
-    if missing:
-        raise DataError(str(root), "sequences", f"{missing} not found", f"some of {present}")
+    if missing or not wanted:
+        problem = f"{missing} not found" if missing else "none given"
+        raise DataError(str(root), "sequences", problem, f"some of {present}")
     recordings = [read_sequence(layout, s, cfg) for s in wanted]
     if layout.images is not None and cfg.images and cache_dir is not None:
         from nemo_lab.data.sources.kitti_flow import with_kitti_flow

@@ -8,6 +8,7 @@ from typing import Any
 
 from nemo_lab.core.errors import ConfigError
 
+WORLD_FLOWS = ("analytic", "rendered")  # the motion field itself, or OpenCV's on rendered frames
 MANOEUVRES = ("straight", "left", "right", "stop_and_go", "slow_down")
 BEHAVIOURS = ("lead", "oncoming", "crossing", "turning", "parked")
 # Vehicle classes: (length, width, height) in metres, and how often each appears.
@@ -63,6 +64,8 @@ def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
             f"{world.min_frames} with max_frames {world.max_frames}",
             "1 <= min_frames <= max_frames",
         )
+    if world.flow not in WORLD_FLOWS:
+        raise ConfigError(f"{where}flow", f"{world.flow!r}", " | ".join(WORLD_FLOWS))
     check_scale(world.render_scale, f"{where}render_scale")
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from nemo_lab.data.recording import Recording
 from nemo_lab.data.sources.store import write_dataset
-from nemo_lab.data.synthetic.config import WorldConfig
+from nemo_lab.data.synthetic.config import WorldConfig, check_world
 from nemo_lab.data.synthetic.render import with_rendered_flow
 from nemo_lab.data.synthetic.world import Scene, simulate
 
@@ -15,8 +15,7 @@ from nemo_lab.data.synthetic.world import Scene, simulate
 def generate_with_scene(cfg: WorldConfig) -> tuple[list[Recording], Scene]:
     """The recordings and the scene (ego and agents over time) they were made from; with
     ``cfg.flow == "rendered"`` every track's flow is OpenCV's on the rendered frames."""
-    if cfg.flow not in ("analytic", "rendered"):
-        raise ValueError(f"data.synthetic.flow must be 'analytic' or 'rendered', got {cfg.flow!r}")
+    check_world(cfg, "data.synthetic")
     recordings, scene = simulate(cfg)
     if cfg.flow == "rendered":
         recordings = with_rendered_flow(scene, recordings)
