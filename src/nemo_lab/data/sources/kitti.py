@@ -44,8 +44,19 @@ log = logging.getLogger(__name__)
 
 LABEL_COLUMNS = 17
 LAYOUTS = ("auto", "official", "derived")
-# The object types of KITTI tracking labels (DontCare rows are skipped, never a track).
-KITTI_CLASSES = ("Car", "Van", "Truck", "Pedestrian", "Person_sitting", "Cyclist", "Tram", "Misc")
+# The object types of KITTI labels (tracking writes Person, the object benchmark
+# Person_sitting; DontCare rows are skipped, never a track).
+KITTI_CLASSES = (
+    "Car",
+    "Van",
+    "Truck",
+    "Pedestrian",
+    "Person",
+    "Person_sitting",
+    "Cyclist",
+    "Tram",
+    "Misc",
+)
 _SEQUENCE_FILE = re.compile(r"(\d{1,6})\.txt")
 
 
