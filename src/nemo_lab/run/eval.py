@@ -45,6 +45,7 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         raise ConfigError("k", f"{cfg.k}", ">= 1")
     if cfg.seed is not None:
         check_seed(cfg.seed)
+    check_threads(cfg.threads)
     folder = RunFolder(output_dir)
     folder.lock()
     try:
@@ -53,7 +54,6 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         if cfg.k is not None:
             task.k = int(cfg.k)
         atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
-        check_threads(cfg.threads)
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         kind = "ego" if hasattr(task, "model") else "box"

@@ -34,13 +34,12 @@ CHUNK = 256
 
 
 def forecast_windows(
-    task: BoxTask, windows: BoxWindows, spec: WindowSpec, use_flow: bool, k: int
+    task: BoxTask, windows: BoxWindows, spec: WindowSpec, use_flow: bool, k: int, chunk: int
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Modes (N, K, T, 4) xyxy px, centre std (N, K, T, 2) px or None, rank of each mode (N, K)
-    (0 = the model's own most likely mode)."""
+    (0 = the model's own most likely mode); ``chunk`` windows a forecast."""
     batch = box_batch(windows, spec, "imu" if task.ego is not None else None, use_flow)
     task.k = k
-    chunk = agents_per_batch(CHUNK, k, DataConfig.eval_rollouts)
     modes, stds, ranks = [], [], []
     with torch.inference_mode():
         for start in range(0, len(batch), chunk):
@@ -102,7 +101,8 @@ def predict(
     """Forecast every track of the video; returns the paths written."""
     if k < 1 or top_modes < 1:
         raise DataError("arguments", "k / top_modes", f"{k} / {top_modes}", ">= 1")
-    if agents_per_batch(1, k, DataConfig.eval_rollouts) < 1:
+    chunk = agents_per_batch(CHUNK, k, DataConfig.eval_rollouts)
+    if chunk < 1:
         raise DataError("arguments", "k", f"{k}", f"<= {DataConfig.eval_rollouts} modes")
     writable_output(out, "out", folder=True)  # now, not after the flow of the whole video
     out_dir = Path(out)
@@ -141,7 +141,7 @@ def predict(
             tracks, "frames", f"no track has {t_obs} consecutive frames", "longer tracks"
         )
     task.use_image_size(size)
-    modes, stds, ranks = forecast_windows(task, windows, spec, use_flow, k)
+    modes, stds, ranks = forecast_windows(task, windows, spec, use_flow, k, chunk)
     out_dir.mkdir(parents=True, exist_ok=True)
     track_ids = [t.track_id for t in rec.tracks]
     write_jsonl(written["forecasts"], track_ids, windows, t_obs, modes, stds, ranks)

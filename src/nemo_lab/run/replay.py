@@ -83,29 +83,18 @@ def replay(curve: Curve, every: int, patience_epochs: int) -> Choice | None:
     return Choice(best, best_epoch, curve.max_epochs, validations)
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
+def _rows(path: Path) -> list[tuple[str, dict[str, str]]]:
+    """Each row of a CSV log with where it is (``file:line``; line 1 is the header)."""
     with path.open(newline="") as handle:
-        return list(csv.DictReader(handle))
+        return [(f"{path}:{n}", row) for n, row in enumerate(csv.DictReader(handle), start=2)]
 
 
-def _column(logs: list[Path], column: str, kind: type) -> list[tuple[int, Any]]:
-    """(epoch, value) of every row of ``logs`` with both filled, each checked: a value that is
-    not a number is an error naming file, line and column."""
-    pairs = []
-    for log in logs:
-        for line, row in enumerate(_rows(log), start=2):  # line 1: the header
-            if not row.get(column) or not row.get("epoch"):
-                continue
-            parsed = []
-            for key, cast in (("epoch", int), (column, kind)):
-                try:
-                    parsed.append(cast(row[key]))
-                except ValueError:
-                    raise DataError(
-                        f"{log}:{line}", key, repr(row[key]), f"{cast.__name__} values"
-                    ) from None
-            pairs.append((parsed[0], parsed[1]))
-    return pairs
+def _number(where: str, row: dict[str, str], key: str, cast: type) -> Any:
+    """``row[key]`` as a number: one that is not is an error naming file, line and column."""
+    try:
+        return cast(row[key])
+    except ValueError:
+        raise DataError(where, key, repr(row[key]), f"{cast.__name__} values") from None
 
 
 def read_curves(runs: list[str], stage: str) -> list[Curve]:
@@ -118,19 +107,19 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
     for record in find_runs(runs):
         if record.payload is None or (record.payload.get("reused_stages") or {}).get(stage):
             continue
-        cfg = OmegaConf.load(record.folder / CONFIG_FILE)
+        cfg = OmegaConf.create(record.config)
         for name in ("ego",) if stage == "ego" else ("box", "joint"):
             logs = sorted((record.folder / "csv" / name).glob("attempt_*/metrics.csv"))
             rows = [row for log in logs for row in _rows(log)]
             if not rows:
                 continue
             monitors = EGO_MONITORS if name == "ego" else (BoxTask.monitor,)
-            key = next((m for m in monitors if m in rows[0]), None)
+            key = next((m for m in monitors if m in rows[0][1]), None)
             if key is None:
                 wanted = " or ".join(monitors)
                 raise DataError(str(logs[0]), "columns", "no validation score", wanted)
-            values = dict(_column(logs, key, float))
-            trained = [epoch for epoch, _ in _column(logs, "epoch", int)]
+            epochs = [(_number(w, r, "epoch", int), w, r) for w, r in rows if r.get("epoch")]
+            values = {e: _number(w, r, key, float) for e, w, r in epochs if r.get(key)}
             try:
                 folds = cfg.data.get("folds")
                 fold = None if not folds else int(folds.index)
@@ -145,7 +134,7 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
                     fold=fold,
                     stage=name,
                     values=values,
-                    last_epoch=max(trained),
+                    last_epoch=max(e for e, _, _ in epochs),
                     max_epochs=max_epochs,
                 )
             )
