@@ -13,7 +13,6 @@ import lightning as L
 import torch
 
 from nemo_lab.core.geometry import xyxy_to_cxcywh
-from nemo_lab.core.instantiate import build
 from nemo_lab.data.batch import Batch
 from nemo_lab.lit.common import (
     check_finite,
@@ -28,6 +27,7 @@ from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.metrics.functional import fit_calibration
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import forecast_boxes
+from nemo_lab.models.registry import Fraction, LossWeight, Modes, net_from_config
 
 # Metric names in metrics.json per the BestOfK keys (units in the name).
 UNITS = {
@@ -64,23 +64,23 @@ class BoxTask(L.LightningModule):
         box_net: dict[str, Any],
         ego_net: dict[str, Any] | None = None,
         *,
-        k: int,
+        k: Modes,
         box_optimizer: dict[str, Any] | None = None,
         box_lr_schedule: dict[str, Any] | None = None,
         ego_optimizer: dict[str, Any] | None = None,
         ego_lr_schedule: dict[str, Any] | None = None,
-        ego_weight: float = 0.2,
-        box_weight: float = 1.0,
-        teacher_schedule: list[float] | None = None,
+        ego_weight: LossWeight = 0.2,
+        box_weight: LossWeight = 1.0,
+        teacher_schedule: list[Fraction] | None = None,
         meta: dict[str, Any] | None = None,
     ):
         super().__init__()
         self.save_hyperparameters()
-        self.box = build(box_net, "box.net")
+        self.box = net_from_config(box_net, "box.net")
         self.ego = None
         if ego_net is not None:
             with torch.random.fork_rng(devices=[]):  # its weights come from the ego stage
-                self.ego = build(ego_net, "ego.net")
+                self.ego = net_from_config(ego_net, "ego.net")
         self.k = k
         self.box_aleatoric = bool(getattr(self.box, "gaussian", False))
         self.box_epistemic = bool(getattr(self.box, "mc_dropout", False))

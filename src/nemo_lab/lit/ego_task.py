@@ -6,13 +6,13 @@ optimiser) on one class; the maths lives in ``models`` and ``metrics``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import lightning as L
 import torch
 
+from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.geometry import path_from_speed_yaw_rate
-from nemo_lab.core.instantiate import build
 from nemo_lab.data.batch import Batch
 from nemo_lab.lit.common import (
     check_finite,
@@ -25,6 +25,7 @@ from nemo_lab.lit.common import (
 from nemo_lab.metrics import BestOfK, GaussianCalibration, MinErrorCurve
 from nemo_lab.metrics.functional import fit_calibration
 from nemo_lab.models.forecast import Forecast
+from nemo_lab.models.registry import Fraction, Modes, net_from_config
 
 # Metric names in metrics.json per the BestOfK keys (units in the name).
 UNITS = {
@@ -73,17 +74,17 @@ class EgoTask(L.LightningModule):
         self,
         net: dict[str, Any],
         *,
-        k: int,
-        dt: float,
-        odometry: str = "imu",
+        k: Modes,
+        dt: Annotated[float, Bounds(1e-4, 60.0)],
+        odometry: Literal["imu", "orb"] = "imu",
         optimizer: dict[str, Any] | None = None,
         lr_schedule: dict[str, Any] | None = None,
-        teacher_schedule: list[float] | None = None,
+        teacher_schedule: list[Fraction] | None = None,
         meta: dict[str, Any] | None = None,
     ):
         super().__init__()
         self.save_hyperparameters()
-        self.model = build(net, "ego.net")
+        self.model = net_from_config(net, "ego.net")
         self.k, self.dt = k, dt
         self.in_metres = odometry == "imu"
         self.aleatoric = bool(getattr(self.model, "gaussian", False))

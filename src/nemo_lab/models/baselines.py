@@ -8,12 +8,14 @@ from torch import nn
 
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.forecast import Forecast
+from nemo_lab.models.registry import Steps, register_net
 
 
+@register_net
 class ConstVelEgo(nn.Module):
     """Repeat the last observed speed and yaw rate over the horizon."""
 
-    def __init__(self, t_pred: int):
+    def __init__(self, t_pred: Steps):
         super().__init__()
         self.t_pred = t_pred
 
@@ -22,11 +24,12 @@ class ConstVelEgo(nn.Module):
         return Forecast(values, values, None, stochastic=False)
 
 
+@register_net
 class ConstVelBox(nn.Module):
     """Move the centre by its last observed step; with ``scaling`` also width and height
     (floored at 1 px), else keep the last size."""
 
-    def __init__(self, t_pred: int, scaling: bool):
+    def __init__(self, t_pred: Steps, scaling: bool):
         super().__init__()
         self.t_pred, self.scaling = t_pred, scaling
 

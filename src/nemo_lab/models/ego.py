@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 import torch
 from torch import nn
 
+from nemo_lab.core.arguments import Bounds
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
+from nemo_lab.models.registry import Fraction, Steps, Units, register_net
 
 
+@register_net
 class EgoMotionNet(nn.Module):
     """MLP embedding -> GRU encoder over past odometry -> autoregressive GRU decoder.
 
@@ -23,17 +28,17 @@ class EgoMotionNet(nn.Module):
 
     def __init__(
         self,
-        dim: int,
-        t_pred: int,
-        embed_dim: int,
-        hidden_dim: int,
+        dim: Annotated[int, Bounds(1, 16)],
+        t_pred: Steps,
+        embed_dim: Units,
+        hidden_dim: Units,
         gaussian: bool,
-        dropout: float,
+        dropout: Fraction,
         mc_dropout: bool,
-        head: str = "residual",
-        sampler: str = "per_mode",
+        head: Literal["residual", "absolute"] = "residual",
+        sampler: Literal["per_mode", "per_step", "scheduled"] = "per_mode",
         mean_first: bool = False,
-        nll_beta: float = 0.5,
+        nll_beta: Fraction = 0.5,
     ):
         super().__init__()
         if head not in ("absolute", "residual"):

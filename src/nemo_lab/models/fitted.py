@@ -15,13 +15,16 @@ its own predictive covariance), so NLL, coverage and calibration apply to them a
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
 import torch
 from torch import nn
 
+from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import floor_size
 from nemo_lab.models.forecast import Forecast
+from nemo_lab.models.registry import Pixels, Steps, register_net
 
 LAMBDAS = tuple(10.0**e for e in range(-6, 3))  # ridge penalties tried on validation
 NOISES = tuple(10.0 ** (e / 2) for e in range(-24, -5))  # Kalman q and r tried, normalised^2
@@ -53,10 +56,11 @@ def _pair_covariances(residual: torch.Tensor) -> torch.Tensor:
     return torch.einsum("ntpi,ntpj->tpij", pairs, pairs) / max(1, n)
 
 
+@register_net
 class RidgeBox(nn.Module):
     gaussian = True  # it predicts a Gaussian (the residual covariance), see the module docstring
 
-    def __init__(self, t_obs: int, t_pred: int, image_size: tuple[int, int]):
+    def __init__(self, t_obs: Steps, t_pred: Steps, image_size: tuple[Pixels, Pixels]):
         super().__init__()
         self.t_obs, self.t_pred = t_obs, t_pred
         width, height = image_size
@@ -104,10 +108,11 @@ class RidgeBox(nn.Module):
         return Forecast(values, values, covs.contiguous(), stochastic=False)
 
 
+@register_net
 class RidgeEgo(nn.Module):
     gaussian = True
 
-    def __init__(self, t_obs: int, t_pred: int, dim: int = 2):
+    def __init__(self, t_obs: Steps, t_pred: Steps, dim: Annotated[int, Bounds(1, 16)] = 2):
         super().__init__()
         self.t_obs, self.t_pred, self.dim = t_obs, t_pred, dim
         self.register_buffer("weight", torch.zeros(dim * (t_obs - 1), dim * t_pred, dtype=F64))
@@ -191,10 +196,11 @@ def _kalman_forecast(
     return torch.stack(means, 1), torch.stack(variances)
 
 
+@register_net
 class KalmanBox(nn.Module):
     gaussian = True
 
-    def __init__(self, t_pred: int, image_size: tuple[int, int]):
+    def __init__(self, t_pred: Steps, image_size: tuple[Pixels, Pixels]):
         super().__init__()
         self.t_pred = t_pred
         width, height = image_size

@@ -4,15 +4,18 @@ Boxes are forecast as centre x, centre y, width, height in pixels."""
 from __future__ import annotations
 
 from enum import StrEnum
+from typing import Annotated, Literal
 
 import torch
 from torch import nn
 
+from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import constant_velocity, floor_size
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
+from nemo_lab.models.registry import Features, Fraction, Pixels, Steps, Units, register_net
 
 BOX_FEATURES = 8  # normalised cx, cy, w, h and their change since the previous frame
 
@@ -24,6 +27,7 @@ class BoxInputs(StrEnum):
     relative = "relative"  # boxes minus the last one, bias-free means: no motion in, none out
 
 
+@register_net
 class FOLNet(nn.Module):
     """GRU box encoder (+ GRU flow encoder), concatenated -> GRU decoder of box offsets.
 
@@ -52,21 +56,21 @@ class FOLNet(nn.Module):
 
     def __init__(
         self,
-        image_size: tuple[int, int],
-        t_pred: int,
-        embed_dim: int,
-        hidden_dim: int,
+        image_size: tuple[Pixels, Pixels],
+        t_pred: Steps,
+        embed_dim: Units,
+        hidden_dim: Units,
         gaussian: bool,
-        dropout: float,
+        dropout: Fraction,
         mc_dropout: bool,
-        flow_dim: int = 0,
-        ego_dim: int = 0,
-        head: str = "residual",
-        sampler: str = "per_mode",
+        flow_dim: Features = 0,
+        ego_dim: Annotated[int, Bounds(0, 16)] = 0,
+        head: Literal["residual", "offset"] = "residual",
+        sampler: Literal["per_mode", "per_step", "scheduled"] = "per_mode",
         sample_size: bool = False,
         mean_first: bool = False,
-        nll_beta: float = 0.5,
-        inputs: str = "absolute",
+        nll_beta: Fraction = 0.5,
+        inputs: Literal["absolute", "relative"] = "absolute",
     ):
         super().__init__()
         if head not in ("offset", "residual"):

@@ -1,22 +1,31 @@
 """Checkpoints: read safely, rebuild the task they describe, find a run folder's final one.
 
-A checkpoint is only ever a local regular file (an ``http://`` address, a FIFO or a device is
-refused), of bounded size, loaded with ``torch.load(weights_only=True)`` (tensors and plain
-containers; nothing in it can run code). Tasks store their full description as hyper-parameters
-(``save_hyperparameters``), so ``load_task`` needs no run folder and no training code.
+A checkpoint is data. It is only ever a local regular file (an ``http://`` address, a FIFO or a
+device is refused), of bounded size, loaded with ``torch.load(weights_only=True)`` (tensors and
+plain containers). Tasks store their full description as hyper-parameters
+(``save_hyperparameters``), so ``load_task`` needs no run folder and no training code; what the
+description then builds is checked first (``checked_description``): nets only from the
+registry's allow-list, arguments of their type and within bounds, shapes equal to the stored
+weights' (probed on the ``meta`` device, so a description cannot make us allocate), and no
+optimiser or any other ``_target_`` of the file is ever built.
 """
 
 from __future__ import annotations
 
 import io
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import torch
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
+from nemo_lab.core.arguments import Bounds, checked_arguments
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
 from nemo_lab.core.runfolder import CHECKPOINTS, LAST_CHECKPOINT
+from nemo_lab.data.config import DataConfig
+from nemo_lab.models.registry import Pixels, Steps, check_description
 
 MAX_CHECKPOINT_BYTES = 4 << 30  # the paper profile's checkpoints are tens of MB
 FINAL_CHECKPOINT = "final.ckpt"  # a run's final, calibrated models (what eval/predict/export use)
@@ -84,6 +93,99 @@ def final_checkpoint(path: str | Path) -> Path:
     )
 
 
+# Each task's nets: hyper-parameter -> the prefix of its weights in the task's state dict.
+_NETS = {"ego": {"net": "model."}, "box": {"box_net": "box.", "ego_net": "ego."}}
+# What an inference never builds (it does not train): dropped from a stored description.
+_TRAINING_ONLY = (
+    "optimizer",
+    "lr_schedule",
+    "box_optimizer",
+    "box_lr_schedule",
+    "ego_optimizer",
+    "ego_lr_schedule",
+)
+
+
+def _meta_schema(
+    experiment: str | None = None,
+    seed: int | None = None,
+    config_hash: str | None = None,
+    t_obs: Steps = 10,
+    t_pred: Steps = 20,
+    dt: Annotated[float, Bounds(1e-4, 60.0)] = 0.1,
+    image_size: tuple[Pixels, Pixels] | None = None,
+    odometry: Literal["imu", "orb"] = "imu",
+    data: dict | None = None,
+) -> None:
+    """What a task's ``meta`` record may hold (``run.build.meta`` writes it)."""
+
+
+def _training_targets() -> dict[str, set[str]]:
+    """The ``_target_``s our training settings use: torch's optimisers, our lr schedules."""
+    optimisers = {
+        f"torch.optim.{name}"
+        for name, obj in vars(torch.optim).items()
+        if isinstance(obj, type) and issubclass(obj, torch.optim.Optimizer)
+    }
+    return {"optimizer": optimisers, "lr_schedule": {"nemo_lab.lit.schedules.StepDecay"}}
+
+
+def _check_training_setting(name: str, node: Any, source: str) -> None:
+    """A stored optimiser or schedule setting is never built at inference; one that names
+    anything but ours was not written by our training, and the file is refused."""
+    if node is None:
+        return
+    kind = "optimizer" if name.endswith("optimizer") else "lr_schedule"
+    allowed = _training_targets()[kind]
+    target = node.get("_target_") if isinstance(node, dict) else None
+    nested = [k for k, v in node.items() if isinstance(v, dict | list)] if target else []
+    if target not in allowed or nested:
+        shown = repr(target)[:80] if target not in allowed else f"a nested setting {nested[0]!r}"
+        wanted = "a torch.optim optimiser" if kind == "optimizer" else "nemo_lab's StepDecay"
+        raise DataError(source, f"hyper_parameters.{name}", shown, wanted)
+
+
+def checked_description(cls: type, content: dict[str, Any], source: str) -> dict[str, Any]:
+    """The hyper-parameters of a checkpoint as arguments of ``cls`` (``EgoTask``/``BoxTask``),
+    every value checked: nets only from the registry with bounded arguments whose shapes match
+    the stored weights (``models.registry.check_description``), the training-only optimiser
+    settings dropped, ``meta`` of its schema. Nothing named in the file is imported or run."""
+    hparams = content["hyper_parameters"]
+    nets = _NETS["ego" if checkpoint_stage(content) == "ego" else "box"]
+    weights = content["state_dict"]
+    if not isinstance(weights, dict):
+        raise DataError(source, "state_dict", f"a {type(weights).__name__}", "a mapping")
+    skip = (*nets, *_TRAINING_ONLY, "meta")
+    out = checked_arguments(cls, hparams, source, "hyper_parameters", skip=skip)
+    for name in _TRAINING_ONLY:
+        _check_training_setting(name, hparams.get(name), source)
+    for name, prefix in nets.items():
+        node = hparams.get(name)
+        if node is None and name == "ego_net":
+            out[name] = None
+            continue
+        own = {k[len(prefix) :]: v for k, v in weights.items() if str(k).startswith(prefix)}
+        check_description(node, own, source, f"hyper_parameters.{name}")
+        out[name] = dict(node)
+    meta = hparams.get("meta") or {}
+    checked_arguments(_meta_schema, meta, source, "hyper_parameters.meta")
+    stored_data_config(meta, source)
+    out["meta"] = dict(meta)
+    return out
+
+
+def stored_data_config(meta: dict[str, Any], source: str) -> DictConfig | None:
+    """The data config a task's ``meta`` records, typed by the data schema (an unknown key, a
+    ``_target_``, a wrong type are refused), or None when it records none."""
+    if not meta.get("data"):
+        return None
+    try:
+        return OmegaConf.merge(OmegaConf.structured(DataConfig), meta["data"])
+    except OmegaConfBaseException as err:
+        problem = str(err).splitlines()[0]
+        raise DataError(source, "hyper_parameters.meta.data", problem, "a data config") from None
+
+
 def load_task(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """The task (eval mode) a checkpoint file or run folder holds, and its ``meta`` record."""
     from nemo_lab.lit.box_task import BoxTask
@@ -91,16 +193,17 @@ def load_task(path: str | Path) -> tuple[Any, dict[str, Any]]:
 
     file = final_checkpoint(path)
     content = read_checkpoint(file)
-    hparams = dict(content["hyper_parameters"])
     cls = EgoTask if checkpoint_stage(content) == "ego" else BoxTask
+    hparams = checked_description(cls, content, str(file))
     try:
         task = cls(**hparams)
         task.load_state_dict(content["state_dict"])
-    except (TypeError, RuntimeError, KeyError) as err:
+    except (TypeError, RuntimeError, KeyError, ValueError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise DataError(
-            str(file), "state_dict", f"does not fit its own description ({err})"
-        ) from err
-    return task.eval(), dict(hparams.get("meta") or {})
+            str(file), "state_dict", f"does not fit its own description ({first})"
+        ) from None
+    return task.eval(), dict(hparams["meta"])
 
 
 def save_final(task: Any, folder: Any) -> Path:

@@ -20,18 +20,21 @@ from nemo_lab.core.files import atomic_write_json, atomic_write_text
 from nemo_lab.core.instantiate import plain
 from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, git_revision
 from nemo_lab.core.seeding import check_seed, seed_for
-from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
 from nemo_lab.run.build import eval_modes
-from nemo_lab.run.checkpoint import final_checkpoint, load_task
+from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
 
 
-def _data_config(cfg: DictConfig, meta: dict[str, Any]) -> DictConfig:
+def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConfig:
+    """The data to score on: ``data=NAME``, else the data the checkpoint records (typed by
+    the data schema), with this user's cache folder: a checkpoint never says where we write."""
     if cfg.data is not None:
         return cfg.data
-    if "data" not in meta:
+    data = stored_data_config(meta, source)
+    if data is None:
         raise ConfigError("data", "not given and not recorded in the checkpoint", "data=NAME")
-    return OmegaConf.merge(OmegaConf.structured(DataConfig), meta["data"])
+    data.cache_dir = cfg.paths.cache_dir
+    return data
 
 
 def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
@@ -50,7 +53,7 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     folder.lock()
     try:
         task, meta = load_task(cfg.ckpt)
-        data_cfg = _data_config(cfg, meta)
+        data_cfg = _data_config(cfg, meta, str(final_checkpoint(cfg.ckpt)))
         if cfg.k is not None:
             task.k = int(cfg.k)
         atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))

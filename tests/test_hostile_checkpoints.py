@@ -1,0 +1,144 @@
+"""Checkpoints are data (issue 25, class 1): whatever a checkpoint's stored description names,
+``eval``, ``predict`` and ``export`` build only registered nets with bounded arguments whose
+shapes match the stored weights, and refuse everything else in one line, running nothing."""
+
+from __future__ import annotations
+
+import copy
+import re
+import resource
+from pathlib import Path
+
+import pytest
+import torch
+
+from nemo_lab.cli.main import main as cli
+from nemo_lab.core.errors import DataError
+from nemo_lab.run.checkpoint import load_task
+from nemo_lab.run.train import run
+from tests.conftest import compose_config
+
+SMOKE = ("debug=smoke", "logger=csv")
+
+
+@pytest.fixture(scope="module")
+def final(tmp_path_factory) -> tuple[Path, dict]:
+    """A finished RNN-AE smoke run's final checkpoint, and its content."""
+    out = tmp_path_factory.mktemp("trained") / "run"
+    run(compose_config("experiment=rnn_ae", *SMOKE), out, experiment="rnn_ae")
+    path = out / "checkpoints" / "final.ckpt"
+    return path, torch.load(path, weights_only=True)
+
+
+def _variants(marker: Path) -> dict[str, tuple[str, object]]:
+    """(key path into hyper_parameters, the value put there), each naming a callable that
+    would leave ``marker`` behind if it were ever called."""
+    touch = {"_target_": "os.makedirs", "name": str(marker), "exist_ok": True}
+    run_it = {"_target_": "subprocess.call", "args": ["touch", str(marker)]}
+    copy_it = {"_target_": "shutil.copy", "src": "/etc/hostname", "dst": str(marker)}
+    return {
+        "net replaced by os.makedirs": ("box_net", touch),
+        "ego net replaced by subprocess.call": ("ego_net", run_it),
+        "an argument that is a callable": ("box_net.image_size", copy_it),
+        "a nested target in the flow size": ("box_net.flow_dim", touch),
+        "optimizer naming shutil.copy": ("box_optimizer", {**copy_it, "_partial_": True}),
+        "lr schedule naming subprocess.call": ("ego_lr_schedule", run_it),
+        "a target inside the optimizer": (
+            "ego_optimizer",
+            {"_target_": "torch.optim.RMSprop", "_partial_": True, "lr": touch},
+        ),
+        "data config with a target": ("meta.data.kitti", touch),
+        "hydra's own call": ("box_net._target_", "hydra.utils.call"),
+        "a subclass of ours by name": ("box_net._target_", "nemo_lab.models.fol.FOLNet.__init__"),
+    }
+
+
+def _write(content: dict, path: Path, key: str, value: object) -> Path:
+    hostile = copy.deepcopy(content)
+    *parents, leaf = key.split(".")
+    node = hostile["hyper_parameters"]
+    for part in parents:
+        node = node[part]
+    node[leaf] = value
+    torch.save(hostile, path)
+    return path
+
+
+def test_stored_callables_are_refused_and_never_run(final, tmp_path):
+    _, content = final
+    marker = tmp_path / "marker"
+    for case, (key, value) in _variants(marker).items():
+        hostile = _write(content, tmp_path / "hostile.ckpt", key, value)
+        with pytest.raises(DataError) as err:
+            load_task(hostile)
+        message = str(err.value)
+        assert "hostile.ckpt" in message and "\n" not in message, case
+        assert key.split(".")[0] in message, (case, message)
+        assert not marker.exists(), case
+
+
+@pytest.mark.parametrize("command", ["eval", "predict", "export"])
+def test_every_command_that_reads_a_checkpoint_refuses_it(final, tmp_path, capsys, command):
+    _, content = final
+    marker = tmp_path / "marker"
+    hostile = _write(
+        content, tmp_path / "h.ckpt", "box_net", {"_target_": "os.makedirs", "name": str(marker)}
+    )
+    args = {
+        "eval": ["eval", f"ckpt={hostile}", f"hydra.run.dir={tmp_path / 'ev'}"],
+        "predict": [
+            "predict",
+            f"ckpt={hostile}",
+            f"video={tmp_path}",
+            f"tracks={tmp_path / 't.csv'}",
+            f"imu={tmp_path / 'i.csv'}",
+            f"out={tmp_path / 'p'}",
+        ],
+        "export": ["export", f"ckpt={hostile}", f"out={tmp_path / 'f.pt'}"],
+    }[command]
+    assert cli(args) == 1
+    err = capsys.readouterr().err
+    assert "not a registered net" in err and "Traceback" not in err
+    assert not marker.exists()
+    assert not (tmp_path / "ev").exists() and not (tmp_path / "f.pt").exists()
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "says"),
+    [
+        ("box_net.hidden_dim", 30000, "an integer in [1, 4096]"),
+        ("box_net.hidden_dim", 128, "the description needs"),
+        ("ego_net.t_pred", 10**9, "an integer in [1, 1000]"),
+        ("box_net.embed_dim", True, "an integer"),
+        ("box_net.dropout", float("nan"), "a number in [0, 1]"),
+        ("k", 10**12, "k"),
+        ("meta.dt", -1.0, "meta.dt"),
+        ("box_net.head", "../../etc", "'residual' | 'offset'"),
+        ("box_net.unknown_size", 5, "not an argument"),
+    ],
+)
+def test_sizes_and_values_are_checked_before_anything_is_allocated(
+    final, tmp_path, key, value, says
+):
+    """A description that would allocate gigabytes (or not fit its weights) is refused with
+    the process's memory where it was: it is probed on the meta device first."""
+    _, content = final
+    hostile = _write(content, tmp_path / "big.ckpt", key, value)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(DataError, match=re.escape(says)):
+        load_task(hostile)
+    grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    assert grown_mb < 200
+
+
+def test_the_real_checkpoint_still_loads_and_forecasts(final):
+    path, content = final
+    task, meta = load_task(path)
+    assert meta["experiment"] == "rnn_ae"
+    stored = content["hyper_parameters"]["box_net"]
+    assert task.box.decoder.cell.hidden_size == stored["hidden_dim"] * (
+        2 if stored["flow_dim"] else 1
+    )
+    assert task.hparams.box_optimizer is None  # training-only settings are not rebuilt
+    state = task.state_dict()
+    assert all(torch.equal(state[k], v) for k, v in content["state_dict"].items())
