@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -33,6 +34,16 @@ def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("trained") / "run"
     run(compose_config("experiment=rnn_p_imu", *SMOKE), out, experiment="rnn_p_imu")
     return out
+
+
+def as_if_killed(folder: Path) -> Path:
+    """A finished run folder as a SIGKILL before the end would have left it: no metrics, no
+    outcome of the last attempt (so ``ckpt_path=last`` resumes it)."""
+    record = json.loads((folder / "run.json").read_text())
+    record["attempts"][-1].pop("finished", None)
+    (folder / "run.json").write_text(json.dumps(record))
+    (folder / "metrics.json").unlink(missing_ok=True)
+    return folder
 
 
 class _Exploit:
@@ -126,7 +137,12 @@ def test_resume_loads_with_weights_only(trained, monkeypatch, tmp_path):
 
     monkeypatch.setattr(L.Trainer, "fit", spy)
     cfg = compose_config("experiment=rnn_p_imu", *SMOKE, "ckpt_path=last")
-    run(cfg, trained)
+    resumed = tmp_path / "resumed"
+    shutil.copytree(trained, resumed)
+    record = json.loads((resumed / "run.json").read_text())
+    record["stages"] = {}  # no stage finished yet: each resumes through Lightning
+    (resumed / "run.json").write_text(json.dumps(record))
+    run(cfg, as_if_killed(resumed))
     assert seen["weights_only"] is True
 
 
@@ -176,11 +192,14 @@ def test_resume_keeps_every_attempts_csv_and_refuses_an_empty_folder(tmp_path):
     cfg = compose_config("experiment=ego/rnn", *SMOKE)
     run(cfg, out)
     first = (out / "csv" / "ego" / "attempt_1" / "metrics.csv").read_text()
-    run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), out)
+    finished = json.loads((out / "metrics.json").read_text())
+    assert run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), out) == finished
+    run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), as_if_killed(out))
     assert (out / "csv" / "ego" / "attempt_1" / "metrics.csv").read_text() == first
     assert (out / "csv" / "test_ego" / "attempt_2" / "metrics.csv").is_file()
     record = json.loads((out / "run.json").read_text())
     assert [a["resume"] for a in record["attempts"]] == [False, True]
+    assert "finished" in record["attempts"][-1] and "ego" in record["stages"]
     with pytest.raises(DataError, match="holds no run to resume"):
         run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), tmp_path / "new")
 

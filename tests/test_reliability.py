@@ -62,48 +62,77 @@ def test_atomic_write_leaves_old_file_when_writing_fails(tmp_path):
 
 
 RESUME_ARGS = [
-    "+experiment=rnn_p_imu",
     "debug=smoke",
     "logger=csv",
     "data.synthetic.videos=30",
     "data.box_stride=1",
     "data.batch_size=16",
-    "ego.epochs=2",
+    "ego.epochs=3",
     "box.epochs=4",
 ]
 
 
-def _cli(run_dir: Path, *extra: str) -> subprocess.Popen:
+def _cli(run_dir: Path, experiment: str, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "nemo_lab", *RESUME_ARGS, f"hydra.run.dir={run_dir}", *extra],
+        [
+            sys.executable,
+            "-m",
+            "nemo_lab",
+            f"+experiment={experiment}",
+            *RESUME_ARGS,
+            f"hydra.run.dir={run_dir}",
+            *extra,
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
     )
 
 
-@pytest.mark.slow
-def test_sigkill_mid_epoch_then_resume_gives_identical_metrics(tmp_path):
-    whole = _cli(tmp_path / "whole")
-    assert whole.wait(timeout=600) == 0, whole.stderr.read()[-2000:]
-    expected = json.loads((tmp_path / "whole" / "metrics.json").read_text())
-
-    crashed = tmp_path / "crashed"
-    proc = _cli(crashed)
-    first_epoch = crashed / "checkpoints" / "joint" / "last.ckpt"
+def _killed_and_resumed(tmp_path: Path, experiment: str, stage: str, delay: float) -> dict:
+    """Metrics of a run SIGKILLed ``delay`` s after ``stage``'s first checkpoint, resumed."""
+    crashed = tmp_path / f"crashed-{stage}-{delay}"
+    proc = _cli(crashed, experiment)
+    first = crashed / "checkpoints" / stage / "last.ckpt"
     deadline = time.time() + 600
-    while not first_epoch.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.3)  # into the next epoch
+    while not first.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    time.sleep(delay)
     assert proc.poll() is None, "the run finished before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (crashed / "metrics.json").exists()
-
-    resumed = _cli(crashed, "ckpt_path=last")
+    resumed = _cli(crashed, experiment, "ckpt_path=last")
     assert resumed.wait(timeout=600) == 0, resumed.stderr.read()[-2000:]
-    got = json.loads((crashed / "metrics.json").read_text())
+    return json.loads((crashed / "metrics.json").read_text())
+
+
+def _uninterrupted(tmp_path: Path, experiment: str) -> dict:
+    whole = _cli(tmp_path / "whole", experiment)
+    assert whole.wait(timeout=600) == 0, whole.stderr.read()[-2000:]
+    return json.loads((tmp_path / "whole" / "metrics.json").read_text())
+
+
+def test_a_run_with_dropout_killed_after_its_first_checkpoint_resumes_exactly(tmp_path):
+    """Every random stream of a training step is derived from (seed, stage, epoch, batch):
+    the epoch after a resume trains on the uninterrupted run's very numbers."""
+    expected = _uninterrupted(tmp_path, "ego/rnn_e")
+    got = _killed_and_resumed(tmp_path, "ego/rnn_e", "ego", 0.0)
     assert _numbers(got) == _numbers(expected)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("experiment", ["rnn_ae", "rnn_e", "rnn_a", "rnn_p_imu"])
+def test_sigkill_at_random_points_then_resume_gives_identical_metrics(tmp_path, experiment):
+    """Killed in the ego stage, early and late in the joint stage: the same numbers."""
+    import random
+
+    expected = _uninterrupted(tmp_path, experiment)
+    pick = random.Random(experiment)
+    points = [("ego", 0.0), ("joint", pick.uniform(0.0, 0.3)), ("joint", pick.uniform(0.5, 1.5))]
+    for stage, delay in points:
+        got = _killed_and_resumed(tmp_path, experiment, stage, delay)
+        assert _numbers(got) == _numbers(expected), (stage, delay)
 
 
 @pytest.mark.slow

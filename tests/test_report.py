@@ -100,7 +100,8 @@ def test_runs_of_different_configs_are_never_averaged(tmp_path):
     assert "fast dev run run" in md and "smoke run" in md  # left out, and said so
     assert "[protocol 1]" in md and "[protocol 2]" in md  # two configs: two lines, no average
     assert "108.33" not in md and "± 64" not in md
-    assert "RNN-AE is best" not in md  # no claim across mixed protocols
+    best = next(line for line in md.splitlines() if "RNN-AE is best" in line)
+    assert "**not checked**" in best  # no claim across mixed protocols, nor without rivals
     report([str(sweep)], 2, str(out), allow_debug=True)
     md = (out / "results.md").read_text()
     assert "(debug: smoke)" in md and "(debug: fast dev run)" in md

@@ -181,7 +181,7 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
     check_threads(threads)
     logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress, on stderr
     if json:  # refused now, not after minutes of measuring
-        writable_output(json, "json", folder=False)
+        json = str(writable_output(json, "json", folder=False))
     if threads:
         torch.set_num_threads(threads)
     report = measure(quick, compile)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import os
 import sys
 import typing
 from collections.abc import Callable, Sequence
@@ -76,6 +77,7 @@ def parse_settings(cls: type, argv: Sequence[str]) -> Any:
         for key, value in given.items():  # a list setting given one value: a list of one
             if typing.get_origin(hints.get(key)) is list and not isinstance(value, list):
                 given[key] = [value]
+        given = {key: _home(value) for key, value in given.items()}
         merged = OmegaConf.merge(OmegaConf.structured(cls), given)
         missing = [k for k in merged if OmegaConf.is_missing(merged, k)]
         if missing:
@@ -83,6 +85,16 @@ def parse_settings(cls: type, argv: Sequence[str]) -> Any:
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ValueError(str(err).splitlines()[0]) from err
+
+
+def _home(value: Any) -> Any:
+    """A path setting beginning with ``~`` (the shell leaves ``key=~/x`` alone in some shells)
+    means the home folder, for reading and writing alike: expanded once, here."""
+    if isinstance(value, str) and (value == "~" or value.startswith("~/")):
+        return os.path.expanduser(value)
+    if isinstance(value, list):
+        return [_home(v) for v in value]
+    return value
 
 
 def dashed_to_settings(argv: Sequence[str]) -> list[str]:
@@ -134,19 +146,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as err:
         print(f"nemo-lab {name}: bad arguments: {err}\n(nemo-lab {name} --help)", file=sys.stderr)
         return USAGE_ERROR
-    from nemo_lab.core.errors import OUT_OF_MEMORY, UserError
+    from nemo_lab.core.errors import Interrupted, UserError, describe_error, is_out_of_memory
+    from nemo_lab.core.signals import interruptible
 
     try:
-        return _load(target)(**dataclasses.asdict(settings))
-    except UserError as err:
-        print(f"nemo-lab {name}: {err}", file=sys.stderr)
-        return DATA_ERROR
-    except OSError as err:  # a file it could not read or write: which, and why, not a traceback
-        where = err.filename or "a file"
-        print(f"nemo-lab {name}: {where}: {err.strerror or err}", file=sys.stderr)
-        return DATA_ERROR
-    except MemoryError as err:
-        print(f"nemo-lab {name}: {OUT_OF_MEMORY} ({err})", file=sys.stderr)
+        with interruptible():
+            return _load(target)(**dataclasses.asdict(settings))
+    except Interrupted as stop:
+        print(f"nemo-lab {name}: {stop} (nothing half-written is left)", file=sys.stderr)
+        return stop.exit_code
+    except (UserError, OSError, MemoryError, RuntimeError) as err:
+        if isinstance(err, RuntimeError) and not is_out_of_memory(err):
+            raise
+        print(f"nemo-lab {name}: {describe_error(err)}", file=sys.stderr)  # not a traceback
         return DATA_ERROR
 
 

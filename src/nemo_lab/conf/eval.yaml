@@ -23,3 +23,6 @@ hydra:
   output_subdir: null
   job:
     chdir: false
+  callbacks:
+    folders:  # the run folder checked before the job: one line if it cannot be made
+      _target_: nemo_lab.run.sweep.FolderChecks

@@ -41,8 +41,9 @@ hydra:
   job:
     chdir: false
   callbacks:
-    failed_jobs:  # a failed job is recorded in its folder; the sweep goes on, then exits non-zero
-      _target_: nemo_lab.run.sweep.ReportFailedJobs
+    folders:  # run and sweep folders checked first; a failed job is recorded in its folder, the
+      # sweep goes on, then exits non-zero
+      _target_: nemo_lab.run.sweep.FolderChecks
   help:
     app_name: nemo_lab
     header: "nemo_lab: train and test one row of NEMO's Tables I and II."

@@ -56,13 +56,10 @@ def require_regular_file(path: str | Path, what: str = "file") -> Path:
     return path
 
 
-def read_bytes(path: str | Path, limit: int, what: str = "file") -> bytes:
-    """The whole content of a regular file of at most ``limit`` bytes.
-
-    The file is opened non-blocking and checked on the descriptor, so neither a FIFO nor a file
-    swapped after a check can block or feed us without end.
-    """
-    path = Path(path)
+def _open_regular(path: Path, what: str) -> tuple[IO[bytes], os.stat_result]:
+    """``path`` opened for reading without blocking and checked on the descriptor to be a
+    regular file, so neither a FIFO nor a file swapped after a check can block or feed us
+    without end."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except FileNotFoundError as err:
@@ -73,15 +70,31 @@ def read_bytes(path: str | Path, limit: int, what: str = "file") -> bytes:
     if not stat.S_ISREG(info.st_mode):
         os.close(fd)
         raise DataError(str(path), what, f"is {_kind(info.st_mode)}", "a regular file")
-    with os.fdopen(fd, "rb") as handle:
+    return os.fdopen(fd, "rb"), info
+
+
+def read_bytes(path: str | Path, limit: int, what: str = "file") -> bytes:
+    """The whole content of a regular file of at most ``limit`` bytes."""
+    path = Path(path)
+    handle, info = _open_regular(path, what)
+    with handle:
         if info.st_size > limit:
             raise DataError(
                 str(path), what, f"{info.st_size} bytes", f"at most {limit} bytes for its content"
             )
-        data = handle.read(limit + 1)
+        data = handle.read(min(limit, info.st_size) + 1)  # a buffer of the size, not the limit
+        if len(data) > info.st_size:  # grew since fstat (or a file that lies about its size)
+            data += handle.read(limit + 1 - len(data))
     if len(data) > limit:
         raise DataError(str(path), what, f"more than {limit} bytes", f"at most {limit} bytes")
     return data
+
+
+def read_bytes_prefix(path: str | Path, count: int, what: str = "file") -> bytes:
+    """At most the first ``count`` bytes of a regular file (its header)."""
+    handle, _ = _open_regular(Path(path), what)
+    with handle:
+        return handle.read(count)
 
 
 def read_text(path: str | Path, limit: int = MAX_INPUT_BYTES, what: str = "file") -> str:
@@ -102,6 +115,27 @@ def read_json(path: str | Path, limit: int = MiB, what: str = "file") -> Any:
         return json.loads(read_text(path, limit, what))
     except json.JSONDecodeError as err:
         raise DataError(f"{path}:{err.lineno}", what, f"not valid JSON ({err.msg})") from err
+    except RecursionError:
+        raise DataError(str(path), what, "nested too deeply", "a JSON document of ours") from None
+
+
+def list_folder(
+    folder: str | Path, what: str, suffixes: tuple[str, ...] | None = None, dirs: bool = False
+) -> list[Path]:
+    """The entries of ``folder`` in name order, hidden ones (``.x``) left out: files with one
+    of ``suffixes``, or with ``dirs`` its sub-folders. A folder that cannot be listed is an
+    error, never an empty list (an unreadable ``tracks/`` must not read as "no tracks")."""
+    folder = Path(folder)
+    try:
+        with os.scandir(folder) as entries:
+            found = [Path(e.path) for e in entries if not e.name.startswith(".")]
+    except FileNotFoundError as err:
+        raise DataError(str(folder), what, "missing", "an existing folder") from err
+    except OSError as err:
+        raise DataError(str(folder), what, f"cannot be listed ({err.strerror})") from err
+    if dirs:
+        return sorted(p for p in found if p.is_dir())
+    return sorted(p for p in found if suffixes is None or p.suffix.lower() in suffixes)
 
 
 def safe_name(name: str, source: str, field: str) -> str:
@@ -123,6 +157,21 @@ def name_from_path(path: str | Path, fallback: str) -> str:
     return cleaned or fallback
 
 
+def open_lock_file(path: str | Path, what: str) -> IO[str]:
+    """A lock file opened for reading and writing, created if missing, never through a
+    symlink (one planted there cannot make us write or truncate its target)."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    except OSError as err:
+        problem = "is a symlink" if path.is_symlink() else f"cannot be opened ({err.strerror})"
+        raise DataError(str(path), what, problem, "a plain lock file") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise DataError(str(path), what, "is not a regular file", "a plain lock file")
+    return os.fdopen(fd, "r+")
+
+
 def _umask() -> int:
     current = os.umask(0)
     os.umask(current)
@@ -134,22 +183,55 @@ def _fix_mode(path: Path, directory: bool) -> None:
     os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
 
 
+def _temporary_beside(path: Path) -> tuple[int, Path]:
+    """A new file (O_EXCL) in ``path``'s folder, with its suffix (writers choose a format by
+    it): what every write goes to before it is renamed into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent
+    )
+    return fd, Path(tmp)
+
+
+def _publish(tmp: Path, path: Path) -> None:
+    """fsync ``tmp``, give it normal permissions and rename it onto ``path`` (a symlink there
+    is replaced, never followed)."""
+    with open(tmp, "rb") as handle:
+        os.fsync(handle.fileno())
+    _fix_mode(tmp, directory=False)
+    os.replace(tmp, path)
+
+
 def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> Path:
     """Call ``write`` on a temporary file beside ``path``, fsync it, then rename it into place."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _temporary_beside(path)
     try:
         with os.fdopen(fd, "wb") as handle:
             write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        _fix_mode(Path(tmp), directory=False)
-        os.replace(tmp, path)
+        _publish(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """For writers that want a file name (OpenCV's video writer, ``imwrite``): they write to
+    the yielded temporary name beside ``path``, which is renamed onto ``path`` when the block
+    ends without an error (and removed otherwise)."""
+    path = Path(path)
+    fd, tmp = _temporary_beside(path)
+    os.close(fd)
+    try:
+        yield tmp
+        if tmp.stat().st_size == 0:
+            raise OSError(f"{path}: the writer wrote nothing")
+        _publish(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
@@ -168,7 +250,9 @@ def writable_output(out: str | Path, key: str, folder: bool) -> Path:
     if target.exists() and target.is_dir() != folder:
         found, wanted = ("a folder", "a file path") if target.is_dir() else ("a file", "a folder")
         raise DataError(str(out), key, f"is {found}", wanted)
-    ancestor = target if target.exists() else target.parent
+    if target.is_file() and not os.access(target, os.W_OK):
+        raise DataError(str(out), key, "an existing file you may not write", "a writable path")
+    ancestor = target if target.is_dir() else target.parent
     while not ancestor.exists():
         ancestor = ancestor.parent
     if not ancestor.is_dir():
@@ -236,8 +320,9 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
                 _fix_mode(Path(folder) / name, directory=True)
         _fix_mode(tmp, directory=True)
         if path.exists():
-            old = path.with_name(f".{path.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
+            # The old folder moves to a name of its own (never one that may already exist: a
+            # sibling of the user's must not be deleted), then goes once the new one is there.
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
             os.replace(path, old)
             os.replace(tmp, path)
             shutil.rmtree(old, ignore_errors=True)

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write_json, read_json
+from nemo_lab.core.files import atomic_write_json, open_lock_file, read_json
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
 PACKAGE_DIR = CONFIG_DIR.parent
@@ -41,6 +41,7 @@ CHECKPOINTS = "checkpoints"
 FIGURES = "figures"
 LOCK_FILE = ".lock"
 LAST_CHECKPOINT = "last.ckpt"
+MAX_LOG_BYTES = 64 << 20  # a stage's CSV log as readers take it (a 100-epoch run's: under 1 MB)
 # Config keys that do not change what a run computes: a resume may differ in these.
 VOLATILE_KEYS = (
     "ckpt_path",
@@ -94,6 +95,27 @@ def config_hash(config: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(trimmed, sort_keys=True).encode()).hexdigest()[:16]
 
 
+# When this process started: a Hydra job log written since is this run's, not the user's.
+PROCESS_STARTED = time.time()
+
+
+def foreign_entries(folder: Path) -> list[str]:
+    """What ``folder`` holds that no run of this process wrote: anything but the lock, this
+    process's Hydra log (``*.log`` written since it started) and, once claimed, the run's own
+    files (a folder with our ``run.json`` is a run's and holds nothing foreign)."""
+    if not folder.is_dir() or (folder / RUN_RECORD).is_file():
+        return []
+    out = []
+    for entry in sorted(folder.iterdir()):
+        if entry.name == LOCK_FILE and not entry.is_symlink():
+            continue
+        fresh = entry.stat(follow_symlinks=False).st_mtime >= PROCESS_STARTED - 1.0
+        if entry.suffix == ".log" and entry.is_file() and not entry.is_symlink() and fresh:
+            continue
+        out.append(entry.name)
+    return out
+
+
 class RunFolder:
     """One run folder: ``claim`` it (lock + run record), then the paths of what a run writes."""
 
@@ -117,14 +139,15 @@ class RunFolder:
         return read_json(self.record_path)
 
     def lock(self) -> None:
-        """Own the folder until ``release`` (or the process ends); refuse if another run does."""
+        """Own the folder until ``release`` (or the process ends); refuse if another run does.
+        The lock file is opened without following a symlink (a link planted there cannot make
+        us truncate or write its target)."""
         self.path.mkdir(parents=True, exist_ok=True)
-        handle = open(self.path / LOCK_FILE, "a+")  # noqa: SIM115 (held open while running)
+        handle = open_lock_file(self.path / LOCK_FILE, "run folder lock")
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            handle.seek(0)
-            owner = handle.read().strip() or "another process"
+            owner = handle.read(64).strip() or "another process"
             handle.close()
             raise DataError(
                 str(self.path), "run folder", f"in use by {owner}", "a folder no run owns now"
@@ -136,23 +159,67 @@ class RunFolder:
         self._lock = handle
 
     def release(self) -> None:
+        """Give the folder up; a finished run leaves no lock file behind."""
         if self._lock is not None:
+            (self.path / LOCK_FILE).unlink(missing_ok=True)
             fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
             self._lock = None
 
-    def forget_if_nothing_saved(self) -> None:
-        """After a first attempt failed before any checkpoint: drop its record, so the folder
-        holds no run (and may be removed or used again)."""
-        if not any((self.path / CHECKPOINTS).rglob("*.ckpt")):
-            self.record_path.unlink(missing_ok=True)
-            shutil.rmtree(self.path / HYDRA_DIR, ignore_errors=True)
+    def saved_anything(self) -> bool:
+        """Whether a checkpoint was written into the folder."""
+        return any((self.path / CHECKPOINTS).rglob("*.ckpt"))
+
+    def discard(self) -> None:
+        """After a first attempt ended in a user error: remove what the run wrote (everything
+        but the lock and this process's Hydra log: ``claim`` admits only a folder that holds
+        nothing else), so the folder holds no run and nothing of one."""
+        for entry in self.path.iterdir():
+            if entry.name == LOCK_FILE or entry.suffix == ".log":
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+
+    def _update(self, change: Any) -> None:
+        record = self.record()
+        if record is not None:
+            change(record)
+            atomic_write_json(self.record_path, record)
+
+    def end_attempt(self, outcome: dict[str, Any]) -> None:
+        """Record how the current attempt ended: ``{"finished": time}``, ``{"interrupted":
+        "SIGTERM"}`` or ``{"failed": "Error: message"}``."""
+        self._update(lambda record: record["attempts"][-1].update(outcome))
+
+    def stage_done(self, stage: str, best: dict[str, Any], checkpoint: Path | None) -> None:
+        """Record that ``stage`` trained to its end and which checkpoint holds its weights, so a
+        resume loads it instead of training any of its epochs again."""
+        entry = {"best": best, "checkpoint": None if checkpoint is None else str(checkpoint)}
+
+        def add(record: dict[str, Any]) -> None:
+            record.setdefault("stages", {})[stage] = entry
+
+        self._update(add)
+
+    def finished_stage(self, stage: str) -> dict[str, Any] | None:
+        """What ``stage_done`` recorded for ``stage`` (None: it has not finished)."""
+        return ((self.record() or {}).get("stages") or {}).get(stage)
 
     def claim(self, digest: str, resume: bool, identity: dict[str, Any]) -> int:
         """Start (or, with ``resume``, continue) the run with config hash ``digest``; returns the
         attempt number. Refuses, before writing anything, a folder that holds another run, a
         resume of a different config, and a resume of a folder that holds no run."""
         recorded = self.record()
+        foreign = foreign_entries(self.path)
+        if recorded is None and foreign:
+            raise DataError(
+                str(self.path),
+                "run folder",
+                f"holds files nemo_lab did not write ({', '.join(foreign[:3])})",
+                "a new or empty folder, or the folder of an earlier run (its run.json)",
+            )
         if recorded is None and resume:
             raise DataError(
                 str(self.path),
@@ -177,8 +244,10 @@ class RunFolder:
                 "the same experiment, seed and settings as the run being resumed",
             )
         attempts = [] if recorded is None else list(recorded.get("attempts", []))
-        attempts.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "resume": resume})
-        atomic_write_json(
-            self.record_path, {**identity, "config_hash": digest, "attempts": attempts}
+        attempts.append(
+            {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "resume": resume, "pid": os.getpid()}
         )
+        stages = {} if recorded is None else dict(recorded.get("stages") or {})
+        record = {**identity, "config_hash": digest, "attempts": attempts, "stages": stages}
+        atomic_write_json(self.record_path, record)
         return len(attempts)

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import random
+
+import numpy as np
+import torch
 
 from nemo_lab.core.errors import ConfigError
 
@@ -18,3 +22,10 @@ def check_seed(seed: object) -> None:
     """Refuse a run seed that numpy and torch cannot both take."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
         raise ConfigError("seed", f"{seed!r}", "an integer from 0 to 2**32 - 1")
+
+
+def reseed(seed: int) -> None:
+    """Set torch's, numpy's and Python's global random streams from one derived seed."""
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    random.seed(seed)

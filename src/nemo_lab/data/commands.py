@@ -59,7 +59,7 @@ def kitti(
     from nemo_lab.data.sources.store import is_dataset, write_dataset
 
     _logging()
-    guard_output(out, [root], replaceable=is_dataset)  # before reading anything
+    out = str(guard_output(out, [root], replaceable=is_dataset))  # before reading anything
     cfg = KittiConfig(
         layout=layout,
         classes=classes,

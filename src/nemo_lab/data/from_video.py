@@ -23,7 +23,7 @@ def dataset_from_video(
 ) -> Path:
     """Write ``out`` (one video, its tracks with flow). ``out`` is checked before any work: it
     may not be or hold an input, nor be a non-empty folder other than an earlier dataset."""
-    guard_output(out, [video, tracks, imu], replaceable=is_dataset)
+    out = str(guard_output(out, [video, tracks, imu], replaceable=is_dataset))
     first = next(read_frames(video))
     height, width = first.shape[:2]
     rate = fps or video_fps(video) or 10.0

@@ -166,6 +166,32 @@ def check_track(
         )
 
 
+# Beyond these an ego "motion" is a broken pose or IMU file, not a car: 100 m/s is 360 km/h;
+# a yaw rate of 3 rad/s turns a car through half a circle in a second.
+MAX_EGO_SPEED_MPS = 100.0
+MAX_EGO_YAW_RATE_RPS = 3.0
+
+
+def check_ego_motion(imu: np.ndarray, source: str, valid: np.ndarray | None = None) -> None:
+    """Refuse a speed or yaw rate no road vehicle has (a GPS jump, an angle of 1e30), naming
+    ``source`` and the first frame (frames marked not measured are not checked)."""
+    limits = (("speed", MAX_EGO_SPEED_MPS, "m/s"), ("yaw rate", MAX_EGO_YAW_RATE_RPS, "rad/s"))
+    for column, (name, limit, unit) in enumerate(limits):
+        wrong = ~(np.abs(imu[:, column]) <= limit)
+        if valid is not None:
+            wrong &= valid
+        bad = np.flatnonzero(wrong)
+        if bad.size:
+            frame = int(bad[0])
+            raise DataError(
+                source,
+                name,
+                f"{imu[frame, column]:.4g} {unit} at frame {frame}",
+                f"at most {limit:g} {unit}: the motion jumps between frames "
+                f"{max(frame - 1, 0)} and {frame}",
+            )
+
+
 def check_recording(rec: Recording, source: str | None = None) -> None:
     """Raise ``DataError`` naming file and field for the first problem found in ``rec``."""
     source = source or rec.video_id
@@ -176,6 +202,7 @@ def check_recording(rec: Recording, source: str | None = None) -> None:
         raise DataError(source, "frame_id", "no frames", "at least one frame")
     _shape(source, "imu", rec.ego_imu, (n, 2))
     _finite(source, "imu", rec.ego_imu)
+    check_ego_motion(rec.ego_imu, source, rec.ego_valid)
     if rec.ego_orb is not None:
         _shape(source, "orb", rec.ego_orb, (n, 3))
         _finite(source, "orb", rec.ego_orb)

@@ -8,6 +8,7 @@ into a 5 x 5 grid and the flow averaged per cell (summed-area table, vectorised 
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,7 @@ import cv2
 import numpy as np
 
 from nemo_lab.core.errors import ConfigError, DataError
-from nemo_lab.core.files import require_regular_file
+from nemo_lab.core.files import read_bytes_prefix, require_regular_file
 from nemo_lab.data.recording import FLOW_GRID
 
 DIS_PRESETS = {
@@ -115,20 +116,88 @@ def roi_pool(flow: np.ndarray, boxes: np.ndarray, grid: int = FLOW_GRID) -> np.n
     return (sums / area).astype(np.float32)
 
 
-def _frame_files(folder: Path) -> list[Path]:
-    files = sorted(
-        p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.name[0] != "."
-    )
-    if not files:
+MAX_FRAME_PIXELS = 64_000_000  # 8K video is 33 Mpx; a larger "frame" is refused undecoded
+_HEADER_BYTES = 1 << 20  # a JPEG's size can follow up to 64 KB of metadata segments
+_JPEG_FRAME_MARKERS = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def image_header_size(path: Path) -> tuple[int, int]:
+    """(width, height) of a PNG, JPEG or BMP file read from its header, without decoding it
+    (a 400 KB PNG can declare 20000 x 20000 pixels: 1.2 GB once decoded)."""
+    head = read_bytes_prefix(path, _HEADER_BYTES, "frame")
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if head[:2] == b"BM" and len(head) >= 26:
+        width = int.from_bytes(head[18:22], "little", signed=True)
+        return abs(width), abs(int.from_bytes(head[22:26], "little", signed=True))
+    if head[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 < len(head) and head[i] == 0xFF:
+            marker, length = head[i + 1], int.from_bytes(head[i + 2 : i + 4], "big")
+            if marker in _JPEG_FRAME_MARKERS:
+                height = int.from_bytes(head[i + 5 : i + 7], "big")
+                return int.from_bytes(head[i + 7 : i + 9], "big"), height
+            i += 2 + length
+    raise DataError(str(path), "frame", "not a PNG, JPEG or BMP image (no size in its header)")
+
+
+def check_frame_size(where: str, width: int, height: int) -> None:
+    """Refuse a frame that would decode to more than ``MAX_FRAME_PIXELS`` (or to nothing)."""
+    if not 0 < width * height <= MAX_FRAME_PIXELS:
+        raise DataError(
+            where, "frame", f"{width} x {height} px", f"at most {MAX_FRAME_PIXELS} pixels"
+        )
+
+
+def frame_files(folder: Path) -> list[Path]:
+    """A folder of frames in frame order: every image is named by its frame number
+    (``000042.png``), sorted by that number, not by the name's characters (``10.png`` after
+    ``9.png``), and the numbers run without a gap (a missing frame would shift every later
+    frame by one)."""
+    numbered = []
+    for path in folder.iterdir():
+        if path.suffix.lower() not in IMAGE_SUFFIXES or path.name.startswith("."):
+            continue
+        if not path.stem.isdigit():
+            raise DataError(
+                str(path), "frame", "not named by its frame number", "names like 000042.png"
+            )
+        numbered.append((int(path.stem), path))
+    if not numbered:
         raise DataError(str(folder), "frames", "no image files", f"files {IMAGE_SUFFIXES}")
-    return files
+    numbered.sort()
+    numbers = [n for n, _ in numbered]
+    pairs = list(itertools.pairwise(numbers))
+    twice = next((n for n, m in pairs if n == m), None)
+    if twice is not None:
+        raise DataError(str(folder), "frames", f"frame {twice} twice", "one image per frame")
+    gap = next((n for n, m in pairs if m != n + 1), None)
+    if gap is not None:
+        raise DataError(
+            str(folder),
+            "frames",
+            f"frame {gap + 1} missing (frames {numbers[0]}..{numbers[-1]})",
+            "one image for every frame",
+        )
+    return [path for _, path in numbered]
 
 
 def _decoded(source: Path) -> Iterator[tuple[str, np.ndarray]]:
-    """(where, BGR frame) of a video file or of a folder of images, in order."""
+    """(where, BGR frame) of a video file or of a folder of images, in order; each frame's size
+    is read from its header and checked before it is decoded."""
     if source.is_dir():
-        for path in _frame_files(source):
-            require_regular_file(path, "frame")
+        size = None
+        for path in frame_files(source):
+            header = image_header_size(path)
+            check_frame_size(str(path), *header)
+            if size is not None and header != size:
+                raise DataError(
+                    str(path),
+                    "frame",
+                    f"{header[0]} x {header[1]} px",
+                    f"{size[0]} x {size[1]} px like the first frame",
+                )
+            size = header
             frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
             if frame is None:
                 raise DataError(str(path), "frame", "unreadable image")
@@ -139,6 +208,9 @@ def _decoded(source: Path) -> Iterator[tuple[str, np.ndarray]]:
     if not capture.isOpened():
         raise DataError(str(source), "video", "OpenCV cannot open it")
     try:
+        width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
+        height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        check_frame_size(str(source), width, height)
         index = 0
         while True:
             ok, frame = capture.read()

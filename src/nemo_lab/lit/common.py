@@ -12,7 +12,7 @@ from torch import nn
 
 from nemo_lab.core.errors import TrainingDivergedError
 from nemo_lab.core.instantiate import build
-from nemo_lab.core.seeding import seed_for
+from nemo_lab.core.seeding import reseed, seed_for
 from nemo_lab.metrics import MinErrorCurve
 from nemo_lab.metrics.functional import CALIBRATION_KEYS
 
@@ -75,15 +75,24 @@ def optimisers(groups: list[tuple[str, nn.Module, dict, dict]]) -> dict[str, Any
     return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "epoch"}}
 
 
-class EpochSeed(L.Callback):
-    """Reseed torch at every epoch start from (seed, stage, epoch): dropout masks and sampled
-    noise of an epoch do not depend on what ran before, so a resumed run replays it exactly."""
+class StepSeed(L.Callback):
+    """Reseed every random stream (torch, numpy, Python) before each training batch from
+    (seed, stage, epoch, batch) and before each validation pass from (seed, stage, epoch):
+    dropout masks and sampled noise never depend on what ran before in the process (a
+    validation, a data loader drawing its base seed, a resume), so a run resumed from any
+    checkpoint trains on the very numbers the uninterrupted run did, and training does not
+    depend on validation (``run.replay``)."""
 
     def __init__(self, seed: int, stage: str):
         self.seed, self.stage = seed, stage
 
-    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        torch.manual_seed(seed_for(self.seed, self.stage, trainer.current_epoch))
+    def on_train_batch_start(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, batch: Any, batch_idx: int
+    ) -> None:
+        reseed(seed_for(self.seed, self.stage, trainer.current_epoch, batch_idx))
+
+    def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        reseed(seed_for(self.seed, self.stage, "validation", trainer.current_epoch))
 
 
 DECODER_RECOMPILE_LIMIT = 64  # distinct decoder graphs a process may compile (see below)

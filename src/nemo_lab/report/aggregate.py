@@ -90,7 +90,11 @@ def rows_of(
     by_task = {row.task_name: RowResult(row, stream) for row in rows}
     by_experiment = {row.experiment: by_task[row.task_name] for row in rows}
     left_out = []
+    seen: dict[tuple, RunRecord] = {}
     for run in runs:
+        if run.payload is not None and "evaluated" in run.payload:
+            left_out.append(f"{run.folder}: an evaluation (nemo-lab eval), not a training run")
+            continue
         result = by_task.get(run.task_name) or by_experiment.get(run.experiment)
         if result is None:
             continue
@@ -105,12 +109,24 @@ def rows_of(
             left_out.append(f"{run.folder}: {run.debug} run")
             continue
         key = group_key(run)
+        identity = (key, run.config.get("seed"), _fold(run))
+        if identity in seen:  # a copied run folder is the same run, not another seed
+            left_out.append(
+                f"{run.folder}: the same run as {seen[identity].folder} (config, seed and fold), "
+                "counted once"
+            )
+            continue
+        seen[identity] = run
         group = next((g for g in result.groups if g.key == key), None)
         if group is None:
             group = Group(key)
             result.groups.append(group)
         group.runs.append(run)
     return [by_task[row.task_name] for row in rows], left_out
+
+
+def _fold(run: RunRecord) -> int | None:
+    return ((run.config.get("data") or {}).get("folds") or {}).get("index")
 
 
 def claims(table: int, results: list[RowResult]) -> list[tuple[str, str, str]]:
@@ -124,7 +140,12 @@ def claims(table: int, results: list[RowResult]) -> list[tuple[str, str, str]]:
         out.append((text, *_compare(a, b, metrics, keys)))
     last = results[-1]
     learned = [r for r in results if r.group is not None]
-    if last.group is not None and _one_protocol(learned):
+    absent = [r.row.label for r in results if r.group is None]
+    if absent:
+        out.append(
+            ("RNN-AE is best on every metric", "not checked", f"rows without runs: {absent}")
+        )
+    elif _one_protocol(learned):
         wins = []
         for key, _, higher in metrics:
             values = {r.row.label: r.group.mean(r.stream, key) for r in learned}

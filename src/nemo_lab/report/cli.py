@@ -8,10 +8,27 @@ from pathlib import Path
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write_text, writable_output
+from nemo_lab.core.runfolder import FIGURES
 from nemo_lab.report.aggregate import rows_of
 from nemo_lab.report.collect import find_runs
 from nemo_lab.report.figures import report_figures
 from nemo_lab.report.render import render
+
+
+def _refuse_inputs_as_output(out: Path, records: list) -> None:
+    """The report writes ``out/results.*`` and ``out/figures/``: refuse an ``out`` that is or
+    lies inside one of the run folders it reads (it would replace that run's own figures), or
+    whose ``figures/`` holds one."""
+    figures = out / FIGURES
+    for record in records:
+        run = record.folder.resolve()
+        if out == run or out.is_relative_to(run) or run.is_relative_to(figures):
+            raise DataError(
+                str(out),
+                "out",
+                f"would write into the run folder {record.folder}, an input",
+                "a folder apart from the run folders the report reads",
+            )
 
 
 def report(
@@ -23,12 +40,12 @@ def report(
     allow_debug: bool = False,
 ) -> list[Path]:
     """Write the report of every requested table (default: each that has runs); the files."""
-    writable_output(out, "out", folder=True)
+    folder = writable_output(out, "out", folder=True)
     records = find_runs(runs)
+    _refuse_inputs_as_output(folder, records)
     tables = [table] if table is not None else [1, 2]
     if any(t not in (1, 2) for t in tables):
         raise DataError("report", "table", f"{table}", "1 or 2")
-    folder = Path(out)
     written = []
     for number in tables:
         results, left_out = rows_of(number, records, allow_debug)

@@ -18,8 +18,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omegaconf import OmegaConf
-
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import read_json
 from nemo_lab.core.runfolder import (
@@ -29,6 +27,7 @@ from nemo_lab.core.runfolder import (
     VOLATILE_KEYS,
     drop_keys,
 )
+from nemo_lab.core.tables import read_yaml
 
 ROW_KEYS = ("ego", "box", "task_name")  # what makes a row a row (excluded from the protocol)
 RUN_KEYS = ("seed", "data.folds.index")  # what varies between the runs of one row
@@ -93,10 +92,8 @@ def protocol_key(run: RunRecord) -> str:
 
 
 def _load_yaml(path: Path) -> dict[str, Any]:
-    try:
-        return OmegaConf.to_container(OmegaConf.load(path), resolve=False) or {}
-    except Exception as err:  # a broken config file is a problem of that run folder
-        raise DataError(str(path), "file", f"not a readable config ({err})") from err
+    """A run's config through the bounded YAML reader (an alias bomb is refused, not built)."""
+    return read_yaml(path, "config") or {}
 
 
 # What a run's metrics.json holds where the report and replay read it: a field of the wrong type
@@ -116,6 +113,9 @@ _TOP_LEVEL = {
 _STREAM_PARTS = {"per_video": (dict,), "temperature": (dict,), "flow": (bool,)}
 
 
+MAX_METRIC = 1e12  # no metric of ours comes near it; 1e308 would overflow a mean
+
+
 def _expect(path: Path, field: str, value: Any, types: tuple[type, ...], nullable: bool) -> None:
     ok = (value is None and nullable) or (
         isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
@@ -123,6 +123,8 @@ def _expect(path: Path, field: str, value: Any, types: tuple[type, ...], nullabl
     if not ok:
         names = " or ".join(t.__name__ for t in types) + (" or null" if nullable else "")
         raise DataError(str(path), field, f"{type(value).__name__} {str(value)[:40]!r}", names)
+    if isinstance(value, float) and not abs(value) <= MAX_METRIC:
+        raise DataError(str(path), field, f"{value!r}", f"a finite number below {MAX_METRIC:g}")
 
 
 def _mapping(path: Path, value: Any) -> dict[str, Any]:

@@ -18,13 +18,24 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.core.errors import OUT_OF_MEMORY, UserError
-from nemo_lab.core.runfolder import CONFIG_DIR, HYDRA_DIR, RUN_RECORD
+from nemo_lab.core.errors import (
+    DataError,
+    Interrupted,
+    UserError,
+    describe_error,
+    is_out_of_memory,
+)
+from nemo_lab.core.files import read_text
+from nemo_lab.core.runfolder import CONFIG_DIR, RUN_RECORD, foreign_entries
+from nemo_lab.core.signals import interruptible
+from nemo_lab.core.tables import check_yaml_text
 from nemo_lab.run.schema import register_configs
-from nemo_lab.run.sweep import record_failure
+from nemo_lab.run.sweep import interrupted_summary, record_failure
 
 log = logging.getLogger(__name__)
-SHARED_STAGES = "stages"  # in a sweep's folder: the stages its jobs share (run/stage_cache.py)
+SHARED_STAGES = "stages"
+MAX_CONFIG_FILES = 10_000
+MAX_CONFIG_BYTES = 1 << 20  # in a sweep's folder: the stages its jobs share (run/stage_cache.py)
 
 
 def normalise_overrides(argv: list[str]) -> list[str]:
@@ -41,13 +52,26 @@ def _hydra_files() -> dict[str, str]:
     }
 
 
-def _forget_empty_folder(folder: Path) -> None:
-    """After an error before any run started there, remove the folder Hydra made for it: one
-    that holds nothing but logs and the copy of the config (no run record, no result)."""
-    if folder.is_dir() and not (folder / RUN_RECORD).exists():
-        left = {p.name for p in folder.iterdir()} - {".lock", HYDRA_DIR}
-        if all(name.endswith(".log") for name in left):
-            shutil.rmtree(folder, ignore_errors=True)
+def _fresh(folder: Path) -> bool:
+    """Whether ``folder`` holds nothing but what this process made (the lock, its Hydra log)."""
+    return not (folder / RUN_RECORD).exists() and not foreign_entries(folder)
+
+
+def _forget_new_folder(folder: Path, fresh_at_start: bool) -> None:
+    """After an error before any run started there, remove the folder made for it, but only
+    one that was new when the job started and still holds nothing but its log and lock."""
+    if fresh_at_start and folder.is_dir() and _fresh(folder):
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _resume_hint(output_dir: Path) -> str:
+    overrides = [
+        o
+        for o in HydraConfig.get().overrides.task
+        if not o.startswith(("ckpt_path=", "hydra.run.dir="))
+    ]
+    command = " ".join(["python -m nemo_lab", *overrides, "ckpt_path=last"])
+    return f"{command} hydra.run.dir={output_dir}"
 
 
 def run_job(job, cfg: DictConfig) -> float | None:
@@ -56,21 +80,27 @@ def run_job(job, cfg: DictConfig) -> float | None:
     hc = HydraConfig.get()
     output_dir = Path(hc.runtime.output_dir)
     experiment = hc.runtime.choices.get("experiment")
+    fresh = _fresh(output_dir)
     try:
-        return job(cfg, output_dir, experiment)
+        with interruptible():
+            return job(cfg, output_dir, experiment)
+    except Interrupted as stop:
+        if hc.mode != RunMode.MULTIRUN:
+            _forget_new_folder(output_dir, fresh)
+            print(f"error: {stop}", file=sys.stderr)
+            if output_dir.is_dir() and (output_dir / RUN_RECORD).is_file():
+                print(f"resume with: {_resume_hint(output_dir)}", file=sys.stderr)
+            raise SystemExit(stop.exit_code) from None
+        raise  # stops the sweep; the entry point says which jobs ran
     except Exception as error:
         if hc.mode == RunMode.MULTIRUN:
             # One failed job must not stop the sweep: record it, let the others run; a
             # search (Optuna) records the trial as infinitely bad and goes on.
-            record_failure(output_dir, experiment, cfg.get("seed"), error)
+            record_failure(output_dir, experiment, cfg.get("seed"), error, fresh)
             return math.inf
-        if isinstance(error, UserError):
-            _forget_empty_folder(output_dir)
-            print(f"error: {error}", file=sys.stderr)
-            raise SystemExit(1) from None
-        if isinstance(error, MemoryError):  # a folder with results so far stays
-            _forget_empty_folder(output_dir)
-            print(f"error: {OUT_OF_MEMORY} ({error})", file=sys.stderr)
+        if isinstance(error, UserError | OSError) or is_out_of_memory(error):
+            _forget_new_folder(output_dir, fresh)
+            print(f"error: {describe_error(error)}", file=sys.stderr)
             raise SystemExit(1) from None
         raise
 
@@ -83,7 +113,12 @@ def _train_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> flo
     if hc.mode == RunMode.MULTIRUN and cfg.reuse_stages:
         shared = Path(cfg.paths.stage_dir or Path(hc.sweep.dir) / SHARED_STAGES)
     payload = run(
-        cfg, output_dir, experiment=experiment, hydra_files=_hydra_files(), stage_cache=shared
+        cfg,
+        output_dir,
+        experiment=experiment,
+        hydra_files=_hydra_files(),
+        stage_cache=shared,
+        start_if_new=hc.mode == RunMode.MULTIRUN,
     )
     print(format_metrics(payload))
     return (payload.get("best_val") or {}).get("value")
@@ -94,16 +129,50 @@ def _train_app(cfg: DictConfig) -> float | None:
     return run_job(_train_job, cfg)
 
 
+def _config_dirs(argv: list[str]) -> list[Path]:
+    """The config folders a command composes from besides ours: ``--config-dir``/``-cd``
+    and our ``conf/local/`` (a user's machine settings)."""
+    dirs = [CONFIG_DIR / "local"]
+    for i, arg in enumerate(argv):
+        if arg in ("--config-dir", "-cd") and i + 1 < len(argv):
+            dirs.append(Path(argv[i + 1]))
+        elif arg.startswith("--config-dir="):
+            dirs.append(Path(arg.split("=", 1)[1]))
+    return [d for d in dirs if d.is_dir()]
+
+
+def check_config_files(argv: list[str]) -> None:
+    """Every YAML file Hydra may read from a user's config folder, through the bounded YAML
+    check first: an alias bomb is refused in one line instead of hanging the composition."""
+    for folder in _config_dirs(argv):
+        for count, path in enumerate(sorted(folder.rglob("*.yaml"))):
+            if count >= MAX_CONFIG_FILES:
+                raise DataError(str(folder), "config files", f"more than {MAX_CONFIG_FILES}")
+            check_yaml_text(read_text(path, MAX_CONFIG_BYTES, "config"), str(path), "config")
+
+
 def _call(app, argv: list[str]) -> int:
     register_configs()
+    try:
+        check_config_files(argv)
+    except UserError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
     sys.argv = [sys.argv[0], *normalise_overrides(argv)]
     try:
-        app()
+        with interruptible():
+            app()
     except SystemExit as exit_:
         if isinstance(exit_.code, str):  # a message, e.g. the failed jobs of a sweep
             print(exit_.code, file=sys.stderr)
             return 1
         return exit_.code or 0
+    except Interrupted as stop:  # a sweep stopped by a signal: say what ran and what did not
+        print(f"error: {interrupted_summary(stop.name)}", file=sys.stderr)
+        return stop.exit_code
+    except OSError as error:  # Hydra could not make the run folder or write its log
+        print(f"error: {describe_error(error)}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -19,8 +19,9 @@ from nemo_lab.data.batch import Batch
 from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.loading import LoadedData
 from nemo_lab.lit.box_task import BoxTask
-from nemo_lab.lit.common import EpochSeed, compile_decoders
+from nemo_lab.lit.common import StepSeed, compile_decoders
 from nemo_lab.lit.ego_task import CURVE_MAX_K, EgoTask
+from nemo_lab.run.checkpoint import AtomicCheckpointIO
 from nemo_lab.run.schema import Prior, Stream
 
 
@@ -198,7 +199,7 @@ def trainer(
     for key, node in (cfg.logger or {}).items():
         partial = build(node, f"logger.{key}")
         loggers.append(partial(**_stage_kwargs(partial, stage, attempt)))
-    callbacks: list[L.Callback] = [EpochSeed(int(cfg.seed), stage)]
+    callbacks: list[L.Callback] = [StepSeed(int(cfg.seed), stage)]
     checkpoint = None
     for key, node in (cfg.callbacks or {}).items():
         partial = build(node, f"callbacks.{key}")
@@ -228,5 +229,6 @@ def trainer(
         default_root_dir=str(output_dir),
         enable_model_summary=False,
         enable_checkpointing=checkpoint is not None,
+        plugins=[AtomicCheckpointIO()],
     )
     return trainer_, checkpoint

@@ -13,10 +13,12 @@ optimiser or any other ``_target_`` of the file is ever built.
 from __future__ import annotations
 
 import io
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import torch
+from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -41,6 +43,18 @@ def local_path(given: str | Path) -> Path:
     return Path(text)
 
 
+def _why(err: Exception) -> str:
+    """What is wrong with an unreadable checkpoint, in our words: torch's advice to load it
+    with ``weights_only=False`` (running whatever it names) is never passed on."""
+    text = str(err)
+    named = re.search(r"unsupported GLOBAL ([\w.]+)", text)
+    if named:
+        return f"it names {named.group(1)}: a file of ours holds only tensors and plain data"
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    lines = [line for line in lines if "weights_only" not in line and "torch.load" not in line]
+    return lines[0][:200] if lines else type(err).__name__
+
+
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
     """The content of a checkpoint file, checked to be one of ours."""
     path = local_path(path)
@@ -48,9 +62,8 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         content = torch.load(io.BytesIO(payload), map_location="cpu", weights_only=True)
     except Exception as err:  # a corrupt file can make the unpickler raise almost anything
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise DataError(
-            str(path), "ckpt", f"not a readable checkpoint ({first})", "a nemo_lab .ckpt"
+            str(path), "ckpt", f"not a readable checkpoint ({_why(err)})", "a nemo_lab .ckpt"
         ) from err
     if not isinstance(content, dict):
         raise DataError(str(path), "ckpt", f"holds a {type(content).__name__}", "a nemo_lab .ckpt")
@@ -204,6 +217,19 @@ def load_task(path: str | Path) -> tuple[Any, dict[str, Any]]:
             str(file), "state_dict", f"does not fit its own description ({first})"
         ) from None
     return task.eval(), dict(hparams["meta"])
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint writer, through our one writer: each checkpoint goes to a
+    temporary file in its own folder, is synced and renamed into place, so a run killed while
+    ``last.ckpt`` is written keeps the previous one whole (on any filesystem)."""
+
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: Any, storage_options: Any = None
+    ) -> None:
+        if storage_options is not None:
+            raise TypeError("storage_options are not supported by nemo_lab's checkpoint writer")
+        atomic_write(Path(path), lambda handle: torch.save(checkpoint, handle))
 
 
 def save_final(task: Any, folder: Any) -> Path:

@@ -15,10 +15,17 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.cpus import check_threads
-from nemo_lab.core.errors import ConfigError
+from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import atomic_write_json, atomic_write_text
 from nemo_lab.core.instantiate import plain
-from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, git_revision
+from nemo_lab.core.runfolder import (
+    CONFIG_FILE,
+    METRICS_FILE,
+    RUN_RECORD,
+    RunFolder,
+    foreign_entries,
+    git_revision,
+)
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
 from nemo_lab.run.build import eval_modes
@@ -39,8 +46,6 @@ def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConf
 
 def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     """Score the checkpoint on ``cfg.split``; write and return the ``metrics.json`` payload."""
-    import lightning as L
-
     started = time.perf_counter()
     if cfg.split not in SPLITS:
         raise ConfigError("split", f"{cfg.split!r}", " | ".join(SPLITS))
@@ -52,53 +57,74 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     folder = RunFolder(output_dir)
     folder.lock()
     try:
-        task, meta = load_task(cfg.ckpt)
-        data_cfg = _data_config(cfg, meta, str(final_checkpoint(cfg.ckpt)))
-        if cfg.k is not None:
-            task.k = int(cfg.k)
-        atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
-        if cfg.threads:
-            torch.set_num_threads(cfg.threads)
-        kind = "ego" if hasattr(task, "model") else "box"
-        source = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
-        use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
-        dm = WindowDataModule(data_cfg, kind, source, use_flow, modes=eval_modes(task.k))
-        dm.setup()
-        if kind == "box":
-            if use_flow and not dm.use_flow:
-                raise ConfigError("data", "has no flow", "data with flow for this model")
-            task.use_image_size(dm.data.image_size)
-        trainer = L.Trainer(
-            **{k: v for k, v in OmegaConf.to_container(cfg.trainer).items() if k != "max_epochs"},
-            logger=False,
-            enable_checkpointing=False,
-            enable_model_summary=False,
+        foreign = foreign_entries(folder.path) or (
+            [RUN_RECORD] if folder.record_path.exists() else []
         )
-        seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
-        torch.manual_seed(seed_for(seed, f"test_{kind}"))  # as the training run's test
-        task.set_videos([rec.video_id for rec in dm.data.recordings])
-        trainer.test(task, dataloaders=dm.loader(cfg.split), verbose=False)
-        results = task.test_results()
-        results["per_video"] = task.per_video()
-        if kind == "box":
-            results["flow"] = dm.use_flow
-        payload = {
-            "experiment": meta.get("experiment"),
-            "seed": meta.get("seed"),
-            "evaluated": {
-                "ckpt": str(final_checkpoint(cfg.ckpt)),
-                "split": cfg.split,
-                "k": task.k,
-                "trained_config_hash": meta.get("config_hash"),
-            },
-            "data": dm.data.description,
-            "k": task.k,
-            "git_rev": git_revision(),
-            "runtime_s": round(time.perf_counter() - started, 2),
-            kind: results,
-            "min_error_vs_k": {kind: task.test_curve_results()} if task.stochastic else {},
-        }
-        atomic_write_json(folder.path / METRICS_FILE, payload)
-        return payload
+        if foreign:
+            raise DataError(
+                str(folder.path),
+                "hydra.run.dir",
+                f"holds files this evaluation did not write ({', '.join(foreign[:3])})",
+                "a new or empty folder for the evaluation's results",
+            )
+        try:
+            return _evaluate(cfg, folder, started)
+        except BaseException:
+            folder.discard()  # the folder was new: an evaluation leaves its metrics or nothing
+            raise
     finally:
         folder.release()
+
+
+def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, Any]:
+    """``evaluate`` in its claimed, new folder."""
+    import lightning as L
+
+    task, meta = load_task(cfg.ckpt)
+    data_cfg = _data_config(cfg, meta, str(final_checkpoint(cfg.ckpt)))
+    if cfg.k is not None:
+        task.k = int(cfg.k)
+    atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    kind = "ego" if hasattr(task, "model") else "box"
+    source = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
+    use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
+    dm = WindowDataModule(data_cfg, kind, source, use_flow, modes=eval_modes(task.k))
+    dm.setup()
+    if kind == "box":
+        if use_flow and not dm.use_flow:
+            raise ConfigError("data", "has no flow", "data with flow for this model")
+        task.use_image_size(dm.data.image_size)
+    trainer = L.Trainer(
+        **{k: v for k, v in OmegaConf.to_container(cfg.trainer).items() if k != "max_epochs"},
+        logger=False,
+        enable_checkpointing=False,
+        enable_model_summary=False,
+    )
+    seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
+    torch.manual_seed(seed_for(seed, f"test_{kind}"))  # as the training run's test
+    task.set_videos([rec.video_id for rec in dm.data.recordings])
+    trainer.test(task, dataloaders=dm.loader(cfg.split), verbose=False)
+    results = task.test_results()
+    results["per_video"] = task.per_video()
+    if kind == "box":
+        results["flow"] = dm.use_flow
+    payload = {
+        "experiment": meta.get("experiment"),
+        "seed": meta.get("seed"),
+        "evaluated": {
+            "ckpt": str(final_checkpoint(cfg.ckpt)),
+            "split": cfg.split,
+            "k": task.k,
+            "trained_config_hash": meta.get("config_hash"),
+        },
+        "data": dm.data.description,
+        "k": task.k,
+        "git_rev": git_revision(),
+        "runtime_s": round(time.perf_counter() - started, 2),
+        kind: results,
+        "min_error_vs_k": {kind: task.test_curve_results()} if task.stochastic else {},
+    }
+    atomic_write_json(folder.path / METRICS_FILE, payload)
+    return payload

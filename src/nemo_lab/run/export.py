@@ -91,8 +91,7 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
     """Write the row's mean forecaster; returns the path."""
     if format not in FORMATS:
         raise DataError(str(out), "format", f"{format!r}", " | ".join(FORMATS))
-    out = Path(out)
-    writable_output(out, "out", folder=False)
+    out = writable_output(out, "out", folder=False)
     if out.resolve() == local_path(ckpt).resolve():
         raise DataError(str(out), "out", "is the checkpoint", "another file")
     model, t_obs = forecaster(ckpt)

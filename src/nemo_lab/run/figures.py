@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from nemo_lab.core.geometry import xyxy_to_cxcywh
+from nemo_lab.core.runfolder import MAX_LOG_BYTES
+from nemo_lab.core.tables import csv_rows
 from nemo_lab.lit.box_task import BOX_MIN_VARIANCE_PX2
 from nemo_lab.models.baselines import ConstVelEgo
 
@@ -94,8 +95,8 @@ def training_curves(run_folder: Path) -> dict[str, dict[str, list]]:
         attempts = sorted((run_folder / "csv" / stage).glob("attempt_*/metrics.csv"))
         if not attempts:
             continue
-        with attempts[-1].open() as handle:
-            rows = list(csv.DictReader(handle))
+        header, lines = csv_rows(attempts[-1], "csv log", limit=MAX_LOG_BYTES)
+        rows = [dict(zip(header, row, strict=True)) for _, row in lines]
         series: dict[str, list] = {"epoch": [], "train/loss": [], "val/loss": [], "val/ade": []}
         for epoch in sorted({int(r["epoch"]) for r in rows if r.get("epoch")}):
             series["epoch"].append(epoch)

@@ -104,8 +104,7 @@ def predict(
     chunk = agents_per_batch(CHUNK, k, DataConfig.eval_rollouts)
     if chunk < 1:
         raise DataError("arguments", "k", f"{k}", f"<= {DataConfig.eval_rollouts} modes")
-    writable_output(out, "out", folder=True)  # now, not after the flow of the whole video
-    out_dir = Path(out)
+    out_dir = writable_output(out, "out", folder=True)  # now, not after the whole video's flow
     written = {"forecasts": out_dir / "forecasts.jsonl", "video": out_dir / "forecast.mp4"}
     inputs = {Path(p).resolve() for p in (ckpt, video, tracks, imu)}
     for path in written.values():
@@ -124,7 +123,16 @@ def predict(
     torch.manual_seed(seed)
     first = next(read_frames(video))
     size = (first.shape[1], first.shape[0])
-    rate = fps or video_fps(video) or 10.0
+    dt = float(meta.get("dt", 0.1))
+    rate = fps or video_fps(video) or 1.0 / dt
+    if abs(1.0 / rate - dt) > 0.01 * dt:
+        raise DataError(
+            video,
+            "fps",
+            f"{rate:g} frames/s (a step of {1.0 / rate:.4g} s)",
+            f"{1.0 / dt:g} frames/s, the rate the model was trained at (dt {dt:g} s): each of "
+            "its steps is one such interval; resample the video, or give fps= its true rate",
+        )
     rec = recording_from_tables(
         name_from_path(video, "video"), tracks, imu, size, 1.0 / rate, frame_offset
     )

@@ -1,8 +1,8 @@
 """``nemo-lab replay runs=DIR every=[2,4] patience=[8] stage=box``: what other validation
 intervals and early-stopping patiences would have chosen, without training again.
 
-Training does not depend on validation: ``EpochSeed`` reseeds torch at every training epoch's
-start and a validation pass changes no weight, so the validation curve a run logged is the
+Training does not depend on validation: ``StepSeed`` reseeds every random stream before each
+training batch and a validation pass changes no weight, so the validation curve a run logged is the
 curve that any schedule validating a subset of its epochs would have seen. Replaying a schedule
 (validate every ``every``-th epoch, stop after ``patience`` epochs without a new best, as
 ``run.build.trainer`` turns it into validations) on the curve gives that schedule's
@@ -15,7 +15,6 @@ is replayed as the trainer runs it (at most the stage's epochs), and one the tra
 
 from __future__ import annotations
 
-import csv
 import math
 import statistics
 from dataclasses import dataclass
@@ -26,7 +25,8 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.runfolder import CONFIG_FILE
+from nemo_lab.core.runfolder import CONFIG_FILE, MAX_LOG_BYTES
+from nemo_lab.core.tables import csv_rows
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.report.collect import find_runs
@@ -83,10 +83,13 @@ def replay(curve: Curve, every: int, patience_epochs: int) -> Choice | None:
     return Choice(best, best_epoch, curve.max_epochs, validations)
 
 
-def _rows(path: Path) -> list[tuple[str, dict[str, str]]]:
-    """Each row of a CSV log with where it is (``file:line``; line 1 is the header)."""
-    with path.open(newline="") as handle:
-        return [(f"{path}:{n}", row) for n, row in enumerate(csv.DictReader(handle), start=2)]
+def _rows(path: Path, columns: tuple[str, ...]) -> list[tuple[str, dict[str, str]]]:
+    """Each row of a CSV log with where it is (``file:line``; line 1 is the header), only the
+    ``columns`` a replay reads (through the bounded reader: a FIFO, ``/dev/zero`` or a huge
+    file is refused, never read without end)."""
+    header, rows = csv_rows(path, "csv log", limit=MAX_LOG_BYTES)
+    keep = [(i, name) for i, name in enumerate(header) if name in columns]
+    return [(f"{path}:{n}", {name: row[i] for i, name in keep}) for n, row in rows]
 
 
 def _number(where: str, row: dict[str, str], key: str, cast: type) -> Any:
@@ -110,10 +113,10 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
         cfg = OmegaConf.create(record.config)
         for name in ("ego",) if stage == "ego" else ("box", "joint"):
             logs = sorted((record.folder / "csv" / name).glob("attempt_*/metrics.csv"))
-            rows = [row for log in logs for row in _rows(log)]
+            monitors = EGO_MONITORS if name == "ego" else (BoxTask.monitor,)
+            rows = [row for log in logs for row in _rows(log, ("epoch", *monitors))]
             if not rows:
                 continue
-            monitors = EGO_MONITORS if name == "ego" else (BoxTask.monitor,)
             key = next((m for m in monitors if m in rows[0][1]), None)
             if key is None:
                 wanted = " or ".join(monitors)

@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from nemo_lab.core.files import atomic_directory, atomic_write_json, read_json
+from nemo_lab.core.files import atomic_directory, atomic_write_json, open_lock_file, read_json
 from nemo_lab.core.runfolder import config_hash, git_revision
 from nemo_lab.run.checkpoint import read_checkpoint
 
@@ -84,7 +84,7 @@ class StageCache:
     def claim(self, stage: str, key: str) -> Iterator[None]:
         """Hold the key's lock (blocking: another job may be training this stage now)."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        with open(self.folder / f"{stage}-{key}.lock", "a") as handle:
+        with open_lock_file(self.folder / f"{stage}-{key}.lock", "shared stage lock") as handle:
             fcntl.flock(handle, fcntl.LOCK_EX)
             try:
                 yield

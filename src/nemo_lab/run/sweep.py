@@ -1,28 +1,56 @@
 """Failure-resistant sweeps: in a multirun one job's exception is recorded in its run folder
 (``error.json``) and the other jobs go on; when the sweep ends, a Hydra callback reports the
-failed jobs and makes the command exit non-zero."""
+failed jobs and makes the command exit non-zero. A sweep folder that already holds the runs of
+an earlier sweep is refused at the start (unless ``ckpt_path=last`` resumes that sweep), and an
+interrupted sweep says which of its jobs finished, which stopped and which never ran."""
 
 from __future__ import annotations
 
 import logging
+import os
 import traceback
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from hydra.experimental.callback import Callback
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.core.files import atomic_write_json
-from nemo_lab.core.runfolder import ERROR_FILE
+from nemo_lab.core.files import atomic_write_json, read_json
+from nemo_lab.core.runfolder import ERROR_FILE, METRICS_FILE, RUN_RECORD, foreign_entries
 
 log = logging.getLogger(__name__)
+BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+
+
+def owns_folder(output_dir: str | Path, fresh_at_start: bool) -> bool:
+    """Whether a job may write into ``output_dir``: it was new when the job started, or it
+    holds the run record of an attempt of this process."""
+    folder = Path(output_dir)
+    if fresh_at_start:
+        return True
+    if not (folder / RUN_RECORD).is_file():
+        return False
+    try:
+        attempts = read_json(folder / RUN_RECORD).get("attempts") or [{}]
+    except Exception:  # an unreadable record is no proof of ownership
+        return False
+    return attempts[-1].get("pid") == os.getpid()
 
 
 def record_failure(
-    output_dir: str | Path, experiment: str | None, seed: int, error: BaseException
-) -> Path:
-    """Write what went wrong into the job's run folder (atomically) and log it."""
+    output_dir: str | Path,
+    experiment: str | None,
+    seed: int,
+    error: BaseException,
+    fresh_at_start: bool,
+) -> Path | None:
+    """Write what went wrong into the job's run folder (atomically) and log it; never into a
+    folder that holds somebody else's files or another run (then it is only logged)."""
     log.error("job failed: %s: %s", type(error).__name__, error)
+    if not owns_folder(output_dir, fresh_at_start):
+        log.error("not recorded in %s: the folder is not this job's", output_dir)
+        return None
     return atomic_write_json(
         Path(output_dir) / ERROR_FILE,
         {
@@ -34,8 +62,115 @@ def record_failure(
     )
 
 
-class ReportFailedJobs(Callback):
-    """At the end of a multirun, list the jobs that left an ``error.json`` and fail the command."""
+@dataclass
+class SweepPlan:
+    """The sweep this process launched: its folder and, for the basic sweeper, every job's
+    overrides in launch order (job n runs in ``folder/n``)."""
+
+    folder: Path | None = None
+    jobs: list[list[str]] = field(default_factory=list)
+
+
+PLAN = SweepPlan()  # set by the callback when a multirun starts in this process
+
+
+def _planned_jobs(config: DictConfig) -> list[list[str]]:
+    if OmegaConf.select(config, "hydra.sweeper._target_") != BASIC_SWEEPER:
+        return []
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides(list(config.hydra.overrides.task))
+    batches = BasicSweeper.split_arguments(parsed, None)
+    return [job for batch in batches for job in batch]
+
+
+def _earlier_runs(sweep_dir: Path) -> list[Path]:
+    if not sweep_dir.is_dir():
+        return []
+    return sorted(p for p in sweep_dir.iterdir() if (p / RUN_RECORD).is_file())
+
+
+def job_status(folder: Path) -> str:
+    """finished | failed | interrupted | stopped (running when the sweep stopped) | not run"""
+    if (folder / METRICS_FILE).is_file():
+        return "finished"
+    if (folder / ERROR_FILE).is_file():
+        return "failed"
+    if not (folder / RUN_RECORD).is_file():
+        return "not run"
+    try:
+        last = (read_json(folder / RUN_RECORD).get("attempts") or [{}])[-1]
+    except Exception:
+        return "stopped"
+    return "interrupted" if "interrupted" in last else "stopped"
+
+
+def interrupted_summary(signal_name: str) -> str:
+    """What an interrupted sweep leaves: each job's status, the jobs that never ran by their
+    overrides, and how to go on."""
+    if PLAN.folder is None:
+        return f"interrupted by {signal_name}"
+    if not PLAN.jobs:
+        runs = _earlier_runs(PLAN.folder)
+        done = sum(job_status(p) == "finished" for p in runs)
+        return (
+            f"sweep in {PLAN.folder} interrupted by {signal_name}: {done} of the {len(runs)} "
+            "jobs started had finished; the sweeper's remaining trials did not run"
+        )
+    statuses = [job_status(PLAN.folder / str(n)) for n in range(len(PLAN.jobs))]
+    counts = {s: statuses.count(s) for s in dict.fromkeys(statuses)}
+    lines = [
+        f"sweep in {PLAN.folder} interrupted by {signal_name}: "
+        + ", ".join(f"{n} {status}" for status, n in counts.items())
+        + f" of {len(PLAN.jobs)} jobs"
+    ]
+    for n, (status, job) in enumerate(zip(statuses, PLAN.jobs, strict=True)):
+        if status != "finished":
+            lines.append(f"  job {n} ({status}): {' '.join(job)}")
+    lines.append(
+        "go on with the same command plus ckpt_path=last (finished jobs are kept, stopped ones "
+        "resume, the rest start)"
+    )
+    return "\n".join(lines)
+
+
+def _makeable(folder: Path, key: str) -> None:
+    """Make ``folder`` (Hydra writes its log there first) or exit with one line saying why."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(13, "Permission denied", str(folder))
+    except OSError as err:
+        raise SystemExit(f"error: {folder}: {key}: cannot be written ({err.strerror})") from None
+
+
+class FolderChecks(Callback):
+    """The folders a Hydra app writes into, checked before any job: a run folder that cannot
+    be made is one line (not Hydra's traceback); a sweep folder holding an earlier sweep's runs
+    is refused and the plan noted; at a sweep's end the jobs that left an ``error.json`` are
+    listed and the command fails."""
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        _makeable(Path(config.hydra.run.dir), "hydra.run.dir")
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(config.hydra.sweep.dir)
+        earlier = _earlier_runs(sweep_dir)
+        if earlier and OmegaConf.select(config, "ckpt_path") != "last":
+            raise SystemExit(
+                f"error: {sweep_dir}: hydra.sweep.dir: already holds the runs of an earlier "
+                f"sweep ({len(earlier)} run folders) (expected a new folder, or ckpt_path=last "
+                "to go on with that sweep)"
+            )
+        _makeable(sweep_dir.parent, "hydra.sweep.dir")
+        foreign = [] if earlier else foreign_entries(sweep_dir)
+        if foreign:
+            raise SystemExit(
+                f"error: {sweep_dir}: hydra.sweep.dir: holds files nemo_lab did not write "
+                f"({', '.join(foreign[:3])}) (expected a new or empty folder)"
+            )
+        PLAN.folder, PLAN.jobs = sweep_dir, _planned_jobs(config)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)

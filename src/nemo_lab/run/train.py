@@ -24,10 +24,17 @@ import torch
 from lightning.fabric.utilities.rank_zero import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
-from nemo_lab.core.errors import ConfigError
-from nemo_lab.core.files import atomic_write_json, atomic_write_text
+from nemo_lab.core.errors import ConfigError, Interrupted, UserError
+from nemo_lab.core.files import atomic_write_json, atomic_write_text, read_json
 from nemo_lab.core.instantiate import plain
-from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, config_hash, git_revision
+from nemo_lab.core.runfolder import (
+    CHECKPOINTS,
+    CONFIG_FILE,
+    METRICS_FILE,
+    RunFolder,
+    config_hash,
+    git_revision,
+)
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.run import build
 from nemo_lab.run.checkpoint import checkpoint_stage, local_path, read_checkpoint, save_final
@@ -49,9 +56,14 @@ class Resume:
     file_stage: str | None = None
 
     def path(self, folder: RunFolder, stage: str) -> str | None:
+        """The checkpoint ``stage`` resumes from, checked to be a readable one of ours (a
+        damaged ``last.ckpt`` is an error naming it, not a traceback from deep in Lightning)."""
         if self.last:
             last = folder.last_checkpoint(stage)
-            return str(last) if last.is_file() else None
+            if not last.is_file():
+                return None
+            read_checkpoint(last)
+            return str(last)
         return str(self.file) if self.file_stage == stage else None
 
     def skips(self, stage: str, order: list[str]) -> bool:
@@ -96,18 +108,32 @@ def _fit(
     resume: Resume,
     attempt: int,
 ) -> dict[str, Any]:
-    """Train one stage; restore its best checkpoint; return the best validation score."""
+    """Train one stage; restore its best checkpoint; return the best validation score. A stage
+    this run folder records as finished (a resumed run) is not trained again: its kept
+    checkpoint is loaded."""
+    done = folder.finished_stage(stage) if resume.last else None
+    if done is not None:
+        if done["checkpoint"] is not None:
+            task.load_state_dict(read_checkpoint(folder.path / done["checkpoint"])["state_dict"])
+        log.info("%s: finished in an earlier attempt, not trained again", stage)
+        return done["best"]
     trainer, checkpoint = build.trainer(cfg, folder.path, stage, epochs, task.monitor, attempt)
     trainer.fit(
         task, datamodule=datamodule, ckpt_path=resume.path(folder, stage), weights_only=True
     )
     best = {"stage": stage, "monitor": task.monitor, "value": None}
-    if checkpoint is not None and checkpoint.best_model_path:
-        state = read_checkpoint(Path(checkpoint.best_model_path))
+    kept = Path(checkpoint.best_model_path) if checkpoint and checkpoint.best_model_path else None
+    # Only a checkpoint this stage keeps in this folder (a resumed checkpoint's record of its
+    # best one may name a file anywhere).
+    if kept is not None and kept.parent.resolve() == folder.checkpoint_dir(stage).resolve():
+        state = read_checkpoint(kept)
         task.load_state_dict(state["state_dict"])
-        log.info("%s: restored best checkpoint %s", stage, checkpoint.best_model_path)
+        log.info("%s: restored best checkpoint %s", stage, kept)
         score = checkpoint.best_model_score  # None when resumed from another folder's file
         best["value"] = None if score is None else float(score)
+    else:
+        kept = None
+    folder.stage_done(stage, best, None if kept is None else Path(CHECKPOINTS) / stage / kept.name)
     return best
 
 
@@ -174,12 +200,15 @@ def run(
     experiment: str | None = None,
     hydra_files: dict[str, str] | None = None,
     stage_cache: str | Path | None = None,
+    start_if_new: bool = False,
 ) -> dict[str, Any]:
     """Train and test the row ``cfg`` describes; write and return its ``metrics.json`` payload.
 
     The run folder is claimed first (lock; a resume must have the recorded config's hash);
     nothing is written before that. ``hydra_files`` (name -> text) go into ``RUN/.hydra/``.
     ``stage_cache``: a folder of stages shared with the other jobs of a sweep (``StageCache``).
+    A resume (``ckpt_path=last``) of a run that finished returns its metrics and trains
+    nothing; ``start_if_new`` (a sweep going on) starts a run whose folder holds none yet.
     """
     started = time.perf_counter()
     check_config(cfg)
@@ -199,21 +228,44 @@ def run(
         return _run_stages(cfg, folder, experiment, digest, stages, resume, 1, started, shared)
     folder.lock()
     try:
+        if resume.last and start_if_new and folder.record() is None:
+            resume = Resume()
+        finished = _finished_payload(folder, digest) if resume.last else None
+        if finished is not None:
+            log.info("%s: this run finished in an earlier attempt; nothing to resume", folder.path)
+            return finished
         identity = {"experiment": experiment or str(cfg.task_name), "seed": int(cfg.seed)}
         attempt = folder.claim(digest, resume.last, identity)
         atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(resolved))
         for name, text in (hydra_files or {}).items():
             atomic_write_text(folder.path / CONFIG_FILE.replace("config.yaml", name), text)
         try:
-            return _run_stages(
+            payload = _run_stages(
                 cfg, folder, experiment, digest, stages, resume, attempt, started, shared
             )
-        except Exception:
-            if attempt == 1:
-                folder.forget_if_nothing_saved()
+        except Interrupted as stop:
+            folder.end_attempt({"interrupted": stop.name})
             raise
+        except BaseException as error:
+            if attempt == 1 and isinstance(error, UserError) and not folder.saved_anything():
+                folder.discard()
+            else:
+                folder.end_attempt({"failed": f"{type(error).__name__}: {error}"[:500]})
+            raise
+        folder.end_attempt({"finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
+        return payload
     finally:
         folder.release()
+
+
+def _finished_payload(folder: RunFolder, digest: str) -> dict[str, Any] | None:
+    """The metrics of the run of config ``digest`` in ``folder`` if its last attempt finished."""
+    record = folder.record()
+    if not record or record.get("config_hash") != digest:
+        return None
+    last = (record.get("attempts") or [{}])[-1]
+    metrics = folder.path / METRICS_FILE
+    return read_json(metrics) if "finished" in last and metrics.is_file() else None
 
 
 def _worker_process() -> bool:

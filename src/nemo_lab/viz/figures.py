@@ -15,6 +15,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
 
+from nemo_lab.core.files import atomic_write
+
 MODE_COLOURS = plt.get_cmap("tab10")
 
 
@@ -235,7 +237,8 @@ def training_curves_figure(path: str | Path, stages: Mapping[str, Mapping[str, S
 
 def _save(fig, path: str | Path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        atomic_write(path, lambda handle: fig.savefig(handle, dpi=90, format="png"))
+    finally:
+        plt.close(fig)
     return path

@@ -14,6 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from nemo_lab.core.files import atomic_path
+
 RANK_COLOURS_BGR = [(40, 40, 230), (40, 200, 250), (60, 200, 60), (230, 160, 40), (200, 80, 200)]
 WHITE, BLACK = (255, 255, 255), (0, 0, 0)
 
@@ -55,12 +57,18 @@ def write_overlay(
     top: int,
 ) -> Path:
     """``modes`` (N, K, T, 4) xyxy px and ``ranks`` (N, K) of the N forecast windows."""
-    from tqdm import tqdm
-
     by_frame: dict[int, list[int]] = {}
     for i in range(len(windows)):
         by_frame.setdefault(int(windows.start_frame[i]) + t_obs - 1, []).append(i)
     top = min(top, modes.shape[1])
+    with atomic_path(path) as tmp:
+        _draw(tmp, frames, by_frame, track_ids, windows, modes, ranks, fps, top)
+    return path
+
+
+def _draw(path, frames, by_frame, track_ids, windows, modes, ranks, fps, top) -> None:
+    from tqdm import tqdm
+
     writer = None
     for t, frame in enumerate(tqdm(frames, desc="annotated video", unit="frame")):
         canvas = frame.copy() if frame.ndim == 3 else cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
@@ -90,4 +98,3 @@ def write_overlay(
         writer.write(canvas)
     if writer is not None:
         writer.release()
-    return path

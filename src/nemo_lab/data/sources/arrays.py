@@ -14,6 +14,7 @@ from __future__ import annotations
 import io
 import math
 import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -69,6 +70,12 @@ def load_npz(path: Path, max_elements: Mapping[str, int], file_limit: int) -> di
         raise
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError) as err:
         raise DataError(str(path), "file", f"unreadable or truncated ({err})") from err
+    except NotImplementedError as err:  # a compression method zipfile does not know
+        raise DataError(str(path), "file", f"{err}", "a plain or deflated .npz") from err
+    except RuntimeError as err:  # an encrypted member ("password required")
+        raise DataError(str(path), "file", f"{err}", "an .npz that is not encrypted") from err
+    except zlib.error as err:  # a broken deflate stream
+        raise DataError(str(path), "file", f"corrupt compressed data ({err})") from err
     return arrays
 
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import list_folder
 from nemo_lab.core.geometry import cxcywh_to_xyxy, wrap_angle
 from nemo_lab.data.recording import (
     FILE_OVERHEAD_BYTES,
@@ -101,7 +102,7 @@ def read_hevi_video(
     frame_ids, imu = read_imu_csv(video_dir / "imu.csv")
     orb_pose = np.full((frame_ids.size, 3), np.nan)
     tracks, dropped = [], []
-    paths = sorted(p for p in (video_dir / "tracks").glob("*.pkl") if not p.name.startswith("."))
+    paths = list_folder(video_dir / "tracks", "tracks", (".pkl",))
     any_motion = False
     for path in paths:
         try:
@@ -138,7 +139,7 @@ def read_hevi(root: str | Path, cfg: Any, drop_bad_tracks: bool = False) -> tupl
     root = Path(root)
     if not root.is_dir():
         raise DataError(str(root), "data.root", "no such folder", "an HEV-I folder")
-    videos = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+    videos = list_folder(root, "videos", dirs=True)
     if not videos:
         raise DataError(str(root), "videos", "the folder holds no video folders")
     size = (int(cfg.image_width), int(cfg.image_height))

@@ -31,14 +31,20 @@ import numpy as np
 
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import read_text
-from nemo_lab.data.recording import FRAME_ID_MAX, Recording, Track, check_recording
+from nemo_lab.data.recording import (
+    FRAME_ID_MAX,
+    Recording,
+    Track,
+    check_ego_motion,
+    check_recording,
+)
 from nemo_lab.data.sources.kitti_motion import (
     imu_from_poses,
     orb_from_camera_poses,
     read_oxts_file,
     read_pose_file,
 )
-from nemo_lab.data.video import FlowConfig, check_flow
+from nemo_lab.data.video import FlowConfig, check_flow, frame_files, image_header_size
 
 log = logging.getLogger(__name__)
 
@@ -214,6 +220,32 @@ def read_calib(path: Path) -> dict[str, np.ndarray]:
     return matrices
 
 
+def _image_size(
+    layout: KittiLayout, name: str, cfg: Any, calib: dict[str, np.ndarray] | None
+) -> tuple[int, int]:
+    """The pixel geometry of a sequence's labels: its images' size (KITTI's vary, 1224-1242 x
+    370-376) read from the first image's header, else ``data.kitti.image_size``. With images
+    and a calibration, the left camera's principal point must lie near the image centre: frames
+    resized after labelling (half-size frames of full-size labels) are refused, not read with
+    boxes and flow in two geometries."""
+    folder = None if layout.images is None else layout.images / name
+    if folder is None or not cfg.images or not folder.is_dir():
+        return tuple(int(v) for v in cfg.image_size)
+    first = frame_files(folder)[0]
+    width, height = image_header_size(first)
+    if calib is not None:
+        cx, cy = calib["P2"][2], calib["P2"][6]
+        if not (0.35 * width < cx < 0.65 * width and 0.3 * height < cy < 0.7 * height):
+            raise DataError(
+                str(first),
+                "frame",
+                f"{width} x {height} px, but calib/{name}.txt puts the principal point at "
+                f"({cx:.1f}, {cy:.1f}) px",
+                "images of the size the calibration (and the labels) were made for",
+            )
+    return width, height
+
+
 def read_sequence(layout: KittiLayout, sequence: int, cfg: Any) -> Recording:
     """One KITTI sequence as a ``Recording`` (video id ``NNNN``). ``cfg``: the ``data.kitti``
     node (classes, smoothing_frames, orb_unit_translation, image_size, dt)."""
@@ -231,20 +263,24 @@ def read_sequence(layout: KittiLayout, sequence: int, cfg: Any) -> Recording:
                 str(orb_path), "poses", f"{orb_poses.shape[0]} lines", f"{vehicle.shape[0]}"
             )
         orb = orb_from_camera_poses(orb_poses, bool(cfg.orb_unit_translation))
+    calib = None
     if layout.calib is not None and (layout.calib / f"{name}.txt").exists():
-        read_calib(layout.calib / f"{name}.txt")
+        calib = read_calib(layout.calib / f"{name}.txt")
+    image_size = _image_size(layout, name, cfg, calib)
     frames = vehicle.shape[0]
     if frames < 2:
         raise DataError(str(layout.vehicle / f"{name}.txt"), "poses", f"{frames} line(s)", ">= 2")
     dt = float(cfg.dt)
     valid = np.ones(frames, dtype=bool)
     valid[0] = False
+    imu = imu_from_poses(vehicle, dt, int(cfg.smoothing_frames))
+    check_ego_motion(imu, str(layout.vehicle / f"{name}.txt"), valid)
     rec = Recording(
         video_id=name,
         frame_ids=np.arange(frames, dtype=np.int64),
-        ego_imu=imu_from_poses(vehicle, dt, int(cfg.smoothing_frames)),
+        ego_imu=imu,
         ego_orb=orb,
-        image_size=tuple(int(v) for v in cfg.image_size),
+        image_size=image_size,
         dt=dt,
         tracks=tuple(read_labels(layout.labels / f"{name}.txt", list(cfg.classes), frames)),
         ego_valid=valid,

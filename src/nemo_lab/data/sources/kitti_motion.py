@@ -95,9 +95,33 @@ def poses_from_oxts_rows(rows: np.ndarray) -> np.ndarray:
     return np.linalg.inv(poses[0]) @ poses
 
 
+# What a GPS/INS row can say: degrees of latitude and longitude, angles in radians.
+_OXTS_RANGES = {
+    "lat": (0, -90.0, 90.0),
+    "lon": (1, -180.0, 180.0),
+    "roll": (3, -np.pi - 1e-6, np.pi + 1e-6),
+    "pitch": (4, -np.pi - 1e-6, np.pi + 1e-6),
+    "yaw": (5, -np.pi - 1e-6, np.pi + 1e-6),
+}
+
+
 def read_oxts_file(path: Path) -> np.ndarray:
-    """(N, 4, 4) vehicle poses relative to frame 0 from an official ``oxts/NNNN.txt``."""
+    """(N, 4, 4) vehicle poses relative to frame 0 from an official ``oxts/NNNN.txt``; a
+    latitude, longitude or angle outside what a GPS/INS reports is named by line (a yaw of
+    1e30 or a longitude of 368 degrees would otherwise become a "speed" of 1e8 m/s)."""
     rows = _table(path, OXTS_COLUMNS, "oxts")
+    for name, (column, low, high) in _OXTS_RANGES.items():
+        bad = np.flatnonzero((rows[:, column] < low) | (rows[:, column] > high))
+        if bad.size:
+            unit = "degrees" if name in ("lat", "lon") else "rad"
+            raise DataError(
+                f"{path}:{bad[0] + 1}",
+                name,
+                f"{rows[bad[0], column]:g}",
+                f"{unit} in [{low:.4g}, {high:.4g}]",
+            )
+    lon = np.rad2deg(np.unwrap(np.deg2rad(rows[:, 1])))  # across the antimeridian: no 360 jump
+    rows = np.column_stack([rows[:, :1], lon, rows[:, 2:]])
     try:
         return poses_from_oxts_rows(rows)
     except ValueError as err:

@@ -26,6 +26,9 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import read_bytes
 
 NUMERIC_KINDS = "biufc"
+# A pickle stores each value in at least one byte (an array's elements in their own bytes), so
+# a file that describes more values than this per byte of it does so only by sharing references.
+VALUES_PER_BYTE = 4
 _NUMPY_CORE = ("numpy.core.multiarray", "numpy._core.multiarray")
 _NUMPY_NUMERIC = ("numpy.core.numeric", "numpy._core.numeric")
 
@@ -115,6 +118,14 @@ def _encode(text: object, encoding: object = "utf-8") -> bytes:
     return text.encode("latin-1")
 
 
+def _empty_bytes(*args: object) -> bytes:
+    """``bytes()`` as protocol-2 pickles write an empty buffer (an empty array's data); any
+    argument (``bytes(10**12)`` would allocate a terabyte) is refused."""
+    if args:
+        raise _RefusedError("bytes built from arguments (only the empty bytes are read)")
+    return b""
+
+
 def _container(kind: type):
     def build(items: object = ()) -> Any:
         if not isinstance(items, list | tuple):
@@ -128,6 +139,8 @@ _STAND_INS: dict[tuple[str, str], Any] = {
     ("numpy", "ndarray"): _NDArrayType,
     ("numpy", "dtype"): _DType,
     ("_codecs", "encode"): _encode,
+    ("__builtin__", "bytes"): _empty_bytes,
+    ("builtins", "bytes"): _empty_bytes,
     ("collections", "OrderedDict"): OrderedDict,
     ("builtins", "set"): _container(set),
     ("builtins", "frozenset"): _container(frozenset),
@@ -151,8 +164,9 @@ class _RestrictedUnpickler(pickle.Unpickler):
         raise _RefusedError("refused a persistent id: the file refers to objects outside it")
 
 
-def _finish(value: Any) -> Any:
-    """Replace every array stand-in by its checked array (shared references stay shared)."""
+def _finish(value: Any, budget: int) -> Any:
+    """Replace every array stand-in by its checked array (shared references stay shared),
+    refusing a graph that expands to more than ``budget`` values."""
     done: dict[int, Any] = {}
     stack = [value]
     order = []
@@ -172,7 +186,32 @@ def _finish(value: Any) -> Any:
             raise _RefusedError("an array without its data")
         if isinstance(item, _DType | _NDArrayType) or item is _NDArrayType:
             raise _RefusedError("a bare dtype or array type where data was expected")
+    expanded = _expanded_values(order)
+    if expanded > budget:
+        raise _RefusedError(
+            f"its shared references describe {expanded} values, more than {budget} for a file "
+            "of this size (what a reader would build from it)"
+        )
     return _rebuild(value, {})
+
+
+def _expanded_values(order: list[Any]) -> int:
+    """How many values the object graph holds once every shared reference is counted at each
+    place it is used (what ``np.asarray`` or a copy builds from it): computed children first
+    over the distinct objects of ``order`` (parents before children), so it costs the size of
+    the file, not of the result."""
+    sizes: dict[int, int] = {}
+    for item in reversed(order):
+        if isinstance(item, _ArrayStandIn):
+            size = max(1, item.array.size)
+        elif isinstance(item, dict):
+            size = 1 + sum(sizes.get(id(k), 1) + sizes.get(id(v), 1) for k, v in item.items())
+        elif isinstance(item, list | tuple | set | frozenset):
+            size = 1 + sum(sizes.get(id(v), 1) for v in item)
+        else:
+            size = 1
+        sizes[id(item)] = size
+    return sizes[id(order[0])] if order else 0
 
 
 def _rebuild(item: Any, memo: dict[int, Any]) -> Any:
@@ -206,7 +245,7 @@ def load_restricted_pickle(path: str | Path, max_bytes: int) -> Any:
     payload = read_bytes(path, max_bytes)
     try:
         value = _RestrictedUnpickler(io.BytesIO(payload), encoding="latin1").load()
-        return _finish(value)
+        return _finish(value, VALUES_PER_BYTE * len(payload) + 4096)
     except _RefusedError as err:
         raise DataError(
             str(path), "pickle", str(err), "numeric numpy arrays and builtin containers"

@@ -29,6 +29,7 @@ from nemo_lab.core.files import (
     atomic_write,
     atomic_write_json,
     guard_output,
+    list_folder,
     read_json,
 )
 from nemo_lab.data.recording import (
@@ -232,8 +233,14 @@ def read_recording(
     tracks = []
     track_dir = video_dir / TRACK_DIR
     dropped: list[str] = []
-    paths = sorted(track_dir.glob("*.npz")) + sorted(track_dir.glob("*.pkl"))
-    for path in (p for p in paths if not p.name.startswith(".")):
+    paths = list_folder(track_dir, "tracks", (".npz", ".pkl")) if track_dir.is_dir() else []
+    stems = [p.stem for p in paths]
+    twice = sorted({s for s in stems if stems.count(s) > 1})
+    if twice:
+        raise DataError(
+            str(track_dir), "tracks", f"track {twice[0]} as both .npz and .pkl", "one file a track"
+        )
+    for path in paths:
         try:
             tracks.append(_read_track(path, video.frame_ids, image_size))
         except DataError as err:
@@ -268,7 +275,7 @@ def read_dataset(root: str | Path, drop_bad_tracks: bool = False) -> Dataset:
     dt = float(manifest["dt"])
     counts = manifest.get("counts", {})
     max_frames = min(counts.get("frames", MAX_VIDEO_FRAMES), MAX_VIDEO_FRAMES)
-    video_dirs = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+    video_dirs = list_folder(root, "videos", dirs=True)
     if not video_dirs:
         raise DataError(str(root), "videos", "the folder holds no video folders")
     recordings, dropped = [], []

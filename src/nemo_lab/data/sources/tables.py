@@ -9,38 +9,30 @@ they make then passes the same ``check_recording`` as every other source.
 
 from __future__ import annotations
 
-import csv
-import io
+from array import array
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import read_text, safe_name
+from nemo_lab.core.files import safe_name
+from nemo_lab.core.tables import csv_rows
 from nemo_lab.data.recording import FRAME_ID_MAX, Recording, Track, check_recording
 
 TRACK_HEADER = ["frame", "track_id", "x1", "y1", "x2", "y2"]
 IMU_HEADER = ["frame_id", "speed_mps", "yaw_rate_rps"]
 
 
-def _rows(path: Path, header: list[str]) -> list[tuple[int, list[str]]]:
-    """(line number, fields) of every data row, the header checked."""
-    text = read_text(path)
-    rows = list(csv.reader(io.StringIO(text)))
-    if not rows or [c.strip() for c in rows[0]] != header:
-        raise DataError(
-            f"{path}:1", "header", f"{rows[0] if rows else 'empty file'}", ",".join(header)
-        )
-    out = []
-    for line_no, row in enumerate(rows[1:], 2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) != len(header):
-            raise DataError(f"{path}:{line_no}", "row", f"{len(row)} fields", f"{len(header)}")
-        out.append((line_no, [c.strip() for c in row]))
-    if not out:
+def _rows(path: Path, header: list[str]) -> Iterator[tuple[int, list[str]]]:
+    """(line number, fields) of every data row, streamed, the header checked."""
+    _, rows = csv_rows(path, "csv", header)
+    seen = False
+    for line, row in rows:
+        seen = True
+        yield line, row
+    if not seen:
         raise DataError(str(path), "rows", "no data rows")
-    return out
 
 
 def _number(path: Path, line: int, field: str, text: str, whole: bool = False) -> float:
@@ -60,7 +52,7 @@ def _number(path: Path, line: int, field: str, text: str, whole: bool = False) -
 def read_imu_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Frame ids (F,) and (speed m/s, yaw rate rad/s) (F, 2) from an IMU CSV, validated."""
     path = Path(path)
-    frames, values = [], []
+    frames, values = array("q"), array("d")  # compact: a row costs 24 bytes, not ~200
     for line, row in _rows(path, IMU_HEADER):
         frame = int(_number(path, line, "frame_id", row[0], whole=True))
         if frames and frame <= frames[-1]:
@@ -71,17 +63,19 @@ def read_imu_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 "strictly increasing frame ids (no duplicates)",
             )
         frames.append(frame)
-        values.append(
-            [_number(path, line, name, v) for name, v in zip(IMU_HEADER[1:], row[1:], strict=True)]
+        values.extend(
+            _number(path, line, n, v) for n, v in zip(IMU_HEADER[1:], row[1:], strict=True)
         )
-    return np.asarray(frames, dtype=np.int64), np.asarray(values, dtype=np.float64)
+    return np.asarray(frames, dtype=np.int64), np.asarray(values, dtype=np.float64).reshape(-1, 2)
 
 
 def read_tracks_csv(path: str | Path, frame_offset: int = 0) -> list[Track]:
     """Tracks (sorted by id, frames sorted) from a MOT-style CSV; a (frame, track) pair given
-    twice, or a box with x2 <= x1 or y2 <= y1, is an error naming the line."""
+    twice, or a box with x2 <= x1 or y2 <= y1, is an error naming the line. Rows are kept as
+    numbers (a track id as the index of its name), so memory is a small multiple of the file."""
     path = Path(path)
-    by_track: dict[str, dict[int, tuple[int, list[float]]]] = {}
+    names: dict[str, int] = {}
+    frames, tracks, lines, boxes = array("q"), array("q"), array("q"), array("d")
     for line, row in _rows(path, TRACK_HEADER):
         frame = int(_number(path, line, "frame", row[0], whole=True)) - frame_offset
         if frame < 0:
@@ -94,21 +88,32 @@ def read_tracks_csv(path: str | Path, frame_offset: int = 0) -> list[Track]:
         ]
         if box[2] <= box[0] or box[3] <= box[1]:
             raise DataError(f"{path}:{line}", "bbox", f"{box}", "x2 > x1 and y2 > y1")
-        rows = by_track.setdefault(track_id, {})
-        if frame in rows:
-            raise DataError(
-                f"{path}:{line}",
-                "frame",
-                f"track {track_id} at frame {row[0]} again (first at line {rows[frame][0]})",
-                "one box per track and frame",
-            )
-        rows[frame] = (line, box)
-    tracks = []
-    for track_id, rows in sorted(by_track.items()):
-        frames = sorted(rows)
-        boxes = np.asarray([rows[f][1] for f in frames], dtype=np.float64)
-        tracks.append(Track(track_id, np.asarray(frames, dtype=np.int64), boxes))
-    return tracks
+        frames.append(frame)
+        tracks.append(names.setdefault(track_id, len(names)))
+        lines.append(line)
+        boxes.extend(box)
+    frame_of = np.asarray(frames, dtype=np.int64)
+    track_of = np.asarray(tracks, dtype=np.int64)
+    line_of = np.asarray(lines, dtype=np.int64)
+    box_of = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    order = np.lexsort((line_of, frame_of, track_of))
+    frame_of, track_of, line_of, box_of = (a[order] for a in (frame_of, track_of, line_of, box_of))
+    again = np.flatnonzero((np.diff(track_of) == 0) & (np.diff(frame_of) == 0))
+    if again.size:
+        i = int(again[0])
+        name = next(n for n, k in names.items() if k == track_of[i])
+        raise DataError(
+            f"{path}:{line_of[i + 1]}",
+            "frame",
+            f"track {name} at frame {frame_of[i] + frame_offset} again (first at line "
+            f"{line_of[i]})",
+            "one box per track and frame",
+        )
+    out = []
+    for name, k in sorted(names.items()):
+        mine = track_of == k
+        out.append(Track(name, frame_of[mine], box_of[mine]))
+    return out
 
 
 def recording_from_tables(

@@ -4,11 +4,12 @@ an IMU CSV, the inputs of ``predict`` and of building a dataset from a video."""
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 import cv2
 
-from nemo_lab.core.files import guard_output
+from nemo_lab.core.files import atomic_path, atomic_write_text, guard_output
 from nemo_lab.data.synthetic.config import WorldConfig
 from nemo_lab.data.synthetic.generate import generate_with_scene
 from nemo_lab.data.synthetic.render import render_frames
@@ -35,24 +36,25 @@ def write_video_inputs(
         paths["video"] = out / "frames"
         paths["video"].mkdir(exist_ok=True)
         for t, frame in enumerate(render_frames(scene, video, scale)):
-            cv2.imwrite(str(paths["video"] / f"{t:06d}.png"), frame)
+            with atomic_path(paths["video"] / f"{t:06d}.png") as tmp:
+                cv2.imwrite(str(tmp), frame)
     else:
         paths["video"] = out / "video.mp4"
-        writer = cv2.VideoWriter(
-            str(paths["video"]), cv2.VideoWriter_fourcc(*"mp4v"), 1.0 / cfg.dt, (width, height)
-        )
-        for frame in render_frames(scene, video, scale):
-            writer.write(cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
-        writer.release()
-    with paths["tracks"].open("w", newline="") as handle:
-        rows = csv.writer(handle)
-        rows.writerow(["frame", "track_id", "x1", "y1", "x2", "y2"])
-        for i, track in enumerate(rec.tracks):
-            for frame, box in zip(track.frame_ids, track.boxes * scale, strict=True):
-                rows.writerow([int(frame), i, *(f"{b:.2f}" for b in box)])
-    with paths["imu"].open("w", newline="") as handle:
-        rows = csv.writer(handle)
-        rows.writerow(["frame_id", "speed_mps", "yaw_rate_rps"])
-        for frame, (speed, yaw_rate) in zip(rec.frame_ids, rec.ego_imu, strict=True):
-            rows.writerow([int(frame), f"{speed:.4f}", f"{yaw_rate:.5f}"])
+        with atomic_path(paths["video"]) as tmp:
+            fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+            writer = cv2.VideoWriter(str(tmp), fourcc, 1.0 / cfg.dt, (width, height))
+            for frame in render_frames(scene, video, scale):
+                writer.write(cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
+            writer.release()
+    tracks = [["frame", "track_id", "x1", "y1", "x2", "y2"]]
+    for i, track in enumerate(rec.tracks):
+        for frame, box in zip(track.frame_ids, track.boxes * scale, strict=True):
+            tracks.append([int(frame), i, *(f"{b:.2f}" for b in box)])
+    imu = [["frame_id", "speed_mps", "yaw_rate_rps"]]
+    for frame, (speed, yaw_rate) in zip(rec.frame_ids, rec.ego_imu, strict=True):
+        imu.append([int(frame), f"{speed:.4f}", f"{yaw_rate:.5f}"])
+    for key, rows in (("tracks", tracks), ("imu", imu)):
+        text = io.StringIO()
+        csv.writer(text).writerows(rows)
+        atomic_write_text(paths[key], text.getvalue())
     return paths

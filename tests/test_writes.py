@@ -1,0 +1,234 @@
+"""Writes never escape and never take over (issue 25, classes 2, 3 and 5): a run folder is new,
+empty or one of ours; we delete only what we created; no write follows a symlink; every file,
+Lightning's checkpoints included, is written beside its destination and renamed; a signal ends
+a run with 128 + signal, a record and a resume command."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from nemo_lab.cli.main import main as cli
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import atomic_directory, atomic_path
+from nemo_lab.core.runfolder import RunFolder
+from nemo_lab.run.checkpoint import AtomicCheckpointIO
+from nemo_lab.run.train import run
+from tests.conftest import compose_config
+
+SMOKE = ("debug=smoke", "logger=csv")
+
+
+def _main(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+# ---- a run folder is new, empty or ours --------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "own", ["metrics.json", "notes.txt", "data/frames.bin", ".hidden", "old.log.bak"]
+)
+def test_a_folder_holding_the_users_files_is_refused_and_left_alone(tmp_path, own):
+    folder = tmp_path / "mine"
+    (folder / own).parent.mkdir(parents=True, exist_ok=True)
+    (folder / own).write_text("the user's")
+    with pytest.raises(DataError, match="holds files nemo_lab did not write"):
+        run(compose_config("experiment=const_vel", *SMOKE), folder)
+    assert (folder / own).read_text() == "the user's"
+    assert sorted(p.name for p in folder.iterdir()) == sorted([own.split("/")[0]])
+
+
+def test_cli_user_error_keeps_a_users_folder_and_removes_only_a_new_one(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "keep.txt").write_text("x")
+    proc = _main("experiment=rnn_np", *SMOKE, f"hydra.run.dir={mine}")
+    assert proc.returncode == 1 and "did not write" in proc.stderr
+    assert (mine / "keep.txt").read_text() == "x"
+    new = tmp_path / "new"
+    proc = _main(
+        "experiment=rnn_np", *SMOKE, "data=folder", "data.root=/no/such", f"hydra.run.dir={new}"
+    )
+    assert proc.returncode == 1 and "no such folder" in proc.stderr
+    assert not new.exists()
+
+
+def test_eval_refuses_a_folder_that_is_not_new(tmp_path):
+    folder = tmp_path / "ev"
+    folder.mkdir()
+    (folder / "metrics.json").write_text('{"mine": 1}')
+    assert cli(["eval", f"ckpt={tmp_path / 'nothing'}", f"hydra.run.dir={folder}"]) == 1
+    assert json.loads((folder / "metrics.json").read_text()) == {"mine": 1}
+
+
+# ---- no write follows a symlink --------------------------------------------------------------
+
+
+def test_the_run_lock_is_never_opened_through_a_symlink(tmp_path):
+    target = tmp_path / "precious.txt"
+    target.write_text("do not truncate")
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / ".lock").symlink_to(target)
+    with pytest.raises(DataError, match="is a symlink"):
+        RunFolder(folder).lock()
+    assert target.read_text() == "do not truncate"
+
+
+def test_files_written_by_name_replace_a_planted_symlink_not_its_target(tmp_path):
+    target = tmp_path / "model.ckpt"
+    target.write_bytes(b"weights")
+    planted = tmp_path / "out" / "forecast.mp4"
+    planted.parent.mkdir()
+    planted.symlink_to(target)
+    with atomic_path(planted) as tmp:
+        tmp.write_bytes(b"video")
+    assert target.read_bytes() == b"weights"
+    assert not planted.is_symlink() and planted.read_bytes() == b"video"
+    with pytest.raises(OSError, match="wrote nothing"), atomic_path(tmp_path / "empty.mp4"):
+        pass  # a writer that failed silently (OpenCV does) leaves nothing, not an empty file
+    assert not (tmp_path / "empty.mp4").exists()
+
+
+def test_replacing_a_folder_never_deletes_a_sibling_named_like_its_backup(tmp_path):
+    out = tmp_path / "world"
+    sibling = tmp_path / ".world.old"
+    sibling.mkdir()
+    (sibling / "theirs").write_text("keep")
+    for content in ("first", "second"):
+        with atomic_directory(out) as tmp:
+            (tmp / "file").write_text(content)
+    assert (out / "file").read_text() == "second"
+    assert (sibling / "theirs").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".world.old", "world"]
+
+
+def test_tilde_in_a_setting_means_home_for_the_check_and_the_write(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.chdir(tmp_path)
+    assert cli(["data", "synthetic", "out=~/world", "videos=3"]) == 0
+    assert (tmp_path / "home" / "world" / "manifest.json").is_file()
+    assert not (tmp_path / "~").exists()
+
+
+def test_report_never_writes_into_a_run_folder_it_reads(tmp_path):
+    runs = tmp_path / "runs"
+    run(compose_config("experiment=const_vel", *SMOKE, "figures=true"), runs / "a")
+    figure = next((runs / "a" / "figures").glob("*.png"))
+    before = figure.read_bytes()
+    for out in (runs / "a", runs / "a" / "figures", runs / "a" / "deeper"):
+        assert cli(["report", f"runs={runs}", "allow_debug=true", f"out={out}"]) == 1
+    assert figure.read_bytes() == before
+    assert not (runs / "a" / "results.md").exists() and not (runs / "a" / "deeper").exists()
+
+
+def test_a_second_sweep_into_a_finished_sweep_folder_is_refused(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = ("-m", "experiment=const_vel", "seed=0,1", *SMOKE, f"hydra.sweep.dir={sweep}")
+    first = _main(*args)
+    assert first.returncode == 0, first.stderr[-2000:]
+    before = {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()}
+    again = _main(*args)
+    assert again.returncode == 1 and "already holds the runs of an earlier sweep" in again.stderr
+    assert {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()} == before
+    assert not list(sweep.rglob("error.json"))
+
+
+# ---- a killed run keeps its checkpoint ---------------------------------------------------------
+
+
+def test_a_checkpoint_interrupted_while_written_leaves_the_previous_one(tmp_path, monkeypatch):
+    path = tmp_path / "last.ckpt"
+    writer = AtomicCheckpointIO()
+    writer.save_checkpoint({"epoch": 1, "w": torch.ones(3)}, path)
+
+    def dies_half_way(obj, handle, *args, **kwargs):
+        handle.write(b"half a checkpoint")
+        raise KeyboardInterrupt  # as a signal arriving mid-write
+
+    monkeypatch.setattr(torch, "save", dies_half_way)
+    with pytest.raises(KeyboardInterrupt):
+        writer.save_checkpoint({"epoch": 2, "w": torch.zeros(3)}, path)
+    monkeypatch.undo()
+    assert torch.load(path, weights_only=True)["epoch"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["last.ckpt"]
+
+
+def test_training_writes_checkpoints_through_the_atomic_writer(tmp_path):
+    from nemo_lab.run.build import trainer
+
+    cfg = compose_config("experiment=ego/rnn", *SMOKE, "logger=none")
+    built, _ = trainer(cfg, tmp_path, "ego", 1, "val/ade_m")
+    assert isinstance(built.strategy.checkpoint_io, AtomicCheckpointIO)
+
+
+def test_a_damaged_last_checkpoint_is_named_on_resume(tmp_path):
+    out = tmp_path / "run"
+    run(compose_config("experiment=ego/rnn", *SMOKE), out)
+    record = json.loads((out / "run.json").read_text())
+    record["attempts"][-1].pop("finished")
+    record["stages"] = {}
+    (out / "run.json").write_text(json.dumps(record))
+    (out / "checkpoints" / "ego" / "last.ckpt").write_bytes(b"")
+    with pytest.raises(DataError, match=r"last\.ckpt: ckpt: not a readable checkpoint"):
+        run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), out)
+
+
+# ---- signals -------------------------------------------------------------------------------------
+
+LONG = (*SMOKE, "ego.epochs=30", "data.synthetic.videos=20")
+
+
+def _start(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "nemo_lab", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _when(path_glob: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
+    deadline = time.time() + timeout
+    while not list(path_glob.parent.glob(path_glob.name)) and time.time() < deadline:
+        assert proc.poll() is None, proc.stderr.read()[-2000:]
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_ends_a_run_non_zero_with_a_record_and_a_resume_command(tmp_path, signum):
+    out = tmp_path / "run"
+    proc = _start("experiment=ego/rnn_e", *LONG, f"hydra.run.dir={out}")
+    _when(out / "checkpoints" / "ego" / "last.ckpt", proc)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    name = signal.Signals(signum).name
+    assert proc.returncode == 128 + signum, err[-2000:]
+    assert f"interrupted by {name}" in err and "Traceback" not in err
+    assert f"ckpt_path=last hydra.run.dir={out}" in err
+    last = json.loads((out / "run.json").read_text())["attempts"][-1]
+    assert last["interrupted"] == name
+    assert not (out / ".lock").exists() and not (out / "metrics.json").exists()
+
+
+def test_a_signal_stops_a_sweep_and_says_which_jobs_did_not_run(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = _start("-m", "experiment=ego/rnn_e", "seed=0,1,2", *LONG, f"hydra.sweep.dir={sweep}")
+    _when(sweep / "0" / "checkpoints" / "ego" / "last.ckpt", proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "1 interrupted, 2 not run of 3 jobs" in err, err[-2000:]
+    assert "job 1 (not run): experiment=ego/rnn_e seed=1" in err
+    assert "job 2 (not run): experiment=ego/rnn_e seed=2" in err
+    assert not list(sweep.rglob("error.json"))
