@@ -28,11 +28,14 @@ install:  ## torch first (the CPU build on disk by default; override TORCH=... f
 # One thread per process for the test suite: as fast on an idle machine, far faster on a busy one.
 THREADS_ENV = OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
+# Two test processes (pytest-xdist), a test file to each at a time (module fixtures stay shared).
+PARALLEL = -n 2 --dist loadfile
+
 test:  ## fast suite (well under 10 minutes on 2 cores)
-	$(THREADS_ENV) $(PYTHON) -m pytest -q
+	$(THREADS_ENV) $(PYTHON) -m pytest -q $(PARALLEL)
 
 test-all:  ## fast suite plus slow end-to-end checks
-	$(THREADS_ENV) $(PYTHON) -m pytest -q -m "slow or not slow"
+	$(THREADS_ENV) $(PYTHON) -m pytest -q $(PARALLEL) -m "slow or not slow"
 
 train:  ## full NEMO (RNN-AE) on the default synthetic world; pass overrides with ARGS="..."
 	$(PYTHON) -m nemo_lab experiment=rnn_ae $(ARGS)

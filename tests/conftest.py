@@ -13,7 +13,8 @@ _CACHE = Path(tempfile.mkdtemp(prefix="nemo_lab_test_cache_"))
 os.environ["NEMO_LAB_CACHE"] = str(_CACHE)
 
 from hydra import compose, initialize_config_dir  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
+from hydra.core.hydra_config import HydraConfig  # noqa: E402
+from omegaconf import DictConfig, open_dict  # noqa: E402
 
 from nemo_lab.core.runfolder import CONFIG_DIR  # noqa: E402
 from nemo_lab.data.synthetic.config import WorldConfig  # noqa: E402
@@ -26,9 +27,17 @@ SHARED_KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti_
 
 
 def compose_config(*overrides: str, config: str = "train") -> DictConfig:
-    """The config as ``python -m nemo_lab OVERRIDES`` (or ``nemo-lab eval``) would see it."""
+    """The config as ``python -m nemo_lab OVERRIDES`` (or ``nemo-lab eval``) would see it: the
+    run's Hydra config is set first (as the app does), so ``task_name`` is the experiment's."""
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose(config, overrides=normalise_overrides(list(overrides)))
+        cfg = compose(
+            config, overrides=normalise_overrides(list(overrides)), return_hydra_config=True
+        )
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        cfg.task_name = str(cfg.task_name)  # resolved now, while this config's Hydra config is set
+        del cfg["hydra"]
+    return cfg
 
 
 TINY_WORLD = WorldConfig(videos=6, min_frames=50, max_frames=60, agents_per_video=8, seed=3)

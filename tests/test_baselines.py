@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from nemo_lab.core.geometry import cxcywh_to_xyxy
+from nemo_lab.data.batch import Batch
 from nemo_lab.models.baselines import constant_velocity
 from nemo_lab.models.fitted import KalmanBox, RidgeBox, RidgeEgo, _kalman_forecast, ridge
 
@@ -63,9 +64,8 @@ def test_ridge_ego_recovers_a_linear_speed_profile():
     yaw = rng.normal(0, 0.05, (n, 1)) + rng.normal(0, 0.002, (n, 1)) * steps
     series = torch.tensor(np.stack([speed, yaw], -1))
     model = RidgeEgo(T_OBS, T_PRED)
-    model.fit(
-        series[:300, :T_OBS], series[:300, T_OBS:], series[300:, :T_OBS], series[300:, T_OBS:]
-    )
+    train = Batch(ego_past=series[:300, :T_OBS], ego_future=series[:300, T_OBS:])
+    model.fit(train, Batch(ego_past=series[300:, :T_OBS], ego_future=series[300:, T_OBS:]))
     got = model(series[300:, :T_OBS]).values[:, 0].double()
     assert (got - series[300:, T_OBS:]).abs().max() < 1e-3
 
@@ -103,7 +103,7 @@ def test_kalman_forecast_matches_numpy(q, r):
 
 def test_kalman_box_on_noise_free_linear_motion_is_constant_velocity():
     model = KalmanBox(T_PRED, IMAGE)
-    model.fit(_linear_tracks(200, 6))
+    model.fit(_linear_tracks(200, 6), _linear_tracks(20, 8))
     test = _linear_tracks(20, 7)
     got = model(test.box_past).values[:, 0].double()
     expected = constant_velocity(test.box_past.double(), T_PRED, scaling=True)

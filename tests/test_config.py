@@ -32,9 +32,9 @@ def test_groups_override_the_main_file_and_experiments_pick_rows():
     assert cfg.k == 4 and cfg.box.epochs == 1  # debug overrides the groups
     assert cfg.ego.stream == "rnn" and cfg.ego.net.gaussian and cfg.ego.net.mc_dropout
     assert cfg.box.net.gaussian and cfg.box.net.mc_dropout and cfg.box.prior == "ego"
-    assert cfg.box.net.ego_dim == 2 and cfg.ego.net.hidden_dim == 16
+    assert cfg.box.net.ego_dim == 2 and cfg.ego.size.hidden_dim == 16
     paper = compose_config("+experiment=rnn_ae", "profile=paper")
-    assert paper.data.batch_size == 32 and paper.box.net.hidden_dim == 512
+    assert paper.data.batch_size == 32 and paper.box.size.hidden_dim == 512
     assert paper.box.lr_schedule.factor == 0.2 and paper.ego.lr_schedule.every_epochs == 20
     orb = compose_config("experiment=rnn_p_orb")
     assert orb.ego.odometry.source == "orb" and orb.box.net.ego_dim == 3
@@ -99,7 +99,7 @@ def test_a_baseline_row_ignores_the_learning_rate_a_profile_gives_the_learned_ro
         "experiment=ridge", "debug=smoke", "++box.optimizer.lr=1e-3", f"paths.cache_dir={tmp_path}"
     )
     dm = build.data_module(cfg, "box")
-    task = build.box_task(cfg, dm, build.meta(cfg, dm.data, None, "test"))
-    assert cfg.box.optimizer.lr == 1e-3 and not task.trainable
+    task = build.task(cfg, "box", dm, build.meta(cfg, dm.data, None, "test"))
+    assert cfg.box.optimizer.lr == 1e-3 and not task.trains
     learned = compose_config("experiment=rnn_np", "debug=smoke", f"paths.cache_dir={tmp_path}")
-    assert build.box_task(learned, dm, build.meta(learned, dm.data, None, "test")).trainable
+    assert build.task(learned, "box", dm, build.meta(learned, dm.data, None, "test")).trains

@@ -20,7 +20,7 @@ EXPERIMENTS = sorted(
     str(p.relative_to(CONFIG_DIR / "experiment").with_suffix(""))
     for p in (CONFIG_DIR / "experiment").rglob("*.yaml")
 )
-TABLE_ROWS = [row.experiment for number in (1, 2) for row in TABLES[number][2]]
+TABLE_ROWS = [row.experiment for number in (1, 2) for row in TABLES[number].rows]
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
@@ -37,11 +37,11 @@ def test_every_table_row_has_an_experiment():
 def test_a_sweep_launches_every_row_once_learned_rows_first_table_one_first():
     order = sweep_order([1, 2])
     assert sorted(order) == sorted(TABLE_ROWS)
-    baseline = {row.experiment for n in (1, 2) for row in TABLES[n][2] if row.baseline}
+    baseline = {row.experiment for n in (1, 2) for row in TABLES[n].rows if row.baseline}
     first_baseline = min(order.index(name) for name in baseline)
     assert set(order[first_baseline:]) == baseline
     assert set(order[:first_baseline]).isdisjoint(baseline)
-    table1 = {row.experiment for row in TABLES[1][2]}
+    table1 = {row.experiment for row in TABLES[1].rows}
     assert all(name in table1 for name in order[:4]) and order[0] == "ego/rnn_ae"
     assert sweep_order([2])[0] == "rnn_ae" and sweep_order([2])[-1] == "ridge"
 

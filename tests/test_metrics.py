@@ -6,7 +6,12 @@ import numpy as np
 import torch
 
 from nemo_lab.core.geometry import box_iou, cxcywh_to_xyxy, path_from_speed_yaw_rate, xyxy_to_cxcywh
-from nemo_lab.metrics import BestOfK, GaussianCalibration
+from nemo_lab.metrics import BestOfK, GaussianCalibration, Pair, Scored
+
+
+def _pairs(mean: torch.Tensor, cov: torch.Tensor, target: torch.Tensor) -> Scored:
+    """A batch holding only a predictive pair (what the calibration metric reads)."""
+    return Scored(target[:, None, None], target[:, None], pairs=(Pair(mean, cov, target),))
 
 
 def _numpy_best_of_k(pred, target):
@@ -39,10 +44,12 @@ def test_best_of_k_and_fiou_match_numpy_in_several_updates():
     metric = BestOfK(with_iou=True)
     for part in (slice(0, 20), slice(20, 37)):
         metric.update(
-            torch.tensor(pred[part, ..., :2]),
-            torch.tensor(target[part, ..., :2]),
-            torch.tensor(pred[part]),
-            torch.tensor(target[part]),
+            Scored(
+                torch.tensor(pred[part, ..., :2]),
+                torch.tensor(target[part, ..., :2]),
+                boxes=torch.tensor(pred[part]),
+                target_boxes=torch.tensor(target[part]),
+            )
         )
     out = metric.compute()
     ade, fde, best = _numpy_best_of_k(pred[..., :2], target[..., :2])
@@ -57,7 +64,7 @@ def test_calibration_matches_numpy():
     cov = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(2)
     y = rng.normal(size=(500, 2)) * 1.5
     metric = GaussianCalibration()
-    metric.update(torch.tensor(mean), torch.tensor(cov), torch.tensor(y))
+    metric.update(_pairs(torch.tensor(mean), torch.tensor(cov), torch.tensor(y)))
     out = metric.compute()
     r = y - mean
     d2 = np.einsum("ni,nij,nj->n", r, np.linalg.inv(cov), r)
@@ -71,7 +78,7 @@ def test_calibration_of_a_true_gaussian_is_ideal():
     torch.manual_seed(0)
     y = torch.randn(200_000, 2)
     metric = GaussianCalibration()
-    metric.update(torch.zeros_like(y), torch.eye(2).expand(200_000, 2, 2), y)
+    metric.update(_pairs(torch.zeros_like(y), torch.eye(2).expand(200_000, 2, 2), y))
     out = metric.compute()
     assert abs(out["coverage_1sigma"] - 0.3935) < 0.005
     assert abs(out["coverage_2sigma"] - 0.8647) < 0.005

@@ -73,7 +73,7 @@ def test_batched_modes_equal_a_loop_over_agents_and_modes():
     torch.manual_seed(7)
     ego_out = ego(past, modes=4, sample=True)
     box_out = box(boxes, flow, ego_out.values, modes=4, sample=True)
-    modes = box.forecast(box_out, boxes, stochastic=True).values
+    modes = box.to_forecast(box_out, boxes, modes_differ=True).values
     assert modes.shape == (3, 4, 20, 4)
     assert (modes[:, 1:] - modes[:, :1]).abs().amax() > 0  # the modes differ
     # Without sampling and dropout, batched and looped outputs are identical.
@@ -167,7 +167,7 @@ def test_relative_inputs_forecast_a_still_track_as_still(gaussian):
             for p in net.parameters():
                 p.copy_(torch.randn(p.shape, generator=g) * 0.5)
         out = net(still_box, None, at_rest)
-        means[inputs] = net.forecast(out, still_box, stochastic=False).means[:, 0]
+        means[inputs] = net.to_forecast(out, still_box, modes_differ=False).means[:, 0]
     last = xyxy_to_cxcywh(still_box[:, -1:]).expand(2, 20, 4)
     torch.testing.assert_close(means["relative"], last, rtol=0, atol=1e-4)
     assert (means["absolute"] - last).abs().max() > 1.0

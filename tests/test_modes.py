@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from nemo_lab.metrics import BestOfK
+from nemo_lab.metrics import BestOfK, Scored
 from nemo_lab.metrics.functional import IDEAL_COVERAGE, calibration, fit_calibration
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.ego import EgoMotionNet
@@ -101,7 +101,7 @@ def test_residual_heads_with_zero_weights_are_const_vel_exactly():
             net.decoder.head.weight.zero_()
             net.decoder.head.bias.zero_()
         out = net(boxes, torch.randn(6, 10, 50), torch.randn(6, 20, 2))
-        means = net.forecast(out, boxes, stochastic=False).means
+        means = net.to_forecast(out, boxes, modes_differ=False).means
         assert torch.equal(means, ConstVelBox(20, scaling=True)(boxes).values)
     ego = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False, head="residual")
     ego.norm.fit(torch.randn(50, 30, 2) * 3 + 5)
@@ -109,7 +109,7 @@ def test_residual_heads_with_zero_weights_are_const_vel_exactly():
         ego.decoder.head.weight.zero_()
         ego.decoder.head.bias.zero_()
     past = torch.randn(4, 10, 2) + 5
-    means = ego.forecast(ego(past), stochastic=False).means
+    means = ego.to_forecast(ego(past), modes_differ=False).means
     torch.testing.assert_close(means, ConstVelEgo(20)(past).values, rtol=0, atol=1e-5)
 
 
@@ -132,7 +132,7 @@ def test_residual_box_position_covariance_matches_its_draws():
     net.fit_normalisation(boxes, _boxes(1, 20, seed=2), None)
     net.eval()
     torch.manual_seed(5)
-    forecast = net.forecast(net(boxes, modes=30_000, sample=True), boxes, stochastic=True)
+    forecast = net.to_forecast(net(boxes, modes=30_000, sample=True), boxes, modes_differ=True)
     paths = forecast.values[0, :, :, :2].double()  # (K, T, 2)
     centred = paths - paths.mean(0)
     empirical = torch.einsum("ktd,kte->tde", centred, centred) / (paths.shape[0] - 1)
@@ -151,7 +151,9 @@ def test_top1_and_independent_minima_match_numpy():
     target_boxes = np.concatenate([truth, np.abs(rng.normal(size=(5, 6, 2))) + 0.5], -1)
     metric = BestOfK(with_iou=True)
     t = lambda a: torch.as_tensor(a)  # noqa: E731
-    metric.update(t(pred), t(truth), t(boxes), t(target_boxes), scores=t(scores))
+    metric.update(
+        Scored(t(pred), t(truth), scores=t(scores), boxes=t(boxes), target_boxes=t(target_boxes))
+    )
     got = {k: v.item() for k, v in metric.compute().items()}
     dist = np.linalg.norm(pred - truth[:, None], axis=-1)
     top = scores.argmax(1)

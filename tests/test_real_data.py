@@ -16,7 +16,7 @@ from nemo_lab.data.sources.hevi import read_hevi
 from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
 from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
-from nemo_lab.metrics import BestOfK
+from nemo_lab.metrics import BestOfK, Scored
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.run.train import run
 from tests.conftest import SHARED_KITTI, compose_config
@@ -37,7 +37,7 @@ def test_kitti_const_vel_reproduces_the_reference_figures():
     pred = ConstVelEgo(20)(imu[:, :10]).values
     path = lambda x: path_from_speed_yaw_rate(x[..., 0], x[..., 1], 0.1)  # noqa: E731
     metric = BestOfK()
-    metric.update(path(pred), path(imu[:, 10:]))
+    metric.update(Scored(path(pred), path(imu[:, 10:])))
     out = metric.compute()
     assert len(ego) == 5233
     assert round(out["ade"].item(), 3) == 0.578 and round(out["fde"].item(), 3) == 1.350
@@ -47,7 +47,7 @@ def test_kitti_const_vel_reproduces_the_reference_figures():
     for scaling, fiou in ((False, 0.3135), (True, 0.3427)):
         values = ConstVelBox(20, scaling)(boxes[:, :10]).values
         metric = BestOfK(with_iou=True)
-        metric.update(values[..., :2], target[..., :2], values, target)
+        metric.update(Scored(values[..., :2], target[..., :2], boxes=values, target_boxes=target))
         out = metric.compute()
         assert round(out["ade"].item(), 2) == 29.16 and round(out["fde"].item(), 2) == 77.24
         assert round(out["fiou"].item(), 4) == fiou

@@ -61,9 +61,9 @@ def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
     md = (out / "results.md").read_text()
     with (out / "results.csv").open() as handle:
         rows = list(csv.DictReader(handle))
-    assert len(rows) == len(TABLES[2][2])
+    assert len(rows) == len(TABLES[2].rows)
     order = [row["experiment"] for row in rows]
-    assert order == [row.experiment for row in TABLES[2][2]]
+    assert order == [row.experiment for row in TABLES[2].rows]
     assert "RNN-AE (Ours) **FAILED**" in md and "RNN-NP **MISSING**" in md
     assert "30.50 ± 0.71" in md  # mean +- std over the two seeds
     assert "**K = 10**" in md

@@ -56,8 +56,7 @@ def _linears(module: nn.Module | None) -> int:
 
 def task_streams(task: Any) -> list[nn.Module]:
     """The learned streams a task runs: a box task's box (and ego) stream, an ego task's net."""
-    nets = [task.box, task.ego] if hasattr(task, "box") else [task.model]
-    return [net for net in nets if net is not None]
+    return list(task.nets().values())
 
 
 def forecast_flops(task: Any, agents: int, k: int, t_obs: int) -> int:

@@ -25,16 +25,13 @@ def row_config(experiment: str, cache_dir: str, *overrides: str) -> DictConfig:
 def row_tasks(cfg: DictConfig) -> dict[str, Any]:
     """The row's data modules and tasks (``ego`` and/or ``box``), normalised on train."""
     out: dict[str, Any] = {}
-    if cfg.ego.stream != "none":
-        dm = build.data_module(cfg, "ego")
-        task = build.ego_task(cfg, dm.data, build.meta(cfg, dm.data, None, "bench"))
-        task.fit_normalisation(build.train_windows(dm))
-        out["ego"] = (dm, task)
-    if cfg.box.stream != "none":
-        dm = build.data_module(cfg, "box")
-        task = build.box_task(cfg, dm, build.meta(cfg, dm.data, None, "bench"))
-        task.fit_normalisation(build.train_windows(dm))
-        if task.ego is not None and "ego" in out:
+    for stream in ("ego", "box"):
+        if cfg[stream].stream == "none":
+            continue
+        dm = build.data_module(cfg, stream)
+        task = build.task(cfg, stream, dm, build.meta(cfg, dm.data, None, "bench"))
+        if stream == "box" and task.ego is not None and "ego" in out:
             task.ego.load_state_dict(out["ego"][1].model.state_dict())
-        out["box"] = (dm, task)
+        task.prepare(dm)
+        out[stream] = (dm, task)
     return out

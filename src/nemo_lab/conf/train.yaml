@@ -13,13 +13,15 @@ defaults:
   - logger: default       # default (csv + tensorboard) | csv | tensorboard | wandb | mlflow | none
   - callbacks: default    # checkpoints + lr monitor; callbacks/early_stopping.yaml to add
   - paths: default
-  - experiment: null      # the row: experiment=rnn_ae, experiment=ego/rnn, ...
-  - profile: null         # paper: the paper's sizes and schedules
+  - profile: null         # paper | kitti: the paper's sizes and schedules, KITTI's training
+  - debug: null           # smoke | fdr | overfit | profiler
+  - experiment: null      # the row: experiment=rnn_ae, experiment=ego/rnn, ...; after the
+                          # presets, so a preset never undoes what an experiment sets
   - hparams_search: null  # optuna: search the row's hyper-parameters (with -m)
   - optional local: default  # conf/local/default.yaml, your machine's settings (not committed)
-  - debug: null           # smoke | fdr | overfit | profiler
 
-task_name: train          # names the run folder: outputs/<task_name>/<time> (experiments set it)
+task_name: ${nemo_lab.experiment:}  # names the run folder: outputs/<task_name>/<time>; the
+                          # experiment's name (ego/rnn -> ego_rnn), "train" without one
 tags: []                  # free labels recorded with the run
 seed: 0                   # seeds the model init, every epoch's shuffling, dropout and sampling
 k: 10                     # modes sampled at evaluation (best-of-K ADE/FDE/FIOU)

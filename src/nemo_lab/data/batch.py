@@ -4,7 +4,8 @@ Windows of ``t_obs`` observed and ``t_pred`` future frames; a field a row does n
 - ``ego_past`` (B, t_obs, D), ``ego_future`` (B, t_pred, D): D = 2 (IMU: speed m/s, yaw rate
   rad/s) or 3 (ORB: yaw change, unit x, z);
 - ``box_past`` (B, t_obs, 4), ``box_future`` (B, t_pred, 4): x1 y1 x2 y2 in pixels;
-- ``flow_past`` (B, t_obs, 50): ROI-pooled flow, px/frame, when the data has flow;
+- ``flow_past`` (B, t_obs, 2 x 5 x 5): ROI-pooled flow (x, y of each grid cell), px/frame,
+  when the data has flow;
 - ``video`` (B,): index of the window's recording (per-sequence breakdowns).
 Models normalise with statistics fitted on the training split; nothing else rescales.
 """

@@ -4,18 +4,18 @@
 
 from __future__ import annotations
 
-import functools
 import logging
 
 import lightning as L
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.data.batch import Batch
-from nemo_lab.data.loading import LoadedData, load_data
+from nemo_lab.data.config import DataConfig
+from nemo_lab.data.loading import LoadedData, data_config, data_key, load_data, prepare_source
 from nemo_lab.data.windows import (
     BoxWindows,
     EgoWindows,
@@ -34,7 +34,7 @@ def agents_per_batch(agents: int, modes: int, rollouts: int) -> int:
     return min(agents, rollouts // modes)
 
 
-def eval_batch_size(cfg: DictConfig, modes: int) -> int:
+def eval_batch_size(cfg: DataConfig | DictConfig, modes: int) -> int:
     """Agents per evaluation batch: ``eval_batch_size``, fewer where ``modes`` per agent would
     decode more than ``eval_rollouts`` agent-modes at once; more modes than that are refused."""
     agents = agents_per_batch(cfg.eval_batch_size, modes, cfg.eval_rollouts)
@@ -143,21 +143,25 @@ def box_batch(windows: BoxWindows, spec: WindowSpec, source: str | None, use_flo
     )
     if use_flow:
         flow = torch.as_tensor(windows.flow, dtype=torch.float32)
-        batch.flow_past = flow[:, : spec.t_obs].flatten(2)  # (N, t_obs, 50)
+        batch.flow_past = flow[:, : spec.t_obs].flatten(2)  # (N, t_obs, 2 x grid x grid)
     if source is not None:
         seq = _odometry(windows, source)
         batch.ego_past, batch.ego_future = seq[:, : spec.t_obs], seq[:, spec.t_obs :]
     return batch
 
 
-@functools.lru_cache(maxsize=4)
-def _load_cached(data_yaml: str) -> LoadedData:
-    return load_data(OmegaConf.create(data_yaml))
+_LOADED: dict[str, LoadedData] = {}  # one read per process and data config (both stages')
+_KEEP = 4
 
 
-def load_data_cached(cfg: DictConfig) -> LoadedData:
-    """``load_data`` once per process and config (both training stages share one read)."""
-    return _load_cached(OmegaConf.to_yaml(cfg, resolve=True))
+def load_data_cached(cfg: DataConfig) -> LoadedData:
+    """``load_data`` once per process and config, keyed by the digest of every data setting."""
+    key = data_key(cfg)
+    if key not in _LOADED:
+        if len(_LOADED) >= _KEEP:
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = load_data(cfg)
+    return _LOADED[key]
 
 
 class WindowDataModule(L.LightningDataModule):
@@ -165,20 +169,23 @@ class WindowDataModule(L.LightningDataModule):
 
     def __init__(
         self,
-        cfg: DictConfig,
+        cfg: DataConfig | DictConfig,
         task: str,
         ego_source: str | None = "imu",
         use_flow: bool = True,
         seed: int = 0,
         batch_size: int | None = None,
         modes: int = 1,
+        test_split: str = "test",
     ):
         """``batch_size``: the training batch (None: ``cfg.batch_size``; a stage may set its
         own, ``ego.batch_size`` / ``box.batch_size``); ``modes``: the most modes an evaluation
-        pass decodes per agent (``eval_batch_size``)."""
+        pass decodes per agent (``eval_batch_size``); ``test_split``: what a test scores
+        (``nemo-lab eval split=val``)."""
         super().__init__()
         if task not in ("ego", "box"):
             raise ValueError(f"task must be 'ego' or 'box', got {task!r}")
+        cfg = data_config(cfg)
         self.cfg = cfg
         self.task = task
         self.ego_source = ego_source
@@ -189,12 +196,17 @@ class WindowDataModule(L.LightningDataModule):
         self.spec = WindowSpec(
             cfg.t_obs, cfg.t_pred, cfg.ego_stride if task == "ego" else cfg.box_stride
         )
+        self.test_split = test_split
         self.data: LoadedData | None = None
         self.sets: dict[str, WindowSet] = {}
 
     @property
     def use_flow(self) -> bool:
         return self.want_flow and self.data is not None and self.data.has_flow
+
+    def prepare_data(self) -> None:
+        """Make what the source needs before it is read (the synthetic world, once)."""
+        prepare_source(self.cfg)
 
     def setup(self, stage: str | None = None) -> None:
         if self.sets:
@@ -239,4 +251,4 @@ class WindowDataModule(L.LightningDataModule):
         return self.loader("val")
 
     def test_dataloader(self) -> DataLoader:
-        return self.loader("test")
+        return self.loader(self.test_split)

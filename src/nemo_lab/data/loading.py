@@ -1,22 +1,25 @@
-"""From a data config to recordings and a split: the one place that knows every source."""
+"""From a data config to recordings and a split, through one table of sources: each source
+says what must exist before it can be read (``prepare``: the synthetic world is generated
+there, the data module's ``prepare_data``) and how it is read (``read``: recordings and what
+describes them). A new dataset: an adapter in ``data/sources/`` and one entry here."""
 
 from __future__ import annotations
 
 import hashlib
 import json
 import logging
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.errors import ConfigError, DataError
-from nemo_lab.data.config import FoldsConfig, SequencesConfig
+from nemo_lab.data.config import DataConfig, FoldsConfig, SequencesConfig
 from nemo_lab.data.recording import Recording, all_have_flow
 from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.splits import split_by_numbers, split_folds, split_videos
-from nemo_lab.data.synthetic.config import CameraConfig, WorldConfig
 from nemo_lab.data.synthetic.generate import write_world
 from nemo_lab.data.windows import WindowSpec, cut_box_windows
 
@@ -35,41 +38,103 @@ class LoadedData:
     description: dict[str, Any]
 
 
-def world_config(cfg: DictConfig) -> WorldConfig:
-    """The synthetic world's settings as the generator's own dataclass."""
-    raw = OmegaConf.to_container(cfg.synthetic, resolve=True)
-    camera = CameraConfig(**raw.pop("camera"))
-    return WorldConfig(**raw, camera=camera)
+def data_config(cfg: DataConfig | DictConfig) -> DataConfig:
+    """The typed ``DataConfig`` of a config node (the schema checked every key and type)."""
+    if isinstance(cfg, DataConfig):
+        return cfg
+    raw = OmegaConf.to_container(cfg, resolve=True)  # as a node of its config (interpolations)
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(DataConfig), raw))
 
 
-def synthetic_root(cfg: DictConfig) -> Path:
+def data_key(cfg: DataConfig) -> str:
+    """A digest of every setting the data depends on (what a read is cached by)."""
+    return hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True, default=str).encode()).hexdigest()
+
+
+def synthetic_root(cfg: DataConfig) -> Path:
     """Cache folder of the synthetic world for these settings (generated there on first use)."""
-    world = OmegaConf.to_container(cfg.synthetic, resolve=True)
+    world = asdict(cfg.synthetic)
     key = hashlib.sha256(json.dumps(world, sort_keys=True).encode()).hexdigest()[:12]
     return Path(cfg.cache_dir).expanduser().resolve() / f"synthetic-{key}"
 
 
-def _ensure_synthetic(cfg: DictConfig) -> Path:
+def _prepare_synthetic(cfg: DataConfig) -> None:
     root = synthetic_root(cfg)
     if not (root / "manifest.json").is_file():
         log.info("generating the synthetic world into %s", root)
-        write_world(world_config(cfg), root)
-    return root
+        write_world(cfg.synthetic, root)
+
+
+def _read_folder(cfg: DataConfig, root: Path) -> tuple[tuple[Recording, ...], dict]:
+    dataset = read_dataset(root, drop_bad_tracks=str(cfg.bad_tracks) == "drop")
+    description = {
+        "source": str(cfg.source),
+        "root": str(root),
+        "generator": dataset.manifest.get("generator", {}),
+        "counts": dataset.manifest.get("counts", {}),
+        "dropped_tracks": len(dataset.dropped),
+    }
+    return dataset.recordings, description
+
+
+def _read_kitti(cfg: DataConfig) -> tuple[tuple[Recording, ...], dict]:
+    from nemo_lab.data.sources.kitti import read_kitti
+
+    recordings = read_kitti(cfg.root, cfg.kitti, cache_dir=cfg.cache_dir)
+    return recordings, {"source": "kitti", "root": str(cfg.root)}
+
+
+def _read_hevi(cfg: DataConfig) -> tuple[tuple[Recording, ...], dict]:
+    from nemo_lab.data.sources.hevi import read_hevi
+
+    recordings = read_hevi(cfg.root, cfg.hevi, drop_bad_tracks=str(cfg.bad_tracks) == "drop")
+    return recordings, {"source": "hevi", "root": str(cfg.root)}
+
+
+def _nothing(cfg: DataConfig) -> None:
+    """A source that is read as it is."""
+
+
+@dataclass(frozen=True)
+class Source:
+    prepare: Callable[[DataConfig], None]
+    read: Callable[[DataConfig], tuple[tuple[Recording, ...], dict]]
+
+
+SOURCES: dict[str, Source] = {
+    "synthetic": Source(_prepare_synthetic, lambda c: _read_folder(c, synthetic_root(c))),
+    "folder": Source(_nothing, lambda c: _read_folder(c, Path(c.root))),
+    "kitti": Source(_nothing, _read_kitti),
+    "hevi": Source(_nothing, _read_hevi),
+}
+
+
+def _source(cfg: DataConfig) -> Source:
+    source = str(cfg.source)
+    if source not in SOURCES:
+        raise DataError("config", "data.source", f"{source!r}", " | ".join(SOURCES))
+    return SOURCES[source]
+
+
+def prepare_source(cfg: DataConfig) -> None:
+    """Make what the source needs before it can be read (idempotent)."""
+    _source(cfg).prepare(cfg)
 
 
 def _settings(cls: type, node: Any, key: str) -> Any:
     """A split node as its settings dataclass: an unknown or missing key is named."""
+    raw = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
     try:
-        return cls(**OmegaConf.to_container(node, resolve=True))
+        return cls(**raw)
     except (TypeError, ValueError) as err:
-        raise ConfigError(key, f"{OmegaConf.to_container(node)} ({err})", str(cls.__doc__)) from err
+        raise ConfigError(key, f"{raw} ({err})", str(cls.__doc__)) from err
 
 
 def _number(video_id: str) -> int | None:
     return int(video_id) if video_id.isdigit() else None
 
 
-def _splits(recordings: tuple[Recording, ...], cfg: DictConfig, root: str) -> dict[str, list[int]]:
+def _splits(recordings: tuple[Recording, ...], cfg: DataConfig, root: str) -> dict[str, list[int]]:
     if cfg.sequences is not None:
         numbers = [_number(r.video_id) for r in recordings]
         seq = _settings(SequencesConfig, cfg.sequences, "data.sequences")
@@ -86,36 +151,15 @@ def _splits(recordings: tuple[Recording, ...], cfg: DictConfig, root: str) -> di
     )
 
 
-def load_data(cfg: DictConfig) -> LoadedData:
-    """Read (or generate) the data of ``cfg`` (the ``data`` node) and split it by video."""
-    source = str(cfg.source)
-    drop = str(cfg.bad_tracks) == "drop"
-    if source in ("synthetic", "folder"):
-        root = _ensure_synthetic(cfg) if source == "synthetic" else Path(cfg.root)
-        dataset = read_dataset(root, drop_bad_tracks=drop)
-        recordings = dataset.recordings
-        description = {
-            "source": source,
-            "root": str(root),
-            "generator": dataset.manifest.get("generator", {}),
-            "counts": dataset.manifest.get("counts", {}),
-            "dropped_tracks": len(dataset.dropped),
-        }
-    elif source == "kitti":
-        from nemo_lab.data.sources.kitti import read_kitti
-
-        recordings = read_kitti(cfg.root, cfg.kitti, cache_dir=cfg.cache_dir)
-        description = {"source": "kitti", "root": str(cfg.root)}
-    elif source == "hevi":
-        from nemo_lab.data.sources.hevi import read_hevi
-
-        recordings = read_hevi(cfg.root, cfg.hevi, drop_bad_tracks=drop)
-        description = {"source": "hevi", "root": str(cfg.root)}
-    else:
-        raise DataError("config", "data.source", f"{source!r}", "synthetic, folder, kitti or hevi")
+def load_data(cfg: DataConfig | DictConfig) -> LoadedData:
+    """Read the data of ``cfg`` (the ``data`` node; prepared first) and split it by video."""
+    cfg = data_config(cfg)
+    source = _source(cfg)
+    source.prepare(cfg)
+    recordings, description = source.read(cfg)
     if not recordings:
         raise DataError(str(cfg.root), "videos", "no recordings found")
-    splits = _splits(recordings, cfg, str(cfg.get("root") or description.get("root")))
+    splits = _splits(recordings, cfg, str(cfg.root or description.get("root")))
     description["splits"] = {k: [recordings[i].video_id for i in v] for k, v in splits.items()}
     description.setdefault("videos", len(recordings))
     description.setdefault("tracks", sum(len(r.tracks) for r in recordings))

@@ -1,6 +1,7 @@
-"""What both tasks share: the divergence guard, optimisers built from their configs (one
-optimiser, one parameter group per stream, each with its own schedule), the per-epoch
-reseeding callback, and the minADE/minFDE-against-K results."""
+"""The helpers of the tasks' hooks: the divergence guard, the training-step logging rule,
+optimisers built from their configs (one optimiser, one parameter group per stream, each with
+its own schedule), the per-batch reseeding callback, compiled decoders, the scheduled-sampling
+probability, and the temperature and minADE/minFDE-against-K results."""
 
 from __future__ import annotations
 
@@ -111,7 +112,7 @@ def compile_decoders(*nets: nn.Module | None) -> None:
     inductor.fallback_random = True
     dynamo.recompile_limit = max(dynamo.recompile_limit, DECODER_RECOMPILE_LIMIT)
     for net in nets:
-        if net is not None and hasattr(net, "decoder"):
+        if net is not None and net.kind == "network":
             net.decoder.compile()
 
 

@@ -1,6 +1,7 @@
-"""Best-of-K displacement / FIOU and Gaussian calibration: pure functions plus thin
-``torchmetrics.Metric`` classes that only hold state and synchronise it under DDP."""
+"""Metrics: pure functions (``functional``), thin ``torchmetrics.Metric`` classes that only
+hold state and synchronise it under DDP (``classes``), and the one table of what
+``metrics.json`` holds (``registry``)."""
 
-from nemo_lab.metrics.classes import BestOfK, GaussianCalibration, MinErrorCurve
+from nemo_lab.metrics.classes import BestOfK, GaussianCalibration, MinErrorCurve, Pair, Scored
 
-__all__ = ["BestOfK", "GaussianCalibration", "MinErrorCurve"]
+__all__ = ["BestOfK", "GaussianCalibration", "MinErrorCurve", "Pair", "Scored"]

@@ -1,7 +1,11 @@
-"""``torchmetrics.Metric`` classes: sums and counts as states (``dist_reduce_fx='sum'``), so
-the value is the same on one process or many."""
+"""``torchmetrics.Metric`` classes over the pure functions: each only holds sums and counts as
+states (``dist_reduce_fx='sum'``), so a value is the same on one process or many, overall and
+per group (a test video). Every class takes one ``Scored`` batch: what a forecast of a test
+batch is to a metric, whatever the stream."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from torchmetrics import Metric
@@ -15,155 +19,211 @@ from nemo_lab.metrics.functional import (
 )
 
 
-class BestOfK(Metric):
-    """Displacement errors of K-mode forecasts, oracle and not, over all samples seen.
+@dataclass(frozen=True)
+class Pair:
+    """One Gaussian pair of a predictive distribution (Eq. 4 over the modes) and its truth:
+    ``mean`` (B, T, 2), ``cov`` (B, T, 2, 2), ``target`` (B, T, 2), the pair's three scales."""
 
-    ``update(trajectories (B, K, T, 2), target (B, T, 2), boxes=None (B, K, T, 4),
-    target_boxes=None (B, T, 4), scores=None (B, K))``. ``compute()`` returns the means of:
+    mean: torch.Tensor
+    cov: torch.Tensor
+    target: torch.Tensor
+    temperature: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Scored:
+    """A test batch as every metric sees it, in physical units.
+
+    - ``paths`` (B, K, T, 2): each mode's scored path (ego: metres, Eq. 7; boxes: centres px)
+      and ``target`` (B, T, 2) the true one;
+    - ``scores`` (B, K): the model's own ranking of its modes (highest first), or None;
+    - ``boxes`` (B, K, T, 4) and ``target_boxes`` (B, T, 4): centre x, y, width, height (box
+      stream only);
+    - ``pairs``: the predictive distribution per Gaussian pair, or empty without one;
+    - ``group`` (B,): each sample's group (its test video), or None.
+    """
+
+    paths: torch.Tensor
+    target: torch.Tensor
+    scores: torch.Tensor | None = None
+    boxes: torch.Tensor | None = None
+    target_boxes: torch.Tensor | None = None
+    pairs: tuple[Pair, ...] = ()
+    group: torch.Tensor | None = None
+
+
+class SummedMetric(Metric):
+    """Means of per-sample values: ``values`` turns a ``Scored`` batch into tensors whose first
+    dimension is the batch (a value may have more, e.g. one per step: it is averaged over all of
+    them); the sums, and with ``groups`` > 0 the sums per group, are the states.
+    ``compute()`` -> {name: mean}; ``by_group()`` -> {"count": samples per group, name: mean}.
+    A subclass names its ``VALUES`` and writes ``values``."""
+
+    is_differentiable = False
+    full_state_update = False
+    VALUES: tuple[str, ...] = ()
+
+    def __init__(self, groups: int = 0, **kwargs):
+        super().__init__(**kwargs)
+        self.groups = groups
+        zero = torch.tensor(0.0, dtype=torch.float64)
+        for name in (*self.VALUES, "count", "samples"):
+            self.add_state(f"{name}_sum", default=zero.clone(), dist_reduce_fx="sum")
+            if groups:
+                by_group = torch.zeros(groups, dtype=torch.float64)
+                self.add_state(f"{name}_by_group", default=by_group, dist_reduce_fx="sum")
+
+    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def applies(self, scored: Scored) -> bool:
+        """Whether the batch has what this metric scores (else ``update`` skips it)."""
+        return True
+
+    def update(self, scored: Scored) -> None:
+        if not self.applies(scored):
+            return
+        values = self.values(scored)
+        first = next(iter(values.values()))
+        per_sample = first[0].numel() if first.ndim > 1 else 1
+        batch = first.shape[0]
+        ones = torch.ones(batch, dtype=torch.float64, device=first.device)
+        values = {**values, "count": ones * per_sample, "samples": ones}
+        for name, value in values.items():
+            state = getattr(self, f"{name}_sum")
+            state += value.double().sum()
+            if self.groups and scored.group is not None:
+                flat = value.double().reshape(batch, -1).sum(1)
+                getattr(self, f"{name}_by_group").index_add_(0, scored.group, flat)
+
+    def _means(self, suffix: str) -> dict[str, torch.Tensor]:
+        count = getattr(self, f"count_{suffix}").clamp_min(1)
+        return {name: getattr(self, f"{name}_{suffix}") / count for name in self.VALUES}
+
+    def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Values computed from the means (none by default)."""
+        return means
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        return self.derived(self._means("sum"))
+
+    def by_group(self) -> dict[str, torch.Tensor]:
+        """Per group (G,): ``count`` (samples) and the mean of every value ``compute`` gives."""
+        return {"count": self.samples_by_group, **self.derived(self._means("by_group"))}
+
+
+class BestOfK(SummedMetric):
+    """Displacement errors of K-mode forecasts, oracle and not, over all samples seen:
     - ``ade``, ``fde`` (and ``fiou``): best-of-K, the mode with the lowest ADE (it needs the
       truth to be chosen: an oracle), its FDE and final IoU;
     - ``ade_top1``, ``fde_top1`` (and ``fiou_top1``): the mode the model itself ranks first
       (highest ``scores``; the first mode when no scores are given): what a driver would get;
     - ``min_fde`` (and ``max_fiou``): the independent minimum FDE (maximum final IoU) over modes.
+    The box values (``with_iou``) need ``boxes`` and ``target_boxes``.
 
     Example:
         >>> m = BestOfK()
         >>> pred = torch.tensor([[[[0., 0.], [1., 0.]], [[0., 1.], [1., 1.]]]])
-        >>> m.update(pred, torch.tensor([[[0., 1.], [1., 2.]]]), scores=torch.tensor([[1., 0.]]))
+        >>> truth = torch.tensor([[[0., 1.], [1., 2.]]])
+        >>> m.update(Scored(pred, truth, scores=torch.tensor([[1., 0.]])))
         >>> {k: round(v.item(), 3) for k, v in m.compute().items()}
         {'ade': 0.5, 'fde': 1.0, 'ade_top1': 1.5, 'fde_top1': 2.0, 'min_fde': 1.0}
     """
 
-    is_differentiable = False
     higher_is_better = False
-    full_state_update = False
     DISPLACEMENT = ("ade", "fde", "ade_top1", "fde_top1", "min_fde")
     OVERLAP = ("fiou", "fiou_top1", "max_fiou")
 
     def __init__(self, with_iou: bool = False, groups: int = 0, **kwargs):
-        super().__init__(**kwargs)
+        self.VALUES = self.DISPLACEMENT + (self.OVERLAP if with_iou else ())
         self.with_iou = with_iou
-        self.groups = groups  # > 0: also sums per group (``update(..., group=)``, e.g. videos)
-        for name in (*self.DISPLACEMENT, *self.OVERLAP, "count"):
-            self.add_state(
-                f"{name}_sum" if name != "count" else name,
-                default=torch.tensor(0.0, dtype=torch.float64),
-                dist_reduce_fx="sum",
-            )
-            if groups:
-                self.add_state(
-                    f"{name}_by_group",
-                    default=torch.zeros(groups, dtype=torch.float64),
-                    dist_reduce_fx="sum",
-                )
+        super().__init__(groups, **kwargs)
 
-    def update(
-        self,
-        trajectories: torch.Tensor,
-        target: torch.Tensor,
-        boxes: torch.Tensor | None = None,
-        target_boxes: torch.Tensor | None = None,
-        scores: torch.Tensor | None = None,
-        group: torch.Tensor | None = None,
-    ) -> None:
+    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
+        trajectories, target = scored.paths, scored.target
         if trajectories.ndim != 4 or target.ndim != 3 or trajectories.shape[0] != target.shape[0]:
             raise ValueError(
                 f"expected trajectories (B, K, T, 2) and target (B, T, 2), got "
                 f"{tuple(trajectories.shape)} and {tuple(target.shape)}"
             )
-        if self.with_iou != (boxes is not None):
+        if self.with_iou != (scored.boxes is not None):
             raise ValueError("boxes must be given exactly when the metric was built with_iou=True")
+        scores = scored.scores
         if scores is not None and scores.shape != trajectories.shape[:2]:
             raise ValueError(f"scores must be (B, K), got {tuple(scores.shape)}")
         dist = displacement(trajectories, target)
         ade, fde, best = best_of_k(trajectories, target)
         top = torch.zeros_like(best) if scores is None else scores.argmax(1)
         ade_top, fde_top = chosen(dist, top)
-        values = {
+        out = {
             "ade": ade,
             "fde": fde,
             "ade_top1": ade_top,
             "fde_top1": fde_top,
             "min_fde": dist[..., -1].amin(1),
         }
-        if boxes is not None:
-            ious = final_ious(boxes, target_boxes)
+        if self.with_iou:
+            ious = final_ious(scored.boxes, scored.target_boxes)
             rows = torch.arange(ious.shape[0], device=ious.device)
-            values.update(fiou=ious[rows, best], fiou_top1=ious[rows, top], max_fiou=ious.amax(1))
-        for name, value in values.items():
-            state = getattr(self, f"{name}_sum")
-            state += value.double().sum()
-        self.count += ade.shape[0]
-        if self.groups and group is not None:
-            for name, value in {**values, "count": torch.ones_like(ade)}.items():
-                getattr(self, f"{name}_by_group").index_add_(0, group, value.double())
-
-    def by_group(self) -> dict[str, torch.Tensor]:
-        """Per group (G,): ``count`` and the mean of every value ``compute`` returns."""
-        n = self.count_by_group.clamp_min(1)
-        names = self.DISPLACEMENT + (self.OVERLAP if self.with_iou else ())
-        out = {"count": self.count_by_group}
-        out.update({name: getattr(self, f"{name}_by_group") / n for name in names})
+            out.update(fiou=ious[rows, best], fiou_top1=ious[rows, top], max_fiou=ious.amax(1))
         return out
 
-    def compute(self) -> dict[str, torch.Tensor]:
-        n = self.count.clamp_min(1)
-        names = self.DISPLACEMENT + (self.OVERLAP if self.with_iou else ())
+    def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         order = ("ade", "fde", "fiou", "ade_top1", "fde_top1", "fiou_top1", "min_fde", "max_fiou")
-        return {name: getattr(self, f"{name}_sum") / n for name in order if name in names}
+        return {name: means[name] for name in order if name in means}
 
 
-class GaussianCalibration(Metric):
-    """Mean NLL of the truth under the predicted 2-D normal, and the fraction of true points
-    inside its 1-sigma and 2-sigma ellipses (ideal 0.393 and 0.865).
+class GaussianCalibration(SummedMetric):
+    """Mean NLL of the truth under the predicted 2-D normal of each pair (summed over the pairs:
+    the box's centre plus its size), and the fraction of true points of the first pair inside
+    its 1-sigma and 2-sigma ellipses (ideal 0.393 and 0.865). ``min_variance`` is added to both
+    variances before scoring, so a collapsed covariance cannot make the NLL unbounded."""
 
-    ``update(mean (..., 2), cov (..., 2, 2), target (..., 2))``; ``compute()`` ->
-    ``{"nll", "coverage_1sigma", "coverage_2sigma"}``. ``min_variance`` is added to both
-    variances before scoring, so a collapsed covariance cannot make the NLL unbounded.
-    """
-
-    is_differentiable = False
     higher_is_better = None
-    full_state_update = False
 
-    def __init__(self, min_variance: float = 1e-9, **kwargs):
-        super().__init__(**kwargs)
+    def __init__(self, min_variance: float = 1e-9, pairs: int = 1, groups: int = 0, **kwargs):
         if min_variance <= 0:
             raise ValueError(f"min_variance must be positive, got {min_variance}")
         self.min_variance = min_variance
-        for name in ("nll_sum", "in1_sum", "in2_sum", "count"):
-            self.add_state(
-                name, default=torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum"
-            )
+        self.pairs = pairs
+        names = [f"nll_{i}" for i in range(pairs)]
+        self.VALUES = (*names, "coverage_1sigma", "coverage_2sigma")
+        super().__init__(groups, **kwargs)
 
-    def update(
-        self,
-        mean: torch.Tensor,
-        cov: torch.Tensor,
-        target: torch.Tensor,
-        temperature: torch.Tensor | tuple[float, float, float] = (1.0, 1.0, 1.0),
-    ) -> None:
-        """``temperature``: the scales of the NLL, 1-sigma and 2-sigma (``fit_calibration``)."""
-        if mean.shape != target.shape or cov.shape != (*mean.shape, 2):
-            raise ValueError(
-                f"expected mean (..., 2), cov (..., 2, 2), target like mean; got "
-                f"{tuple(mean.shape)}, {tuple(cov.shape)}, {tuple(target.shape)}"
-            )
-        scales = tuple(float(t) for t in temperature)
-        nll, in1, in2 = calibration(
-            mean.double(), cov.double(), target.double(), self.min_variance, scales
-        )
-        self.nll_sum += nll.sum()
-        self.in1_sum += in1.sum()
-        self.in2_sum += in2.sum()
-        self.count += nll.numel()
+    def applies(self, scored: Scored) -> bool:
+        return bool(scored.pairs)
 
-    def compute(self) -> dict[str, torch.Tensor]:
-        n = self.count.clamp_min(1)
+    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
+        if len(scored.pairs) != self.pairs:
+            raise ValueError(f"expected {self.pairs} Gaussian pairs, got {len(scored.pairs)}")
+        out = {}
+        for i, pair in enumerate(scored.pairs):
+            if pair.mean.shape != pair.target.shape or pair.cov.shape != (*pair.mean.shape, 2):
+                raise ValueError(
+                    f"expected mean (..., 2), cov (..., 2, 2), target like mean; got "
+                    f"{tuple(pair.mean.shape)}, {tuple(pair.cov.shape)}, {tuple(pair.target.shape)}"
+                )
+            scales = tuple(float(t) for t in pair.temperature)
+            nll, in1, in2 = calibration(
+                pair.mean.double(),
+                pair.cov.double(),
+                pair.target.double(),
+                self.min_variance,
+                scales,
+            )
+            out[f"nll_{i}"] = nll
+            if i == 0:
+                out["coverage_1sigma"], out["coverage_2sigma"] = in1, in2
+        return out
+
+    def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        total = means["nll_0"]
+        for i in range(1, self.pairs):
+            total = total + means[f"nll_{i}"]
         return {
-            "nll": self.nll_sum / n,
-            "coverage_1sigma": self.in1_sum / n,
-            "coverage_2sigma": self.in2_sum / n,
+            "nll": total,
+            "coverage_1sigma": means["coverage_1sigma"],
+            "coverage_2sigma": means["coverage_2sigma"],
         }
 
 

@@ -62,11 +62,6 @@ def final_ious(boxes: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return box_iou(cxcywh_to_xyxy(final), cxcywh_to_xyxy(target[:, None, -1]))
 
 
-def final_iou(boxes: torch.Tensor, target: torch.Tensor, best: torch.Tensor) -> torch.Tensor:
-    """IoU (B,) of the chosen mode's final box with the true final box (see ``final_ious``)."""
-    return final_ious(boxes, target)[_rows(boxes), best]
-
-
 def calibration(
     mean: torch.Tensor,
     cov: torch.Tensor,

@@ -15,13 +15,15 @@ from nemo_lab.models.registry import Steps, register_net
 class ConstVelEgo(nn.Module):
     """Repeat the last observed speed and yaw rate over the horizon."""
 
+    kind = "fixed"
+
     def __init__(self, t_pred: Steps):
         super().__init__()
         self.t_pred = t_pred
 
     def forward(self, past: torch.Tensor) -> Forecast:
         values = past[:, -1:, :].expand(-1, self.t_pred, -1).unsqueeze(1).contiguous()
-        return Forecast(values, values, None, stochastic=False)
+        return Forecast(values, values, None, modes_differ=False)
 
 
 @register_net
@@ -29,13 +31,15 @@ class ConstVelBox(nn.Module):
     """Move the centre by its last observed step; with ``scaling`` also width and height
     (floored at 1 px), else keep the last size."""
 
+    kind = "fixed"
+
     def __init__(self, t_pred: Steps, scaling: bool):
         super().__init__()
         self.t_pred, self.scaling = t_pred, scaling
 
     def forward(self, box_past: torch.Tensor) -> Forecast:
         values = floor_size(constant_velocity(box_past, self.t_pred, self.scaling)).unsqueeze(1)
-        return Forecast(values, values, None, stochastic=False)
+        return Forecast(values, values, None, modes_differ=False)
 
 
 def constant_velocity(box_past: torch.Tensor, t_pred: int, scaling: bool) -> torch.Tensor:

@@ -67,6 +67,14 @@ class EgoMotionNet(nn.Module):
             mean_first=mean_first,
         )
 
+    kind = "network"
+
+    def eval_mean(self) -> EgoMotionNet:
+        """Evaluation mode with MC dropout off: each step's mean fed back, one forecast."""
+        self.eval()
+        self.decoder.dropout.mc = False
+        return self
+
     @property
     def mc_dropout(self) -> bool:
         """Whether the modes differ by their dropout masks at test (epistemic rows)."""
@@ -104,7 +112,7 @@ class EgoMotionNet(nn.Module):
     def sampler(self) -> str:
         return self.decoder.sampler
 
-    def forecast(self, out: StreamOutput, stochastic: bool) -> Forecast:
+    def to_forecast(self, out: StreamOutput, modes_differ: bool) -> Forecast:
         """Physical units, unfolded to (B, K, T, D)."""
         unfold = lambda t: t.reshape(-1, out.modes, *t.shape[1:])  # noqa: E731
         values = unfold(self.norm.inverse(out.values))
@@ -113,4 +121,4 @@ class EgoMotionNet(nn.Module):
         if out.dists is not None:
             phys = out.dists[0].affine(self.norm.std, self.norm.mean)
             covs = unfold(phys.covariance()).unsqueeze(3)
-        return Forecast(values, means, covs, stochastic)
+        return Forecast(values, means, covs, modes_differ)

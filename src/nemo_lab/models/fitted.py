@@ -15,7 +15,7 @@ its own predictive covariance), so NLL, coverage and calibration apply to them a
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import torch
 from torch import nn
@@ -25,6 +25,9 @@ from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import floor_size
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.registry import Pixels, Steps, register_net
+
+if TYPE_CHECKING:
+    from nemo_lab.data.batch import Batch
 
 LAMBDAS = tuple(10.0**e for e in range(-6, 3))  # ridge penalties tried on validation
 NOISES = tuple(10.0 ** (e / 2) for e in range(-24, -5))  # Kalman q and r tried, normalised^2
@@ -58,6 +61,7 @@ def _pair_covariances(residual: torch.Tensor) -> torch.Tensor:
 
 @register_net
 class RidgeBox(nn.Module):
+    kind = "fitted"
     gaussian = True  # it predicts a Gaussian (the residual covariance), see the module docstring
 
     def __init__(self, t_obs: Steps, t_pred: Steps, image_size: tuple[Pixels, Pixels]):
@@ -80,7 +84,7 @@ class RidgeBox(nn.Module):
         _, last = self._features(box_past)
         return (xyxy_to_cxcywh(box_future.double()) / self.scale - last).flatten(1)
 
-    def fit(self, train, val) -> None:
+    def fit(self, train: Batch, val: Batch) -> None:
         """Closed form on ``train``; the penalty with the lowest centre ADE on ``val``."""
         x, _ = self._features(train.box_past)
         y = self._targets(train.box_past, train.box_future)
@@ -105,11 +109,12 @@ class RidgeBox(nn.Module):
         offsets = (features / self.feature_scale @ self.weight).reshape(-1, self.t_pred, 4)
         values = floor_size((last + offsets) * self.scale).float()[:, None]
         covs = self.residual_cov.float().expand(values.shape[0], 1, -1, -1, -1, -1)
-        return Forecast(values, values, covs.contiguous(), stochastic=False)
+        return Forecast(values, values, covs.contiguous(), modes_differ=False)
 
 
 @register_net
 class RidgeEgo(nn.Module):
+    kind = "fitted"
     gaussian = True
 
     def __init__(self, t_obs: Steps, t_pred: Steps, dim: Annotated[int, Bounds(1, 16)] = 2):
@@ -126,9 +131,11 @@ class RidgeEgo(nn.Module):
         last = past[:, -1:]
         return (past[:, :-1] - last).flatten(1), last
 
-    def fit(self, train_past, train_future, val_past, val_future) -> None:
+    def fit(self, train: Batch, val: Batch) -> None:
         """Closed form on train; the penalty with the lowest validation squared error of the
         future speed and yaw rate (each over its training spread)."""
+        train_past, train_future = train.ego_past, train.ego_future
+        val_past, val_future = val.ego_past, val.ego_future
         self.spread.copy_(torch.cat([train_past, train_future], 1).double().flatten(0, 1).std(0))
         x, last = self._features(train_past)
         y = (train_future.double() / self.spread - last).flatten(1)
@@ -155,7 +162,7 @@ class RidgeEgo(nn.Module):
         covs = None
         if self.dim == 2:
             covs = self.residual_cov.float().expand(values.shape[0], 1, -1, -1, -1, -1).contiguous()
-        return Forecast(values, values, covs, stochastic=False)
+        return Forecast(values, values, covs, modes_differ=False)
 
 
 def _kalman_gains(q: float, r: float, observed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -198,6 +205,7 @@ def _kalman_forecast(
 
 @register_net
 class KalmanBox(nn.Module):
+    kind = "fitted"
     gaussian = True
 
     def __init__(self, t_pred: Steps, image_size: tuple[Pixels, Pixels]):
@@ -210,9 +218,10 @@ class KalmanBox(nn.Module):
     def _coordinates(self, boxes: torch.Tensor) -> torch.Tensor:
         return xyxy_to_cxcywh(boxes.double()) / self.scale
 
-    def fit(self, train, val=None) -> None:
+    def fit(self, train: Batch, val: Batch) -> None:
         """Grid search of (q, r) for the centre and for the size: the lowest mean squared
-        error of the forecast over the training windows (at most ``MAX_TUNING_WINDOWS``)."""
+        error of the forecast over the training windows (at most ``MAX_TUNING_WINDOWS``); the
+        validation split is not needed (the filter has no penalty to choose)."""
         count = train.box_past.shape[0]
         pick = torch.linspace(0, count - 1, min(count, MAX_TUNING_WINDOWS)).long()
         past = self._coordinates(train.box_past[pick])
@@ -243,4 +252,4 @@ class KalmanBox(nn.Module):
         for pair in range(2):
             covs[..., pair, 0, 0] = var[:, 2 * pair]
             covs[..., pair, 1, 1] = var[:, 2 * pair + 1]
-        return Forecast(values, values, covs, stochastic=False)
+        return Forecast(values, values, covs, modes_differ=False)

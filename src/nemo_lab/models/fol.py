@@ -122,6 +122,14 @@ class FOLNet(nn.Module):
             bias=bias,
         )
 
+    kind = "network"
+
+    def eval_mean(self) -> FOLNet:
+        """Evaluation mode with MC dropout off: each step's mean fed back, one forecast."""
+        self.eval()
+        self.decoder.dropout.mc = False
+        return self
+
     @property
     def mc_dropout(self) -> bool:
         """Whether the modes differ by their dropout masks at test (epistemic rows)."""
@@ -221,7 +229,9 @@ class FOLNet(nn.Module):
             ).mean()
         return (out.means - target).pow(2).mean()
 
-    def forecast(self, out: StreamOutput, box_past: torch.Tensor, stochastic: bool) -> Forecast:
+    def to_forecast(
+        self, out: StreamOutput, box_past: torch.Tensor, modes_differ: bool
+    ) -> Forecast:
         """Modes as centre x, centre y, width, height in pixels: (B, K, T, 4)."""
         scale = self.offset_norm.std * self.image_scale
         unfold = lambda t: t.reshape(-1, out.modes, *t.shape[1:])  # noqa: E731
@@ -234,7 +244,7 @@ class FOLNet(nn.Module):
                 centre = out.dists[0].affine(scale[:2], last[..., :2]).covariance()
                 size = out.dists[1].affine(scale[2:], last[..., 2:]).covariance()
                 covs = unfold(torch.stack([centre, size], 2))
-            return Forecast(values, means, covs, stochastic)
+            return Forecast(values, means, covs, modes_differ)
         path = constant_velocity(box_past, self.t_pred, scaling=True)
         path = path.repeat_interleave(out.modes, 0)
         values = floor_size(path + torch.cumsum(out.values * scale, 1))
@@ -250,4 +260,4 @@ class FOLNet(nn.Module):
                 else:
                     pairs.append(torch.cumsum(step.covariance(), 1))
             covs = unfold(torch.stack(pairs, 2))
-        return Forecast(unfold(values), unfold(means), covs, stochastic)
+        return Forecast(unfold(values), unfold(means), covs, modes_differ)

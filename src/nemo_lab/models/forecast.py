@@ -29,20 +29,20 @@ class Forecast:
     - ``means`` (B, K, T, D): each mode's per-step mean.
     - ``covs`` (B, K, T, P, 2, 2) or None: each mode's per-step aleatoric covariance of the P
       Gaussian pairs (ego: (v, yaw rate); boxes: centre, then size).
-    - ``stochastic``: whether the K modes differ (dropout masks and/or Gaussian draws).
+    - ``modes_differ``: whether the K modes differ (dropout masks and/or Gaussian draws).
     """
 
     values: torch.Tensor
     means: torch.Tensor
     covs: torch.Tensor | None
-    stochastic: bool
+    modes_differ: bool
 
     def predictive(self, pair: int = 0) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Eq. 4 over the K modes for Gaussian pair ``pair``: mean (B, T, 2), cov (B, T, 2, 2).
 
         None for a deterministic forecast without covariance (no uncertainty to report).
         """
-        if self.covs is None and not self.stochastic:
+        if self.covs is None and not self.modes_differ:
             return None
         means = self.means[..., 2 * pair : 2 * pair + 2]
         covs = None if self.covs is None else self.covs[..., pair, :, :]
@@ -68,4 +68,4 @@ class Forecast:
         if self.covs is not None:
             pairs = scale.reshape(-1, 2)[: self.covs.shape[-3]]  # (P, 2)
             covs = self.covs * (pairs[:, :, None] * pairs[:, None, :])
-        return Forecast(self.values * scale, self.means * scale, covs, self.stochastic)
+        return Forecast(self.values * scale, self.means * scale, covs, self.modes_differ)

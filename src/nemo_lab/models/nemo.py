@@ -16,7 +16,7 @@ def forecast_boxes(
     ego_past: torch.Tensor | None,
     modes: int,
     sample: bool,
-    stochastic: bool,
+    modes_differ: bool,
 ) -> Forecast:
     """K modes of boxes (B, K, T, 4) px. With an ego stream, its K sampled futures (aleatoric
     rows draw, when ``sample``) are the box decoder's priors, one per mode."""
@@ -24,4 +24,4 @@ def forecast_boxes(
     if ego is not None:
         prior = ego(ego_past, modes, sample=sample and ego.gaussian).values
     out = box(box_past, flow_past, prior, modes, sample=sample and box.gaussian)
-    return box.forecast(out, box_past, stochastic)
+    return box.to_forecast(out, box_past, modes_differ)

@@ -39,8 +39,15 @@ _OWN_MODULES = (
 )
 
 
+NET_KINDS = ("network", "fitted", "fixed")  # trained by gradient, fitted in closed form, neither
+
+
 def register_net(cls: type[nn.Module]) -> type[nn.Module]:
-    """Admit ``cls`` (a ``_target_`` may then name it by its module path)."""
+    """Admit ``cls`` (a ``_target_`` may then name it by its module path). It says what it is
+    with a ``kind`` (``NET_KINDS``); a ``fitted`` one has ``fit(train, val)``, a ``network``
+    ``fit_normalisation`` and ``eval_mean()``."""
+    if getattr(cls, "kind", None) not in NET_KINDS:
+        raise TypeError(f"{cls.__name__} needs a class attribute kind in {NET_KINDS}")
     _NETS[f"{cls.__module__}.{cls.__qualname__}"] = cls
     return cls
 

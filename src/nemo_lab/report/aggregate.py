@@ -86,7 +86,7 @@ def rows_of(
 ) -> tuple[list[RowResult], list[str]]:
     """The table's rows in the paper's order, and the runs left out (debug runs, when not
     allowed). Runs of other tables are ignored."""
-    stream, metrics, rows = TABLES[table]
+    stream, metrics, rows = TABLES[table].stream, TABLES[table].metrics, TABLES[table].rows
     by_task = {row.task_name: RowResult(row, stream) for row in rows}
     by_experiment = {row.experiment: by_task[row.task_name] for row in rows}
     left_out = []
@@ -102,7 +102,7 @@ def rows_of(
             result.failed.append(f"{run.folder} (seed {run.config.get('seed')}): {run.error}")
             continue
         part = (run.payload or {}).get(stream) or {}
-        if any(part.get(key) is None for key, _, _ in metrics):
+        if any(part.get(m.name(stream)) is None for m in metrics):
             result.failed.append(f"{run.folder}: metrics.json lacks {stream} metrics")
             continue
         if run.debug and not allow_debug:
@@ -131,29 +131,29 @@ def _fold(run: RunRecord) -> int | None:
 
 def claims(table: int, results: list[RowResult]) -> list[tuple[str, str, str]]:
     """(what the paper says, verdict, detail) for each claim of ``table``."""
-    _, metrics, _ = TABLES[table]
+    spec = TABLES[table]
+    metrics = [(m.name(spec.stream), m.higher_is_better) for m in spec.metrics]
     by_exp = {r.row.experiment: r for r in results}
     out = []
     for better, worse, text, *only in CLAIMS[table]:
         keys = None if not only else ((only[0],) if isinstance(only[0], str) else only[0])
         a, b = by_exp[better], by_exp[worse]
         out.append((text, *_compare(a, b, metrics, keys)))
-    last = results[-1]
-    learned = [r for r in results if r.group is not None]
+    ours = by_exp[spec.role("ours").experiment]
+    claim = f"{ours.row.label.removesuffix(' (Ours)')} is best on every metric"
+    rivals = [r for r in results if r.group is not None]
     absent = [r.row.label for r in results if r.group is None]
     if absent:
-        out.append(
-            ("RNN-AE is best on every metric", "not checked", f"rows without runs: {absent}")
-        )
-    elif _one_protocol(learned):
+        out.append((claim, "not checked", f"rows without runs: {absent}"))
+    elif _one_protocol(rivals):
         wins = []
-        for key, _, higher in metrics:
-            values = {r.row.label: r.group.mean(r.stream, key) for r in learned}
+        for key, higher in metrics:
+            values = {r.row.label: r.group.mean(r.stream, key) for r in rivals}
             winner = (max if higher else min)(values, key=values.get)
-            wins.append((key, winner == last.row.label, winner))
+            wins.append((key, winner == ours.row.label, winner))
         verdict = "holds" if all(w for _, w, _ in wins) else "does not hold"
         detail = "; ".join(f"{k}: best is {w}" for k, _, w in wins)
-        out.append(("RNN-AE is best on every metric", verdict, detail))
+        out.append((claim, verdict, detail))
     return out
 
 
@@ -161,14 +161,14 @@ def _one_protocol(results: list[RowResult]) -> bool:
     return len({r.group.protocol for r in results}) <= 1
 
 
-def _compare(a: RowResult, b: RowResult, metrics: tuple, only: tuple | None) -> tuple[str, str]:
+def _compare(a: RowResult, b: RowResult, metrics: list, only: tuple | None) -> tuple[str, str]:
     if a.group is None or b.group is None:
         why = "a row has no run" if not (a.groups and b.groups) else "a row mixes protocols"
         return "not checked", why
     if a.group.protocol != b.group.protocol:
         return "not checked", "the two rows were run under different protocols"
     details, verdicts = [], []
-    for key, _, higher in metrics:
+    for key, higher in metrics:
         if only is not None and key not in only:
             continue
         x, y = a.group.mean(a.stream, key), b.group.mean(b.stream, key)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from nemo_lab.core.files import atomic_write
 from nemo_lab.core.runfolder import FIGURES
+from nemo_lab.metrics.registry import STREAMS
 from nemo_lab.report.aggregate import RowResult
 from nemo_lab.report.paper import TABLES
 
@@ -16,8 +17,8 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
     """Figures written under ``out/figures``; caption -> path relative to ``out``."""
     from nemo_lab.viz.figures import min_error_vs_k_figure, paper_vs_ours_figure
 
-    stream, metrics, _ = TABLES[table]
-    unit = "m" if stream == "ego" else "px"
+    stream, metrics = TABLES[table].stream, TABLES[table].metrics
+    unit = STREAMS[stream].unit
     folder = out / FIGURES
     figures: dict[str, str] = {}
     curves, references = {}, {}
@@ -28,7 +29,7 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
         for png in sorted((run.folder / FIGURES).glob("*.png")):
             if png.name.startswith(("min_error_vs_k", "training_curves")):
                 continue
-            target = folder / f"{res.row.task_name.replace('/', '_')}_{png.name}"
+            target = folder / f"{res.row.task_name}_{png.name}"
             target.parent.mkdir(parents=True, exist_ok=True)
             atomic_write(target, lambda handle, png=png: handle.write(png.read_bytes()))
             figures[f"{res.row.label}: {png.stem}"] = f"{FIGURES}/{target.name}"
@@ -36,7 +37,7 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
         if curve and "min_ade" in curve:
             curves[res.row.label] = curve
         elif res.row.baseline:
-            ade, fde = (res.group.mean(stream, key) for key, _, _ in metrics[:2])
+            ade, fde = (res.group.mean(stream, m.name(stream)) for m in metrics[:2])
             references[res.row.label] = (ade, fde)
     if curves:
         path = min_error_vs_k_figure(
@@ -48,10 +49,10 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
         path = paper_vs_ours_figure(
             folder / f"paper_vs_ours_{stream}.png",
             [r.row.label for r in shown],
-            [name for _, name, _ in metrics],
+            [m.title(stream) for m in metrics],
             [r.row.paper for r in shown],
-            [[r.group.mean(stream, k) for k, _, _ in metrics] for r in shown],
-            [[r.group.std(stream, k) for k, _, _ in metrics] for r in shown],
+            [[r.group.mean(stream, m.name(stream)) for m in metrics] for r in shown],
+            [[r.group.std(stream, m.name(stream)) for m in metrics] for r in shown],
         )
         figures["the paper's numbers beside ours"] = f"{FIGURES}/{path.name}"
     return figures

@@ -9,88 +9,85 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 
+from nemo_lab.metrics.registry import MetricDef, metrics_of
+
 
 @dataclass(frozen=True)
 class Row:
+    """A row of one of the paper's tables (or one we add). ``role``: ``reference`` (Const-Vel,
+    what the ratios divide by), ``baseline`` (a fixed or fitted forecaster a user would try
+    first), ``row`` (a learned row of the paper), ``ours`` (the paper's own, RNN-AE)."""
+
     experiment: str  # conf/experiment name
-    task_name: str  # what the experiment sets as task_name (how a run folder names its row)
     label: str  # the paper's name for the row
-    paper: tuple[float, ...] | None  # the paper's values in the table's metric order; None for
-    # the baselines we add (not in the paper)
-    baseline: bool = False  # a fixed or fitted baseline (one deterministic forecast)
+    paper: tuple[float, ...] | None  # the paper's values in the order of the table's paper
+    # metrics (metrics.registry); None for the rows we add
+    role: str = "row"
+
+    @property
+    def task_name(self) -> str:
+        """How a run folder names the row (the experiment's name, ``/`` as ``_``)."""
+        return self.experiment.replace("/", "_")
+
+    @property
+    def baseline(self) -> bool:
+        """A fixed or fitted baseline (one deterministic forecast), the reference included."""
+        return self.role in ("reference", "baseline")
 
 
-TABLE1_METRICS = (("ade_m", "ADE (m)", False), ("fde_m", "FDE (m)", False))
-TABLE2_METRICS = (
-    ("ade_px", "ADE (px)", False),
-    ("fde_px", "FDE (px)", False),
-    ("fiou", "FIOU", True),
-)
-# Ours beyond the paper's columns: the model's own top mode (no oracle), independent minima,
-# and the uncertainty's quality (NLL, coverage of the 1- and 2-sigma ellipses: ideal 0.393 /
-# 0.865). (key, label, higher is better or None when neither).
-_UNCERTAINTY_METRICS = (
-    ("nll", "NLL", False),
-    ("coverage_1sigma", "cov 1σ", None),
-    ("coverage_2sigma", "cov 2σ", None),
-)
-EXTRA_METRICS = {
-    1: (
-        ("ade_m_top1", "ADE top-1 (m)", False),
-        ("fde_m_top1", "FDE top-1 (m)", False),
-        ("min_fde_m", "minFDE (m)", False),
-        *_UNCERTAINTY_METRICS,
-    ),
-    2: (
-        ("ade_px_top1", "ADE top-1 (px)", False),
-        ("fde_px_top1", "FDE top-1 (px)", False),
-        ("fiou_top1", "FIOU top-1", True),
-        ("min_fde_px", "minFDE (px)", False),
-        ("max_fiou", "max FIOU", True),
-        *_UNCERTAINTY_METRICS,
-    ),
-}
+@dataclass(frozen=True)
+class Table:
+    """One of the paper's tables: its stream (whose metrics it shows) and its rows in the
+    paper's order."""
+
+    number: int
+    stream: str
+    rows: tuple[Row, ...]
+
+    @property
+    def metrics(self) -> list[MetricDef]:
+        """The paper's columns (``paper=True`` in the metric registry)."""
+        return metrics_of(self.stream, paper=True)
+
+    @property
+    def extras(self) -> list[MetricDef]:
+        """Ours beyond the paper's columns: the model's own top mode (no oracle), independent
+        minima, the uncertainty's quality."""
+        return metrics_of(self.stream, paper=False)
+
+    def role(self, role: str) -> Row:
+        return next(row for row in self.rows if row.role == role)
+
+
 TABLES = {
-    1: (
+    1: Table(
+        1,
         "ego",
-        TABLE1_METRICS,
         (
-            Row("ego/const_vel", "ego_const_vel", "Const-Vel", (0.3089, 0.8386), baseline=True),
-            Row("ego/ridge", "ego_ridge", "Ridge (ours, not in the paper)", None, baseline=True),
-            Row("ego/rnn", "ego_rnn", "RNN", (0.1824, 0.4275)),
-            Row("ego/rnn_e", "ego_rnn_e", "RNN-E", (0.1530, 0.3907)),
-            Row("ego/rnn_a", "ego_rnn_a", "RNN-A", (0.1501, 0.3279)),
-            Row("ego/rnn_ae", "ego_rnn_ae", "RNN-AE (Ours)", (0.1324, 0.3031)),
+            Row("ego/const_vel", "Const-Vel", (0.3089, 0.8386), role="reference"),
+            Row("ego/ridge", "Ridge (ours, not in the paper)", None, role="baseline"),
+            Row("ego/rnn", "RNN", (0.1824, 0.4275)),
+            Row("ego/rnn_e", "RNN-E", (0.1530, 0.3907)),
+            Row("ego/rnn_a", "RNN-A", (0.1501, 0.3279)),
+            Row("ego/rnn_ae", "RNN-AE (Ours)", (0.1324, 0.3031), role="ours"),
         ),
     ),
-    2: (
+    2: Table(
+        2,
         "box",
-        TABLE2_METRICS,
         (
-            Row(
-                "const_vel",
-                "const_vel",
-                "Const-Vel (w/o scaling)",
-                (92.27, 203.84, 0.2660),
-                baseline=True,
-            ),
-            Row(
-                "const_vel_scaled",
-                "const_vel_scaled",
-                "Const-Vel (w/ scaling)",
-                (92.27, 203.84, 0.2999),
-                baseline=True,
-            ),
-            Row("kalman", "kalman", "Kalman CV (ours, not in the paper)", None, baseline=True),
-            Row("ridge", "ridge", "Ridge (ours, not in the paper)", None, baseline=True),
-            Row("rnn_np", "rnn_np", "RNN-NP", (70.97, 146.23, 0.2703)),
-            Row("rnn_p_orb", "rnn_p_orb", "RNN-P (ORB)", (59.06, 123.81, 0.2985)),
-            Row("rnn_p_imu", "rnn_p_imu", "RNN-P (IMU)", (54.81, 113.35, 0.3544)),
-            Row("rnn_ap", "rnn_ap", "RNN-AP", (51.00, 107.2, 0.4009)),
-            Row("rnn_ep", "rnn_ep", "RNN-EP", (51.81, 108.7, 0.4282)),
-            Row("rnn_a", "rnn_a", "RNN-A", (49.86, 105.3, 0.4652)),
-            Row("rnn_e", "rnn_e", "RNN-E", (49.91, 106.02, 0.4803)),
-            Row("rnn_ae", "rnn_ae", "RNN-AE (Ours)", (49.02, 100.26, 0.5194)),
+            Row("const_vel", "Const-Vel (w/o scaling)", (92.27, 203.84, 0.2660), "reference"),
+            Row("const_vel_scaled", "Const-Vel (w/ scaling)", (92.27, 203.84, 0.2999), "baseline"),
+            Row("kalman", "Kalman CV (ours, not in the paper)", None, role="baseline"),
+            Row("ridge", "Ridge (ours, not in the paper)", None, role="baseline"),
+            Row("rnn_np", "RNN-NP", (70.97, 146.23, 0.2703)),
+            Row("rnn_p_orb", "RNN-P (ORB)", (59.06, 123.81, 0.2985)),
+            Row("rnn_p_imu", "RNN-P (IMU)", (54.81, 113.35, 0.3544)),
+            Row("rnn_ap", "RNN-AP", (51.00, 107.2, 0.4009)),
+            Row("rnn_ep", "RNN-EP", (51.81, 108.7, 0.4282)),
+            Row("rnn_a", "RNN-A", (49.86, 105.3, 0.4652)),
+            Row("rnn_e", "RNN-E", (49.91, 106.02, 0.4803)),
+            Row("rnn_ae", "RNN-AE (Ours)", (49.02, 100.26, 0.5194), role="ours"),
         ),
     ),
 }
@@ -134,7 +131,7 @@ CLAIMS = {
 
 def experiments(table: int) -> list[str]:
     """The experiment configs of a table's rows, in the paper's order."""
-    return [row.experiment for row in TABLES[table][2]]
+    return [row.experiment for row in TABLES[table].rows]
 
 
 def sweep_order(tables: list[int]) -> list[str]:
@@ -143,8 +140,8 @@ def sweep_order(tables: list[int]) -> list[str]:
     first), Table I's before Table II's (whose rows load the ego stages Table I's train), then
     the baselines, a few seconds each, which fill the workers' last minutes. What the order
     buys is packing: the last long job no longer runs alone while the other worker idles."""
-    learned = [row for t in tables for row in reversed(TABLES[t][2]) if not row.baseline]
-    baselines = [row for t in tables for row in TABLES[t][2] if row.baseline]
+    learned = [row for t in tables for row in reversed(TABLES[t].rows) if not row.baseline]
+    baselines = [row for t in tables for row in TABLES[t].rows if row.baseline]
     return [row.experiment for row in (*learned, *baselines)]
 
 

@@ -9,9 +9,10 @@ import io
 import math
 
 from nemo_lab.core.runfolder import git_revision
+from nemo_lab.metrics.registry import key_of
 from nemo_lab.report.aggregate import RowResult, claims, per_video
 from nemo_lab.report.document import Document
-from nemo_lab.report.paper import EXTRA_METRICS, TABLES
+from nemo_lab.report.paper import TABLES
 
 TITLES = {1: "Table I: future ego-motion prediction", 2: "Table II: future object localisation"}
 
@@ -30,13 +31,10 @@ def _fmt(value: float | None, digits: int) -> str:
     )
 
 
-def _digits(key: str) -> int:
-    return 2 if key.endswith("_px") or "_px_" in key or key == "nll" else 4
-
-
 def _baseline(results: list[RowResult]) -> RowResult | None:
-    """Const-Vel (the first row), the reference of the ratios."""
-    return results[0] if results and results[0].group is not None else None
+    """The reference row (Const-Vel), what the ratios divide by, if it has runs."""
+    reference = next((r for r in results if r.row.role == "reference"), None)
+    return reference if reference is not None and reference.group is not None else None
 
 
 def render(
@@ -48,8 +46,7 @@ def render(
     figures: dict[str, str] | None = None,
 ) -> tuple[Document, str]:
     """The report document and its CSV (one line per row and protocol group)."""
-    stream, metrics, _ = TABLES[table]
-    extra = EXTRA_METRICS[table]
+    stream, metrics, extra = TABLES[table].stream, TABLES[table].metrics, TABLES[table].extras
     groups = [(r, g) for r in results for g in r.groups]
     ks = sorted({k for _, g in groups for k in g.ks})
     folds = sorted({f for _, g in groups for f in g.folds})
@@ -66,12 +63,14 @@ def render(
         doc.paragraph("**Warning: the runs used different K; rows are not comparable.**")
     base = _baseline(results)
     header = ["Row", "Runs"]
-    for _, name, _ in metrics:
+    for metric in metrics:
+        name = metric.title(stream)
         header += [f"{name} paper", f"{name} ours", f"{name} / Const-Vel"]
-    header += [name for _, name, _ in extra]
+    header += [metric.title(stream) for metric in extra]
     rows, csv_rows = [], []
     csv_header = ["row", "experiment", "group", "runs", "seeds", "folds", "debug", "status"]
-    for key, _, _ in (*metrics, *extra):
+    for metric in (*metrics, *extra):
+        key = metric.name(stream)
         csv_header += [f"paper {key}", f"ours {key} mean", f"ours {key} std"]
     for res in results:
         listed = res.groups or [None]
@@ -85,8 +84,8 @@ def render(
                 str(len(group.runs) if group else 0),
             ]
             line = [res.row.label, res.row.experiment, *_identity(group), status]
-            for m, (key, _, _) in enumerate(metrics):
-                digits = _digits(key)
+            for m, metric in enumerate(metrics):
+                key, digits = metric.name(stream), metric.digits(stream)
                 paper = None if res.row.paper is None else res.row.paper[m]
                 mean = group.mean(stream, key) if group else None
                 std = group.std(stream, key) if group else None
@@ -102,9 +101,10 @@ def render(
                     _fmt(ratio, 2),
                 ]
                 line += [paper, mean, std]
-            for key, _, _ in extra:
+            for metric in extra:
+                key = metric.name(stream)
                 mean = group.mean(stream, key) if group else None
-                cells.append(_fmt(mean, 3 if "coverage" in key else _digits(key)))
+                cells.append(_fmt(mean, metric.digits(stream)))
                 line += [None, mean, group.std(stream, key) if group else None]
             rows.append(cells)
             csv_rows.append(line)
@@ -152,7 +152,7 @@ def _identity(group) -> list:
 def _against_baselines(doc: Document, table: int, results: list[RowResult]) -> None:
     """Each learned row against every baseline row of its protocol, metric by metric: the bar
     a user would pick instead (issue 14), stated row by row rather than left to the reader."""
-    stream, metrics, _ = TABLES[table]
+    stream, metrics = TABLES[table].stream, TABLES[table].metrics
     baselines = [r for r in results if r.row.baseline and r.group is not None]
     lines = []
     for res in results:
@@ -160,7 +160,8 @@ def _against_baselines(doc: Document, table: int, results: list[RowResult]) -> N
             continue
         peers = [b for b in baselines if b.group.protocol == res.group.protocol]
         cells, lost = [], False
-        for key, _, higher_better in metrics:
+        for metric in metrics:
+            key, higher_better = metric.name(stream), metric.higher_is_better
             ours = res.group.mean(stream, key)
             means = ((b.row.label, b.group.mean(stream, key)) for b in peers)
             theirs = [(label, v) for label, v in means if v is not None]
@@ -182,16 +183,15 @@ def _against_baselines(doc: Document, table: int, results: list[RowResult]) -> N
 
 
 def _non_oracle(doc: Document, table: int, results: list[RowResult]) -> None:
-    stream, metrics, _ = TABLES[table]
+    stream = TABLES[table].stream
     base = _baseline(results)
     if base is None:
         return
-    key = metrics[0][0]
-    top_key = f"{key}_top1"
+    key, top_key = key_of(stream, "ade"), key_of(stream, "ade_top1")
     ref = base.group.mean(stream, key)
     lines = []
-    for res in results[1:]:
-        if res.group is None or res.group.protocol != base.group.protocol:
+    for res in results:
+        if res is base or res.group is None or res.group.protocol != base.group.protocol:
             continue
         top = res.group.mean(stream, top_key)
         if top is None:
@@ -204,8 +204,9 @@ def _non_oracle(doc: Document, table: int, results: list[RowResult]) -> None:
 
 
 def _sequences(doc: Document, table: int, results: list[RowResult]) -> None:
-    _, metrics, _ = TABLES[table]
-    key = metrics[0][0]
+    stream = TABLES[table].stream
+    first = TABLES[table].metrics[0]
+    key = first.name(stream)
     videos = per_video(results, (key,))
     folds = any(g.folds for r in results for g in r.groups)
     if not videos or not (folds or len(videos) <= 40):
@@ -218,7 +219,8 @@ def _sequences(doc: Document, table: int, results: list[RowResult]) -> None:
     for video in sorted(videos):
         entry = videos[video]
         cells = [video, str(entry["windows"]), f"{entry['windows'] / total:.1%}"]
-        cells += [_fmt((entry["rows"].get(label) or {}).get(key), _digits(key)) for label in shown]
+        digits = first.digits(stream)
+        cells += [_fmt((entry["rows"].get(label) or {}).get(key), digits) for label in shown]
         rows.append(cells)
     doc.table(header, rows)
 

@@ -14,13 +14,13 @@ import lightning as L
 from hydra.utils import get_object
 from omegaconf import DictConfig, OmegaConf
 
+from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.instantiate import build, plain
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.loading import LoadedData
-from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.lit.common import StepSeed, compile_decoders
-from nemo_lab.lit.ego_task import CURVE_MAX_K, EgoTask
+from nemo_lab.lit.task import CURVE_MAX_K, ForecastTask
 from nemo_lab.run.checkpoint import AtomicCheckpointIO
 from nemo_lab.run.schema import Prior, Stream
 
@@ -98,6 +98,7 @@ def data_module(cfg: DictConfig, task: str) -> WindowDataModule:
             batch_size=train_batch_size(cfg, "ego"),
             modes=eval_modes(cfg.k),
         )
+    dm.prepare_data()
     dm.setup()
     return dm
 
@@ -117,27 +118,42 @@ def meta(cfg: DictConfig, data: LoadedData, experiment: str | None, digest: str)
     }
 
 
-def ego_task(cfg: DictConfig, data: LoadedData, meta_info: dict) -> EgoTask:
-    task = build(
-        cfg.ego.task,
-        "ego.task",
-        nested=False,
-        net=plain(cfg.ego.net),
-        k=int(cfg.k),
-        dt=float(data.dt),
-        odometry=str(cfg.ego.odometry.source),
-        optimizer=plain(cfg.ego.optimizer),
-        lr_schedule=plain(cfg.ego.lr_schedule),
-        meta=meta_info,
-    )
+def task(cfg: DictConfig, stream: str, dm: WindowDataModule, meta_info: dict) -> ForecastTask:
+    """The row's task of ``stream``: its nets completed with what only the data knows (the
+    image size, the flow width), optimisers and schedules from the config."""
+    if stream == "ego":
+        built = build(
+            cfg.ego.task,
+            "ego.task",
+            nested=False,
+            net=net_config(cfg, "ego"),
+            k=int(cfg.k),
+            dt=float(dm.data.dt),
+            odometry=str(cfg.ego.odometry.source),
+            optimizer=plain(cfg.ego.optimizer),
+            lr_schedule=plain(cfg.ego.lr_schedule),
+            meta=meta_info,
+        )
+    else:
+        built = _box_task(cfg, dm, meta_info)
     if cfg.compile:
-        compile_decoders(task.model)
-    return task
+        compile_decoders(*built.nets().values())
+    return built
 
 
-def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
-    """The row's Table II task; a learned box net gets the image size and flow size of the data."""
-    net = plain(cfg.box.net)
+def net_config(cfg: DictConfig, stream: str) -> dict[str, Any]:
+    """A stream's net config with the sizes of ``<stream>.size`` (the one key of each size) for
+    a net that takes them."""
+    net = plain(cfg[stream].net)
+    accepts = inspect.signature(get_object(net["_target_"])).parameters
+    for key, value in (plain(cfg[stream].size) or {}).items():
+        if key in accepts:
+            net[key] = value
+    return net
+
+
+def _box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> ForecastTask:
+    net = net_config(cfg, "box")
     accepts = inspect.signature(get_object(net["_target_"])).parameters
     if "image_size" in accepts:
         net["image_size"] = list(dm.data.image_size)
@@ -145,12 +161,12 @@ def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
         train = dm.sets["train"].windows
         net["flow_dim"] = train.flow_past.shape[-1] if dm.use_flow else 0
     prior = has_prior(cfg)
-    task = build(
+    return build(
         cfg.box.task,
         "box.task",
         nested=False,
         box_net=net,
-        ego_net=plain(cfg.ego.net) if prior else None,
+        ego_net=net_config(cfg, "ego") if prior else None,
         k=int(cfg.k),
         box_optimizer=plain(cfg.box.optimizer),
         box_lr_schedule=plain(cfg.box.lr_schedule),
@@ -158,26 +174,25 @@ def box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> BoxTask:
         ego_lr_schedule=plain(cfg.ego.lr_schedule) if prior else None,
         meta=meta_info,
     )
-    if cfg.compile:
-        compile_decoders(task.box, task.ego)
-    return task
 
 
 def train_windows(dm: WindowDataModule) -> Batch:
     return dm.sets["train"].windows
 
 
-def _stage_kwargs(partial: Any, stage: str, attempt: int) -> dict[str, Any]:
-    """Each logger writes to its own place per stage and attempt (nothing overwritten)."""
-    params = inspect.signature(partial.func).parameters
-    name = f"{stage}/attempt_{attempt}"
-    if "run_name" in params:  # MLflow: a run per stage and attempt
-        return {"run_name": name}
-    if "id" in params and "name" in params:  # W&B: ids may not hold '/', it makes its own
-        return {"name": name}
-    if "version" in params:  # CSV, TensorBoard: a sub-folder per stage and attempt
-        return {"version": name}
-    return {}
+# What a stage supplies to the loggers and callbacks that ask for it in their config
+# (``_stage_: [...]``): their own arguments, or "logger" (kept only with a logger to write to).
+STAGE_ARGUMENTS = ("version", "run_name", "name", "dirpath", "monitor", "patience", "logger")
+
+
+def _stage_needs(node: Any, key: str) -> tuple[Any, list[str]]:
+    """A logger's or callback's config without its ``_stage_`` list, and that list."""
+    node = dict(plain(node))
+    needs = list(node.pop("_stage_", None) or [])
+    unknown = [n for n in needs if n not in STAGE_ARGUMENTS]
+    if unknown:
+        raise ConfigError(f"{key}._stage_", f"{unknown}", "some of " + ", ".join(STAGE_ARGUMENTS))
+    return node, needs
 
 
 def trainer(
@@ -195,30 +210,25 @@ def trainer(
     options["max_epochs"] = options.pop("max_epochs") or epochs
     every = validation_interval(cfg, stage_stream(stage), options["max_epochs"])
     options["check_val_every_n_epoch"] = every
+    name = f"{stage}/attempt_{attempt}"  # each logger writes per stage and attempt
     loggers = []
     for key, node in (cfg.logger or {}).items():
-        partial = build(node, f"logger.{key}")
-        loggers.append(partial(**_stage_kwargs(partial, stage, attempt)))
+        node, needs = _stage_needs(node, f"logger.{key}")
+        loggers.append(build(node, f"logger.{key}")(**{arg: name for arg in needs}))
     callbacks: list[L.Callback] = [StepSeed(int(cfg.seed), stage)]
     checkpoint = None
     for key, node in (cfg.callbacks or {}).items():
+        node, needs = _stage_needs(node, f"callbacks.{key}")
+        if ("logger" in needs and not loggers) or (monitor is None and "monitor" in needs):
+            continue  # no logger to write to; nothing trains in this stage (no score to watch)
         partial = build(node, f"callbacks.{key}")
-        params = inspect.signature(partial.func).parameters
-        if "logging_interval" in params and not loggers:
-            continue  # the learning-rate monitor needs a logger
-        kwargs: dict[str, Any] = {}
-        if "dirpath" in params:
-            if monitor is None:
-                continue  # nothing trains in this stage: no checkpoint to keep
-            kwargs["dirpath"] = str(output_dir / "checkpoints" / stage)
-        if "monitor" in params:
-            if monitor is None:
-                continue
-            kwargs["monitor"] = monitor
-        if "patience" in params and "patience" in partial.keywords:
-            kwargs["patience"] = patience_validations(partial.keywords["patience"], every)
-        callback = partial(**kwargs)
-        if "dirpath" in params:
+        supplied = {
+            "dirpath": str(output_dir / "checkpoints" / stage),
+            "monitor": monitor,
+            "patience": patience_validations(int(node.get("patience", 1)), every),
+        }
+        callback = partial(**{arg: supplied[arg] for arg in needs if arg in supplied})
+        if "dirpath" in needs:
             checkpoint = callback
         callbacks.append(callback)
     trainer_ = L.Trainer(

@@ -79,8 +79,14 @@ def check_values(cfg: DictConfig) -> None:
             for key in ("batch_size", "validate_every"):
                 if OmegaConf.select(cfg, f"{stream}.{key}") is not None:
                     _positive(cfg, f"{stream}.{key}")
-            _positive(cfg, f"{stream}.size.embed_dim")
-            _positive(cfg, f"{stream}.size.hidden_dim")
+            for size in ("embed_dim", "hidden_dim"):
+                _positive(cfg, f"{stream}.size.{size}")
+                if OmegaConf.select(cfg, f"{stream}.net.{size}") is not None:
+                    raise ConfigError(
+                        f"{stream}.net.{size}",
+                        "a size set on the net",
+                        f"{stream}.size.{size}, the one key of it (presets set it there too)",
+                    )
             _fraction(cfg, f"{stream}.net.dropout")
             _fraction(cfg, f"{stream}.net.nll_beta", high_inclusive=True)
             lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")

@@ -87,10 +87,13 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    kind = "ego" if hasattr(task, "model") else "box"
+    kind = task.stream
     source = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
     use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
-    dm = WindowDataModule(data_cfg, kind, source, use_flow, modes=eval_modes(task.k))
+    dm = WindowDataModule(
+        data_cfg, kind, source, use_flow, modes=eval_modes(task.k), test_split=cfg.split
+    )
+    dm.prepare_data()
     dm.setup()
     if kind == "box":
         if use_flow and not dm.use_flow:
@@ -104,8 +107,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     )
     seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
     torch.manual_seed(seed_for(seed, f"test_{kind}"))  # as the training run's test
-    task.set_videos([rec.video_id for rec in dm.data.recordings])
-    trainer.test(task, dataloaders=dm.loader(cfg.split), verbose=False)
+    trainer.test(task, datamodule=dm, verbose=False)
     results = task.test_results()
     results["per_video"] = task.per_video()
     if kind == "box":
@@ -124,7 +126,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         "git_rev": git_revision(),
         "runtime_s": round(time.perf_counter() - started, 2),
         kind: results,
-        "min_error_vs_k": {kind: task.test_curve_results()} if task.stochastic else {},
+        "min_error_vs_k": {kind: task.test_curve_results()} if task.modes_differ else {},
     }
     atomic_write_json(folder.path / METRICS_FILE, payload)
     return payload

@@ -1,7 +1,7 @@
 """``nemo-lab export ckpt=RUN out=forecaster.pt [format=torchscript|onnx]``
 
 The deterministic forecast of a trained Table II row (dropout off, each step's mean fed back)
-for use without nemo_lab: ``forecaster(box_past (B, t_obs, 4), flow_past (B, t_obs, 50),
+for use without nemo_lab: ``forecaster(box_past (B, t_obs, 4), flow_past (B, t_obs, 2 x 5 x 5),
 ego_past (B, t_obs, 2)) -> (B, t_pred, 4)``, boxes x1 y1 x2 y2 in pixels of the training images
 in and out (one convention). The TorchScript module refuses inputs of the wrong shape with a
 message; the ONNX graph declares its shapes (batch dynamic), which runtimes check.
@@ -18,12 +18,13 @@ from torch import nn
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import writable_output
 from nemo_lab.core.geometry import cxcywh_to_xyxy
+from nemo_lab.data.recording import FLOW_GRID
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.models.nemo import forecast_boxes
 from nemo_lab.run.checkpoint import load_task, local_path
 
 FORMATS = ("torchscript", "onnx")
-FLOW_SIZE = 50
+FLOW_SIZE = 2 * FLOW_GRID * FLOW_GRID  # ROI-pooled flow: x and y of each grid cell
 
 
 class MeanForecaster(nn.Module):
@@ -31,10 +32,7 @@ class MeanForecaster(nn.Module):
 
     def __init__(self, box: nn.Module, ego: nn.Module | None):
         super().__init__()
-        self.box, self.ego = box, ego
-        for model in (box, ego):
-            if model is not None:
-                model.decoder.dropout.mc = False
+        self.box, self.ego = box.eval_mean(), None if ego is None else ego.eval_mean()
         self.eval()
 
     def forward(
@@ -52,6 +50,7 @@ class _ShapeChecked(nn.Module):
         super().__init__()
         self.core = core
         self.t_obs = t_obs
+        self.flow_size = FLOW_SIZE
 
     def _check(self, name: str, value: torch.Tensor, width: int, batch: int) -> None:
         shape = "(B, " + str(self.t_obs) + ", " + str(width) + ")"
@@ -65,7 +64,7 @@ class _ShapeChecked(nn.Module):
     ) -> torch.Tensor:
         batch = box_past.size(0)
         self._check("box_past", box_past, 4, batch)
-        self._check("flow_past", flow_past, 50, batch)
+        self._check("flow_past", flow_past, self.flow_size, batch)
         self._check("ego_past", ego_past, 2, batch)
         return self.core(box_past, flow_past, ego_past)
 
@@ -82,7 +81,7 @@ def example_inputs(t_obs: int, batch: int = 4) -> tuple[torch.Tensor, torch.Tens
 
 def forecaster(ckpt: str | Path) -> tuple[MeanForecaster, int]:
     task, meta = load_task(ckpt)
-    if not isinstance(task, BoxTask) or not hasattr(task.box, "decoder"):
+    if not isinstance(task, BoxTask) or not task.learned:
         raise DataError(str(ckpt), "ckpt", "not a learned Table II row", "an RNN box row")
     return MeanForecaster(task.box, task.ego), int(meta.get("t_obs", 10))
 

@@ -10,7 +10,7 @@ import torch
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.core.runfolder import MAX_LOG_BYTES
 from nemo_lab.core.tables import csv_rows
-from nemo_lab.lit.box_task import BOX_MIN_VARIANCE_PX2
+from nemo_lab.data.batch import Batch
 from nemo_lab.models.baselines import ConstVelEgo
 
 
@@ -44,7 +44,7 @@ def write_figures(
         past, future = test.ego_past, test.ego_future
         pick = examples(future[..., 1].abs().sum(1) + (future[:, -1, 0] - past[:, -1, 0]).abs())
         lines = {"Const-Vel": (ConstVelEgo(future.shape[1])(past[pick]).values[:, 0].numpy(), None)}
-        forecast = ego_task.forecast(past[pick])
+        forecast = ego_task.forecast(Batch(ego_past=past[pick]))
         predictive = forecast.predictive(0)
         if predictive is None:
             lines[name] = (forecast.values[:, 0].numpy(), None)
@@ -67,7 +67,7 @@ def write_figures(
         pick = examples(motion)
         batch = test.select(pick)
         forecast = box_task.forecast(batch)
-        order = torch.argsort(forecast.mode_scores(BOX_MIN_VARIANCE_PX2), 1, descending=True)
+        order = torch.argsort(forecast.mode_scores(box_task.min_variance), 1, descending=True)
         box_forecast_figure(
             folder / "box_forecast.png",
             box_dm.data.image_size,

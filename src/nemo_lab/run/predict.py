@@ -27,7 +27,7 @@ from nemo_lab.data.datamodule import agents_per_batch, box_batch
 from nemo_lab.data.sources.tables import recording_from_tables
 from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
 from nemo_lab.data.windows import BoxWindows, WindowSpec, cut_box_windows
-from nemo_lab.lit.box_task import BOX_MIN_VARIANCE_PX2, BoxTask
+from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.run.checkpoint import load_task
 
 CHUNK = 256
@@ -46,7 +46,7 @@ def forecast_windows(
             part = batch.select(torch.arange(start, min(start + chunk, len(batch))))
             forecast = task.forecast(part)
             modes.append(cxcywh_to_xyxy(forecast.values))
-            order = torch.argsort(forecast.mode_scores(BOX_MIN_VARIANCE_PX2), 1, descending=True)
+            order = torch.argsort(forecast.mode_scores(task.min_variance), 1, descending=True)
             ranks.append(torch.argsort(order, 1))
             if forecast.covs is not None:
                 var = torch.diagonal(forecast.covs[..., 0, :, :], dim1=-2, dim2=-1)

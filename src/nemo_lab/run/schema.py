@@ -12,6 +12,7 @@ from enum import StrEnum
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import MISSING, OmegaConf
 
 from nemo_lab.core.runfolder import PACKAGE_DIR
@@ -57,7 +58,7 @@ class EgoConfig:
     epochs: int = 1  # the ego stage's epochs (Table I rows; stage 1 of Table II rows)
     batch_size: int | None = None  # the stage's training batch (None: data.batch_size)
     validate_every: int | None = None  # epochs (None: trainer.check_val_every_n_epoch)
-    size: Any = None  # embed_dim, hidden_dim of a learned stream (profiles override them)
+    size: Any = None  # embed_dim, hidden_dim of a learned stream: the one key of each size
     task: Any = None  # the LightningModule's _target_ config and its own options
 
 
@@ -128,7 +129,7 @@ class PathsConfig:
 
 @dataclass
 class TrainConfig:
-    task_name: str = "train"
+    task_name: str = "train"  # train.yaml: the experiment's name
     tags: list[str] = field(default_factory=list)
     seed: int = 0
     k: int = 10
@@ -172,9 +173,21 @@ def project_root() -> str:
     return os.getcwd()
 
 
+def experiment_name() -> str:
+    """The chosen experiment's name as a run folder's (``ego/rnn`` -> ``ego_rnn``), "train"
+    without one or outside a Hydra run (a config composed by a test)."""
+    if not HydraConfig.initialized():
+        return "train"
+    choice = HydraConfig.get().runtime.choices.get("experiment")
+    return str(choice).replace("/", "_") if choice else "train"
+
+
 def register_configs() -> None:
-    """The schema and the ``${nemo_lab.root:}`` resolver, before Hydra composes anything."""
+    """The schema and the ``${nemo_lab.root:}`` and ``${nemo_lab.experiment:}`` resolvers,
+    before Hydra composes anything."""
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
     if not OmegaConf.has_resolver("nemo_lab.root"):
         OmegaConf.register_new_resolver("nemo_lab.root", project_root)
+    if not OmegaConf.has_resolver("nemo_lab.experiment"):
+        OmegaConf.register_new_resolver("nemo_lab.experiment", experiment_name)

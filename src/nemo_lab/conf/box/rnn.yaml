@@ -8,7 +8,8 @@ defaults:
   - prior: none
 stream: rnn
 inputs: absolute        # absolute (the paper's FOL) | relative (no motion in, none out: FOLNet)
-size:
+size:  # the one place a learned stream's sizes are set (the net gets them; profiles and
+       # debug presets set them here)
   embed_dim: 32
   hidden_dim: 64
 epochs: 8
@@ -22,8 +23,6 @@ task:
 net:
   _target_: nemo_lab.models.fol.FOLNet
   t_pred: ${data.t_pred}
-  embed_dim: ${box.size.embed_dim}
-  hidden_dim: ${box.size.hidden_dim}
   gaussian: false
   dropout: 0.0
   mc_dropout: false

@@ -3,6 +3,7 @@
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   _partial_: true
+  _stage_: [dirpath, monitor]  # the stage's folder and validation metric
   mode: min
   save_top_k: 1
   save_last: true

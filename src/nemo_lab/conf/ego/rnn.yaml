@@ -8,7 +8,8 @@ defaults:
   - odometry: imu
   - uncertainty: none
 stream: rnn
-size:
+size:  # the one place a learned stream's sizes are set (the net gets them; profiles and
+       # debug presets set them here)
   embed_dim: 32
   hidden_dim: 64
 epochs: 15
@@ -16,8 +17,6 @@ net:
   _target_: nemo_lab.models.ego.EgoMotionNet
   dim: ${ego.odometry.dim}
   t_pred: ${data.t_pred}
-  embed_dim: ${ego.size.embed_dim}
-  hidden_dim: ${ego.size.hidden_dim}
   gaussian: false      # uncertainty: aleatoric -> bivariate Gaussian head, NLL
   dropout: 0.0         # uncertainty: epistemic -> 0.2, one mask per mode
   mc_dropout: false    # uncertainty: epistemic -> dropout kept on at test

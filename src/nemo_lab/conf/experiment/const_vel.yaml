@@ -2,5 +2,3 @@
 # Table II, Const-Vel (w/o scaling): last centre velocity, fixed size.
 defaults:
   - override /box: const_vel
-
-task_name: const_vel

@@ -3,7 +3,6 @@
 defaults:
   - override /box: const_vel
 
-task_name: const_vel_scaled
 box:
   net:
     scaling: true

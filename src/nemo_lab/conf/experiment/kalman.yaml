@@ -2,5 +2,3 @@
 # Baseline (not in the paper): constant-velocity Kalman filter, noise tuned on training data.
 defaults:
   - override /box: kalman
-
-task_name: kalman

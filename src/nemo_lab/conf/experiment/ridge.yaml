@@ -2,5 +2,3 @@
 # Baseline (not in the paper): ridge regression of future box offsets, penalty chosen on val.
 defaults:
   - override /box: ridge
-
-task_name: ridge

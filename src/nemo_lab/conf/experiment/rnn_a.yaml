@@ -6,5 +6,3 @@ defaults:
   - override /box: rnn
   - override /box/uncertainty: aleatoric
   - override /box/prior: ego
-
-task_name: rnn_a

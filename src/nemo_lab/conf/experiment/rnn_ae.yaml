@@ -6,5 +6,3 @@ defaults:
   - override /box: rnn
   - override /box/uncertainty: both
   - override /box/prior: ego
-
-task_name: rnn_ae

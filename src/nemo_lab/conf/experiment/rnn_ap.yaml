@@ -5,5 +5,3 @@ defaults:
   - override /ego/uncertainty: aleatoric
   - override /box: rnn
   - override /box/prior: ego
-
-task_name: rnn_ap

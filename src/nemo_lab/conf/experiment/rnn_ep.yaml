@@ -5,5 +5,3 @@ defaults:
   - override /ego/uncertainty: epistemic
   - override /box: rnn
   - override /box/prior: ego
-
-task_name: rnn_ep

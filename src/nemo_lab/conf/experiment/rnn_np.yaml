@@ -2,5 +2,3 @@
 # Table II, RNN-NP: box stream without any ego prior.
 defaults:
   - override /box: rnn
-
-task_name: rnn_np

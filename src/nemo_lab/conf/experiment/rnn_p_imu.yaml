@@ -4,5 +4,3 @@ defaults:
   - override /ego: rnn
   - override /box: rnn
   - override /box/prior: ego
-
-task_name: rnn_p_imu

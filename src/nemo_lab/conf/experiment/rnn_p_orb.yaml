@@ -5,5 +5,3 @@ defaults:
   - override /ego/odometry: orb
   - override /box: rnn
   - override /box/prior: ego
-
-task_name: rnn_p_orb

@@ -2,5 +2,6 @@
 mlflow:
   _target_: lightning.pytorch.loggers.MLFlowLogger
   _partial_: true
+  _stage_: [run_name]  # a run per stage and attempt
   experiment_name: nemo_lab
   tracking_uri: file:${paths.output_dir}/mlruns

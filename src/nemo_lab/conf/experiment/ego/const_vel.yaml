@@ -2,5 +2,3 @@
 # Table I, Const-Vel: repeat the last observed speed and yaw rate.
 defaults:
   - override /ego: const_vel
-
-task_name: ego_const_vel

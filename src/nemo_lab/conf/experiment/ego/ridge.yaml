@@ -2,5 +2,3 @@
 # Baseline (not in the paper): ridge regression of future speed and yaw rate.
 defaults:
   - override /ego: ridge
-
-task_name: ego_ridge

@@ -2,5 +2,3 @@
 # Table I, RNN: GRU encoder-decoder on IMU odometry, point output (MSE).
 defaults:
   - override /ego: rnn
-
-task_name: ego_rnn

@@ -3,5 +3,3 @@
 defaults:
   - override /ego: rnn
   - override /ego/uncertainty: aleatoric
-
-task_name: ego_rnn_a

@@ -3,5 +3,3 @@
 defaults:
   - override /ego: rnn
   - override /ego/uncertainty: both
-
-task_name: ego_rnn_ae

@@ -3,5 +3,3 @@
 defaults:
   - override /ego: rnn
   - override /ego/uncertainty: epistemic
-
-task_name: ego_rnn_e

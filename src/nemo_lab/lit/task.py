@@ -1,0 +1,219 @@
+"""``ForecastTask``: what the ego task (Table I) and the box task (Table II) share, once.
+
+A task forecasts K modes of a batch (``forecast``) and says what its metrics score of them
+(``scored``: the paths, targets, the model's ranking, the predictive pairs); everything else
+is here: the Lightning hooks (train, validate, test, optimisers), fitting the normalisation
+and the baselines on the training split in ``setup`` (before anything trains or forecasts),
+the metrics of the registry (``metrics.registry``) overall and per test video, the
+validation-fitted temperatures and the minADE / minFDE curve against K.
+
+The words, one meaning each: ``learned`` (the stream is a network), ``trains`` (it has an
+optimiser in this run), ``modes_differ`` (its K modes are not all one forecast: draws,
+dropout masks, sampled ego priors), ``has_distribution`` (it gives a predictive distribution
+to score and calibrate).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import nn
+
+from nemo_lab.data.batch import Batch
+from nemo_lab.lit.common import (
+    check_finite,
+    curve_results,
+    log_training_step,
+    optimisers,
+    teacher_probability,
+    temperature_results,
+)
+from nemo_lab.metrics import MinErrorCurve
+from nemo_lab.metrics.classes import Scored
+from nemo_lab.metrics.functional import fit_calibration
+from nemo_lab.metrics.registry import STREAMS, MetricSet, metrics_of
+from nemo_lab.models.forecast import Forecast
+
+CURVE_MAX_K = 20  # minADE / minFDE are also reported for K = 1 .. 20 (rows whose modes differ)
+
+
+def stream_monitor(stream: str) -> str:
+    """What picks a stream's best checkpoint: the paper's first metric of it, on validation."""
+    return f"val/{metrics_of(stream, paper=True)[0].name(stream)}"
+
+
+class ForecastTask(L.LightningModule):
+    """The shared task; a subclass sets ``stream`` and writes the abstract methods."""
+
+    stream = ""  # "ego" | "box": the block of metrics.json and of the metric registry
+    loss_name = "loss"  # how a diverged loss is named
+
+    def __init__(self, k: int, teacher_schedule: list[float] | None):
+        super().__init__()
+        self.k = k
+        self.teacher_schedule = teacher_schedule
+        spec = STREAMS[self.stream]
+        self.min_variance = spec.min_variance
+        # Per Gaussian pair, the scales of the NLL, the 1-sigma and the 2-sigma ellipse.
+        self.register_buffer("temperature", torch.ones(spec.pairs, 3))
+        self.val_metrics = MetricSet(self.stream, only=("best_of_k",))
+        self.test_metrics = MetricSet(self.stream)
+        self.test_curve = MinErrorCurve(CURVE_MAX_K)
+        self.video_names: list[str] = []
+        self.prepared = False  # normalisation and baselines fitted (or loaded with the weights)
+
+    # ---- what a task says about itself -------------------------------------------------------
+
+    @property
+    def monitor(self) -> str:
+        """What picks the best checkpoint (``stream_monitor``)."""
+        return stream_monitor(self.stream)
+
+    @property
+    def learned(self) -> bool:
+        raise NotImplementedError
+
+    @property
+    def trains(self) -> bool:
+        raise NotImplementedError
+
+    @property
+    def modes_differ(self) -> bool:
+        raise NotImplementedError
+
+    @property
+    def has_distribution(self) -> bool:
+        raise NotImplementedError
+
+    def fit_data(self, train: Batch, val: Batch) -> None:
+        """Fit what comes from the data (normalisation, a baseline's closed form)."""
+        raise NotImplementedError
+
+    def forecast(self, batch: Batch, modes: int | None = None) -> Forecast:
+        raise NotImplementedError
+
+    def scored(self, batch: Batch, forecast: Forecast, rank: bool = True) -> Scored | None:
+        """What the metrics score of ``forecast`` (None: nothing, e.g. unscaled odometry);
+        ``rank``: with the model's ranking of its modes."""
+        raise NotImplementedError
+
+    def decode_loss(self, batch: Batch, validating: bool) -> tuple[torch.Tensor, dict]:
+        """The training loss and its parts (``train/<part>`` in the logs; None: not this row)."""
+        raise NotImplementedError
+
+    def optimiser_groups(self) -> list[tuple[str, nn.Module, Any, Any]]:
+        raise NotImplementedError
+
+    # ---- data ------------------------------------------------------------------------------
+
+    def setup(self, stage: str) -> None:
+        datamodule = self.trainer.datamodule
+        if datamodule is not None:
+            self.prepare(datamodule)
+
+    def prepare(self, datamodule: Any) -> None:
+        """Fit normalisation and baselines on ``datamodule``'s training split (once: a task
+        loaded with its weights has them) and break the test metrics down by its videos."""
+        if not self.prepared:
+            self.fit_data(datamodule.sets["train"].windows, datamodule.sets["val"].windows)
+            self.prepared = True
+        names = [rec.video_id for rec in datamodule.data.recordings]
+        if names != self.video_names:
+            self.video_names = names
+            self.test_metrics = MetricSet(self.stream, groups=len(names))
+
+    # ---- training ----------------------------------------------------------------------------
+
+    def teacher_prob(self, validating: bool = False) -> float | None:
+        """This epoch's probability of feeding the truth (None: free-running on the mean)."""
+        if self.teacher_schedule is None:
+            return None
+        if validating:
+            return self.teacher_schedule[1]
+        epochs = self.trainer.max_epochs if self._trainer is not None else 1
+        return teacher_probability(self.teacher_schedule, self.current_epoch, epochs)
+
+    def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
+        loss, parts = self.decode_loss(batch, validating=False)
+        check_finite(loss, self.loss_name, self.current_epoch, self.global_step)
+        losses = {"train/loss": loss, **{f"train/{k}": v for k, v in parts.items()}}
+        log_training_step(self, losses, len(batch))
+        return loss
+
+    def configure_optimizers(self):
+        return optimisers(self.optimiser_groups())
+
+    # ---- validation and test -----------------------------------------------------------------
+
+    def validation_step(self, batch: Batch, batch_idx: int) -> None:
+        loss, _ = self.decode_loss(batch, validating=True)
+        self.log("val/loss", loss, prog_bar=True, batch_size=len(batch), sync_dist=True)
+        scored = self.scored(batch, self.forecast(batch), rank=False)
+        if scored is not None:
+            self.val_metrics.update(scored)
+
+    def on_validation_epoch_end(self) -> None:
+        values = self.val_metrics.tensors()
+        for i, metric in enumerate(metrics_of(self.stream, paper=True)):
+            key = metric.name(self.stream)
+            if key in values:  # the float64 value: the kept checkpoint's score as computed
+                self.log(f"val/{key}", values[key], prog_bar=i == 0)
+        self.val_metrics.reset()
+
+    def test_step(self, batch: Batch, batch_idx: int) -> None:
+        forecast = self.forecast(batch)
+        scored = self.scored(batch, forecast)
+        if scored is None:
+            return
+        self.test_metrics.update(scored)
+        if self.modes_differ:
+            curve = self.scored(batch, self.forecast(batch, CURVE_MAX_K), rank=False)
+            self.test_curve.update(curve.paths, curve.target)
+
+    def on_test_epoch_end(self) -> None:
+        """The test metrics reach the loggers too (CSV, TensorBoard, ...)."""
+        values = {f"test/{k}": v for k, v in self.test_results().items() if isinstance(v, float)}
+        if values:
+            self.log_dict(values)
+
+    def test_results(self) -> dict[str, Any]:
+        """The stream's metrics (every key of the registry, None where undefined) and the
+        fitted ``temperature`` of each Gaussian pair."""
+        out: dict[str, Any] = self.test_metrics.results()
+        out["temperature"] = None
+        if self.test_metrics.seen("calibration"):
+            out["temperature"] = self.temperature_results()
+        return out
+
+    def temperature_results(self) -> dict[str, Any]:
+        return temperature_results(self.temperature[0])
+
+    def per_video(self) -> dict[str, dict[str, float]] | None:
+        """Per test video: its windows and its per-video metrics."""
+        return self.test_metrics.per_group(self.video_names) if self.video_names else None
+
+    def test_curve_results(self) -> dict[str, list[float]] | None:
+        """minADE / minFDE for K = 1 .. 20, or None for rows whose modes do not differ."""
+        digits = STREAMS[self.stream].length_decimals + 1
+        return curve_results(self.test_curve, digits)
+
+    @torch.no_grad()
+    def calibrate(self, loader: Any) -> None:
+        """Fit each Gaussian pair's three scales (``fit_calibration``) on ``loader`` (the
+        validation split): NLL, 1-sigma and 2-sigma ellipse; nothing without a distribution."""
+        if not self.has_distribution:
+            return
+        self.eval()
+        parts = []
+        for batch in loader:
+            scored = self.scored(batch, self.forecast(batch), rank=False)
+            if scored is None:
+                return
+            parts.append([(p.mean, p.cov, p.target) for p in scored.pairs])
+        for i, pair in enumerate(zip(*parts, strict=True)):
+            mean, cov, target = (torch.cat(t) for t in zip(*pair, strict=True))
+            self.temperature[i] = torch.tensor(
+                fit_calibration(mean, cov, target, self.min_variance)
+            )
