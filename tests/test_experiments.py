@@ -58,14 +58,9 @@ def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
     if has_box:
         box = written["box"]
         assert all(math.isfinite(box[k]) for k in ("ade_px", "fde_px", "fiou"))
-        net, ego = cfg.box.net, cfg.ego.get("net") or {}
-        fitted_gaussian = cfg.box.stream in ("kalman", "ridge")
-        stochastic = (
-            fitted_gaussian
-            or bool(net.get("gaussian") or net.get("mc_dropout"))
-            or (cfg.box.prior == "ego" and bool(ego.get("gaussian") or ego.get("mc_dropout")))
-        )
-        assert (box["nll"] is not None) == stochastic
+        # every row has a distribution (a point row: its errors' Gaussian) and K guesses
+        assert math.isfinite(box["nll"]) and math.isfinite(box["ade_px_eqk"])
+        assert box["ade_px_eqk"] <= box["ade_px"] + 1e-9 and box["temperature"]["centre"] > 0
     if has_ego and cfg.ego.odometry.source == "imu":
         assert math.isfinite(written["ego"]["ade_m"])
     if cfg.ego.stream == "rnn" or cfg.box.stream == "rnn":

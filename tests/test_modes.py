@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from nemo_lab.metrics import BestOfK, Scored
-from nemo_lab.metrics.functional import IDEAL_COVERAGE, calibration, fit_calibration
+from nemo_lab.metrics.functional import COVERAGE_LEVELS, calibration, fit_temperature
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
@@ -188,34 +188,34 @@ def test_top1_and_independent_minima_match_numpy():
     assert got["fiou_top1"] == pytest.approx(ious[rows, top].mean())
 
 
-def test_calibration_recovers_a_miscalibrated_scale():
+def test_one_temperature_gives_a_normal_of_known_width_ideal_coverage_at_every_level():
+    """Errors from a normal three times as wide as predicted: the NLL-optimal scale is 3, and
+    under that one scale every level's ellipse holds its share of the truth."""
     torch.manual_seed(6)
-    n = 20_000
+    n = 40_000
     cov = torch.tensor([[4.0, 1.0], [1.0, 2.0]]).expand(n, 2, 2)
     truth = torch.distributions.MultivariateNormal(torch.zeros(2), cov[0]).sample((n,))
     overconfident = cov / 9.0  # sigma three times too small
-    scales = fit_calibration(torch.zeros(n, 2), overconfident, truth, 1e-9)
-    assert scales == pytest.approx((3.0, 3.0, 3.0), rel=0.05)  # a normal: one scale fits all
-    _, in1, in2 = calibration(torch.zeros(n, 2), overconfident, truth, 1e-9, scales)
-    assert abs(in1.double().mean() - IDEAL_COVERAGE[0]) < 0.01
-    assert abs(in2.double().mean() - IDEAL_COVERAGE[1]) < 0.01
+    tau = fit_temperature(torch.zeros(n, 2), overconfident, truth, 1e-9)
+    assert tau == pytest.approx(3.0, rel=0.03)
+    _, inside = calibration(torch.zeros(n, 2), overconfident, truth, 1e-9, tau)
+    for level, share in zip(COVERAGE_LEVELS, inside.double().mean(1), strict=True):
+        assert abs(float(share) - level) < 0.01, level
 
 
-def test_calibration_of_heavy_tailed_errors_fits_each_ellipse():
-    """Errors from a scale mixture (heavier tails than the predicted normal): no single scale
-    gives both coverages, the per-ellipse scales do, and the NLL scale is the NLL's minimum."""
+def test_heavy_tailed_errors_cannot_be_right_at_every_level_under_one_scale():
+    """Errors from a scale mixture (heavier tails than the predicted normal): the NLL scale is
+    the NLL's minimum, and under it the coverage misses some levels by far (the report's
+    coverage gap shows it)."""
     torch.manual_seed(7)
     n = 40_000
     scale = torch.where(torch.rand(n) < 0.8, 1.0, 4.0)[:, None]
     truth = torch.randn(n, 2) * scale
     cov = torch.eye(2).expand(n, 2, 2)
-    nll_tau, tau1, tau2 = fit_calibration(torch.zeros(n, 2), cov, truth, 1e-9)
-    assert tau2 > 1.5 * tau1
-    _, in1, in2 = calibration(torch.zeros(n, 2), cov, truth, 1e-9, (nll_tau, tau1, tau2))
-    assert abs(in1.double().mean() - IDEAL_COVERAGE[0]) < 0.01
-    assert abs(in2.double().mean() - IDEAL_COVERAGE[1]) < 0.01
-    grid = [nll_tau * f for f in (0.9, 1.1)]
-    best = calibration(torch.zeros(n, 2), cov, truth, 1e-9, (nll_tau, 1, 1))[0].mean()
-    assert all(
-        calibration(torch.zeros(n, 2), cov, truth, 1e-9, (g, 1, 1))[0].mean() > best for g in grid
-    )
+    tau = fit_temperature(torch.zeros(n, 2), cov, truth, 1e-9)
+    nll, inside = calibration(torch.zeros(n, 2), cov, truth, 1e-9, tau)
+    shares = inside.double().mean(1)
+    gap = max(abs(float(s) - level) for s, level in zip(shares, COVERAGE_LEVELS, strict=True))
+    assert gap > 0.05
+    for other in (tau * 0.9, tau * 1.1):
+        assert calibration(torch.zeros(n, 2), cov, truth, 1e-9, other)[0].mean() > nll.mean()

@@ -33,7 +33,7 @@ def far_final():
     """The recipe: a pure function (here inline), a Metric class, one line in the table."""
     metric = register_metric(
         MetricDef("far_final", "far final", "far_final", "far_final", length=False),
-        group=lambda stream, groups: FarFinal(groups=groups),
+        group=lambda stream, groups, context: FarFinal(groups=groups),
     )
     yield metric
     unregister_metric(metric)

@@ -38,11 +38,26 @@ def _run(folder, task_name, seed, metrics=None, k=10, fold=None, **config):
         (folder / "metrics.json").write_text(json.dumps(payload))
 
 
-def box(ade: float, fde: float, fiou: float, top1: float | None = None) -> dict:
-    values = {"ade_px": ade, "fde_px": fde, "fiou": fiou, "nll": None, "flow": True}
-    if top1 is not None:
-        values["ade_px_top1"] = top1
-    return {"box": values}
+def box(ade: float, fde: float, fiou: float, top1: float | None = None, videos: str = "v") -> dict:
+    """A box block whose five test videos scatter evenly around the given values (their
+    pooled mean): ``top1`` defaults to ``ade`` (a point row's one forecast)."""
+    top1 = ade if top1 is None else top1
+    values = {
+        "ade_px": ade,
+        "fde_px": fde,
+        "fiou": fiou,
+        "ade_px_top1": top1,
+        "fde_px_top1": fde,
+        "fiou_top1": fiou,
+    }
+    per_video = {
+        f"{videos}{i}": {
+            "windows": 10,
+            **{k: v + (i - 2) * 0.01 * abs(v) for k, v in values.items()},
+        }
+        for i in range(5)
+    }
+    return {"box": {**values, "nll": None, "flow": True, "per_video": per_video}}
 
 
 def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
@@ -65,16 +80,20 @@ def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
     order = [row["experiment"] for row in rows]
     assert order == [row.experiment for row in TABLES[2].rows]
     assert "RNN-AE (Ours) **FAILED**" in md and "RNN-NP **MISSING**" in md
-    assert "30.50 ± 0.71" in md  # mean +- std over the two seeds
+    assert "30.50 [" in md  # the pooled mean over the two seeds, with its interval
+    imu = next(r for r in rows if r["experiment"] == "rnn_p_imu")
+    assert float(imu["ours ade_px std"]) == pytest.approx(0.7071, abs=1e-4)  # over the seeds
     assert "**K = 10**" in md
-    assert "the IMU prior is better than the ORB prior: **holds**" in md
-    assert "linear box scaling improves Const-Vel's FIOU: **holds**" in md
+    claim = next(line for line in md.splitlines() if "the IMU prior is better" in line)
+    assert "the paper's protocol: **holds**" in claim and "top-1: **holds**" in claim
+    assert "equal K: **not resolved**" in claim  # these runs hold no equal-K values
+    scaling = next(line for line in md.splitlines() if "linear box scaling" in line)
+    assert "the paper's protocol: **holds**" in scaling
     assert "no metrics.json" in md
-    assert "RNN-P (IMU): top-1 ade_px 35 **beats** Const-Vel 40" in md
-    assert "RNN-P (ORB): top-1 ade_px 45 **does not beat**" in md
-    assert "RNN-P (IMU) (beats every baseline): ade_px 30.5 beats all;" in md
-    orb = "RNN-P (ORB) (**below a baseline**): ade_px 35 **does not beat** Ridge"
-    assert orb in md and "fde_px 95 beats all; fiou 0.38 **does not beat** Ridge" in md
+    assert "top-1, RNN-P (IMU) (beats every baseline): ade_px_top1 35 beats all" not in md
+    assert "top-1, RNN-P (IMU) (**below a baseline**): ade_px_top1 35 **does not beat**" in md
+    orb = "top-1, RNN-P (ORB) (**below a baseline**): ade_px_top1 45 **does not beat**"
+    assert orb in md
     page = (out / "results.html").read_text()
     assert page.startswith("<!doctype html>") and "data:image/png;base64," in page
     assert (out / "figures" / "paper_vs_ours_box.png").is_file()
@@ -99,7 +118,7 @@ def test_runs_of_different_configs_are_never_averaged(tmp_path):
     md = (out / "results.md").read_text()
     assert "fast dev run run" in md and "smoke run" in md  # left out, and said so
     assert "[protocol 1]" in md and "[protocol 2]" in md  # two configs: two lines, no average
-    assert "108.33" not in md and "± 64" not in md
+    assert "108.33" not in md and "± 64" not in md and "108.3" not in md
     best = next(line for line in md.splitlines() if "RNN-AE is best" in line)
     assert "**not checked**" in best  # no claim across mixed protocols, nor without rivals
     report([str(sweep)], 2, str(out), allow_debug=True)
@@ -110,12 +129,17 @@ def test_runs_of_different_configs_are_never_averaged(tmp_path):
 def test_folds_of_one_config_are_averaged_and_k_comes_from_the_runs(tmp_path):
     sweep = tmp_path / "folds"
     for fold, ade in enumerate((10.0, 20.0, 30.0)):
-        _run(sweep / f"f{fold}", "rnn_ae", 0, box(ade, 50.0, 0.5), k=20, fold=fold)
-        _run(sweep / f"c{fold}", "const_vel", 0, box(40.0, 90.0, 0.3), k=20, fold=fold)
+        own = f"fold{fold}-"  # each fold tests its own sequences
+        _run(sweep / f"f{fold}", "rnn_ae", 0, box(ade, 50.0, 0.5, videos=own), k=20, fold=fold)
+        cv = box(40.0, 90.0, 0.3, videos=own)
+        _run(sweep / f"c{fold}", "const_vel", 0, cv, k=20, fold=fold)
     out = tmp_path / "report"
     report([str(sweep)], 2, str(out))
     md = (out / "results.md").read_text()
-    assert "20.00 ± 10.00" in md and "**K = 20**" in md and "seeds x folds" in md
+    assert "20.00 [" in md and "**K = 20**" in md and "seeds x folds" in md
+    with (out / "results.csv").open() as handle:
+        ours = next(r for r in csv.DictReader(handle) if r["experiment"] == "rnn_ae")
+    assert float(ours["ours ade_px std"]) == pytest.approx(10.0)  # over the folds
 
 
 def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):

@@ -9,14 +9,11 @@ import torch
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.recording import FLOW_GRID
-from nemo_lab.lit.common import temperature_results
 from nemo_lab.lit.task import ForecastTask
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import forecast_boxes
 from nemo_lab.models.registry import Fraction, LossWeight, Modes, net_from_config
-
-PAIRS = ("centre", "size")  # the box's Gaussian pairs, as metrics.json names their scales
 
 
 class BoxTask(ForecastTask):
@@ -35,6 +32,7 @@ class BoxTask(ForecastTask):
 
     stream = "box"
     loss_name = "joint loss"
+    PAIR_NAMES = ("centre", "size")
 
     def __init__(
         self,
@@ -51,9 +49,10 @@ class BoxTask(ForecastTask):
         teacher_schedule: list[Fraction] | None = None,
         meta: dict[str, Any] | None = None,
     ):
-        super().__init__(k, teacher_schedule)
+        box = net_from_config(box_net, "box.net")
+        super().__init__(k, teacher_schedule, box.t_pred)
         self.save_hyperparameters()
-        self.box = net_from_config(box_net, "box.net")
+        self.box = box
         self.ego = None
         if ego_net is not None:
             with torch.random.fork_rng(devices=[]):  # its weights come from the ego stage
@@ -81,11 +80,6 @@ class BoxTask(ForecastTask):
         """Whether the K modes differ (sampled draws, dropout masks, or sampled ego priors)."""
         ego = self.ego is not None and (self.ego_aleatoric or self.ego_epistemic)
         return self.learned and (ego or self.box_aleatoric or self.box_epistemic)
-
-    @property
-    def has_distribution(self) -> bool:
-        """Whether the forecast has a predictive distribution (to score and calibrate)."""
-        return self.modes_differ or self.box_aleatoric
 
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"box": self.box} if self.ego is None else {"box": self.box, "ego": self.ego}
@@ -141,16 +135,25 @@ class BoxTask(ForecastTask):
             modes_differ=modes_differ,
         )
 
+    def forecast_target(self, batch: Batch) -> torch.Tensor:
+        return xyxy_to_cxcywh(batch.box_future)
+
     def scored(self, batch: Batch, forecast: Forecast, rank: bool = True) -> Scored:
         """Centres (px) as the paths, whole boxes for the IoU, the centre and size pairs."""
         target = xyxy_to_cxcywh(batch.box_future)
         pairs = ()
         centre = forecast.predictive(0)
         if centre is not None:
-            size = forecast.predictive(1)
+            moments = (centre, forecast.predictive(1))
             pairs = tuple(
-                Pair(*moments, target[..., 2 * i : 2 * i + 2], self._scales(i))
-                for i, moments in enumerate((centre, size))
+                Pair(
+                    *moment,
+                    target[..., 2 * i : 2 * i + 2],
+                    float(self.temperature[i]),
+                    forecast.means[..., 2 * i : 2 * i + 2],
+                    None if forecast.covs is None else forecast.covs[..., i, :, :],
+                )
+                for i, moment in enumerate(moments)
             )
         return Scored(
             paths=forecast.values[..., :2],
@@ -160,15 +163,9 @@ class BoxTask(ForecastTask):
             target_boxes=target,
             pairs=pairs,
             group=batch.video,
+            probabilities=forecast.probabilities,
+            dt=self.dt,
         )
-
-    def _scales(self, pair: int) -> tuple[float, float, float]:
-        return tuple(float(t) for t in self.temperature[pair])
-
-    def temperature_results(self) -> dict[str, Any]:
-        return {
-            pair: temperature_results(t) for pair, t in zip(PAIRS, self.temperature, strict=True)
-        }
 
     def decode_loss(self, batch: Batch, validating: bool) -> tuple[torch.Tensor, dict]:
         """Joint loss: each stream decoded as in training (``teacher_prob``); the box decoder

@@ -1,7 +1,7 @@
 """The helpers of the tasks' hooks: the divergence guard, the training-step logging rule,
 optimisers built from their configs (one optimiser, one parameter group per stream, each with
 its own schedule), the per-batch reseeding callback, compiled decoders, the scheduled-sampling
-probability, and the temperature and minADE/minFDE-against-K results."""
+probability, and the minADE/minFDE-against-K results."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from nemo_lab.core.errors import TrainingDivergedError
 from nemo_lab.core.instantiate import build
 from nemo_lab.core.seeding import reseed, seed_for
 from nemo_lab.metrics import MinErrorCurve
-from nemo_lab.metrics.functional import CALIBRATION_KEYS
 
 
 def check_finite(loss: torch.Tensor, name: str, epoch: int, step: int) -> None:
@@ -123,11 +122,6 @@ def teacher_probability(schedule: list[float] | None, epoch: int, epochs: int) -
         return None
     start, end = schedule
     return start + (end - start) * min(1.0, epoch / max(1, epochs - 1))
-
-
-def temperature_results(temperature: torch.Tensor) -> dict[str, float]:
-    """A pair's three fitted scales (``fit_calibration``) as ``metrics.json`` reports them."""
-    return {key: round(float(t), 4) for key, t in zip(CALIBRATION_KEYS, temperature, strict=True)}
 
 
 def curve_results(curve: MinErrorCurve, digits: int) -> dict[str, list[float]] | None:

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 import torch
 
 from nemo_lab.core.arguments import Bounds
+from nemo_lab.core.gaussian import mixture_moments
 from nemo_lab.core.geometry import path_from_speed_yaw_rate
 from nemo_lab.data.batch import Batch
 from nemo_lab.lit.task import ForecastTask
@@ -32,6 +33,7 @@ class EgoTask(ForecastTask):
 
     stream = "ego"
     loss_name = "ego loss"
+    PAIR_NAMES = ("path",)
 
     def __init__(
         self,
@@ -47,10 +49,13 @@ class EgoTask(ForecastTask):
     ):
         model = net_from_config(net, "ego.net")
         aleatoric = bool(getattr(model, "gaussian", False))
-        super().__init__(k, teacher_schedule if aleatoric else None)
+        super().__init__(k, teacher_schedule if aleatoric else None, model.t_pred)
         self.save_hyperparameters()
         self.model = model
         self.dt = dt
+        # Draws of (speed, yaw rate) that share one noise over a mode's steps (the per-mode
+        # sampler, the errors' Gaussian) or not (per-step, scheduled): how the path spreads.
+        self.shared_noise = getattr(model, "sampler", "per_mode") == "per_mode"
         self.in_metres = odometry == "imu"
         self.aleatoric = aleatoric
         self.epistemic = bool(getattr(model, "mc_dropout", False))
@@ -74,9 +79,8 @@ class EgoTask(ForecastTask):
         return self.learned and (self.aleatoric or self.epistemic)
 
     @property
-    def has_distribution(self) -> bool:
-        """Whether the forecast has a predictive distribution (to score and calibrate)."""
-        return self.in_metres and (self.modes_differ or self.aleatoric)
+    def scores_anything(self) -> bool:
+        return self.in_metres
 
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"ego": self.model}
@@ -101,22 +105,59 @@ class EgoTask(ForecastTask):
     def path(self, speed_yaw_rate: torch.Tensor) -> torch.Tensor:
         return path_from_speed_yaw_rate(speed_yaw_rate[..., 0], speed_yaw_rate[..., 1], self.dt)
 
+    def forecast_target(self, batch: Batch) -> torch.Tensor:
+        return batch.ego_future
+
+    def path_distribution(self, forecast: Forecast) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Each mode's mean path (B, K, T, 2) and, for a forecast with covariances, its
+        covariance on the path (B, K, T, 2, 2): the (speed, yaw rate) normal of every step
+        carried through Eq. 7 to first order (its Jacobian), so the distribution is scored on
+        the path ADE scores, in metres."""
+        paths = self.path(forecast.means)
+        if forecast.covs is None:
+            return paths, None
+        means = forecast.means.double()
+        chol = torch.linalg.cholesky(
+            forecast.covs[..., 0, :, :].double() + 1e-12 * torch.eye(2, dtype=torch.float64)
+        )
+        steps = means.shape[2]
+        if self.shared_noise:  # one noise a mode: two directions move every step at once
+            shape = (*means.shape[:2], 1, 2, 1)
+        else:  # a noise a step: each step's two directions on their own
+            shape = (*means.shape[:2], steps, 2, 1)
+
+        def path_of(noise: torch.Tensor) -> torch.Tensor:
+            return self.path(means + (chol @ noise).squeeze(-1))
+
+        zero = torch.zeros(shape, dtype=torch.float64)
+        cov = torch.zeros(*means.shape[:3], 2, 2, dtype=torch.float64)
+        for index in range(zero[0, 0].numel()):
+            direction = torch.zeros_like(zero)
+            direction.view(*shape[:2], -1)[..., index] = 1.0
+            _, change = torch.func.jvp(path_of, (zero,), (direction,))
+            cov = cov + change[..., :, None] * change[..., None, :]
+        return paths, cov.to(forecast.means)
+
     def scored(self, batch: Batch, forecast: Forecast, rank: bool = True) -> Scored | None:
-        """Paths in metres (Eq. 7); the predictive distribution of (speed, yaw rate)."""
+        """Paths in metres (Eq. 7), and the predictive distribution on them: the modes' paths
+        and their own normals on the path, Eq. 4 over the modes."""
         if not self.in_metres:
             return None
+        target = self.path(batch.ego_future)
         pairs = ()
-        predictive = forecast.predictive(0)
-        if predictive is not None:
-            mean, cov = predictive
-            temperature = tuple(float(t) for t in self.temperature[0])
-            pairs = (Pair(mean, cov, batch.ego_future, temperature),)
+        if forecast.covs is not None or forecast.modes_differ:
+            mode_means, mode_covs = self.path_distribution(forecast)
+            mean, cov = mixture_moments(mode_means, mode_covs, dim=1)
+            temperature = float(self.temperature[0])
+            pairs = (Pair(mean, cov, target, temperature, mode_means, mode_covs),)
         return Scored(
             paths=self.path(forecast.values),
-            target=self.path(batch.ego_future),
+            target=target,
             scores=forecast.mode_scores(self.min_variance) if rank else None,
             pairs=pairs,
             group=batch.video,
+            probabilities=forecast.probabilities,
+            dt=self.dt,
         )
 
     def rollout(self, past: torch.Tensor, future: torch.Tensor, sample: bool, prob: float | None):

@@ -9,12 +9,13 @@ validation-fitted temperatures and the minADE / minFDE curve against K.
 
 The words, one meaning each: ``learned`` (the stream is a network), ``trains`` (it has an
 optimiser in this run), ``modes_differ`` (its K modes are not all one forecast: draws,
-dropout masks, sampled ego priors), ``has_distribution`` (it gives a predictive distribution
-to score and calibrate).
+dropout masks, sampled ego priors), ``scores_anything`` (its forecasts have metrics). Every
+row that scores has a predictive distribution: its own, or the Gaussian of its errors.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import lightning as L
@@ -28,13 +29,13 @@ from nemo_lab.lit.common import (
     log_training_step,
     optimisers,
     teacher_probability,
-    temperature_results,
 )
 from nemo_lab.metrics import MinErrorCurve
 from nemo_lab.metrics.classes import Scored
-from nemo_lab.metrics.functional import fit_calibration
-from nemo_lab.metrics.registry import STREAMS, MetricSet, metrics_of
+from nemo_lab.metrics.functional import fit_temperature
+from nemo_lab.metrics.registry import STREAMS, MetricContext, MetricSet, metrics_of
 from nemo_lab.models.forecast import Forecast
+from nemo_lab.models.residuals import ResidualGaussian
 
 CURVE_MAX_K = 20  # minADE / minFDE are also reported for K = 1 .. 20 (rows whose modes differ)
 
@@ -49,15 +50,18 @@ class ForecastTask(L.LightningModule):
 
     stream = ""  # "ego" | "box": the block of metrics.json and of the metric registry
     loss_name = "loss"  # how a diverged loss is named
+    PAIR_NAMES: tuple[str, ...] = ()  # the Gaussian pairs, as metrics.json names them
 
-    def __init__(self, k: int, teacher_schedule: list[float] | None):
+    def __init__(self, k: int, teacher_schedule: list[float] | None, steps: int):
         super().__init__()
         self.k = k
         self.teacher_schedule = teacher_schedule
         spec = STREAMS[self.stream]
         self.min_variance = spec.min_variance
-        # Per Gaussian pair, the scales of the NLL, the 1-sigma and the 2-sigma ellipse.
-        self.register_buffer("temperature", torch.ones(spec.pairs, 3))
+        # Per Gaussian pair, the one validation-fitted scale of its standard deviations.
+        self.register_buffer("temperature", torch.ones(spec.pairs))
+        self.residuals = ResidualGaussian(steps, spec.pairs, drawn=1)
+        self.dt = 0.1  # seconds a step (the data's, from ``prepare``)
         self.val_metrics = MetricSet(self.stream, only=("best_of_k",))
         self.test_metrics = MetricSet(self.stream)
         self.test_curve = MinErrorCurve(CURVE_MAX_K)
@@ -84,8 +88,9 @@ class ForecastTask(L.LightningModule):
         raise NotImplementedError
 
     @property
-    def has_distribution(self) -> bool:
-        raise NotImplementedError
+    def scores_anything(self) -> bool:
+        """Whether its forecasts have metrics at all (ORB odometry has no metric scale)."""
+        return True
 
     def fit_data(self, train: Batch, val: Batch) -> None:
         """Fit what comes from the data (normalisation, a baseline's closed form)."""
@@ -97,6 +102,11 @@ class ForecastTask(L.LightningModule):
     def scored(self, batch: Batch, forecast: Forecast, rank: bool = True) -> Scored | None:
         """What the metrics score of ``forecast`` (None: nothing, e.g. unscaled odometry);
         ``rank``: with the model's ranking of its modes."""
+        raise NotImplementedError
+
+    def forecast_target(self, batch: Batch) -> torch.Tensor:
+        """The truth (B, T, D) in the units a forecast's values have (ego: speed, yaw rate;
+        boxes: centre x, y, width, height px)."""
         raise NotImplementedError
 
     def decode_loss(self, batch: Batch, validating: bool) -> tuple[torch.Tensor, dict]:
@@ -120,9 +130,10 @@ class ForecastTask(L.LightningModule):
             self.fit_data(datamodule.sets["train"].windows, datamodule.sets["val"].windows)
             self.prepared = True
         names = [rec.video_id for rec in datamodule.data.recordings]
-        if names != self.video_names:
-            self.video_names = names
-            self.test_metrics = MetricSet(self.stream, groups=len(names))
+        if names != self.video_names or self.dt != datamodule.data.dt:
+            self.video_names, self.dt = names, float(datamodule.data.dt)
+            context = MetricContext(self.dt, self.residuals.chol.shape[0])
+            self.test_metrics = MetricSet(self.stream, groups=len(names), context=context)
 
     # ---- training ----------------------------------------------------------------------------
 
@@ -162,14 +173,33 @@ class ForecastTask(L.LightningModule):
                 self.log(f"val/{key}", values[key], prog_bar=i == 0)
         self.val_metrics.reset()
 
+    def distribution(self, forecast: Forecast) -> Forecast:
+        """``forecast`` with a predictive distribution: a row with none of its own (a point
+        forecast) gets the Gaussian of its errors on the training split (``ResidualGaussian``)."""
+        if forecast.covs is not None or forecast.modes_differ or not self.residuals.fitted:
+            return forecast
+        covs = self.residuals.covs(forecast.means.shape[0], forecast.means.shape[1])
+        return replace(forecast, covs=covs.to(forecast.means))
+
+    def guesses(self, batch: Batch, forecast: Forecast, modes: int) -> Forecast:
+        """``modes`` guesses of the batch: the row's own modes where they differ, else draws of
+        the Gaussian of its errors around its forecast (guess 0: the forecast itself)."""
+        if self.modes_differ:
+            return forecast if forecast.values.shape[1] == modes else self.forecast(batch, modes)
+        if not self.residuals.fitted:
+            return forecast
+        values = self.residuals.draws(forecast.means, modes, self.temperature)
+        return Forecast(values, values, None, modes_differ=True)
+
     def test_step(self, batch: Batch, batch_idx: int) -> None:
-        forecast = self.forecast(batch)
+        forecast = self.distribution(self.forecast(batch))
         scored = self.scored(batch, forecast)
         if scored is None:
             return
-        self.test_metrics.update(scored)
-        if self.modes_differ:
-            curve = self.scored(batch, self.forecast(batch, CURVE_MAX_K), rank=False)
+        equal_k = self.scored(batch, self.guesses(batch, forecast, self.k), rank=False)
+        self.test_metrics.update(replace(scored, equal_k=equal_k))
+        if self.modes_differ or self.residuals.fitted:
+            curve = self.scored(batch, self.guesses(batch, forecast, CURVE_MAX_K), rank=False)
             self.test_curve.update(curve.paths, curve.target)
 
     def on_test_epoch_end(self) -> None:
@@ -179,16 +209,16 @@ class ForecastTask(L.LightningModule):
             self.log_dict(values)
 
     def test_results(self) -> dict[str, Any]:
-        """The stream's metrics (every key of the registry, None where undefined) and the
-        fitted ``temperature`` of each Gaussian pair."""
+        """The stream's metrics (every key of the registry, None where undefined), the fitted
+        ``temperature`` of each Gaussian pair and the distribution's ``reliability`` (coverage
+        per level and step)."""
         out: dict[str, Any] = self.test_metrics.results()
-        out["temperature"] = None
+        out["temperature"] = out["reliability"] = None
         if self.test_metrics.seen("calibration"):
-            out["temperature"] = self.temperature_results()
+            pairs = zip(self.PAIR_NAMES, self.temperature, strict=True)
+            out["temperature"] = {name: round(float(t), 4) for name, t in pairs}
+            out["reliability"] = self.test_metrics.groups["calibration"].reliability()
         return out
-
-    def temperature_results(self) -> dict[str, Any]:
-        return temperature_results(self.temperature[0])
 
     def per_video(self) -> dict[str, dict[str, float]] | None:
         """Per test video: its windows and its per-video metrics."""
@@ -200,20 +230,26 @@ class ForecastTask(L.LightningModule):
         return curve_results(self.test_curve, digits)
 
     @torch.no_grad()
-    def calibrate(self, loader: Any) -> None:
-        """Fit each Gaussian pair's three scales (``fit_calibration``) on ``loader`` (the
-        validation split): NLL, 1-sigma and 2-sigma ellipse; nothing without a distribution."""
-        if not self.has_distribution:
-            return
+    def calibrate(self, datamodule: Any) -> None:
+        """Fit the distribution on data the test never sees: a row without modes of its own
+        gets the Gaussian of its errors on the training split; then each Gaussian pair's one
+        temperature, the NLL-optimal scale of its standard deviations on the validation split
+        (``fit_temperature``). Nothing for a forecast that scores nothing."""
         self.eval()
+        if not self.scores_anything:
+            return
+        if not self.modes_differ:
+            errors = [
+                self.forecast_target(b) - self.forecast(b).means[:, 0]
+                for b in datamodule.loader("train")
+            ]
+            self.residuals.fit(torch.cat(errors))
         parts = []
-        for batch in loader:
-            scored = self.scored(batch, self.forecast(batch), rank=False)
-            if scored is None:
+        for batch in datamodule.loader("val"):
+            scored = self.scored(batch, self.distribution(self.forecast(batch)), rank=False)
+            if scored is None or not scored.pairs:
                 return
             parts.append([(p.mean, p.cov, p.target) for p in scored.pairs])
         for i, pair in enumerate(zip(*parts, strict=True)):
             mean, cov, target = (torch.cat(t) for t in zip(*pair, strict=True))
-            self.temperature[i] = torch.tensor(
-                fit_calibration(mean, cov, target, self.min_variance)
-            )
+            self.temperature[i] = fit_temperature(mean, cov, target, self.min_variance)

@@ -11,23 +11,31 @@ import torch
 from torchmetrics import Metric
 
 from nemo_lab.metrics.functional import (
+    COVERAGE_LEVELS,
     best_of_k,
+    brier_min_fde,
     calibration,
     chosen,
     displacement,
     final_ious,
+    mixture_nll,
 )
 
 
 @dataclass(frozen=True)
 class Pair:
-    """One Gaussian pair of a predictive distribution (Eq. 4 over the modes) and its truth:
-    ``mean`` (B, T, 2), ``cov`` (B, T, 2, 2), ``target`` (B, T, 2), the pair's three scales."""
+    """One Gaussian pair of a forecast's predictive distribution and its truth ``target``
+    (B, T, 2): the one normal of Eq. 4 over the modes (``mean`` (B, T, 2), ``cov`` (B, T, 2,
+    2)), the validation-fitted ``temperature`` of its standard deviations, and the modes'
+    own normals, the components of Eq. 4's mixture (``mode_means`` (B, K, T, 2),
+    ``mode_covs`` (B, K, T, 2, 2) or None where the modes carry no covariance)."""
 
     mean: torch.Tensor
     cov: torch.Tensor
     target: torch.Tensor
-    temperature: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    temperature: float = 1.0
+    mode_means: torch.Tensor | None = None
+    mode_covs: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
@@ -37,10 +45,13 @@ class Scored:
     - ``paths`` (B, K, T, 2): each mode's scored path (ego: metres, Eq. 7; boxes: centres px)
       and ``target`` (B, T, 2) the true one;
     - ``scores`` (B, K): the model's own ranking of its modes (highest first), or None;
+      ``probabilities`` (B, K): what it gives each mode, or None (equal weights);
     - ``boxes`` (B, K, T, 4) and ``target_boxes`` (B, T, 4): centre x, y, width, height (box
       stream only);
     - ``pairs``: the predictive distribution per Gaussian pair, or empty without one;
-    - ``group`` (B,): each sample's group (its test video), or None.
+    - ``group`` (B,): each sample's group (its test video), or None; ``dt``: seconds a step;
+    - ``equal_k``: the same batch with K guesses for every row (a row whose modes do not
+      differ: K draws of the Gaussian of its own errors), or None.
     """
 
     paths: torch.Tensor
@@ -50,6 +61,9 @@ class Scored:
     target_boxes: torch.Tensor | None = None
     pairs: tuple[Pair, ...] = ()
     group: torch.Tensor | None = None
+    probabilities: torch.Tensor | None = None
+    dt: float | None = None
+    equal_k: Scored | None = None
 
 
 class SummedMetric(Metric):
@@ -117,8 +131,13 @@ class BestOfK(SummedMetric):
     - ``ade``, ``fde`` (and ``fiou``): best-of-K, the mode with the lowest ADE (it needs the
       truth to be chosen: an oracle), its FDE and final IoU;
     - ``ade_top1``, ``fde_top1`` (and ``fiou_top1``): the mode the model itself ranks first
-      (highest ``scores``; the first mode when no scores are given): what a driver would get;
-    - ``min_fde`` (and ``max_fiou``): the independent minimum FDE (maximum final IoU) over modes.
+      (highest ``scores``; the first mode when no scores are given): what a driver would get,
+      and ``ade_top1_<h>s`` the same ADE over the first ``h`` seconds (``horizons``: name ->
+      steps);
+    - ``min_fde`` (and ``max_fiou``): the independent minimum FDE (maximum final IoU) over modes;
+    - ``miss_rate``: the share of samples no mode reaches (final error over ``miss_beyond``, or
+      with boxes a best final IoU under ``miss_below_iou``); ``brier_min_fde``: minFDE plus
+      (1 - p)^2 of that mode's probability (equal weights unless the forecast gives them).
     The box values (``with_iou``) need ``boxes`` and ``target_boxes``.
 
     Example:
@@ -127,19 +146,39 @@ class BestOfK(SummedMetric):
         >>> truth = torch.tensor([[[0., 1.], [1., 2.]]])
         >>> m.update(Scored(pred, truth, scores=torch.tensor([[1., 0.]])))
         >>> {k: round(v.item(), 3) for k, v in m.compute().items()}
-        {'ade': 0.5, 'fde': 1.0, 'ade_top1': 1.5, 'fde_top1': 2.0, 'min_fde': 1.0}
+        {'ade': 0.5, 'fde': 1.0, 'ade_top1': 1.5, 'fde_top1': 2.0, 'min_fde': 1.0, \
+'miss_rate': 0.0, 'brier_min_fde': 1.25}
     """
 
     higher_is_better = False
-    DISPLACEMENT = ("ade", "fde", "ade_top1", "fde_top1", "min_fde")
+    DISPLACEMENT = ("ade", "fde", "ade_top1", "fde_top1", "min_fde", "miss_rate", "brier_min_fde")
     OVERLAP = ("fiou", "fiou_top1", "max_fiou")
 
-    def __init__(self, with_iou: bool = False, groups: int = 0, **kwargs):
-        self.VALUES = self.DISPLACEMENT + (self.OVERLAP if with_iou else ())
+    def __init__(
+        self,
+        with_iou: bool = False,
+        groups: int = 0,
+        horizons: dict[str, int] | None = None,
+        miss_beyond: float = 2.0,
+        miss_below_iou: float = 0.5,
+        **kwargs,
+    ):
+        self.horizons = dict(horizons or {})
+        names = self.DISPLACEMENT + tuple(f"ade_top1_{h}" for h in self.horizons)
+        self.VALUES = names + (self.OVERLAP if with_iou else ())
         self.with_iou = with_iou
+        self.miss_beyond, self.miss_below_iou = miss_beyond, miss_below_iou
         super().__init__(groups, **kwargs)
 
+    def source(self, scored: Scored) -> Scored:
+        """The forecast this metric scores of the batch (the row's own modes)."""
+        return scored
+
+    def applies(self, scored: Scored) -> bool:
+        return self.source(scored) is not None
+
     def values(self, scored: Scored) -> dict[str, torch.Tensor]:
+        scored = self.source(scored)
         trajectories, target = scored.paths, scored.target
         if trajectories.ndim != 4 or target.ndim != 3 or trajectories.shape[0] != target.shape[0]:
             raise ValueError(
@@ -155,29 +194,53 @@ class BestOfK(SummedMetric):
         ade, fde, best = best_of_k(trajectories, target)
         top = torch.zeros_like(best) if scores is None else scores.argmax(1)
         ade_top, fde_top = chosen(dist, top)
+        rows = torch.arange(dist.shape[0], device=dist.device)
+        min_fde = dist[..., -1].amin(1)
         out = {
             "ade": ade,
             "fde": fde,
             "ade_top1": ade_top,
             "fde_top1": fde_top,
-            "min_fde": dist[..., -1].amin(1),
+            "min_fde": min_fde,
+            "miss_rate": (min_fde > self.miss_beyond).double(),
+            "brier_min_fde": brier_min_fde(dist, scored.probabilities),
         }
+        for name, steps in self.horizons.items():
+            out[f"ade_top1_{name}"] = dist[rows, top, :steps].mean(-1)
         if self.with_iou:
             ious = final_ious(scored.boxes, scored.target_boxes)
-            rows = torch.arange(ious.shape[0], device=ious.device)
             out.update(fiou=ious[rows, best], fiou_top1=ious[rows, top], max_fiou=ious.amax(1))
+            out["miss_rate"] = (out["max_fiou"] < self.miss_below_iou).double()
         return out
 
     def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        order = ("ade", "fde", "fiou", "ade_top1", "fde_top1", "fiou_top1", "min_fde", "max_fiou")
-        return {name: means[name] for name in order if name in means}
+        return {name: means[name] for name in self.VALUES if name in means}
+
+
+class EqualK(BestOfK):
+    """Best-of-K with K guesses for every row (``Scored.equal_k``): ``ade_eqk``, ``fde_eqk``
+    (and ``fiou_eqk``), so a row without its own sampling is not scored on one guess against
+    another row's ten."""
+
+    def __init__(self, with_iou: bool = False, groups: int = 0, **kwargs):
+        super().__init__(with_iou, groups, **kwargs)
+
+    def source(self, scored: Scored) -> Scored | None:
+        return scored.equal_k
+
+    def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        names = ("ade", "fde", "fiou") if self.with_iou else ("ade", "fde")
+        return {f"{name}_eqk": means[name] for name in names}
 
 
 class GaussianCalibration(SummedMetric):
-    """Mean NLL of the truth under the predicted 2-D normal of each pair (summed over the pairs:
-    the box's centre plus its size), and the fraction of true points of the first pair inside
-    its 1-sigma and 2-sigma ellipses (ideal 0.393 and 0.865). ``min_variance`` is added to both
-    variances before scoring, so a collapsed covariance cannot make the NLL unbounded."""
+    """The predictive distribution of Eq. 4 (one normal per Gaussian pair, its standard
+    deviations scaled by the pair's one validation-fitted temperature): the mean NLL of the
+    truth, summed over the pairs (the box's centre plus its size); for the first pair the share
+    of true points inside the ellipse of every ``COVERAGE_LEVELS`` level, with that
+    temperature and without it (``raw``), and each step's coverage (``reliability()``).
+    ``min_variance`` is added to both variances before scoring, so a collapsed covariance cannot
+    make the NLL unbounded."""
 
     higher_is_better = None
 
@@ -186,9 +249,15 @@ class GaussianCalibration(SummedMetric):
             raise ValueError(f"min_variance must be positive, got {min_variance}")
         self.min_variance = min_variance
         self.pairs = pairs
-        names = [f"nll_{i}" for i in range(pairs)]
-        self.VALUES = (*names, "coverage_1sigma", "coverage_2sigma")
+        levels = range(len(COVERAGE_LEVELS))
+        self.VALUES = (
+            *(f"nll_{i}" for i in range(pairs)),
+            *(f"inside_{j}" for j in levels),
+            *(f"raw_inside_{j}" for j in levels),
+        )
         super().__init__(groups, **kwargs)
+        self.add_state("step_inside", default=torch.zeros(0), dist_reduce_fx="sum")
+        self.add_state("step_count", default=torch.zeros(0), dist_reduce_fx="sum")
 
     def applies(self, scored: Scored) -> bool:
         return bool(scored.pairs)
@@ -203,28 +272,83 @@ class GaussianCalibration(SummedMetric):
                     f"expected mean (..., 2), cov (..., 2, 2), target like mean; got "
                     f"{tuple(pair.mean.shape)}, {tuple(pair.cov.shape)}, {tuple(pair.target.shape)}"
                 )
-            scales = tuple(float(t) for t in pair.temperature)
-            nll, in1, in2 = calibration(
-                pair.mean.double(),
-                pair.cov.double(),
-                pair.target.double(),
-                self.min_variance,
-                scales,
-            )
+            mean, cov, target = pair.mean.double(), pair.cov.double(), pair.target.double()
+            nll, inside = calibration(mean, cov, target, self.min_variance, pair.temperature)
             out[f"nll_{i}"] = nll
             if i == 0:
-                out["coverage_1sigma"], out["coverage_2sigma"] = in1, in2
+                _, raw = calibration(mean, cov, target, self.min_variance, 1.0)
+                for j in range(len(COVERAGE_LEVELS)):
+                    out[f"inside_{j}"], out[f"raw_inside_{j}"] = inside[j], raw[j]
+                self._steps(inside)
         return out
+
+    def _steps(self, inside: torch.Tensor) -> None:
+        """Per level and step: how many true points were inside (for the reliability figure);
+        ``inside`` is (levels, B, T) (or (levels, B): one step)."""
+        inside = inside if inside.ndim == 3 else inside[..., None]
+        per_step = inside.double().sum(1)  # (levels, T)
+        count = torch.full((inside.shape[-1],), float(inside.shape[1]), dtype=torch.float64)
+        if self.step_inside.numel() == 0:
+            self.step_inside = torch.zeros_like(per_step)
+            self.step_count = torch.zeros_like(count)
+        self.step_inside += per_step
+        self.step_count += count
 
     def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         total = means["nll_0"]
         for i in range(1, self.pairs):
             total = total + means[f"nll_{i}"]
+        out = {"nll": total}
+        for prefix, name in (("inside", "coverage"), ("raw_inside", "coverage_raw")):
+            shares = [means[f"{prefix}_{j}"] for j in range(len(COVERAGE_LEVELS))]
+            out[f"{name}_1sigma"], out[f"{name}_2sigma"] = shares[0], shares[3]
+            gaps = [
+                abs(share - level) for share, level in zip(shares, COVERAGE_LEVELS, strict=True)
+            ]
+            out[f"{name}_gap"] = torch.stack(gaps).amax(0)
+        return out
+
+    def reliability(self) -> dict[str, list]:
+        """Per ``COVERAGE_LEVELS`` level, the share of true points inside its ellipse at each
+        step (calibrated): the reliability of the distribution over the horizon."""
+        coverage = self.step_inside / self.step_count.clamp_min(1)
         return {
-            "nll": total,
-            "coverage_1sigma": means["coverage_1sigma"],
-            "coverage_2sigma": means["coverage_2sigma"],
+            "levels": [round(level, 4) for level in COVERAGE_LEVELS],
+            "coverage": [[round(float(v), 4) for v in row] for row in coverage],
         }
+
+
+class MixtureNLL(SummedMetric):
+    """NLL of the truth under Eq. 4's mixture itself (each mode's normal, with its probability
+    or equal weights; the temperature of the pair), summed over the pairs: a proper score of
+    the forecast's density, not of one normal of its two moments. Only for forecasts whose
+    modes carry a covariance."""
+
+    higher_is_better = False
+
+    def __init__(self, min_variance: float = 1e-9, pairs: int = 1, groups: int = 0, **kwargs):
+        self.min_variance, self.pairs = min_variance, pairs
+        self.VALUES = tuple(f"mixture_{i}" for i in range(pairs))
+        super().__init__(groups, **kwargs)
+
+    def applies(self, scored: Scored) -> bool:
+        return bool(scored.pairs) and all(p.mode_covs is not None for p in scored.pairs)
+
+    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
+        out = {}
+        for i, pair in enumerate(scored.pairs):
+            out[f"mixture_{i}"] = mixture_nll(
+                pair.target.double(),
+                pair.mode_means.double(),
+                pair.mode_covs.double(),
+                scored.probabilities,
+                self.min_variance,
+                pair.temperature,
+            )
+        return out
+
+    def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {"nll_mixture": sum(means[f"mixture_{i}"] for i in range(self.pairs))}
 
 
 class MinErrorCurve(Metric):

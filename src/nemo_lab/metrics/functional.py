@@ -13,7 +13,8 @@ from nemo_lab.core.geometry import box_iou, cxcywh_to_xyxy
 # fractions inside are 1 - exp(-r^2 / 2): 0.3935 and 0.8647.
 SIGMA_RADII_SQ = (1.0, 4.0)
 IDEAL_COVERAGE = tuple(1 - math.exp(-r / 2) for r in SIGMA_RADII_SQ)
-CALIBRATION_KEYS = ("nll", "1sigma", "2sigma")  # what each of a pair's three scales is for
+# The levels whose ellipses' coverage is reported (the 1- and 2-sigma ones among them).
+COVERAGE_LEVELS = (IDEAL_COVERAGE[0], 0.5, 0.8, IDEAL_COVERAGE[1], 0.95)
 
 
 def _rows(x: torch.Tensor) -> torch.Tensor:
@@ -62,51 +63,103 @@ def final_ious(boxes: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return box_iou(cxcywh_to_xyxy(final), cxcywh_to_xyxy(target[:, None, -1]))
 
 
+def coverage_radius_sq(level: float) -> float:
+    """The squared Mahalanobis radius of the 2-D normal ellipse holding ``level`` of its mass
+    (chi-square with 2 degrees of freedom: r^2 = -2 ln(1 - level))."""
+    return -2.0 * math.log(1.0 - level)
+
+
 def calibration(
     mean: torch.Tensor,
     cov: torch.Tensor,
     target: torch.Tensor,
     min_variance: float = 1e-9,
-    temperature: tuple[float, float, float] = (1.0, 1.0, 1.0),
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-point NLL and whether the truth lies inside the 1- and 2-sigma ellipses.
+    temperature: float = 1.0,
+    levels: tuple[float, ...] = COVERAGE_LEVELS,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-point NLL (...) and whether the truth lies inside the ellipse of each level
+    (len(levels), ...), under the normal ``mean`` (..., 2), ``cov`` (..., 2, 2) with its standard
+    deviations scaled by ``temperature`` and ``min_variance`` added to both variances after.
 
-    ``mean`` (..., 2), ``cov`` (..., 2, 2), ``target`` (..., 2) -> three tensors of shape (...);
-    ``temperature`` scales the standard deviations for the NLL, the 1-sigma and the 2-sigma
-    ellipse (see ``fit_calibration``); ``min_variance`` is added to both variances after that.
+    Example (a unit normal, the truth 1.1 sigma away: log(2 pi) + 1.21 / 2):
+        >>> y = torch.tensor([[1.1, 0.0]])
+        >>> nll, inside = calibration(torch.zeros(1, 2), torch.eye(2)[None], y)
+        >>> round(float(nll), 4), inside[:, 0].tolist()
+        (2.4429, [False, True, True, True, True])
     """
-    scored = []
-    for tau in temperature:
-        dist = Bivariate.from_moments(mean, cov * float(tau) ** 2, min_variance)
-        scored.append(dist)
-    nll = scored[0].nll(target)
-    inside = [
-        d.mahalanobis_sq(target) <= r for d, r in zip(scored[1:], SIGMA_RADII_SQ, strict=True)
-    ]
-    return nll, inside[0], inside[1]
+    dist = Bivariate.from_moments(mean, cov * float(temperature) ** 2, min_variance)
+    d2 = dist.mahalanobis_sq(target)
+    inside = torch.stack([d2 <= coverage_radius_sq(level) for level in levels])
+    return dist.nll(target), inside
 
 
-def fit_calibration(
+def mixture_nll(
+    target: torch.Tensor,
+    means: torch.Tensor,
+    covs: torch.Tensor,
+    weights: torch.Tensor | None,
+    min_variance: float,
+    temperature: float = 1.0,
+) -> torch.Tensor:
+    """NLL (B, T) of ``target`` (B, T, 2) under the mixture of the K modes' normals: ``means``
+    (B, K, T, 2), ``covs`` (B, K, T, 2, 2) scaled by ``temperature`` (standard deviations) and
+    floored by ``min_variance``, with ``weights`` (B, K) (None: equal). The density of Eq. 4's
+    mixture itself, not of the one normal its two moments describe.
+
+    Example (two equal components at -1 and +1, the truth at +1:
+    log(2 pi) - log(0.5) - log(1 + exp(-2))):
+        >>> m = torch.tensor([[[[-1., 0.]], [[1., 0.]]]])
+        >>> c = torch.eye(2).expand(1, 2, 1, 2, 2)
+        >>> round(float(mixture_nll(torch.tensor([[[1., 0.]]]), m, c, None, 1e-9)), 4)
+        2.4041
+    """
+    dist = Bivariate.from_moments(means, covs * float(temperature) ** 2, min_variance)
+    log_density = -dist.nll(target[:, None])  # (B, K, T)
+    modes = means.shape[1]
+    if weights is None:
+        log_weights = torch.full(means.shape[:2], -math.log(modes), dtype=means.dtype)
+    else:
+        log_weights = torch.log(weights.clamp_min(1e-12))
+    return -torch.logsumexp(log_density + log_weights[..., None].to(log_density), dim=1)
+
+
+def fit_temperature(
     mean: torch.Tensor,
     cov: torch.Tensor,
     target: torch.Tensor,
     min_variance: float,
     grid: torch.Tensor | None = None,
-) -> tuple[float, float, float]:
-    """Three scales of the predicted standard deviations (cov * tau^2), fitted on validation
-    data and then applied unchanged to test: the one with the lowest mean NLL (temperature
-    scaling), and for each of the 1- and 2-sigma ellipses the one whose ellipse holds the ideal
-    share of the truth, 0.393 and 0.865 (quantile recalibration). One scale cannot do all three
-    when the errors are heavier-tailed than a normal, as forecast errors are. Log grid 1e-3-1e4
-    (a deterministic box stream's spread comes from the ego modes alone and can be tiny).
+) -> float:
+    """The one scale of the predicted standard deviations (cov * tau^2) with the lowest mean NLL
+    (temperature scaling), fitted on validation data and then applied unchanged to test: one
+    distribution, whose coverage at every level is then what it is. Log grid 1e-3 - 1e4 (a
+    deterministic box stream's spread comes from the ego modes alone and can be tiny).
+
+    Example (errors twice as wide as predicted):
+        >>> y = torch.randn(20000, 2, generator=torch.Generator().manual_seed(0)) * 2
+        >>> unit = torch.eye(2).expand(20000, 2, 2)
+        >>> round(fit_temperature(torch.zeros_like(y), unit, y, 1e-9), 1)
+        2.0
     """
     grid = torch.logspace(-3.0, 4.0, 281) if grid is None else grid
     mean, cov, target = mean.double(), cov.double(), target.double()
-    nlls, gaps1, gaps2 = [], [], []
-    for tau in grid.tolist():
-        dist = Bivariate.from_moments(mean, cov * tau**2, min_variance)
-        d2 = dist.mahalanobis_sq(target)
-        nlls.append(float(dist.nll(target).mean()))
-        gaps1.append(abs(float((d2 <= SIGMA_RADII_SQ[0]).double().mean()) - IDEAL_COVERAGE[0]))
-        gaps2.append(abs(float((d2 <= SIGMA_RADII_SQ[1]).double().mean()) - IDEAL_COVERAGE[1]))
-    return tuple(float(grid[int(torch.tensor(v).argmin())]) for v in (nlls, gaps1, gaps2))
+    nlls = [
+        float(Bivariate.from_moments(mean, cov * tau**2, min_variance).nll(target).mean())
+        for tau in grid.tolist()
+    ]
+    return float(grid[int(torch.tensor(nlls).argmin())])
+
+
+def brier_min_fde(dist: torch.Tensor, probabilities: torch.Tensor | None) -> torch.Tensor:
+    """Brier-minFDE (B,): the lowest final error over the K modes plus (1 - p)^2, p the
+    probability the forecast gave that mode (equal weights 1 / K when it gives none)."""
+    final = dist[..., -1]
+    best = final.argmin(1)
+    rows = _rows(dist)
+    modes = dist.shape[1]
+    p = (
+        torch.full_like(final[:, 0], 1.0 / modes)
+        if probabilities is None
+        else (probabilities[rows, best].to(final))
+    )
+    return final[rows, best] + (1.0 - p) ** 2

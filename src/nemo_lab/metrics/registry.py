@@ -18,26 +18,49 @@ import torch
 from torch import nn
 from torchmetrics import Metric
 
-from nemo_lab.metrics.classes import BestOfK, GaussianCalibration, Scored
+from nemo_lab.metrics.classes import BestOfK, EqualK, GaussianCalibration, MixtureNLL, Scored
 
 
 @dataclass(frozen=True)
 class StreamSpec:
     """What a stream's metrics share: the unit of its lengths and their decimals, the variance
-    floor of its predictive distribution, its Gaussian pairs (box: centre and size)."""
+    floor of its predictive distribution, its Gaussian pairs (box: centre and size), what makes
+    a sample a miss (no mode's final error within ``miss_beyond``; boxes: no mode's final IoU
+    of ``miss_below_iou``)."""
 
     unit: str
     length_decimals: int
     min_variance: float
     pairs: int
+    miss_beyond: float = 2.0
+    miss_below_iou: float = 0.5
 
 
 STREAMS = {
-    # (0.01 m/s)^2 and (0.01 rad/s)^2: below what a vehicle's odometry resolves
+    # (0.01 m)^2 on the path, (0.01 m/s)^2 and (0.01 rad/s)^2 before Eq. 7: below what a
+    # vehicle's odometry resolves
     "ego": StreamSpec(unit="m", length_decimals=4, min_variance=1e-4, pairs=1),
     # one square pixel, the resolution of the labels
     "box": StreamSpec(unit="px", length_decimals=2, min_variance=1.0, pairs=2),
 }
+HORIZONS_S = (0.5, 1.0, 1.5, 2.0)  # the top-1 ADE is also given up to each of these
+
+
+@dataclass(frozen=True)
+class MetricContext:
+    """What the data says that some metrics need: seconds a step and the steps forecast."""
+
+    dt: float = 0.1
+    steps: int = 20
+
+    def horizons(self) -> dict[str, int]:
+        """Name (``1.5s``) -> steps, for the horizons within the forecast."""
+        out = {}
+        for seconds in HORIZONS_S:
+            steps = round(seconds / self.dt)
+            if 1 <= steps <= self.steps and abs(steps * self.dt - seconds) < 1e-6:
+                out[f"{seconds:g}s"] = steps
+        return out
 
 
 @dataclass(frozen=True)
@@ -48,7 +71,11 @@ class MetricDef:
     ``source``: the metric group (a ``Metric`` class in ``GROUPS``) and ``value`` the name its
     ``compute()`` gives it; ``higher_is_better``: None where neither is (coverage has an
     ideal); ``length``: a distance in the stream's unit (its decimals), else ``decimals``;
-    ``paper``: a column of the paper's own table; ``per_video``: also broken down per video.
+    ``table``: the report's table it belongs to (``top1``: the model's own most likely
+    forecast, the headline; ``distribution``: proper scores and calibration; ``equal_k``:
+    best-of-K with K guesses for every row; ``paper``: the paper's protocol, its own columns;
+    ``more``); ``measure``: what it measures across protocols (``ade``, ``fde``, ``fiou``: the
+    claims compare the same measure under each); ``per_video``: also broken down per video.
     """
 
     key: str
@@ -59,8 +86,13 @@ class MetricDef:
     streams: tuple[str, ...] = ("ego", "box")
     length: bool = True
     decimals: int = 4
-    paper: bool = False
+    table: str = "more"
+    measure: str | None = None
     per_video: bool = True
+
+    @property
+    def paper(self) -> bool:
+        return self.table == "paper"
 
     def name(self, stream: str) -> str:
         return self.key.format(unit=STREAMS[stream].unit)
@@ -73,50 +105,95 @@ class MetricDef:
         return STREAMS[stream].length_decimals if self.length else self.decimals
 
 
-# The metric groups: name -> (stream, groups) -> the Metric that computes their values.
-GROUPS: dict[str, Callable[[str, int], Metric]] = {
-    "best_of_k": lambda stream, groups: BestOfK(with_iou=stream == "box", groups=groups),
-    "calibration": lambda stream, groups: GaussianCalibration(
-        STREAMS[stream].min_variance, STREAMS[stream].pairs, groups=groups
-    ),
+def _best_of_k(stream: str, groups: int, context: MetricContext) -> Metric:
+    spec = STREAMS[stream]
+    return BestOfK(
+        with_iou=stream == "box",
+        groups=groups,
+        horizons=context.horizons(),
+        miss_beyond=spec.miss_beyond,
+        miss_below_iou=spec.miss_below_iou,
+    )
+
+
+def _equal_k(stream: str, groups: int, context: MetricContext) -> Metric:
+    return EqualK(with_iou=stream == "box", groups=groups)
+
+
+def _calibration(stream: str, groups: int, context: MetricContext) -> Metric:
+    spec = STREAMS[stream]
+    return GaussianCalibration(spec.min_variance, spec.pairs, groups=groups)
+
+
+def _mixture(stream: str, groups: int, context: MetricContext) -> Metric:
+    spec = STREAMS[stream]
+    return MixtureNLL(spec.min_variance, spec.pairs, groups=groups)
+
+
+# The metric groups: name -> (stream, groups, context) -> the Metric that computes their values.
+GROUPS: dict[str, Callable[[str, int, MetricContext], Metric]] = {
+    "best_of_k": _best_of_k,
+    "equal_k": _equal_k,
+    "calibration": _calibration,
+    "mixture": _mixture,
 }
 
-BOX = ("box",)
+
+def _length(key: str, label: str, source: str, value: str, table: str, measure: str) -> MetricDef:
+    return MetricDef(key, label, source, value, table=table, measure=measure)
+
+
+def _overlap(key: str, label: str, source: str, value: str, table: str) -> MetricDef:
+    return MetricDef(key, label, source, value, True, ("box",), False, table=table, measure="fiou")
+
+
+def _score(
+    key: str, label: str, value: str, better: bool | None, decimals: int, table: str = "more"
+) -> MetricDef:
+    source = "mixture" if key == "nll_mixture" else "calibration"
+    return MetricDef(
+        key, label, source, value, better, length=False, decimals=decimals, table=table
+    )
+
+
 METRICS: list[MetricDef] = [
-    MetricDef("ade_{unit}", "ADE", "best_of_k", "ade", paper=True),
-    MetricDef("fde_{unit}", "FDE", "best_of_k", "fde", paper=True),
-    MetricDef("fiou", "FIOU", "best_of_k", "fiou", True, BOX, length=False, paper=True),
-    MetricDef("ade_{unit}_top1", "ADE top-1", "best_of_k", "ade_top1"),
-    MetricDef("fde_{unit}_top1", "FDE top-1", "best_of_k", "fde_top1"),
-    MetricDef("fiou_top1", "FIOU top-1", "best_of_k", "fiou_top1", True, BOX, length=False),
+    # the headline: the model's own most likely forecast, no oracle
+    _length("ade_{unit}_top1", "ADE top-1", "best_of_k", "ade_top1", "top1", "ade"),
+    _length("fde_{unit}_top1", "FDE top-1", "best_of_k", "fde_top1", "top1", "fde"),
+    _overlap("fiou_top1", "FIOU top-1", "best_of_k", "fiou_top1", "top1"),
+    # the distribution: proper scores and calibration (one temperature per pair)
+    _score("nll", "NLL", "nll", False, 2, "distribution"),
+    _score("nll_mixture", "NLL mixture", "nll_mixture", False, 2, "distribution"),
+    _score("coverage_1sigma", "cov 1σ", "coverage_1sigma", None, 3, "distribution"),
+    _score("coverage_2sigma", "cov 2σ", "coverage_2sigma", None, 3, "distribution"),
+    _score("coverage_gap", "cov gap", "coverage_gap", False, 3, "distribution"),
+    # K guesses for every row (a row without its own sampling: draws of its errors' Gaussian)
+    _length("ade_{unit}_eqk", "ADE eq-K", "equal_k", "ade_eqk", "equal_k", "ade"),
+    _length("fde_{unit}_eqk", "FDE eq-K", "equal_k", "fde_eqk", "equal_k", "fde"),
+    _overlap("fiou_eqk", "FIOU eq-K", "equal_k", "fiou_eqk", "equal_k"),
+    # the paper's protocol: best-of-K over the row's own modes (an oracle picks)
+    _length("ade_{unit}", "ADE", "best_of_k", "ade", "paper", "ade"),
+    _length("fde_{unit}", "FDE", "best_of_k", "fde", "paper", "fde"),
+    _overlap("fiou", "FIOU", "best_of_k", "fiou", "paper"),
+    # more of the field's measures
     MetricDef("min_fde_{unit}", "minFDE", "best_of_k", "min_fde"),
-    MetricDef("max_fiou", "max FIOU", "best_of_k", "max_fiou", True, BOX, length=False),
-    MetricDef("nll", "NLL", "calibration", "nll", length=False, decimals=2, per_video=False),
-    MetricDef(
-        "coverage_1sigma",
-        "cov 1σ",
-        "calibration",
-        "coverage_1sigma",
-        None,
-        length=False,
-        decimals=3,
-        per_video=False,
+    MetricDef("max_fiou", "max FIOU", "best_of_k", "max_fiou", True, ("box",), False),
+    MetricDef("miss_rate", "miss rate", "best_of_k", "miss_rate", length=False, decimals=3),
+    MetricDef("brier_min_fde_{unit}", "Brier-minFDE", "best_of_k", "brier_min_fde"),
+    *(
+        MetricDef(
+            f"ade_{{unit}}_top1_{h:g}s", f"ADE top-1 {h:g} s", "best_of_k", f"ade_top1_{h:g}s"
+        )
+        for h in HORIZONS_S
     ),
-    MetricDef(
-        "coverage_2sigma",
-        "cov 2σ",
-        "calibration",
-        "coverage_2sigma",
-        None,
-        length=False,
-        decimals=3,
-        per_video=False,
-    ),
+    _score("coverage_raw_1sigma", "raw cov 1σ", "coverage_raw_1sigma", None, 3),
+    _score("coverage_raw_2sigma", "raw cov 2σ", "coverage_raw_2sigma", None, 3),
+    _score("coverage_raw_gap", "raw cov gap", "coverage_raw_gap", False, 3),
 ]
 
 
 def register_metric(
-    metric: MetricDef, group: Callable[[str, int], Metric] | None = None
+    metric: MetricDef, group: Callable[[str, int, MetricContext], Metric] | None = None
 ) -> MetricDef:
     """Add ``metric`` to the table (and, when it comes from a new Metric class, its group)."""
     if group is not None:
@@ -132,9 +209,21 @@ def unregister_metric(metric: MetricDef) -> None:
     METRICS.remove(metric)
 
 
-def metrics_of(stream: str, paper: bool | None = None) -> list[MetricDef]:
-    """The table's metrics of ``stream`` in its order (``paper``: only / not the paper's)."""
-    return [m for m in METRICS if stream in m.streams and (paper is None or m.paper == paper)]
+def metrics_of(stream: str, paper: bool | None = None, table: str | None = None) -> list[MetricDef]:
+    """The table's metrics of ``stream`` in its order (``paper``: only / not the paper's;
+    ``table``: only those of one report table)."""
+    return [
+        m
+        for m in METRICS
+        if stream in m.streams
+        and (paper is None or m.paper == paper)
+        and (table is None or m.table == table)
+    ]
+
+
+def by_measure(stream: str, table: str) -> list[MetricDef]:
+    """The ADE / FDE / FIOU of one protocol's table (what a claim compares under it)."""
+    return [m for m in metrics_of(stream, table=table) if m.measure is not None]
 
 
 def key_of(stream: str, value: str) -> str:
@@ -147,12 +236,21 @@ class MetricSet(nn.Module):
     ``Scored`` batches; ``results()`` is the stream's block of ``metrics.json`` (every key, None
     where its group saw nothing), ``per_group()`` its per-video breakdown."""
 
-    def __init__(self, stream: str, groups: int = 0, only: tuple[str, ...] | None = None):
+    def __init__(
+        self,
+        stream: str,
+        groups: int = 0,
+        only: tuple[str, ...] | None = None,
+        context: MetricContext | None = None,
+    ):
         super().__init__()
         self.stream = stream
         self.defs = [m for m in metrics_of(stream) if only is None or m.source in only]
         sources = dict.fromkeys(m.source for m in self.defs)
-        self.groups = nn.ModuleDict({name: GROUPS[name](stream, groups) for name in sources})
+        context = context or MetricContext()
+        self.groups = nn.ModuleDict(
+            {name: GROUPS[name](stream, groups, context) for name in sources}
+        )
 
     def update(self, scored: Scored) -> None:
         for metric in self.groups.values():
@@ -171,7 +269,7 @@ class MetricSet(nn.Module):
         return {
             m.name(self.stream): computed[m.source][m.value]
             for m in self.defs
-            if m.source in computed
+            if m.source in computed and m.value in computed[m.source]
         }
 
     def results(self) -> dict[str, float | None]:
@@ -189,6 +287,7 @@ class MetricSet(nn.Module):
         if not shown:
             return None
         parts = {s: self.groups[s].by_group() for s in dict.fromkeys(m.source for m in shown)}
+        shown = [m for m in shown if m.value in parts[m.source]]
         count = parts[shown[0].source]["count"]
         out = {}
         for i, name in enumerate(names):

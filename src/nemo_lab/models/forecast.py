@@ -29,13 +29,16 @@ class Forecast:
     - ``means`` (B, K, T, D): each mode's per-step mean.
     - ``covs`` (B, K, T, P, 2, 2) or None: each mode's per-step aleatoric covariance of the P
       Gaussian pairs (ego: (v, yaw rate); boxes: centre, then size).
-    - ``modes_differ``: whether the K modes differ (dropout masks and/or Gaussian draws).
+    - ``modes_differ``: whether the K modes differ (dropout masks and/or Gaussian draws);
+    - ``probabilities`` (B, K) or None: what the forecaster gives each mode (a mixture head's
+      weights); None means equal weights.
     """
 
     values: torch.Tensor
     means: torch.Tensor
     covs: torch.Tensor | None
     modes_differ: bool
+    probabilities: torch.Tensor | None = None
 
     def predictive(self, pair: int = 0) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Eq. 4 over the K modes for Gaussian pair ``pair``: mean (B, T, 2), cov (B, T, 2, 2).
@@ -52,7 +55,10 @@ class Forecast:
         """(B, K) log-likelihood of each mode's own trajectory (its first pair, e.g. the box
         centre) under the forecast's predictive distribution (Eq. 4 over the K modes, each step
         a 2-D normal with ``min_variance`` added): how typical the model itself finds a mode.
-        The model's own ranking of its modes (highest first); ties for deterministic rows."""
+        The model's own ranking of its modes (highest first); ties for deterministic rows. A
+        forecast that gives its modes probabilities is ranked by them."""
+        if self.probabilities is not None:
+            return torch.log(self.probabilities.clamp_min(1e-12))
         predictive = self.predictive(0)
         batch, modes = self.values.shape[:2]
         if predictive is None or modes == 1:
@@ -68,4 +74,6 @@ class Forecast:
         if self.covs is not None:
             pairs = scale.reshape(-1, 2)[: self.covs.shape[-3]]  # (P, 2)
             covs = self.covs * (pairs[:, :, None] * pairs[:, None, :])
-        return Forecast(self.values * scale, self.means * scale, covs, self.modes_differ)
+        return Forecast(
+            self.values * scale, self.means * scale, covs, self.modes_differ, self.probabilities
+        )

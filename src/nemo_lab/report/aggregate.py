@@ -1,5 +1,5 @@
-"""Runs of a table -> its rows: each row's groups of comparable runs, their statistics, and
-whether the paper's claims hold between rows of one protocol."""
+"""Runs of a table -> its rows: each row's groups of comparable runs and their statistics
+(means, spreads, intervals over the test videos)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from nemo_lab.report.collect import RunRecord, group_key, protocol_key
-from nemo_lab.report.paper import CLAIMS, TABLES, Row
+from nemo_lab.report.paper import TABLES, Row
+from nemo_lab.report.statistics import Estimate, estimate
 
 
 @dataclass
@@ -33,6 +34,19 @@ class Group:
     def std(self, stream: str, key: str) -> float | None:
         values = self.values(stream, key)
         return statistics.stdev(values) if len(values) > 1 else None  # one run: no spread
+
+    def per_video(self, stream: str) -> list[dict]:
+        """Each run's per-video breakdown of ``stream`` (what the intervals are drawn from)."""
+        return [((run.payload or {}).get(stream) or {}).get("per_video") or {} for run in self.runs]
+
+    def estimate(self, stream: str, key: str) -> Estimate | None:
+        """The pooled mean of ``key`` over the test videos and its 95 % bootstrap interval; a
+        run without a per-video breakdown gives its mean only."""
+        pooled = estimate(self.per_video(stream), key)
+        if pooled is not None:
+            return pooled
+        mean = self.mean(stream, key)
+        return None if mean is None else Estimate(mean, None, None)
 
     @property
     def seeds(self) -> list[int]:
@@ -127,55 +141,6 @@ def rows_of(
 
 def _fold(run: RunRecord) -> int | None:
     return ((run.config.get("data") or {}).get("folds") or {}).get("index")
-
-
-def claims(table: int, results: list[RowResult]) -> list[tuple[str, str, str]]:
-    """(what the paper says, verdict, detail) for each claim of ``table``."""
-    spec = TABLES[table]
-    metrics = [(m.name(spec.stream), m.higher_is_better) for m in spec.metrics]
-    by_exp = {r.row.experiment: r for r in results}
-    out = []
-    for better, worse, text, *only in CLAIMS[table]:
-        keys = None if not only else ((only[0],) if isinstance(only[0], str) else only[0])
-        a, b = by_exp[better], by_exp[worse]
-        out.append((text, *_compare(a, b, metrics, keys)))
-    ours = by_exp[spec.role("ours").experiment]
-    claim = f"{ours.row.label.removesuffix(' (Ours)')} is best on every metric"
-    rivals = [r for r in results if r.group is not None]
-    absent = [r.row.label for r in results if r.group is None]
-    if absent:
-        out.append((claim, "not checked", f"rows without runs: {absent}"))
-    elif _one_protocol(rivals):
-        wins = []
-        for key, higher in metrics:
-            values = {r.row.label: r.group.mean(r.stream, key) for r in rivals}
-            winner = (max if higher else min)(values, key=values.get)
-            wins.append((key, winner == ours.row.label, winner))
-        verdict = "holds" if all(w for _, w, _ in wins) else "does not hold"
-        detail = "; ".join(f"{k}: best is {w}" for k, _, w in wins)
-        out.append((claim, verdict, detail))
-    return out
-
-
-def _one_protocol(results: list[RowResult]) -> bool:
-    return len({r.group.protocol for r in results}) <= 1
-
-
-def _compare(a: RowResult, b: RowResult, metrics: list, only: tuple | None) -> tuple[str, str]:
-    if a.group is None or b.group is None:
-        why = "a row has no run" if not (a.groups and b.groups) else "a row mixes protocols"
-        return "not checked", why
-    if a.group.protocol != b.group.protocol:
-        return "not checked", "the two rows were run under different protocols"
-    details, verdicts = [], []
-    for key, higher in metrics:
-        if only is not None and key not in only:
-            continue
-        x, y = a.group.mean(a.stream, key), b.group.mean(b.stream, key)
-        verdicts.append(x > y if higher else x < y)
-        details.append(f"{key} {x:.4g} vs {y:.4g}")
-    verdict = "holds" if all(verdicts) else ("partly" if any(verdicts) else "does not hold")
-    return verdict, "; ".join(details)
 
 
 def per_video(results: list[RowResult], keys: tuple[str, ...]) -> dict[str, dict[str, Any]]:

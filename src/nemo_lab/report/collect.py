@@ -110,7 +110,12 @@ _TOP_LEVEL = {
     "ego": (dict,),
     "box": (dict,),
 }
-_STREAM_PARTS = {"per_video": (dict,), "temperature": (dict,), "flow": (bool,)}
+_STREAM_PARTS = {
+    "per_video": (dict,),
+    "temperature": (dict,),
+    "reliability": (dict,),
+    "flow": (bool,),
+}
 
 
 MAX_METRIC = 1e12  # no metric of ours comes near it; 1e308 would overflow a mean

@@ -126,7 +126,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         "git_rev": git_revision(),
         "runtime_s": round(time.perf_counter() - started, 2),
         kind: results,
-        "min_error_vs_k": {kind: task.test_curve_results()} if task.modes_differ else {},
+        "min_error_vs_k": {kind: curve} if (curve := task.test_curve_results()) else {},
     }
     atomic_write_json(folder.path / METRICS_FILE, payload)
     return payload

@@ -169,7 +169,7 @@ def calibrate(ctx: RunContext, stream: str) -> None:
     task, dm = ctx.tasks[stream], ctx.datamodules[stream]
     task.prepare(dm)
     torch.manual_seed(seed_for(ctx.seed, "calibrate", stream))
-    task.calibrate(dm.loader("val"))
+    task.calibrate(dm)
     if stream == ctx.streams[-1]:
         save_final(task, ctx.folder)
 

@@ -164,7 +164,7 @@ def format_metrics(payload: dict[str, Any]) -> str:
         cells = [
             f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}"
             for k, v in payload[stream].items()
-            if k not in ("per_video", "temperature")  # metrics.json has them
+            if k not in ("per_video", "temperature", "reliability")  # metrics.json has them
         ]
         lines.append(f"  {stream:<4} " + "  ".join(cells))
     return "\n".join(lines)

@@ -1,0 +1,161 @@
+"""The report's metric tables: one per protocol (``metrics.registry`` ``table``), each row a
+table row of one protocol group, each cell the pooled value and its 95 % interval over the
+test videos, the paper's values beside ours in the paper's table, the ratio to Const-Vel
+where a length is a length. Also the CSV of every metric of every row."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+from nemo_lab.metrics.registry import MetricDef, metrics_of
+from nemo_lab.report.aggregate import Group, RowResult
+from nemo_lab.report.document import Document
+from nemo_lab.report.paper import TABLES
+
+SECTIONS = (
+    (
+        "top1",
+        "Headline: each row's own most likely forecast (top-1, no oracle)",
+        "What a driver gets: the mode the model ranks first (a point row's one forecast).",
+    ),
+    (
+        "distribution",
+        "The predictive distribution: proper scores and calibration",
+        "NLL of the truth under Eq. 4's normal and under its mixture (a point row: the normal of "
+        "its own training errors), each pair's one temperature fitted on validation; coverage of "
+        "the 1- and 2-sigma ellipses (ideal 0.393 / 0.865) and the largest gap over the levels "
+        "0.39, 0.5, 0.8, 0.86, 0.95 (a row whose gap stays large cannot be right at every level "
+        "under one scale: its errors are not normal).",
+    ),
+    (
+        "equal_k",
+        "Equal K: best-of-K with K guesses for every row",
+        "The oracle picks among K guesses for every row: the rows that sample their own modes, "
+        "K draws of the Gaussian of its own errors for the others.",
+    ),
+    (
+        "paper",
+        "The paper's protocol: best-of-K over each row's own modes",
+        "As the paper reports: an oracle picks the best of each row's own modes, so a row "
+        "without sampling has one guess against the sampling rows' K. Kept for comparison "
+        "with the paper, not the figure to quote.",
+    ),
+    ("more", "More measures", "Miss rate, Brier-minFDE, top-1 ADE by horizon, raw coverage."),
+)
+
+
+def fmt(value: float | None, digits: int) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return f"{value:.{digits}f}"
+
+
+def reference(results: list[RowResult]) -> RowResult | None:
+    """The reference row (Const-Vel), what the ratios divide by, if it has runs."""
+    ref = next((r for r in results if r.row.role == "reference"), None)
+    return ref if ref is not None and ref.group is not None else None
+
+
+def _cell(group: Group | None, stream: str, metric: MetricDef) -> str:
+    est = None if group is None else group.estimate(stream, metric.name(stream))
+    if est is None:
+        return "-"
+    digits = metric.digits(stream)
+    if est.low is None:
+        return fmt(est.value, digits)
+    return f"{fmt(est.value, digits)} [{fmt(est.low, digits)}, {fmt(est.high, digits)}]"
+
+
+def _labelled(res: RowResult) -> list[tuple[str, Group | None]]:
+    out = []
+    for i, group in enumerate(res.groups or [None]):
+        label = res.row.label + (f" [protocol {i + 1}]" if len(res.groups) > 1 else "")
+        if group is None:
+            label += " **FAILED**" if res.failed else " **MISSING**"
+        elif group.debug:
+            label += f" (debug: {group.debug})"
+        out.append((label, group))
+    return out
+
+
+def metric_tables(doc: Document, table: int, results: list[RowResult]) -> None:
+    """One table per protocol section, each metric as pooled value [95 % interval]."""
+    stream = TABLES[table].stream
+    base = reference(results)
+    for section, title, text in SECTIONS:
+        metrics = metrics_of(stream, table=section)
+        if not metrics:
+            continue
+        doc.heading(title)
+        doc.paragraph(text)
+        header = ["Row", "Runs"]
+        for metric in metrics:
+            name = metric.title(stream)
+            header += [f"{name} paper", f"{name} ours"] if section == "paper" else [name]
+            if metric.length and metric.measure and section in ("top1", "paper"):
+                header.append(f"{name} / Const-Vel")
+        rows = []
+        for res in results:
+            for label, group in _labelled(res):
+                cells = [label, str(len(group.runs) if group else 0)]
+                for m, metric in enumerate(metrics):
+                    if section == "paper":
+                        paper = None if res.row.paper is None else res.row.paper[m]
+                        cells.append(fmt(paper, metric.digits(stream)))
+                    cells.append(_cell(group, stream, metric))
+                    if metric.length and metric.measure and section in ("top1", "paper"):
+                        cells.append(_ratio(group, base, stream, metric))
+                rows.append(cells)
+        doc.table(header, rows)
+
+
+def _ratio(group: Group | None, base: RowResult | None, stream: str, metric: MetricDef) -> str:
+    if group is None or base is None or base.group.protocol != group.protocol:
+        return "-"
+    ours, ref = (g.estimate(stream, metric.name(stream)) for g in (group, base.group))
+    return "-" if ours is None or ref is None or not ref.value else fmt(ours.value / ref.value, 2)
+
+
+def table_csv(table: int, results: list[RowResult]) -> str:
+    """One line per row and protocol group: identity, then for every metric the paper's value,
+    our pooled value and interval, and the mean and std over runs."""
+    stream = TABLES[table].stream
+    metrics = metrics_of(stream)
+    header = ["row", "experiment", "group", "runs", "seeds", "folds", "debug", "status"]
+    for metric in metrics:
+        key = metric.name(stream)
+        header += [f"paper {key}", f"ours {key}", f"ours {key} ci low", f"ours {key} ci high"]
+        header += [f"ours {key} mean", f"ours {key} std"]
+    paper_metrics = [m.name(stream) for m in metrics if m.paper]
+    lines = []
+    for res in results:
+        for _, group in _labelled(res):
+            status = "ok" if group else ("FAILED" if res.failed else "MISSING")
+            line = [res.row.label, res.row.experiment, *_identity(group), status]
+            for metric in metrics:
+                key = metric.name(stream)
+                paper = None
+                if res.row.paper is not None and key in paper_metrics:
+                    paper = res.row.paper[paper_metrics.index(key)]
+                est = None if group is None else group.estimate(stream, key)
+                pooled = (None, None, None) if est is None else (est.value, est.low, est.high)
+                spread = (group.mean(stream, key), group.std(stream, key)) if group else (None,) * 2
+                line += [paper, *pooled, *spread]
+            lines.append(line)
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(header)
+    for line in lines:
+        writer.writerow(["" if v is None else v for v in line])
+    return out.getvalue()
+
+
+def _identity(group: Group | None) -> list:
+    """group key, runs, seeds, folds, debug of a group (empty for a row without runs)."""
+    if group is None:
+        return ["", 0, "", "", ""]
+    seeds = " ".join(map(str, group.seeds))
+    folds = " ".join(map(str, group.folds))
+    return [group.key, len(group.runs), seeds, folds, group.debug or ""]
