@@ -3,7 +3,7 @@ PYTHON ?= python
 TORCH ?= torch==2.13.0
 ARGS ?=
 
-SEEDS ?= 0,1,2
+SEEDS ?= 0,1,2,3,4
 # KITTI: every row on each sequence fold (test on the fold, validate on the next, train on the
 # rest); one seed a fold: `make table-kitti` took 24.3 min on 2 cores (KITTI_FOLDS=0,1 halves it).
 KITTI_FOLDS ?= 0,1,2,3

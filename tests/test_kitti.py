@@ -77,6 +77,7 @@ def test_official_layout_with_images_gets_cached_flow_and_trains(tmp_path, monke
         "experiment=rnn_p_imu",
         "data=kitti",
         f"data.root={root}",
+        "data.folds={count:3,index:0,dev:[]}",  # four sequences in this folder
         f"paths.cache_dir={cache}",
         "debug=smoke",
         "logger=csv",

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from nemo_lab.data.splits import split_videos
+from nemo_lab.data.splits import split_folds, split_videos
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows, window_rows
 
 
@@ -59,3 +61,26 @@ def test_split_is_by_video_disjoint_and_seeded():
     assert a == b and a != c
     assert sorted(a["train"] + a["val"] + a["test"]) == list(range(50))
     assert len(a["test"]) == 10 and len(a["val"]) == 10
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.integers(0, 3000), min_size=8, max_size=24),
+    st.data(),
+)
+def test_folds_never_test_on_a_development_or_validation_sequence(weights, data):
+    """Every fold: its test sequences are neither development nor validation ones, nor in its
+    training; the test folds together are every sequence but the development ones."""
+    dev = data.draw(st.lists(st.integers(0, len(weights) - 1), max_size=4, unique=True))
+    count = data.draw(st.integers(3, len(weights) - len(dev)))
+    tested = []
+    for index in range(count):
+        split = split_folds(weights, count, index, "root", dev)
+        test, val, train = set(split["test"]), set(split["val"]), set(split["train"])
+        assert not test & (set(dev) | val | train) and not val & train
+        assert set(dev) <= train
+        tested += split["test"]
+    assert sorted(tested) == [i for i in range(len(weights)) if i not in dev]
+    if dev:
+        own = split_folds(weights, count, "dev", "root", dev)
+        assert own["test"] == own["val"] == sorted(dev) and not set(own["train"]) & set(dev)

@@ -49,11 +49,15 @@ class SequencesConfig:
 
 @dataclass
 class FoldsConfig:
-    """Sequence-level cross-validation: ``count`` folds balanced by box windows; fold ``index``
-    tests on its own sequences, validates on the next fold's, trains on the rest."""
+    """Sequence-level cross-validation: ``count`` folds balanced by box windows, dealt over the
+    sequences that are not ``dev``; fold ``index`` tests on its own sequences, validates on the
+    next fold's, trains on the rest and on ``dev``. ``dev``: the development sequences, where
+    every default is chosen, never a test or validation sequence of a fold; ``index: dev`` is
+    the development split (validate and test on ``dev``, train on the others)."""
 
     count: int = 4
-    index: int = 0
+    index: int | str = 0
+    dev: list[int] = field(default_factory=list)
 
 
 @dataclass

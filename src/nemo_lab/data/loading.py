@@ -145,7 +145,14 @@ def _splits(recordings: tuple[Recording, ...], cfg: DataConfig, root: str) -> di
         weights = [
             len(cut_box_windows(recordings, [i], spec, False)) for i in range(len(recordings))
         ]
-        return split_folds(weights, folds.count, folds.index, root)
+        numbers = [_number(r.video_id) for r in recordings]
+        unknown = [n for n in folds.dev if n not in numbers]
+        if unknown:
+            raise DataError(
+                root, "data.folds.dev", f"sequences {unknown} not found", "present ones"
+            )
+        dev = [numbers.index(n) for n in folds.dev]
+        return split_folds(weights, folds.count, folds.index, root, dev)
     return split_videos(
         len(recordings), cfg.split.val_fraction, cfg.split.test_fraction, cfg.split.seed
     )

@@ -5,7 +5,9 @@ numbers (``data.sequences``, disjoint); sequence-level cross-validation (``data.
 videos are dealt into ``count`` folds balanced by their number of box windows (largest first,
 each to the lightest fold), and fold ``index`` tests on its own videos, validates on the next
 fold's and trains on the rest, so every test video is one the model never trained or validated
-on. Every split must be non-empty.
+on; development videos (``data.folds.dev``, where defaults are chosen) are never a test or
+validation video of a fold, and ``data.folds.index=dev`` is their own split. Every split must
+be non-empty.
 """
 
 from __future__ import annotations
@@ -82,15 +84,33 @@ def deal_folds(weights: Sequence[int], count: int) -> list[list[int]]:
     return [sorted(f) for f in folds]
 
 
-def split_folds(weights: Sequence[int], count: int, index: int, root: str) -> dict[str, list[int]]:
-    """Fold ``index`` of ``count``: test on it, validate on the next fold, train on the rest."""
-    if count < 3 or count > len(weights):
+def split_folds(
+    weights: Sequence[int],
+    count: int,
+    index: int | str,
+    root: str,
+    dev: Sequence[int] = (),
+) -> dict[str, list[int]]:
+    """Fold ``index`` of ``count``: test on it, validate on the next fold, train on the rest.
+
+    ``dev`` (indices): the development videos, where every default is chosen; they are never
+    dealt into a fold, so never a test or validation video of the table, and every fold trains
+    on them. ``index="dev"`` is the development split itself: validate and test on the dev
+    videos, train on all the others (what a screen of settings runs on)."""
+    dev = sorted(set(dev))
+    if index == "dev":
+        if not dev:
+            raise DataError(root, "data.folds.dev", "empty", "the development sequences")
+        train = [i for i in range(len(weights)) if i not in dev]
+        return {"train": train, "val": list(dev), "test": list(dev)}
+    dealt = [i for i in range(len(weights)) if i not in dev]
+    if count < 3 or count > len(dealt):
         raise DataError(
-            root, "data.folds.count", f"{count} for {len(weights)} videos", f"3 .. {len(weights)}"
+            root, "data.folds.count", f"{count} for {len(dealt)} videos", f"3 .. {len(dealt)}"
         )
-    if not 0 <= index < count:
-        raise DataError(root, "data.folds.index", f"{index}", f"0 .. {count - 1}")
-    folds = deal_folds(weights, count)
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < count:
+        raise DataError(root, "data.folds.index", f"{index!r}", f"0 .. {count - 1}, or dev")
+    folds = [[dealt[i] for i in fold] for fold in deal_folds([weights[i] for i in dealt], count)]
     val = (index + 1) % count
-    train = sorted(i for f, members in enumerate(folds) if f not in (index, val) for i in members)
-    return {"train": train, "val": folds[val], "test": folds[index]}
+    train = [i for f, members in enumerate(folds) if f not in (index, val) for i in members]
+    return {"train": sorted(train + dev), "val": folds[val], "test": folds[index]}

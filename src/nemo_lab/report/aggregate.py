@@ -57,7 +57,7 @@ class Group:
         folds = {
             ((run.config.get("data") or {}).get("folds") or {}).get("index") for run in self.runs
         }
-        return sorted(f for f in folds if f is not None)
+        return sorted((f for f in folds if f is not None), key=str)
 
     @property
     def ks(self) -> set[int]:
@@ -72,9 +72,9 @@ class Group:
         """The run whose figures the report shows: the lowest seed, then the lowest fold (not
         the job number, which depends on the order a sweep launched its jobs in)."""
 
-        def order(run: RunRecord) -> tuple[int, int, str]:
+        def order(run: RunRecord) -> tuple[int, str, str]:
             folds = (run.config.get("data") or {}).get("folds") or {}
-            return (int(run.config.get("seed", 0)), int(folds.get("index") or 0), str(run.folder))
+            return (int(run.config.get("seed", 0)), str(folds.get("index") or 0), str(run.folder))
 
         return min(self.runs, key=order)
 

@@ -29,12 +29,15 @@ def write_figures(
     box_task: Any,
     box_dm: Any,
     curves: dict[str, Any],
+    results: dict[str, Any] | None = None,
 ) -> None:
-    """Ego forecasts with +-1 sigma, box modes around their track, min error vs K."""
+    """Ego forecasts with +-1 sigma, box modes around their track, min error vs K, training
+    curves, and the reliability of each stream's distribution over the horizon."""
     from nemo_lab.viz.figures import (
         box_forecast_figure,
         ego_forecast_figure,
         min_error_vs_k_figure,
+        reliability_figure,
         training_curves_figure,
     )
 
@@ -85,6 +88,11 @@ def write_figures(
     stages = training_curves(folder.parent)
     if stages:
         training_curves_figure(folder / "training_curves.png", stages)
+    tasks = {"ego": ego_task, "box": box_task}
+    shown = {s: r["reliability"] for s, r in (results or {}).items() if r.get("reliability")}
+    if shown:
+        dt = {s: float(tasks[s].dt) for s in shown}
+        reliability_figure(folder / "reliability.png", shown, dt)
 
 
 def training_curves(run_folder: Path) -> dict[str, dict[str, list]]:

@@ -130,6 +130,7 @@ def _run_stages(ctx: RunContext, started: float) -> dict[str, Any]:
             box,
             ctx.datamodules.get("box"),
             ctx.curves,
+            ctx.results,
         )
     data = ctx.datamodules[ctx.streams[0]].data.description
     payload = {

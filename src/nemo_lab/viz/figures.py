@@ -1,7 +1,7 @@
 """Figures like the paper's: ego speed / yaw rate forecasts with their +-1 sigma band (Figs. 4,
 6), box-centre forecasts around their track with K modes coloured by ego mode and the final
-boxes (Figs. 3, 5, 7); and ours: minADE / minFDE against K, paper against ours, and a run's
-training curves."""
+boxes (Figs. 3, 5, 7); and ours: minADE / minFDE against K, paper against ours, a run's
+training curves and the reliability of its distribution over the horizon."""
 
 from __future__ import annotations
 
@@ -231,6 +231,32 @@ def training_curves_figure(path: str | Path, stages: Mapping[str, Mapping[str, S
         ax.set_xlabel("epoch")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def reliability_figure(
+    path: str | Path, streams: Mapping[str, Mapping[str, Sequence]], dt: Mapping[str, float]
+) -> Path:
+    """Per stream, the calibrated coverage of each level's ellipse at every step of the
+    horizon (solid) against the level itself (dashed): a distribution right at one horizon and
+    too narrow or wide at another shows as a line leaving its dash."""
+    fig, axes = plt.subplots(1, len(streams), figsize=(5.5 * len(streams), 4), squeeze=False)
+    for ax, (stream, reliability) in zip(axes[0], streams.items(), strict=True):
+        steps = len(reliability["coverage"][0])
+        seconds = np.arange(1, steps + 1) * dt[stream]
+        for i, (level, row) in enumerate(
+            zip(reliability["levels"], reliability["coverage"], strict=True)
+        ):
+            colour = MODE_COLOURS(i)
+            ax.plot(seconds, row, color=colour, label=f"level {level:.2f}")
+            ax.axhline(level, color=colour, linestyle="--", linewidth=0.8)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("horizon (s)")
+        ax.set_ylabel("share of the truth inside the ellipse")
+        ax.set_title(f"{stream}: calibrated coverage over the horizon")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     return _save(fig, path)
 

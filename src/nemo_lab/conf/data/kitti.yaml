@@ -1,8 +1,8 @@
 # KITTI tracking, either the official download ([training/]label_02, oxts, calib, image_02: the
 # box stream gets OpenCV flow when the images are there) or derived pose files (label_02,
 # poses_oxts, poses_orbslam3; no images, no flow). Default root: $NEMO_LAB_KITTI or the
-# shared/data/kitti_tracking beside the checkout. Split: sequence-level folds (see data.folds),
-# or give data.sequences.{train,val,test} (disjoint).
+# shared/data/kitti_tracking beside the checkout. Split: sequence-level folds over the sequences
+# that are not development ones (see data.folds), or give data.sequences.{train,val,test}.
 source: kitti
 root: ${oc.env:NEMO_LAB_KITTI,${paths.root_dir}/../shared/data/kitti_tracking}
 cache_dir: ${paths.cache_dir}
@@ -10,7 +10,10 @@ batch_size: 128
 box_stride: 1
 folds:
   count: 4
-  index: 0
+  index: 0          # 0 .. 3, or dev: the development split (where every default is chosen)
+  # The development sequences (fixed before any run; ~20 % of the box and of the ego windows):
+  # never a test or validation sequence of a fold, in every fold's training split.
+  dev: [2, 5, 6, 10, 14]
 kitti:
   layout: auto
   classes: [Car, Van, Truck]
