@@ -61,7 +61,7 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
     assert build.data_module(cfg, "box").train_dataloader().batch_size == 8
     ego_dm = build.data_module(cfg, "ego")
     assert ego_dm.train_dataloader().batch_size == cfg.data.batch_size != 8
-    assert ego_dm.val_dataloader().batch_size == cfg.data.eval_batch_size
+    assert ego_dm.val_dataloader().batch_sampler.batch_size == cfg.data.eval_batch_size
     for stage, every, patience in (("ego", 1, 8), ("joint", 2, 4)):
         trainer, _ = build.trainer(cfg, tmp_path / stage, stage, 3, "val/ade_px")
         assert trainer.check_val_every_n_epoch == every
@@ -89,7 +89,8 @@ def test_an_evaluation_batch_holds_at_most_eval_rollouts_agent_modes(tmp_path):
         eval_batch_size(cfg.data, 16385)
     big = compose_config("experiment=rnn_ae", "debug=smoke", "k=200", f"paths.cache_dir={tmp_path}")
     dm = build.data_module(big, "box")
-    assert dm.val_dataloader().batch_size == dm.test_dataloader().batch_size == 16384 // 200
+    val, test = dm.val_dataloader().batch_sampler, dm.test_dataloader().batch_sampler
+    assert val.batch_size == test.batch_size == 16384 // 200
 
 
 def test_a_baseline_row_ignores_the_learning_rate_a_profile_gives_the_learned_rows(tmp_path):

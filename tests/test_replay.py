@@ -71,7 +71,7 @@ def test_a_replayed_schedule_is_what_a_run_at_that_schedule_chooses(
     with (tmp_path / "csv" / "box" / "attempt_1" / "metrics.csv").open() as handle:
         rows = list(csv.DictReader(handle))
     assert max(int(row["epoch"]) for row in rows if row["epoch"]) + 1 == chosen.epochs
-    assert sum(1 for row in rows if row.get("val/ade_px")) == chosen.validations
+    assert sum(1 for row in rows if row.get("val/ade_px_top1")) == chosen.validations
     assert list((tmp_path / "checkpoints" / "box").glob(f"best-epoch{chosen.best_epoch:03d}.ckpt"))
 
 
@@ -83,7 +83,7 @@ def test_a_logged_curve_that_is_not_numbers_is_named_with_its_line(every_epoch, 
     log = run / "csv" / "box" / "attempt_1" / "metrics.csv"
     lines = log.read_text().splitlines()
     header = lines[0].split(",")
-    column = header.index("val/ade_px")
+    column = header.index("val/ade_px_top1")
     row = next(i for i in range(1, len(lines)) if lines[i].split(",")[column])
     cells = lines[row].split(",")
     cells[column] = "twelve"
@@ -91,7 +91,7 @@ def test_a_logged_curve_that_is_not_numbers_is_named_with_its_line(every_epoch, 
     log.write_text("\n".join(lines) + "\n")
     assert cli(["replay", f"runs={run}", "every=[1]", "patience=[5]"]) == 1
     err = capsys.readouterr().err
-    assert f"metrics.csv:{row + 1}: val/ade_px: 'twelve' (expected float values)" in err
+    assert f"metrics.csv:{row + 1}: val/ade_px_top1: 'twelve' (expected float values)" in err
 
 
 def test_bad_settings_and_runs_without_the_stage_are_named(tmp_path):

@@ -13,7 +13,7 @@ from typing import Any
 import torch
 
 from nemo_lab.bench.data import bench_data, bench_flow
-from nemo_lab.bench.inference import agents_batch, batched, bench_inference
+from nemo_lab.bench.inference import agents_batch, batched, bench_inference, bench_scene
 from nemo_lab.bench.projection import project_sweeps
 from nemo_lab.bench.rows import row_config, row_tasks
 from nemo_lab.bench.timing import matmul_peak_gflops, median_ms, peak_rss_mb
@@ -127,6 +127,12 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
         for row in report["inference"]:
             fastest = min(row["batched_ms"], row.get("compiled_ms", row["batched_ms"]))
             row.update(_against_peak(row["forecast_mflop"], fastest, peak))
+        scene_agents = [32] if quick else [8, 32, 128]
+        log.info("bench: the agents of one scene at %s agents", scene_agents)
+        report["scene"] = bench_scene(box_task, box_dm, scene_agents, K, repeats, twin)
+        for row in report["scene"]:
+            fastest = min(row["batched_ms"], row.get("compiled_ms", row["batched_ms"]))
+            row.update(_against_peak(row["scene_mflop"], fastest, peak))
         report["gpu"] = _gpu(box_task, box_dm, repeats)
         log.info("bench: training steps of each stage kind")
         report["training"] = _training(quick, compiled, cache)
@@ -192,6 +198,9 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
     )
     print(f"Inference, full NEMO RNN-AE, K={K}, MC dropout on (median ms):")
     print(_table(report["inference"]), "\n")
+    print(f"The agents of one scene (one ego past, one ego decode), K={K}, against the same")
+    print("agents as independent windows (median ms):")
+    print(_table(report["scene"]), "\n")
     if isinstance(report["gpu"], list):
         print("The same on the GPU:")
         print(_table(report["gpu"]), "\n")

@@ -1,11 +1,14 @@
 """Forecast latency of a row's task: all agents and modes in one batched call against the
 straightforward loop over agents and modes at batch size 1 (the same task, the same code),
-eager and compiled, on the CPU and, when there is one, on a CUDA device."""
+eager and compiled, on the CPU and, when there is one, on a CUDA device; and the agents of one
+scene (one frame, one ego past: one ego decode) against the same agents as independent
+windows."""
 
 from __future__ import annotations
 
 import time
 from contextlib import nullcontext
+from dataclasses import replace
 from typing import Any
 
 import torch
@@ -16,11 +19,27 @@ from nemo_lab.data.batch import Batch
 
 
 def agents_batch(dm: Any, agents: int, device: str = "cpu") -> Batch:
-    """``agents`` real windows of the data module (repeated if it has fewer)."""
+    """``agents`` real windows of the data module (repeated if it has fewer), each its own
+    scene (no scene ids: every window decodes its own ego futures)."""
     windows = dm.sets["train"].windows
     batch = windows.select(torch.arange(agents) % len(windows))
     fields = {k: getattr(batch, k) for k in ("ego_past", "box_past", "flow_past", "video")}
     return Batch(**{k: None if v is None else v.to(device) for k, v in fields.items()})
+
+
+def scene_batch(dm: Any, agents: int, device: str = "cpu") -> Batch:
+    """``agents`` real windows seen in one frame: each its own boxes and flow, all one ego past
+    (the first window's) and one scene id."""
+    batch = agents_batch(dm, agents, device)
+    ego_past = batch.ego_past[:1].expand(agents, -1, -1).contiguous()
+    scene = torch.zeros(agents, dtype=torch.long, device=ego_past.device)
+    return Batch(
+        ego_past=ego_past,
+        box_past=batch.box_past,
+        flow_past=batch.flow_past,
+        video=batch.video,
+        scene=scene,
+    )
 
 
 def batched(task: Any, batch: Batch, k: int, bf16: bool = False) -> torch.Tensor:
@@ -54,24 +73,70 @@ def _linears(module: nn.Module | None) -> int:
     return sum(2 * m.in_features * m.out_features for m in layers)
 
 
-def task_streams(task: Any) -> list[nn.Module]:
-    """The learned streams a task runs: a box task's box (and ego) stream, an ego task's net."""
-    return list(task.nets().values())
+def forecast_flops(task: Any, agents: int, k: int, t_obs: int, scenes: int | None = None) -> int:
+    """Multiply-adds x 2 of the GRUs and linear layers of one batched forecast, as it runs:
+    a box task's ego stream once per scene (``scenes``; default: one per agent), a stream whose
+    K modes differ by their draws only decoding its mean once (``Decoder.can_share``)."""
+    nets = task.nets()
+    modes = k if task.modes_differ else 1
+    ego = nets.get("ego")
+    ego_modes_differ = ego is not None and (ego.gaussian or ego.mc_dropout)
+    total = 0
+    for name, stream in nets.items():
+        rows = scenes if name == "ego" and "box" in nets and scenes is not None else agents
+        per_agent, per_mode = _stream_flops(stream, t_obs)
+        shared = stream.decoder.can_share(bool(getattr(stream, "gaussian", False)), None)
+        if name == "box" and ego_modes_differ:
+            shared = False  # one ego future per mode: each mode its own rollout
+        total += rows * (per_agent + (1 if shared else modes) * per_mode)
+    return total
 
 
-def forecast_flops(task: Any, agents: int, k: int, t_obs: int) -> int:
-    """Multiply-adds x 2 of the GRUs and linear layers of one batched forecast."""
-    per_agent, per_mode = 0, 0
-    for stream in task_streams(task):
-        for encoder in (m for m in stream.children() if isinstance(m, nn.GRU)):
-            per_agent += t_obs * _gru(encoder.input_size, encoder.hidden_size)
-        embeds = [getattr(stream, n, None) for n in ("embed", "box_embed", "flow_embed")]
-        per_agent += t_obs * sum(_linears(e) for e in embeds)
-        dec = stream.decoder
-        step = _gru(dec.cell.input_size, dec.cell.hidden_size) + _linears(dec.head)
-        step += _linears(dec.feedback_embed) + _linears(dec.prior_embed)
-        per_mode += stream.t_pred * step
-    return agents * per_agent + agents * k * per_mode
+def _stream_flops(stream: nn.Module, t_obs: int) -> tuple[int, int]:
+    """(per agent: the encoders, per decoded mode: the decoder) multiply-adds x 2."""
+    per_agent = 0
+    for encoder in (m for m in stream.children() if isinstance(m, nn.GRU)):
+        per_agent += t_obs * _gru(encoder.input_size, encoder.hidden_size)
+    embeds = [getattr(stream, n, None) for n in ("embed", "box_embed", "flow_embed")]
+    per_agent += t_obs * sum(_linears(e) for e in embeds)
+    dec = stream.decoder
+    step = _gru(dec.cell.input_size, dec.cell.hidden_size) + _linears(dec.head)
+    step += _linears(dec.feedback_embed) + _linears(dec.prior_embed)
+    return per_agent, stream.t_pred * step
+
+
+def bench_scene(
+    task: Any, dm: Any, agent_counts: list[int], k: int, repeats: int, compiled: Any = None
+) -> list[dict[str, Any]]:
+    """One row per agent count: the agents of one frame (one ego past) forecast together,
+    their ego futures decoded once (``batched_ms``, ``compiled_ms``), against the same agents
+    as independent windows (``windows_ms``), and the floor of the arithmetic that runs
+    (``scene_mflop``; ``floor_ms`` is set against the peak by the caller)."""
+    task.eval()
+    t_obs = int(dm.cfg.t_obs)
+    rows = []
+    for agents in agent_counts:
+        scene = scene_batch(dm, agents)
+        windows = replace(scene, scene=None)
+        ms = median_ms(lambda b=scene: batched(task, b, k), repeats)
+        row: dict[str, Any] = {
+            "agents": agents,
+            "k": k,
+            "batched_ms": round(ms, 2),
+            "windows_ms": round(median_ms(lambda b=windows: batched(task, b, k), repeats), 2),
+        }
+        if compiled is not None:
+            compiled.eval()
+            batched(compiled, scene, k)
+            row["compiled_ms"] = round(
+                median_ms(lambda b=scene: batched(compiled, b, k), repeats), 2
+            )
+        best = min(ms, row.get("compiled_ms", ms))
+        row["speedup"] = round(row["windows_ms"] / best, 2)
+        row["scene_mflop"] = round(forecast_flops(task, agents, k, t_obs, scenes=1) / 1e6, 2)
+        row["windows_mflop"] = round(forecast_flops(task, agents, k, t_obs) / 1e6, 2)
+        rows.append(row)
+    return rows
 
 
 def bench_inference(

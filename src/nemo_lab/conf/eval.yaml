@@ -2,6 +2,8 @@
 #   nemo-lab eval ckpt=outputs/rnn_ae/RUN                  its own test split, its own K
 #   nemo-lab eval ckpt=RUN k=20 split=val                  another K, another split
 #   nemo-lab eval ckpt=RUN data=kitti                      another dataset (its test split)
+#   nemo-lab eval ckpt=RUN prior=true                      a prior row's box stream on the true
+#                                                          future ego motion (or constant)
 # ckpt is a run folder (its final model) or a .ckpt file. Writes RUN_EVAL/metrics.json.
 defaults:
   - eval_schema
@@ -14,6 +16,8 @@ task_name: eval
 ckpt: ???
 k: null                    # null: the checkpoint's K
 split: test                # train | val | test
+prior: model               # a row with an ego prior: model (its own ego futures) | true (the
+                           # true future ego motion) | constant (the last ego motion held)
 seed: null               # null: the training run's seed (same draws as its test)
 threads: 0
 

@@ -65,6 +65,20 @@ class Bivariate:
         spread = (self.sigma.prod(-1) * torch.sqrt(1.0 - self.rho**2)).detach()
         return self.nll(y) * spread**beta
 
+    def decoupled_loss(self, y: torch.Tensor) -> torch.Tensor:
+        """The mean fitted by squared error, the spread by the NLL of ``y`` (..., 2) at the
+        mean held constant, elementwise: nothing lets a sample with a large sigma fit its mean
+        less (the NLL's down-weighting of hard samples, which ADE counts in full)."""
+        fixed_mean = Bivariate(self.mu.detach(), self.sigma, self.rho)
+        return (y - self.mu).pow(2).sum(-1) + fixed_mean.nll(y)
+
+    def loss(self, y: torch.Tensor, mean_loss: str, beta: float) -> torch.Tensor:
+        """The training loss of ``mean_loss``: ``"nll"`` (the beta-NLL, ``weighted_nll``) or
+        ``"mse"`` (``decoupled_loss``)."""
+        if mean_loss == "mse":
+            return self.decoupled_loss(y)
+        return self.weighted_nll(y, beta)
+
     def covariance(self) -> torch.Tensor:
         """(..., 2, 2) covariance matrices."""
         s1, s2 = self.sigma[..., 0], self.sigma[..., 1]

@@ -6,7 +6,9 @@ Windows of ``t_obs`` observed and ``t_pred`` future frames; a field a row does n
 - ``box_past`` (B, t_obs, 4), ``box_future`` (B, t_pred, 4): x1 y1 x2 y2 in pixels;
 - ``flow_past`` (B, t_obs, 2 x 5 x 5): ROI-pooled flow (x, y of each grid cell), px/frame,
   when the data has flow;
-- ``video`` (B,): index of the window's recording (per-sequence breakdowns).
+- ``video`` (B,): index of the window's recording (per-sequence breakdowns);
+- ``scene`` (B,): the window's scene, its video and last observed frame: the agents of one
+  scene share one ego past, so one set of ego futures (box windows).
 Models normalise with statistics fitted on the training split; nothing else rescales.
 """
 
@@ -25,6 +27,7 @@ class Batch:
     box_future: torch.Tensor | None = None
     flow_past: torch.Tensor | None = None
     video: torch.Tensor | None = None
+    scene: torch.Tensor | None = None
 
     def _present(self) -> dict[str, torch.Tensor]:
         values = {f.name: getattr(self, f.name) for f in fields(self)}

@@ -98,20 +98,46 @@ class EpochShuffle(Sampler[int]):
         return iter(order[: len(self)].tolist())
 
 
-class RankShard(Sampler[int]):
-    """Evaluation order: every window exactly once over all processes (no padding), so summed
-    metric states equal the single-process result."""
+class SceneBatches(Sampler[list[int]]):
+    """Evaluation batches of whole scenes: every window exactly once over all processes (no
+    padding, so summed metric states equal the single-process result), each process taking
+    every world-th scene (``scene``: the windows of a scene contiguous, as ``cut_box_windows``
+    orders them; None: every window its own), in order, batches of up to ``batch_size``
+    windows that end at a scene's end where one fits: the agents of one frame are forecast
+    together, conditioned on one set of ego futures."""
 
-    def __init__(self, size: int):
-        self.size = size
+    def __init__(self, size: int, batch_size: int, scene: torch.Tensor | None = None):
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        self.batch_size = batch_size  # the most windows of a batch
+        if scene is None or size == 0:
+            self.starts = list(range(size + 1))
+        else:
+            change = torch.nonzero(scene[1:] != scene[:-1]).flatten() + 1
+            self.starts = [0, *change.tolist(), size]
+
+    def _batches(self) -> list[list[int]]:
+        rank, world = _rank_and_world()
+        scenes = list(zip(self.starts[:-1], self.starts[1:], strict=True))[rank::world]
+        batches: list[list[int]] = []
+        current: list[int] = []
+        for start, end in scenes:
+            if current and len(current) + end - start > self.batch_size:
+                batches.append(current)
+                current = []
+            for first in range(start, end, self.batch_size):  # a scene larger than a batch
+                part = list(range(first, min(first + self.batch_size, end)))
+                if current and len(current) + len(part) > self.batch_size:
+                    batches.append(current)
+                    current = []
+                current += part
+        return [*batches, current] if current else batches
 
     def __len__(self) -> int:
-        rank, world = _rank_and_world()
-        return len(range(rank, self.size, world))
+        return len(self._batches())
 
     def __iter__(self):
-        rank, world = _rank_and_world()
-        return iter(range(rank, self.size, world))
+        return iter(self._batches())
 
 
 def _odometry(windows: EgoWindows | BoxWindows, source: str) -> torch.Tensor:
@@ -136,10 +162,12 @@ def ego_batch(windows: EgoWindows, spec: WindowSpec, source: str) -> Batch:
 
 def box_batch(windows: BoxWindows, spec: WindowSpec, source: str | None, use_flow: bool) -> Batch:
     boxes = torch.as_tensor(windows.boxes, dtype=torch.float32)
+    frames = int(windows.start_frame.max()) + 1 if len(windows) else 1
     batch = Batch(
         box_past=boxes[:, : spec.t_obs],
         box_future=boxes[:, spec.t_obs :],
         video=torch.as_tensor(windows.video),
+        scene=torch.as_tensor(windows.video * frames + windows.start_frame),
     )
     if use_flow:
         flow = torch.as_tensor(windows.flow, dtype=torch.float32)
@@ -236,13 +264,16 @@ class WindowDataModule(L.LightningDataModule):
     def loader(self, split: str, train: bool = False) -> DataLoader:
         """The windows of ``split``: shuffled batches to train, or every window once in order."""
         data = self.sets[split]
-        return DataLoader(
-            data,
-            batch_size=self.batch_size if train else self.eval_batch_size,
-            sampler=EpochShuffle(len(data), self.seed) if train else RankShard(len(data)),
-            drop_last=False,
-            collate_fn=_whole_batch,
-        )
+        if train:
+            return DataLoader(
+                data,
+                batch_size=self.batch_size,
+                sampler=EpochShuffle(len(data), self.seed),
+                drop_last=False,
+                collate_fn=_whole_batch,
+            )
+        batches = SceneBatches(len(data), self.eval_batch_size, data.windows.scene)
+        return DataLoader(data, batch_sampler=batches, collate_fn=_whole_batch)
 
     def train_dataloader(self) -> DataLoader:
         return self.loader("train", True)

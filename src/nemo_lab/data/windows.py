@@ -25,18 +25,21 @@ class WindowSpec:
         return self.t_obs + self.t_pred
 
 
-def window_rows(frame_ids: np.ndarray, spec: WindowSpec) -> np.ndarray:
+def window_rows(frame_ids: np.ndarray, spec: WindowSpec, origin: int | None = None) -> np.ndarray:
     """Row indices (N, length) of every window of consecutive frames, starts on a stride grid.
 
     A start is kept when the window's frames are consecutive and its first frame id is a multiple
-    of ``stride`` away from the sequence's first frame, so gaps never shift the grid.
+    of ``stride`` away from ``origin`` (default: the sequence's first frame), so gaps never
+    shift the grid; box windows use their video's first frame, so every track seen at a frame
+    has its window there (the agents of one scene).
     """
     n = frame_ids.shape[0]
     if n < spec.length:
         return np.zeros((0, spec.length), dtype=np.int64)
     starts = np.arange(n - spec.length + 1)
     consecutive = frame_ids[starts + spec.length - 1] - frame_ids[starts] == spec.length - 1
-    on_grid = (frame_ids[starts] - frame_ids[0]) % spec.stride == 0
+    origin = frame_ids[0] if origin is None else origin
+    on_grid = (frame_ids[starts] - origin) % spec.stride == 0
     starts = starts[consecutive & on_grid]
     return starts[:, None] + np.arange(spec.length)[None, :]
 
@@ -106,11 +109,13 @@ def cut_box_windows(
     spec: WindowSpec,
     with_flow: bool = True,
 ) -> BoxWindows:
+    """Every track's windows, ordered by scene (video, first frame), then track: the agents
+    seen in one frame are neighbours, so an evaluation batch holds whole scenes."""
     boxes, flow, imu, orb, video, track, start = [], [], [], [], [], [], []
     for i in indices:
         rec = recordings[i]
         for j, trk in enumerate(rec.tracks):
-            rows = window_rows(trk.frame_ids, spec)
+            rows = window_rows(trk.frame_ids, spec, origin=int(rec.frame_ids[0]))
             if not rows.size:
                 continue
             ego_rows = np.searchsorted(rec.frame_ids, trk.frame_ids)[rows]
@@ -134,12 +139,15 @@ def cut_box_windows(
             empty,
             empty,
         )
+    video_, track_, start_ = (np.concatenate(a).astype(np.int64) for a in (video, track, start))
+    order = np.lexsort((track_, start_, video_))  # by scene: the agents of a frame together
+    orb_ = _concat_or_none(orb)
     return BoxWindows(
-        boxes=np.concatenate(boxes),
-        flow=np.concatenate(flow) if with_flow else None,
-        imu=np.concatenate(imu),
-        orb=_concat_or_none(orb),
-        video=np.concatenate(video).astype(np.int64),
-        track=np.concatenate(track).astype(np.int64),
-        start_frame=np.concatenate(start).astype(np.int64),
+        boxes=np.concatenate(boxes)[order],
+        flow=np.concatenate(flow)[order] if with_flow else None,
+        imu=np.concatenate(imu)[order],
+        orb=None if orb_ is None else orb_[order],
+        video=video_[order],
+        track=track_[order],
+        start_frame=start_[order],
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import torch
@@ -12,7 +13,7 @@ from nemo_lab.data.recording import FLOW_GRID
 from nemo_lab.lit.task import ForecastTask
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
-from nemo_lab.models.nemo import forecast_boxes
+from nemo_lab.models.nemo import PriorSource, Scenes, fixed_prior, forecast_boxes
 from nemo_lab.models.registry import Fraction, LossWeight, Modes, net_from_config
 
 
@@ -27,7 +28,13 @@ class BoxTask(ForecastTask):
     initialisation depends on the seed set before this task is made); the ego net's weights come
     from the ego stage or a checkpoint. Both streams decode in training as in the ego stage:
     the mean fed back, or scheduled sampling (``teacher_schedule``) for Gaussian heads; the box
-    decoder is conditioned on the ego stream's draws (the noisy prior) from that same rollout.
+    decoder is conditioned on the ego stream's draws (the noisy prior) from that same rollout,
+    or, with probability ``prior_schedule`` (linear from its first to its second value over the
+    epochs), on the true future ego motion: the box stream first learns what the ego future
+    says, then to read the ego stream's own. ``detach_prior``: no gradient of the box loss
+    reaches the ego stream through its prior (it trains on its own loss).
+    ``prior_source`` (not stored: ``nemo-lab eval prior=...``) picks what conditions the box
+    stream at test (``PriorSource``).
     """
 
     stream = "box"
@@ -47,6 +54,8 @@ class BoxTask(ForecastTask):
         ego_weight: LossWeight = 0.2,
         box_weight: LossWeight = 1.0,
         teacher_schedule: list[Fraction] | None = None,
+        prior_schedule: list[Fraction] | None = None,
+        detach_prior: bool = True,
         meta: dict[str, Any] | None = None,
     ):
         box = net_from_config(box_net, "box.net")
@@ -63,6 +72,8 @@ class BoxTask(ForecastTask):
         self.ego_epistemic = self.ego is not None and self.ego.mc_dropout
         self.ego_weight, self.box_weight = ego_weight, box_weight
         self.data_scale: torch.Tensor | None = None  # model px per data px (x, y), see below
+        self.prior_schedule, self.detach_prior = prior_schedule, detach_prior
+        self.prior_source = PriorSource.model
 
     @property
     def learned(self) -> bool:
@@ -105,25 +116,38 @@ class BoxTask(ForecastTask):
         self.data_scale = None if torch.all(ratio == 1) else ratio
 
     def forecast(
-        self, batch: Batch, modes: int | None = None, deterministic: bool = False
+        self,
+        batch: Batch,
+        modes: int | None = None,
+        deterministic: bool = False,
+        prior: PriorSource | None = None,
     ) -> Forecast:
         """K (or ``modes``) modes of boxes (B, K, T, 4): centre x, centre y, width, height px.
         ``deterministic``: one mode, each stream's mean fed back (with MC dropout off, the
-        mean forecast an export holds)."""
+        mean forecast an export holds). ``prior``: what conditions the box stream (default
+        ``prior_source``; rows without an ego prior ignore it)."""
+        prior = self.prior_source if prior is None else prior
         if self.data_scale is None:
-            return self._forecast(batch, modes, deterministic)
+            return self._forecast(batch, modes, deterministic, prior)
         boxes = self.data_scale.repeat(2)
         cells = FLOW_GRID * FLOW_GRID
         flow = None if batch.flow_past is None else batch.flow_past * self.data_scale.repeat(cells)
-        inner = Batch(ego_past=batch.ego_past, box_past=batch.box_past * boxes, flow_past=flow)
-        return self._forecast(inner, modes, deterministic).scaled(1 / boxes)
+        inner = replace(batch, box_past=batch.box_past * boxes, flow_past=flow)
+        return self._forecast(inner, modes, deterministic, prior).scaled(1 / boxes)
 
-    def _forecast(self, batch: Batch, modes: int | None, deterministic: bool) -> Forecast:
+    def _forecast(
+        self, batch: Batch, modes: int | None, deterministic: bool, source: PriorSource
+    ) -> Forecast:
         """``forecast`` in the image geometry the model was trained in."""
         if not self.learned:
             return self.box(batch.box_past)
-        modes_differ = self.modes_differ and not deterministic
+        fixed = self.ego is not None and source != PriorSource.model
+        if fixed:  # one ego future for all modes: they differ by the box stream's own only
+            modes_differ = (self.box_aleatoric or self.box_epistemic) and not deterministic
+        else:
+            modes_differ = self.modes_differ and not deterministic
         modes = (modes or self.k) if modes_differ else 1
+        prior = fixed_prior(self.ego, source, batch.ego_past, batch.ego_future) if fixed else None
         return forecast_boxes(
             self.box,
             self.ego,
@@ -133,6 +157,8 @@ class BoxTask(ForecastTask):
             modes,
             sample=not deterministic,
             modes_differ=modes_differ,
+            scene=batch.scene,
+            prior=prior,
         )
 
     def forecast_target(self, batch: Batch) -> torch.Tensor:
@@ -170,22 +196,11 @@ class BoxTask(ForecastTask):
     def decode_loss(self, batch: Batch, validating: bool) -> tuple[torch.Tensor, dict]:
         """Joint loss: each stream decoded as in training (``teacher_prob``); the box decoder
         conditioned on the ego stream's draws of the same rollout (aleatoric ego, while
-        training) or on its means."""
+        training) or on its means, per scene, or on the true future (``prior_schedule``)."""
         prob = self.teacher_prob(validating)
         prior, ego_loss = None, None
         if self.ego is not None:
-            past, future = batch.ego_past, batch.ego_future
-            noisy = self.ego_aleatoric and not validating
-            if prob is None or not self.ego_aleatoric:
-                ego_out = loss_out = self.ego(past, sample=noisy)
-                if noisy and self.ego.decoder.sampler == "per_step":
-                    # Its draws are fed back, so that rollout is not the one the ego stage
-                    # trained on (the mean fed back): the ego loss stays on the mean rollout.
-                    loss_out = self.ego(past)
-            else:
-                teacher = self.ego.norm(future)
-                ego_out = loss_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
-            ego_loss, prior = self.ego.loss(loss_out, future), ego_out.values
+            prior, ego_loss = self._training_prior(batch, prob, validating)
         box_past, box_future = batch.box_past, batch.box_future
         if prob is None or not self.box_aleatoric:
             box_out = self.box(box_past, batch.flow_past, prior)
@@ -199,6 +214,38 @@ class BoxTask(ForecastTask):
         if ego_loss is not None:
             loss = loss + self.ego_weight * ego_loss
         return loss, {"loss_box": box_loss.detach(), "loss_ego": ego_loss}
+
+    def _training_prior(
+        self, batch: Batch, prob: float | None, validating: bool
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ego stream decoded once per scene of the batch: its loss (over scenes) and the
+        prior of every row (B, T, D), normalised."""
+        scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
+        past, future = scenes.pasts(batch.ego_past), batch.ego_future[scenes.first]
+        noisy = self.ego_aleatoric and not validating
+        if prob is None or not self.ego_aleatoric:
+            ego_out = loss_out = self.ego(past, sample=noisy)
+            if noisy and self.ego.decoder.sampler == "per_step":
+                # Its draws are fed back, so that rollout is not the one the ego stage
+                # trained on (the mean fed back): the ego loss stays on the mean rollout.
+                loss_out = self.ego(past)
+        else:
+            teacher = self.ego.norm(future)
+            ego_out = loss_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
+        prior = ego_out.values.detach() if self.detach_prior else ego_out.values
+        true_prob = self.scheduled(self.prior_schedule, validating)
+        if true_prob:
+            use_true = torch.rand(len(scenes), device=prior.device) < true_prob
+            prior = torch.where(use_true[:, None, None], self.ego.norm(future), prior)
+        return scenes.spread(prior, 1), self.ego.loss(loss_out, future)
+
+    def prior_alternatives(self, batch: Batch) -> dict[str, Forecast]:
+        """The batch forecast with the true and with a constant ego future as the prior (rows
+        with an ego prior): what the prior can give, and what no ego forecast gives."""
+        if self.ego is None or not self.learned:
+            return {}
+        sources = (PriorSource.true, PriorSource.constant)
+        return {f"{s}_ego": self.forecast(batch, prior=s) for s in sources}
 
     def optimiser_groups(self) -> list[tuple[str, torch.nn.Module, Any, Any]]:
         hp = self.hparams

@@ -10,12 +10,13 @@ from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.gaussian import mixture_moments
 from nemo_lab.core.geometry import path_from_speed_yaw_rate
 from nemo_lab.data.batch import Batch
-from nemo_lab.lit.task import ForecastTask
+from nemo_lab.lit.task import ForecastTask, stream_monitor
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.registry import Fraction, Modes, net_from_config
 
-EGO_MONITORS = ("val/ade_m", "val/loss")  # ADE in metres where it exists, else the loss
+# top-1 ADE in metres where it exists, else the loss
+EGO_MONITORS = (stream_monitor("ego"), "val/loss")
 
 
 class EgoTask(ForecastTask):

@@ -41,8 +41,14 @@ CURVE_MAX_K = 20  # minADE / minFDE are also reported for K = 1 .. 20 (rows whos
 
 
 def stream_monitor(stream: str) -> str:
-    """What picks a stream's best checkpoint: the paper's first metric of it, on validation."""
-    return f"val/{metrics_of(stream, paper=True)[0].name(stream)}"
+    """What picks a stream's best checkpoint: the validation ADE of the model's own most likely
+    forecast (top-1; the oracle best-of-K rewards spread, not a forecast worth having)."""
+    return f"val/{metrics_of(stream, table='top1')[0].name(stream)}"
+
+
+def validation_metrics(stream: str) -> list:
+    """What a validation pass logs: the top-1 and the paper's metrics (``val/<key>``)."""
+    return metrics_of(stream, table="top1") + metrics_of(stream, paper=True)
 
 
 class ForecastTask(L.LightningModule):
@@ -116,6 +122,10 @@ class ForecastTask(L.LightningModule):
     def optimiser_groups(self) -> list[tuple[str, nn.Module, Any, Any]]:
         raise NotImplementedError
 
+    def prior_alternatives(self, batch: Batch) -> dict[str, Forecast]:
+        """The batch forecast with other priors, by name (none unless a stream has a prior)."""
+        return {}
+
     # ---- data ------------------------------------------------------------------------------
 
     def setup(self, stage: str) -> None:
@@ -139,12 +149,17 @@ class ForecastTask(L.LightningModule):
 
     def teacher_prob(self, validating: bool = False) -> float | None:
         """This epoch's probability of feeding the truth (None: free-running on the mean)."""
-        if self.teacher_schedule is None:
+        return self.scheduled(self.teacher_schedule, validating)
+
+    def scheduled(self, schedule: list[float] | None, validating: bool = False) -> float | None:
+        """This epoch's value of a ``[start, end]`` schedule, linear over the epochs (its end
+        when validating; None without a schedule)."""
+        if schedule is None:
             return None
         if validating:
-            return self.teacher_schedule[1]
+            return schedule[1]
         epochs = self.trainer.max_epochs if self._trainer is not None else 1
-        return teacher_probability(self.teacher_schedule, self.current_epoch, epochs)
+        return teacher_probability(schedule, self.current_epoch, epochs)
 
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
         loss, parts = self.decode_loss(batch, validating=False)
@@ -161,13 +176,13 @@ class ForecastTask(L.LightningModule):
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
         loss, _ = self.decode_loss(batch, validating=True)
         self.log("val/loss", loss, prog_bar=True, batch_size=len(batch), sync_dist=True)
-        scored = self.scored(batch, self.forecast(batch), rank=False)
+        scored = self.scored(batch, self.forecast(batch))
         if scored is not None:
             self.val_metrics.update(scored)
 
     def on_validation_epoch_end(self) -> None:
         values = self.val_metrics.tensors()
-        for i, metric in enumerate(metrics_of(self.stream, paper=True)):
+        for i, metric in enumerate(validation_metrics(self.stream)):
             key = metric.name(self.stream)
             if key in values:  # the float64 value: the kept checkpoint's score as computed
                 self.log(f"val/{key}", values[key], prog_bar=i == 0)
@@ -197,7 +212,8 @@ class ForecastTask(L.LightningModule):
         if scored is None:
             return
         equal_k = self.scored(batch, self.guesses(batch, forecast, self.k), rank=False)
-        self.test_metrics.update(replace(scored, equal_k=equal_k))
+        priors = {k: self.scored(batch, f) for k, f in self.prior_alternatives(batch).items()}
+        self.test_metrics.update(replace(scored, equal_k=equal_k, priors=priors or None))
         if self.modes_differ or self.residuals.fitted:
             curve = self.scored(batch, self.guesses(batch, forecast, CURVE_MAX_K), rank=False)
             self.test_curve.update(curve.paths, curve.target)

@@ -51,7 +51,9 @@ class Scored:
     - ``pairs``: the predictive distribution per Gaussian pair, or empty without one;
     - ``group`` (B,): each sample's group (its test video), or None; ``dt``: seconds a step;
     - ``equal_k``: the same batch with K guesses for every row (a row whose modes do not
-      differ: K draws of the Gaussian of its own errors), or None.
+      differ: K draws of the Gaussian of its own errors), or None;
+    - ``priors``: the same batch forecast with other ego priors, by name (``true_ego``,
+      ``constant_ego``), or None.
     """
 
     paths: torch.Tensor
@@ -64,6 +66,7 @@ class Scored:
     probabilities: torch.Tensor | None = None
     dt: float | None = None
     equal_k: Scored | None = None
+    priors: dict[str, Scored] | None = None
 
 
 class SummedMetric(Metric):
@@ -231,6 +234,36 @@ class EqualK(BestOfK):
     def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         names = ("ade", "fde", "fiou") if self.with_iou else ("ade", "fde")
         return {f"{name}_eqk": means[name] for name in names}
+
+
+class PriorTop1(SummedMetric):
+    """Top-1 ADE and FDE of the batch forecast with each of ``priors`` as the ego prior
+    (``Scored.priors``): ``ade_top1_<prior>``, ``fde_top1_<prior>``. Beside the model's own
+    top-1 they say how much the ego prior is worth to the box stream (true against constant
+    ego future) and how much of it the ego stream's forecast recovers."""
+
+    higher_is_better = False
+
+    def __init__(
+        self, priors: tuple[str, ...] = ("true_ego", "constant_ego"), groups: int = 0, **kwargs
+    ):
+        self.priors = priors
+        self.VALUES = tuple(f"{m}_top1_{p}" for p in priors for m in ("ade", "fde"))
+        super().__init__(groups, **kwargs)
+
+    def applies(self, scored: Scored) -> bool:
+        return bool(scored.priors)
+
+    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
+        out = {}
+        for name in self.priors:
+            alt = scored.priors[name]
+            dist = displacement(alt.paths, alt.target)
+            top = torch.zeros(dist.shape[0], dtype=torch.long, device=dist.device)
+            if alt.scores is not None:
+                top = alt.scores.argmax(1)
+            out[f"ade_top1_{name}"], out[f"fde_top1_{name}"] = chosen(dist, top)
+        return out
 
 
 class GaussianCalibration(SummedMetric):

@@ -18,7 +18,14 @@ import torch
 from torch import nn
 from torchmetrics import Metric
 
-from nemo_lab.metrics.classes import BestOfK, EqualK, GaussianCalibration, MixtureNLL, Scored
+from nemo_lab.metrics.classes import (
+    BestOfK,
+    EqualK,
+    GaussianCalibration,
+    MixtureNLL,
+    PriorTop1,
+    Scored,
+)
 
 
 @dataclass(frozen=True)
@@ -74,8 +81,9 @@ class MetricDef:
     ``table``: the report's table it belongs to (``top1``: the model's own most likely
     forecast, the headline; ``distribution``: proper scores and calibration; ``equal_k``:
     best-of-K with K guesses for every row; ``paper``: the paper's protocol, its own columns;
-    ``more``); ``measure``: what it measures across protocols (``ade``, ``fde``, ``fiou``: the
-    claims compare the same measure under each); ``per_video``: also broken down per video.
+    ``prior``: top-1 with other ego priors; ``more``); ``measure``: what it measures across
+    protocols (``ade``, ``fde``, ``fiou``: the claims compare the same measure under each);
+    ``per_video``: also broken down per video.
     """
 
     key: str
@@ -130,12 +138,20 @@ def _mixture(stream: str, groups: int, context: MetricContext) -> Metric:
     return MixtureNLL(spec.min_variance, spec.pairs, groups=groups)
 
 
+PRIORS = ("true_ego", "constant_ego")  # the other ego priors a prior row is scored with
+
+
+def _prior(stream: str, groups: int, context: MetricContext) -> Metric:
+    return PriorTop1(PRIORS, groups=groups)
+
+
 # The metric groups: name -> (stream, groups, context) -> the Metric that computes their values.
 GROUPS: dict[str, Callable[[str, int, MetricContext], Metric]] = {
     "best_of_k": _best_of_k,
     "equal_k": _equal_k,
     "calibration": _calibration,
     "mixture": _mixture,
+    "prior": _prior,
 }
 
 
@@ -175,6 +191,19 @@ METRICS: list[MetricDef] = [
     _length("ade_{unit}", "ADE", "best_of_k", "ade", "paper", "ade"),
     _length("fde_{unit}", "FDE", "best_of_k", "fde", "paper", "fde"),
     _overlap("fiou", "FIOU", "best_of_k", "fiou", "paper"),
+    # the ego prior's worth: the box stream's top-1 with the true and a constant ego future
+    *(
+        MetricDef(
+            f"{m}_{{unit}}_top1_{p}",
+            f"{m.upper()} top-1 {p.replace('_', ' ')}",
+            "prior",
+            f"{m}_top1_{p}",
+            streams=("box",),
+            table="prior",
+        )
+        for p in PRIORS
+        for m in ("ade", "fde")
+    ),
     # more of the field's measures
     MetricDef("min_fde_{unit}", "minFDE", "best_of_k", "min_fde"),
     MetricDef("max_fiou", "max FIOU", "best_of_k", "max_fiou", True, ("box",), False),

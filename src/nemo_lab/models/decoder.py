@@ -83,22 +83,29 @@ class Decoder(nn.Module):
         prior: torch.Tensor | None = None,
         base: torch.Tensor | None = None,
         teacher_prob: float = 1.0,
+        shared: bool = False,
     ) -> StreamOutput:
         """Decode ``steps`` steps from hidden state ``h`` (N, H) and first input ``prev`` (N, D).
 
         ``prior`` (N, steps, P): the per-step ego prior. ``teacher`` (N, steps, D): the truth,
         fed back instead of the own output with probability ``teacher_prob`` (1: teacher
         forcing). ``sample``: Gaussian heads draw their modes as ``self.sampler`` says.
+        ``shared``: ``h``, ``prev``, ``prior`` and ``base`` hold one row per agent, not per
+        mode, because its modes differ by their per-mode draws only (no dropout mask, the mean
+        fed back, one prior): the mean path is decoded once and the K draws are taken from it,
+        the same numbers as decoding it K times (``can_share``).
         """
+        rows = h.shape[0] * modes if shared else h.shape[0]
+        if shared and not self.can_share(sample, teacher):
+            raise ValueError("a shared decode needs modes that differ by per-mode draws only")
         mask = self.dropout.mask(h)
         noise = None
         if sample and self.pairs and self.sampler == "per_mode":
             noise = [
-                torch.randn(h.shape[0], 2, dtype=h.dtype, device=h.device)
-                for _ in range(self.pairs)
+                torch.randn(rows, 2, dtype=h.dtype, device=h.device) for _ in range(self.pairs)
             ]
             if self.mean_first and not self.training and modes > 1:
-                first = torch.arange(h.shape[0], device=h.device) % modes == 0
+                first = torch.arange(rows, device=h.device) % modes == 0
                 noise = [torch.where(first[:, None], 0.0, eps) for eps in noise]
         per_step_draws = bool(sample and self.pairs) and noise is None  # drawn, fed back
         if self.prior_embed is not None:
@@ -124,15 +131,27 @@ class Decoder(nn.Module):
             if teacher is not None:
                 prev = _teach(prev, teacher[:, t], teacher_prob)
         dists = None
+        stacked_means = torch.stack(means, 1)
+        if shared:  # one row per agent so far: each of its modes starts from it
+            stacked_means = stacked_means.repeat_interleave(modes, 0)
+            raws = [torch.stack(raws, 1).repeat_interleave(modes, 0)] if raws else []
+            base = None if base is None else base.repeat_interleave(modes, 0)
+        elif raws:
+            raws = [torch.stack(raws, 1)]
         if self.pairs:
-            raw = torch.stack(raws, 1)
+            raw = raws[0]
             stacked_base = None if base is None else base[:, None]
             dists = tuple(self._pair(raw, i, stacked_base) for i in range(self.pairs))
-        stacked_means = torch.stack(means, 1)
         stacked_values = torch.stack(values, 1) if per_step_draws else stacked_means
         if noise is not None:  # per-mode draws are not fed back: taken once, from all steps
             stacked_values = self._drawn(dists, [eps[:, None] for eps in noise])
         return StreamOutput(stacked_values, stacked_means, dists, modes)
+
+    def can_share(self, sample: bool, teacher: torch.Tensor | None) -> bool:
+        """Whether K modes would differ by per-mode draws only (then decoded once): no dropout
+        mask, no fed-back draw, no teacher."""
+        fed_back = sample and self.pairs and self.sampler != "per_mode"
+        return not self.dropout.active and not fed_back and teacher is None
 
     def _drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:
         """One draw of each sampled pair (``noise`` per pair, None: fresh), the others' means."""

@@ -21,7 +21,8 @@ class EgoMotionNet(nn.Module):
     The past is encoded once per agent; the K modes are folded into the batch and decoded
     together. Each mode has its own dropout mask (epistemic) and, when ``sample``, its own
     Gaussian draws (aleatoric, as ``sampler`` says: see ``models.decoder``). The head is a point
-    (D numbers, MSE) or a bivariate Gaussian over (speed, yaw rate) (5 numbers, NLL).
+    (D numbers, MSE) or a bivariate Gaussian over (speed, yaw rate) (5 numbers: the beta-NLL,
+    or with ``mean_loss="mse"`` the means by squared error and the spread by the NLL).
     ``head="residual"``: the head predicts the change from the last observed odometry, so an
     untrained head forecasts Const-Vel; ``"absolute"`` predicts the odometry itself.
     """
@@ -39,8 +40,11 @@ class EgoMotionNet(nn.Module):
         sampler: Literal["per_mode", "per_step", "scheduled"] = "per_mode",
         mean_first: bool = False,
         nll_beta: Fraction = 0.5,
+        mean_loss: Literal["nll", "mse"] = "nll",
     ):
         super().__init__()
+        if mean_loss not in ("nll", "mse"):
+            raise ValueError(f"ego mean_loss must be 'nll' or 'mse', got {mean_loss!r}")
         if head not in ("absolute", "residual"):
             raise ValueError(f"ego head must be 'absolute' or 'residual', got {head!r}")
         if gaussian and dim != 2:
@@ -51,6 +55,7 @@ class EgoMotionNet(nn.Module):
         self.dim, self.t_pred, self.gaussian = dim, t_pred, gaussian
         self.residual = head == "residual"
         self.nll_beta = nll_beta  # the beta-NLL weight of the Gaussian loss (0: the NLL)
+        self.mean_loss = mean_loss  # what fits a Gaussian head's means (``Bivariate.loss``)
         self.norm = Standardizer(dim)
         self.embed = embedding(dim, embed_dim)
         self.encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
@@ -92,20 +97,31 @@ class EgoMotionNet(nn.Module):
         future, is fed back instead of the own output with probability ``teacher_prob``."""
         x = self.norm(past)
         _, h = self.encoder(self.embed(x))
-        h = h[-1].repeat_interleave(modes, 0)
-        prev = x[:, -1].repeat_interleave(modes, 0)
+        h, prev = h[-1], x[:, -1]
+        shared = modes > 1 and self.decoder.can_share(sample, teacher)
+        if not shared:  # each mode its own rollout (a dropout mask, fed-back draws)
+            h, prev = h.repeat_interleave(modes, 0), prev.repeat_interleave(modes, 0)
         base = prev if self.residual else None
         if teacher is not None:
             teacher = teacher.repeat_interleave(modes, 0)
         return self.decoder(
-            h, prev, self.t_pred, modes, sample, teacher, base=base, teacher_prob=teacher_prob
+            h,
+            prev,
+            self.t_pred,
+            modes,
+            sample,
+            teacher,
+            base=base,
+            teacher_prob=teacher_prob,
+            shared=shared,
         )
 
     def loss(self, out: StreamOutput, future: torch.Tensor) -> torch.Tensor:
-        """Gaussian NLL (aleatoric rows) or MSE, in normalised units, averaged over steps."""
+        """Gaussian loss (aleatoric rows, ``mean_loss``) or MSE, in normalised units, averaged
+        over steps."""
         target = self.norm(future).repeat_interleave(out.modes, 0)
         if out.dists is not None:
-            return out.dists[0].weighted_nll(target, self.nll_beta).mean()
+            return out.dists[0].loss(target, self.mean_loss, self.nll_beta).mean()
         return (out.means - target).pow(2).mean()
 
     @property

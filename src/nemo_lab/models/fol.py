@@ -43,7 +43,9 @@ class FOLNet(nn.Module):
       a mode's position covariance is (sum_s L_s)(sum_s L_s)^T when a mode shares one draw
       over all steps (``sampler="per_mode"``), sum_s Sigma_s when draws are independent.
     ``sample_size=False``: modes differ in their centre only (each mode's size is its mean).
-    ``nll_beta``: the beta-NLL weight of the Gaussian loss (0: the NLL; ``Bivariate``).
+    ``nll_beta``: the beta-NLL weight of the Gaussian loss (0: the NLL; ``Bivariate``);
+    ``mean_loss="mse"``: the means fitted by squared error, the spread by the NLL at the
+    detached means (``Bivariate.decoupled_loss``).
     ``inputs``: what the encoder sees of the past boxes.
     - ``"absolute"``: each frame's box over the image size and its change since the previous
       frame, standardised (the paper's FOL input);
@@ -71,8 +73,12 @@ class FOLNet(nn.Module):
         mean_first: bool = False,
         nll_beta: Fraction = 0.5,
         inputs: Literal["absolute", "relative"] = "absolute",
+        mean_loss: Literal["nll", "mse"] = "nll",
     ):
         super().__init__()
+        if mean_loss not in ("nll", "mse"):
+            raise ValueError(f"box mean_loss must be 'nll' or 'mse', got {mean_loss!r}")
+        self.mean_loss = mean_loss
         if head not in ("offset", "residual"):
             raise ValueError(f"box head must be 'offset' or 'residual', got {head!r}")
         if inputs not in tuple(BoxInputs):
@@ -192,9 +198,11 @@ class FOLNet(nn.Module):
         teacher: torch.Tensor | None = None,
         teacher_prob: float = 1.0,
     ) -> StreamOutput:
-        """``ego_prior`` (B * modes, T_pred, ego_dim) is the ego stream's normalised output;
-        ``teacher`` (B, T_pred, 4), the normalised true targets, is fed back instead of the
-        own output with probability ``teacher_prob``."""
+        """``ego_prior`` (B * modes, T_pred, ego_dim), the ego stream's normalised output, one
+        future per mode, or (B, T_pred, ego_dim), one for all modes of a row; ``teacher`` (B,
+        T_pred, 4), the normalised true targets, is fed back instead of the own output with
+        probability ``teacher_prob``. Modes that differ by their per-mode draws only (one prior
+        for all, no dropout mask) are decoded once (``Decoder.can_share``)."""
         _, h = self.box_encoder(self.box_embed(self.box_norm(self.box_features(box_past))))
         h = h[-1]
         if self.flow_dim:
@@ -202,18 +210,35 @@ class FOLNet(nn.Module):
                 raise ValueError("this FOLNet has a flow encoder: pass flow_past")
             _, hf = self.flow_encoder(self.flow_embed(self.flow_norm(flow_past)))
             h = torch.cat([h, hf[-1]], -1)
-        if self.ego_dim and (ego_prior is None or ego_prior.shape[0] != h.shape[0] * modes):
-            raise ValueError(
-                "this FOLNet is conditioned on the ego stream: pass one ego future per mode"
-            )
-        if self.prior_shift is not None:
-            ego_prior = ego_prior + self.prior_shift
-        h = h.repeat_interleave(modes, 0)
+        rows = h.shape[0]
+        one_prior = True
+        if self.ego_dim:
+            if ego_prior is None or ego_prior.shape[0] not in (rows, rows * modes):
+                raise ValueError(
+                    "this FOLNet is conditioned on the ego stream: pass one ego future per row "
+                    "or per mode"
+                )
+            one_prior = ego_prior.shape[0] == rows
+            if self.prior_shift is not None:
+                ego_prior = ego_prior + self.prior_shift
+        shared = modes > 1 and one_prior and self.decoder.can_share(sample, teacher)
+        if not shared:  # each mode its own rollout (a prior, a dropout mask, fed-back draws)
+            h = h.repeat_interleave(modes, 0)
+            if self.ego_dim and one_prior:
+                ego_prior = ego_prior.repeat_interleave(modes, 0)
         prev = torch.zeros(h.shape[0], 4, dtype=h.dtype, device=h.device)
         if teacher is not None:
             teacher = teacher.repeat_interleave(modes, 0)
         return self.decoder(
-            h, prev, self.t_pred, modes, sample, teacher, ego_prior, teacher_prob=teacher_prob
+            h,
+            prev,
+            self.t_pred,
+            modes,
+            sample,
+            teacher,
+            ego_prior,
+            teacher_prob=teacher_prob,
+            shared=shared,
         )
 
     def loss(
@@ -222,10 +247,9 @@ class FOLNet(nn.Module):
         target = self.targets(box_past, box_future).repeat_interleave(out.modes, 0)
         if out.dists is not None:
             centre, size = out.dists
-            beta = self.nll_beta
+            kind, beta = self.mean_loss, self.nll_beta
             return (
-                centre.weighted_nll(target[..., :2], beta)
-                + size.weighted_nll(target[..., 2:], beta)
+                centre.loss(target[..., :2], kind, beta) + size.loss(target[..., 2:], kind, beta)
             ).mean()
         return (out.means - target).pow(2).mean()
 

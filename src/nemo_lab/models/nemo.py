@@ -1,11 +1,86 @@
-"""The two streams composed, as NEMO does: ego mode k conditions box mode k."""
+"""The two streams composed, as NEMO does: ego mode k conditions box mode k.
+
+All agents of one scene (one video frame) share one ego past, so one ego forecast: its K
+futures are decoded once per scene and every agent of that scene is conditioned on the same
+K futures (the paper's picture, and K times fewer ego decodes than one per agent)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
 
 import torch
 from torch import nn
 
 from nemo_lab.models.forecast import Forecast
+
+
+class PriorSource(StrEnum):
+    """Which ego future conditions the box stream of a row with an ego prior."""
+
+    model = "model"  # the ego stream's own K futures (NEMO)
+    true = "true"  # the true future ego motion (an oracle: how much the prior can give)
+    constant = "constant"  # the last observed ego motion held (what no ego forecast gives)
+
+
+@dataclass(frozen=True)
+class Scenes:
+    """A batch's rows grouped by scene: ``first`` (S,) one row of each scene, ``of_row`` (B,)
+    each row's scene. Without scene ids every row is its own scene."""
+
+    first: torch.Tensor
+    of_row: torch.Tensor
+
+    @classmethod
+    def of(cls, scene: torch.Tensor | None, rows: int, device: torch.device) -> Scenes:
+        index = torch.arange(rows, device=device)
+        if scene is None:
+            return cls(index, index)
+        _, of_row = torch.unique(scene, return_inverse=True)
+        first = torch.full((int(of_row.max()) + 1 if rows else 0,), rows, device=device)
+        first = first.scatter_reduce(0, of_row, index, "amin")
+        return cls(first, of_row)
+
+    def __len__(self) -> int:
+        return int(self.first.shape[0])
+
+    def spread(self, per_scene: torch.Tensor, modes: int) -> torch.Tensor:
+        """(S * modes, ...) rows, ``modes`` per scene -> (B * modes, ...), each row its
+        scene's."""
+        grouped = per_scene.reshape(len(self), modes, *per_scene.shape[1:])
+        return grouped[self.of_row].reshape(-1, *per_scene.shape[1:])
+
+    def pasts(self, ego_past: torch.Tensor) -> torch.Tensor:
+        """The one ego past of each scene (S, T, D); refused when a scene's rows differ (a
+        wrong scene id would silently condition agents on another frame's ego)."""
+        past = ego_past[self.first]
+        if not torch.equal(past[self.of_row], ego_past):
+            raise ValueError("rows of one scene have different ego pasts: wrong scene ids")
+        return past
+
+
+def ego_prior(
+    ego: nn.Module, ego_past: torch.Tensor, modes: int, sample: bool, scenes: Scenes | None
+) -> torch.Tensor:
+    """The ego stream's ``modes`` futures of each row (B * modes, T, D), normalised, decoded
+    once per scene (None: once per row; aleatoric rows draw, when ``sample``)."""
+    sample = sample and ego.gaussian
+    if scenes is None:
+        return ego(ego_past, modes, sample=sample).values
+    return scenes.spread(ego(scenes.pasts(ego_past), modes, sample=sample).values, modes)
+
+
+def fixed_prior(
+    ego: nn.Module, source: PriorSource, ego_past: torch.Tensor, ego_future: torch.Tensor | None
+) -> torch.Tensor:
+    """One ego future per row (B, T, D), normalised: the true one or the last observed motion
+    held; every mode of a row is conditioned on it."""
+    if source == PriorSource.true:
+        if ego_future is None:
+            raise ValueError("the true ego prior needs the batch's future ego motion")
+        return ego.norm(ego_future)
+    last = ego.norm(ego_past[:, -1:])
+    return last.expand(-1, ego.t_pred, -1)
 
 
 def forecast_boxes(
@@ -17,11 +92,14 @@ def forecast_boxes(
     modes: int,
     sample: bool,
     modes_differ: bool,
+    scene: torch.Tensor | None = None,
+    prior: torch.Tensor | None = None,
 ) -> Forecast:
-    """K modes of boxes (B, K, T, 4) px. With an ego stream, its K sampled futures (aleatoric
-    rows draw, when ``sample``) are the box decoder's priors, one per mode."""
-    prior = None
-    if ego is not None:
-        prior = ego(ego_past, modes, sample=sample and ego.gaussian).values
+    """K modes of boxes (B, K, T, 4) px. With an ego stream, its K sampled futures (decoded
+    once per ``scene``) are the box decoder's priors, one per mode; ``prior``, when given,
+    conditions every mode instead (one future per row, ``fixed_prior``)."""
+    if prior is None and ego is not None:
+        scenes = None if scene is None else Scenes.of(scene, box_past.shape[0], box_past.device)
+        prior = ego_prior(ego, ego_past, modes, sample, scenes)
     out = box(box_past, flow_past, prior, modes, sample=sample and box.gaussian)
     return box.to_forecast(out, box_past, modes_differ)

@@ -42,8 +42,24 @@ SECTIONS = (
         "without sampling has one guess against the sampling rows' K. Kept for comparison "
         "with the paper, not the figure to quote.",
     ),
+    (
+        "prior",
+        "The ego prior's worth: top-1 with the model's own, the true and a constant ego future",
+        "The rows with an ego prior, their box stream conditioned on the ego stream's own "
+        "futures (the headline's top-1), on the true future ego motion (an oracle: what the "
+        "prior can give) and on the last observed ego motion held (what no ego forecast gives).",
+    ),
     ("more", "More measures", "Miss rate, Brier-minFDE, top-1 ADE by horizon, raw coverage."),
 )
+
+
+def section_metrics(stream: str, section: str) -> list[MetricDef]:
+    """The metrics of one report section (the prior section leads with the top-1 it varies)."""
+    metrics = metrics_of(stream, table=section)
+    if section == "prior" and metrics:
+        top1 = [m for m in metrics_of(stream, table="top1") if m.measure in ("ade", "fde")]
+        metrics = top1 + metrics
+    return metrics
 
 
 def fmt(value: float | None, digits: int) -> str:
@@ -85,11 +101,9 @@ def metric_tables(doc: Document, table: int, results: list[RowResult]) -> None:
     stream = TABLES[table].stream
     base = reference(results)
     for section, title, text in SECTIONS:
-        metrics = metrics_of(stream, table=section)
+        metrics = section_metrics(stream, section)
         if not metrics:
             continue
-        doc.heading(title)
-        doc.paragraph(text)
         header = ["Row", "Runs"]
         for metric in metrics:
             name = metric.title(stream)
@@ -99,6 +113,8 @@ def metric_tables(doc: Document, table: int, results: list[RowResult]) -> None:
         rows = []
         for res in results:
             for label, group in _labelled(res):
+                if section == "prior" and not _has(group, stream, metrics[-1]):
+                    continue  # a row without an ego prior
                 cells = [label, str(len(group.runs) if group else 0)]
                 for m, metric in enumerate(metrics):
                     if section == "paper":
@@ -108,7 +124,14 @@ def metric_tables(doc: Document, table: int, results: list[RowResult]) -> None:
                     if metric.length and metric.measure and section in ("top1", "paper"):
                         cells.append(_ratio(group, base, stream, metric))
                 rows.append(cells)
-        doc.table(header, rows)
+        if rows:
+            doc.heading(title)
+            doc.paragraph(text)
+            doc.table(header, rows)
+
+
+def _has(group: Group | None, stream: str, metric: MetricDef) -> bool:
+    return group is not None and group.estimate(stream, metric.name(stream)) is not None
 
 
 def _ratio(group: Group | None, base: RowResult | None, stream: str, metric: MetricDef) -> str:

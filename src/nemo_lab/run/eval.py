@@ -28,6 +28,7 @@ from nemo_lab.core.runfolder import (
 )
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
+from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes
 from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
 
@@ -49,6 +50,8 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     started = time.perf_counter()
     if cfg.split not in SPLITS:
         raise ConfigError("split", f"{cfg.split!r}", " | ".join(SPLITS))
+    if cfg.prior not in tuple(PriorSource):
+        raise ConfigError("prior", f"{cfg.prior!r}", " | ".join(PriorSource))
     if cfg.k is not None and cfg.k < 1:
         raise ConfigError("k", f"{cfg.k}", ">= 1")
     if cfg.seed is not None:
@@ -99,6 +102,9 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
         task.use_image_size(dm.data.image_size)
+        task.prior_source = PriorSource(cfg.prior)
+    elif cfg.prior != PriorSource.model:
+        raise ConfigError("prior", f"{cfg.prior} for a Table I row", "a Table II row's checkpoint")
     trainer = L.Trainer(
         **{k: v for k, v in OmegaConf.to_container(cfg.trainer).items() if k != "max_epochs"},
         logger=False,
@@ -118,6 +124,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         "evaluated": {
             "ckpt": str(final_checkpoint(cfg.ckpt)),
             "split": cfg.split,
+            "prior": cfg.prior if kind == "box" and task.ego is not None else None,
             "k": task.k,
             "trained_config_hash": meta.get("config_hash"),
         },

@@ -11,6 +11,7 @@ from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.core.runfolder import MAX_LOG_BYTES
 from nemo_lab.core.tables import csv_rows
 from nemo_lab.data.batch import Batch
+from nemo_lab.lit.task import stream_monitor
 from nemo_lab.models.baselines import ConstVelEgo
 
 
@@ -95,9 +96,10 @@ def write_figures(
         reliability_figure(folder / "reliability.png", shown, dt)
 
 
-def training_curves(run_folder: Path) -> dict[str, dict[str, list]]:
-    """Per training stage, from its CSV log (the latest attempt): epoch, train and validation
-    loss, and the validation ADE."""
+def training_curves(run_folder: Path) -> dict[str, dict[str, Any]]:
+    """Per training stage, from its CSV log (the latest attempt): for the training loss, the
+    validation loss and the validation top-1 ADE that picks the checkpoint, the epochs (1 =
+    after the first) at which each was logged and its values; and the ADE's unit."""
     stages = {}
     for stage in ("ego", "box", "joint"):
         attempts = sorted((run_folder / "csv" / stage).glob("attempt_*/metrics.csv"))
@@ -105,17 +107,25 @@ def training_curves(run_folder: Path) -> dict[str, dict[str, list]]:
             continue
         header, lines = csv_rows(attempts[-1], "csv log", limit=MAX_LOG_BYTES)
         rows = [dict(zip(header, row, strict=True)) for _, row in lines]
-        series: dict[str, list] = {"epoch": [], "train/loss": [], "val/loss": [], "val/ade": []}
-        for epoch in sorted({int(r["epoch"]) for r in rows if r.get("epoch")}):
-            series["epoch"].append(epoch)
-            at = [r for r in rows if r.get("epoch") and int(r["epoch"]) == epoch]
-            for key, column in (("train/loss", "train/loss"), ("val/loss", "val/loss")):
-                values = [float(r[column]) for r in at if r.get(column)]
-                if values:
-                    series[key].append(sum(values) / len(values))
-            ade = [float(r[c]) for r in at for c in ("val/ade_px", "val/ade_m") if r.get(c)]
-            if ade:
-                series["val/ade"].append(ade[-1])
-        series["unit"] = "px" if stage != "ego" else "m"
+        unit = "m" if stage == "ego" else "px"
+        columns = {
+            "train/loss": ("train/loss",),
+            "val/loss": ("val/loss",),
+            "val/ade": (stream_monitor("ego" if stage == "ego" else "box"),),
+        }
+        series: dict[str, Any] = {"unit": unit}
+        for key, names in columns.items():
+            epochs, values = [], []
+            for epoch in sorted({int(r["epoch"]) for r in rows if r.get("epoch")}):
+                at = [
+                    float(r[c])
+                    for r in rows
+                    for c in names
+                    if r.get(c) and r.get("epoch") and int(r["epoch"]) == epoch
+                ]
+                if at:
+                    epochs.append(epoch + 1)
+                    values.append(at[-1] if key == "val/ade" else sum(at) / len(at))
+            series[key] = {"epoch": epochs, "value": values}
         stages[stage] = series
     return stages

@@ -23,7 +23,7 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write_text, name_from_path, writable_output
 from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.data.config import DataConfig
-from nemo_lab.data.datamodule import agents_per_batch, box_batch
+from nemo_lab.data.datamodule import SceneBatches, agents_per_batch, box_batch
 from nemo_lab.data.sources.tables import recording_from_tables
 from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
 from nemo_lab.data.windows import BoxWindows, WindowSpec, cut_box_windows
@@ -37,13 +37,14 @@ def forecast_windows(
     task: BoxTask, windows: BoxWindows, spec: WindowSpec, use_flow: bool, k: int, chunk: int
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Modes (N, K, T, 4) xyxy px, centre std (N, K, T, 2) px or None, rank of each mode (N, K)
-    (0 = the model's own most likely mode); ``chunk`` windows a forecast."""
+    (0 = the model's own most likely mode); at most ``chunk`` windows a forecast, whole scenes
+    (the agents of one frame share its K ego futures)."""
     batch = box_batch(windows, spec, "imu" if task.ego is not None else None, use_flow)
     task.k = k
     modes, stds, ranks = [], [], []
     with torch.inference_mode():
-        for start in range(0, len(batch), chunk):
-            part = batch.select(torch.arange(start, min(start + chunk, len(batch))))
+        for rows in SceneBatches(len(batch), chunk, batch.scene):
+            part = batch.select(torch.as_tensor(rows))
             forecast = task.forecast(part)
             modes.append(cxcywh_to_xyxy(forecast.values))
             order = torch.argsort(forecast.mode_scores(task.min_variance), 1, descending=True)

@@ -157,6 +157,7 @@ class EvalConfig:
     ckpt: str = MISSING
     k: int | None = None
     split: str = "test"
+    prior: str = "model"  # what conditions a prior row's box stream: model | true | constant
     seed: int | None = None  # the seed of the test draws; null: the training run's seed
     threads: int = 0
     data: DataConfig | None = None

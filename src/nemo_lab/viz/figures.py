@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -202,35 +203,33 @@ def paper_vs_ours_figure(
     return _save(fig, path)
 
 
-def training_curves_figure(path: str | Path, stages: Mapping[str, Mapping[str, Sequence]]) -> Path:
-    """``stages[stage] = {"epoch": [...], "train/loss": [...], "val/loss": [...], "val/ade":
-    [...]}``: losses (left) and the validation ADE that picks the checkpoint (right)."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for i, (stage, series) in enumerate(stages.items()):
-        epoch = series["epoch"]
+def training_curves_figure(path: str | Path, stages: Mapping[str, Mapping[str, Any]]) -> Path:
+    """One panel per training stage: ``stages[stage]["train/loss" | "val/loss" | "val/ade"]``
+    = ``{"epoch": [...], "value": [...]}`` (each at the epochs it was logged), the losses on
+    the left axis and the validation top-1 ADE that picks the checkpoint on the right one, in
+    the stage's unit (``stages[stage]["unit"]``)."""
+    fig, axes = plt.subplots(1, len(stages), figsize=(5 * len(stages), 3.6), squeeze=False)
+    for ax, (stage, series) in zip(axes[0], stages.items(), strict=True):
         for key, style in (("train/loss", "-"), ("val/loss", "--")):
-            if series.get(key):
-                axes[0].plot(
-                    epoch[: len(series[key])],
-                    series[key],
-                    style,
-                    color=f"C{i}",
-                    label=f"{stage} {key}",
-                )
-        if series.get("val/ade"):
-            axes[1].plot(
-                epoch[: len(series["val/ade"])],
-                series["val/ade"],
-                ".-",
-                color=f"C{i}",
-                label=f"{stage} ({series.get('unit', '')})",
-            )
-    axes[0].set_ylabel("loss")
-    axes[1].set_ylabel("validation ADE (best-of-K)")
-    for ax in axes:
+            line = series.get(key) or {}
+            if line.get("value"):
+                ax.plot(line["epoch"], line["value"], style, color="C0", label=key)
         ax.set_xlabel("epoch")
+        ax.set_ylabel("loss")
+        ax.set_title(stage)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        handles, labels = ax.get_legend_handles_labels()
+        ade = series.get("val/ade") or {}
+        if ade.get("value"):
+            right = ax.twinx()
+            unit = series.get("unit", "")
+            right.plot(
+                ade["epoch"], ade["value"], "o-", color="C1", label=f"val top-1 ADE ({unit})"
+            )
+            right.set_ylabel(f"validation top-1 ADE ({unit})")
+            more_handles, more_labels = right.get_legend_handles_labels()
+            handles, labels = handles + more_handles, labels + more_labels
+        ax.legend(handles, labels, fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
 

@@ -20,6 +20,9 @@ task:
   ego_weight: 0.2     # paper, V-B: loss = 0.2 ego + 1.0 box in the joint stage
   box_weight: 1.0
   teacher_schedule: ${sampler.teacher}
+  prior_schedule: null  # [start, end]: the probability of the true future ego as the prior in
+                        # training, linear over the epochs (null: the ego stream's own always)
+  detach_prior: true    # no box-loss gradient into the ego stream through its prior
 net:
   _target_: nemo_lab.models.fol.FOLNet
   t_pred: ${data.t_pred}
@@ -32,6 +35,8 @@ net:
   mean_first: ${sampler.mean_first}
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
   nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
+  mean_loss: nll        # Gaussian heads: nll (the means by the beta-NLL too) | mse (the means by
+                        # squared error, the spread by the NLL at the detached means)
   inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop

@@ -25,6 +25,8 @@ net:
   sampler: ${sampler.kind}
   mean_first: ${sampler.mean_first}
   nll_beta: 0.5        # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
+  mean_loss: nll        # Gaussian heads: nll (the means by the beta-NLL too) | mse (the means by
+                        # squared error, the spread by the NLL at the detached means)
 task:
   _target_: nemo_lab.lit.ego_task.EgoTask
   teacher_schedule: ${sampler.teacher}
