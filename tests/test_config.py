@@ -51,7 +51,7 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
     cfg = compose_config(
         "experiment=rnn_ae",
         "debug=smoke",
-        "callbacks=stop_early",
+        "callbacks=early_stopping",
         "callbacks.early_stopping.patience=8",
         "box.batch_size=8",
         "box.validate_every=2",
@@ -104,3 +104,14 @@ def test_a_baseline_row_ignores_the_learning_rate_a_profile_gives_the_learned_ro
     assert cfg.box.optimizer.lr == 1e-3 and not task.trains
     learned = compose_config("experiment=rnn_np", "debug=smoke", f"paths.cache_dir={tmp_path}")
     assert build.task(learned, "box", dm, build.meta(learned, dm.data, None, "test")).trains
+
+
+def test_every_callbacks_choice_keeps_the_checkpoints():
+    """A ``callbacks=`` choice never drops checkpointing (the final model, resume)."""
+    from nemo_lab.core.runfolder import CONFIG_DIR
+
+    choices = sorted(p.stem for p in (CONFIG_DIR / "callbacks").glob("*.yaml"))
+    assert choices == ["default", "early_stopping"]
+    for choice in choices:
+        cfg = compose_config("+experiment=rnn_np", f"callbacks={choice}")
+        assert "model_checkpoint" in cfg.callbacks, choice

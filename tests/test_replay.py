@@ -43,7 +43,7 @@ SMOKE_ROW = (
     "+experiment=rnn_np",
     "debug=smoke",
     "logger=csv",
-    "callbacks=stop_early",
+    "callbacks=early_stopping",
     "box.epochs=12",
     "box.optimizer.lr=1e-2",  # a noisy curve: schedules choose differently, one stops early
 )

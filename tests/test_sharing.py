@@ -166,3 +166,35 @@ def test_processes_take_whole_scenes_and_every_window_once(monkeypatch):
     assert seen[0] | seen[1] == set(range(6))
     monkeypatch.setattr(datamodule, "_rank_and_world", lambda: (1, 2))
     assert [i for b in SceneBatches(5, 2) for i in b] == [1, 3]  # no scene ids: every other
+
+
+def test_a_video_of_another_size_is_forecast_as_at_the_training_size():
+    """Boxes and flow of a video at a quarter of the training width (and half its height)
+    forecast, scaled back, what the same scene forecasts at the training size."""
+    from nemo_lab.lit.box_task import BoxTask
+
+    small_net = {"t_pred": 20, "embed_dim": 8, "hidden_dim": 16, "gaussian": True}
+    small_net |= {"dropout": 0.0, "mc_dropout": False}
+    box_net = {"_target_": "nemo_lab.models.fol.FOLNet", "image_size": [1920, 1200], **small_net}
+    box_net |= {"flow_dim": 50, "ego_dim": 2}
+    ego_net = {"_target_": "nemo_lab.models.ego.EgoMotionNet", "dim": 2, **small_net}
+    torch.manual_seed(0)
+    task = BoxTask(box_net, ego_net, k=3)
+    task.eval()
+    g = torch.Generator().manual_seed(4)
+    boxes = _boxes(5, 10, g) * 2
+    flow = torch.randn(5, 10, 50, generator=g) * 5
+    batch = box_batch_of(boxes, flow, torch.randn(5, 10, 2, generator=g))
+    at_training_size = task.forecast(batch, deterministic=True)
+    scale = torch.tensor([0.25, 0.5])  # 480 x 600
+    small = box_batch_of(boxes * scale.repeat(2), flow * scale.repeat(25), batch.ego_past)
+    task.use_image_size((480, 600))
+    rescaled = task.forecast(small, deterministic=True).scaled(1 / scale.repeat(2))
+    torch.testing.assert_close(rescaled.values, at_training_size.values, rtol=1e-4, atol=1e-3)
+    torch.testing.assert_close(rescaled.covs, at_training_size.covs, rtol=1e-3, atol=1e-2)
+
+
+def box_batch_of(boxes: torch.Tensor, flow: torch.Tensor, ego_past: torch.Tensor):
+    from nemo_lab.data.batch import Batch
+
+    return Batch(ego_past=ego_past, box_past=boxes, flow_past=flow)

@@ -44,10 +44,15 @@ def test_eval_reproduces_the_run_and_takes_another_k_and_split(trained, tmp_path
     before = {p: p.stat().st_mtime_ns for p in trained.rglob("*") if p.is_file()}
     same = _cli("eval", f"ckpt={trained}", f"hydra.run.dir={tmp_path / 'same'}")
     assert same.returncode == 0, same.stderr[-3000:]
-    ran = json.loads((trained / "metrics.json").read_text())["box"]
+    trained_metrics = json.loads((trained / "metrics.json").read_text())
+    ran = trained_metrics["box"]
     again = json.loads((tmp_path / "same" / "metrics.json").read_text())
     for key in ("ade_px", "fde_px", "fiou", "ade_px_top1", "nll", "coverage_1sigma"):
         assert again["box"][key] == ran[key], key
+    for key in ("ade_m", "ade_m_top1", "nll", "coverage_1sigma"):  # both streams of a Table II row
+        assert again["ego"][key] == trained_metrics["ego"][key], key
+    assert "on the test split" in same.stdout
+    assert f"wrote {tmp_path / 'same' / 'metrics.json'}" in same.stdout
     other = _cli("eval", f"ckpt={trained}", "k=7", "split=val", f"hydra.run.dir={tmp_path / 'o'}")
     assert other.returncode == 0, other.stderr[-3000:]
     payload = json.loads((tmp_path / "o" / "metrics.json").read_text())
@@ -183,3 +188,14 @@ def test_wheel_installs_into_a_fresh_environment_and_runs_from_elsewhere(tmp_pat
     proc = _cli("+experiment=const_vel", "debug=smoke", cwd=elsewhere, env=env, python=python)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert list((elsewhere / "outputs" / "const_vel").glob("*/metrics.json"))
+
+
+def test_the_min_error_curve_at_k_is_the_metric_at_k(trained):
+    """One forecast of 20 modes gives both: its first K are scored, all 20 make the curve."""
+    payload = json.loads((trained / "metrics.json").read_text())
+    k = payload["k"]
+    for stream, unit in (("ego", "m"), ("box", "px")):
+        curve = payload["min_error_vs_k"][stream]
+        digits = 5 if unit == "m" else 3
+        assert curve["min_ade"][k - 1] == round(payload[stream][f"ade_{unit}"], digits), stream
+        assert curve["min_fde"][k - 1] == round(payload[stream][f"min_fde_{unit}"], digits), stream

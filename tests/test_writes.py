@@ -232,3 +232,15 @@ def test_a_signal_stops_a_sweep_and_says_which_jobs_did_not_run(tmp_path):
     assert "job 1 (not run): experiment=ego/rnn_e seed=1" in err
     assert "job 2 (not run): experiment=ego/rnn_e seed=2" in err
     assert not list(sweep.rglob("error.json"))
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal on a machine without")
+@pytest.mark.parametrize("command", ["train", "eval"])
+def test_a_gpu_trainer_without_cuda_is_one_line_and_leaves_no_folder(tmp_path, capsys, command):
+    folder = tmp_path / "run"
+    args = ["+experiment=ego/rnn", "debug=smoke"] if command == "train" else ["ckpt=x"]
+    assert cli([command, *args, "trainer=gpu", f"hydra.run.dir={folder}"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: config: trainer.accelerator: gpu, but this machine has no")
+    assert len([line for line in err if "Traceback" in line]) == 0
+    assert not folder.exists()

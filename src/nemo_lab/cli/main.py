@@ -123,12 +123,51 @@ def _resolve(argv: list[str]) -> tuple[str, list[str]]:
     return argv[0], argv[1:]
 
 
+def _group_usage(group: str) -> str | None:
+    """The commands of a group (``nemo-lab data``), or None when ``group`` is none."""
+    names = [(n, summary) for n, (*_, summary) in COMMANDS.items() if n.startswith(f"{group} ")]
+    if not names:
+        return None
+    lines = [f"usage: nemo-lab {group} SUBCOMMAND [key=value ...]", ""]
+    lines += [f"  {name:<18} {summary}" for name, summary in names]
+    return "\n".join([*lines, "", f"(nemo-lab {names[0][0]} --help)"])
+
+
+def eval_help() -> str:
+    """``nemo-lab eval --help``: its settings and examples (Hydra's page lists train's groups)."""
+    from nemo_lab.core.runfolder import CONFIG_DIR
+    from nemo_lab.run.schema import EvalConfig
+
+    header = [
+        line[2:]
+        for line in (CONFIG_DIR / "eval.yaml").read_text().splitlines()
+        if line.startswith("# ")
+    ]
+    hints = typing.get_type_hints(EvalConfig)
+    lines = [*header, "", "settings (key=value; data=NAME picks a dataset config):"]
+    for item in dataclasses.fields(EvalConfig):
+        if item.name in ("task_name", "trainer", "paths", "data"):
+            continue
+        default = "required" if item.default == "???" else repr(item.default)
+        lines.append(f"  {item.name}: {_field_type(hints[item.name])} = {default}")
+    datasets = sorted(p.stem for p in (CONFIG_DIR / "data").glob("*.yaml"))
+    lines.append(f"  data: {' | '.join(datasets)} = the data the checkpoint was trained on")
+    lines.append("  trainer=cpu | gpu | ddp, paths.log_dir=DIR: as for train")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
         return 0 if argv else USAGE_ERROR
     name, rest = _resolve(argv)
+    if name not in COMMANDS and (group := _group_usage(name)) is not None:
+        print(group, file=sys.stdout if any(a in ("-h", "--help") for a in rest) else sys.stderr)
+        return 0 if any(a in ("-h", "--help") for a in rest) else USAGE_ERROR
+    if name == "eval" and any(a in ("-h", "--help") for a in rest):
+        print(eval_help())
+        return 0
     if name not in COMMANDS:
         print(f"nemo-lab: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return USAGE_ERROR

@@ -29,7 +29,7 @@ class PredictSettings:
     fps: float | None = None
     frame_offset: int = 0
     flow_preset: str = "fast"
-    flow_downscale: float = 0.5
+    flow_downscale: float | None = None  # None: 0.5, or finer for a video smaller than training's
     video_out: bool = True
     seed: int = 0
 

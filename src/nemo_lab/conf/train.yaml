@@ -11,7 +11,7 @@ defaults:
   - sampler: per_mode     # how Gaussian heads draw modes: per_mode | per_step | scheduled
   - trainer: cpu          # cpu | gpu | ddp (any Lightning Trainer flag: trainer.max_steps=...)
   - logger: default       # default (csv + tensorboard) | csv | tensorboard | wandb | mlflow | none
-  - callbacks: default    # checkpoints + lr monitor; callbacks/early_stopping.yaml to add
+  - callbacks: default    # checkpoints + lr monitor; callbacks=early_stopping adds early stopping
   - paths: default
   - profile: null         # paper | kitti: the paper's sizes and schedules, KITTI's training
   - debug: null           # smoke | fdr | overfit | profiler

@@ -1,7 +1,7 @@
 """The helpers of the tasks' hooks: the divergence guard, the training-step logging rule,
 optimisers built from their configs (one optimiser, one parameter group per stream, each with
-its own schedule), the per-batch reseeding callback, compiled decoders, the scheduled-sampling
-probability, and the minADE/minFDE-against-K results."""
+its own schedule), the per-batch reseeding callback, the progress bar, compiled decoders, the
+scheduled-sampling probability, and the minADE/minFDE-against-K results."""
 
 from __future__ import annotations
 
@@ -65,9 +65,9 @@ def optimisers(groups: list[tuple[str, nn.Module, dict, dict]]) -> dict[str, Any
         names = sorted(k.__name__ for k in kinds)
         raise ValueError(f"the streams trained together need one optimiser class, got {names}")
     optimizer = kinds.pop()(
-        [
-            {"params": list(m.parameters()), **p.keywords}
-            for (_, m, _, _), p in zip(groups, partials, strict=True)
+        [  # named by stream, so the learning-rate monitor logs lr-RMSprop/box, not /pg1
+            {"params": list(m.parameters()), "name": name, **p.keywords}
+            for (name, m, _, _), p in zip(groups, partials, strict=True)
         ]
     )
     factors = [build(schedule, f"{name}.lr_schedule") for name, _, _, schedule in groups]
@@ -93,6 +93,23 @@ class StepSeed(L.Callback):
 
     def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         reseed(seed_for(self.seed, self.stage, "validation", trainer.current_epoch))
+
+
+def progress_bar() -> L.Callback:
+    """Lightning's progress bar (Rich where installed) without the logger version ``v_num``:
+    ours is the stage and attempt (``joint/attempt_1``), which the bar would cut to ``pt_1``."""
+    from lightning.pytorch.callbacks import RichProgressBar, TQDMProgressBar
+    from lightning.pytorch.utilities.imports import _RICH_AVAILABLE
+
+    base = RichProgressBar if _RICH_AVAILABLE else TQDMProgressBar
+
+    class StageProgressBar(base):
+        def get_metrics(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict:
+            metrics = super().get_metrics(trainer, pl_module)
+            metrics.pop("v_num", None)
+            return metrics
+
+    return StageProgressBar()
 
 
 DECODER_RECOMPILE_LIMIT = 64  # distinct decoder graphs a process may compile (see below)

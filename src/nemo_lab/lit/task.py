@@ -197,25 +197,31 @@ class ForecastTask(L.LightningModule):
         return replace(forecast, covs=covs.to(forecast.means))
 
     def guesses(self, batch: Batch, forecast: Forecast, modes: int) -> Forecast:
-        """``modes`` guesses of the batch: the row's own modes where they differ, else draws of
-        the Gaussian of its errors around its forecast (guess 0: the forecast itself)."""
+        """``modes`` guesses of the batch: the row's own modes where they differ (``forecast``'s
+        when it has that many), else draws of the Gaussian of its errors around its forecast
+        (guess 0: the forecast itself)."""
         if self.modes_differ:
-            return forecast if forecast.values.shape[1] == modes else self.forecast(batch, modes)
+            return forecast if forecast.values.shape[1] >= modes else self.forecast(batch, modes)
         if not self.residuals.fitted:
             return forecast
         values = self.residuals.draws(forecast.means, modes, self.temperature)
         return Forecast(values, values, None, modes_differ=True)
 
     def test_step(self, batch: Batch, batch_idx: int) -> None:
-        forecast = self.distribution(self.forecast(batch))
+        """One forecast of max(K, 20) modes (or guesses): its first K are scored, all of them
+        make the min-error-vs-K curve, so the curve at K is the metric at K."""
+        drawn = max(self.k, CURVE_MAX_K)
+        own = self.forecast(batch, drawn) if self.modes_differ else self.forecast(batch)
+        forecast = self.distribution(own.first(self.k))
         scored = self.scored(batch, forecast)
         if scored is None:
             return
-        equal_k = self.scored(batch, self.guesses(batch, forecast, self.k), rank=False)
+        guesses = self.guesses(batch, own, drawn)
+        equal_k = self.scored(batch, guesses.first(self.k), rank=False)
         priors = {k: self.scored(batch, f) for k, f in self.prior_alternatives(batch).items()}
         self.test_metrics.update(replace(scored, equal_k=equal_k, priors=priors or None))
         if self.modes_differ or self.residuals.fitted:
-            curve = self.scored(batch, self.guesses(batch, forecast, CURVE_MAX_K), rank=False)
+            curve = self.scored(batch, guesses.first(CURVE_MAX_K), rank=False)
             self.test_curve.update(curve.paths, curve.target)
 
     def on_test_epoch_end(self) -> None:

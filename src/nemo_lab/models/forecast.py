@@ -67,6 +67,20 @@ class Forecast:
         dist = Bivariate.from_moments(mean[:, None], cov[:, None], min_variance)
         return -dist.nll(self.values[..., :2]).sum(-1)
 
+    def first(self, modes: int) -> Forecast:
+        """The first ``modes`` modes (a forecast's modes are exchangeable draws, mode 0 aside:
+        the first K of a 20-mode forecast are a K-mode forecast)."""
+        if modes >= self.values.shape[1]:
+            return self
+        probabilities = self.probabilities
+        if probabilities is not None:
+            probabilities = probabilities[:, :modes]
+            probabilities = probabilities / probabilities.sum(1, keepdim=True)
+        covs = None if self.covs is None else self.covs[:, :modes]
+        return Forecast(
+            self.values[:, :modes], self.means[:, :modes], covs, self.modes_differ, probabilities
+        )
+
     def scaled(self, scale: torch.Tensor) -> Forecast:
         """The same forecast with every coordinate multiplied by ``scale`` (D,) (e.g. from the
         image geometry a model was trained in to the geometry of the data at hand)."""

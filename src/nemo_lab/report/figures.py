@@ -13,6 +13,11 @@ from nemo_lab.report.aggregate import RowResult
 from nemo_lab.report.paper import TABLES
 
 
+def _label(res: RowResult) -> str:
+    """A row's label in figures, marked when its runs used a debug preset (as in the tables)."""
+    return res.row.label + (f" (debug: {res.group.debug})" if res.group.debug else "")
+
+
 def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str, str]:
     """Figures written under ``out/figures``; caption -> path relative to ``out``."""
     from nemo_lab.viz.figures import min_error_vs_k_figure, paper_vs_ours_figure
@@ -25,6 +30,7 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
     for res in results:
         if res.group is None:
             continue
+        label = _label(res)
         run = res.group.first
         for png in sorted((run.folder / FIGURES).glob("*.png")):
             if png.name.startswith(("min_error_vs_k", "training_curves")):
@@ -32,13 +38,13 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
             target = folder / f"{res.row.task_name}_{png.name}"
             target.parent.mkdir(parents=True, exist_ok=True)
             atomic_write(target, lambda handle, png=png: handle.write(png.read_bytes()))
-            figures[f"{res.row.label}: {png.stem}"] = f"{FIGURES}/{target.name}"
+            figures[f"{label}: {png.stem}"] = f"{FIGURES}/{target.name}"
         curve = (run.payload.get("min_error_vs_k") or {}).get(stream)
         if curve and "min_ade" in curve:
-            curves[res.row.label] = curve
+            curves[label] = curve
         elif res.row.baseline:
             ade, fde = (res.group.mean(stream, m.name(stream)) for m in metrics[:2])
-            references[res.row.label] = (ade, fde)
+            references[label] = (ade, fde)
     if curves:
         path = min_error_vs_k_figure(
             folder / f"min_error_vs_k_{stream}.png", curves, unit, references
@@ -48,7 +54,7 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
     if shown:
         path = paper_vs_ours_figure(
             folder / f"paper_vs_ours_{stream}.png",
-            [r.row.label for r in shown],
+            [_label(r) for r in shown],
             [m.title(stream) for m in metrics],
             [r.row.paper for r in shown],
             [[r.group.mean(stream, m.name(stream)) for m in metrics] for r in shown],

@@ -11,6 +11,7 @@ import logging
 import math
 import shutil
 import sys
+import warnings
 from pathlib import Path
 
 import hydra
@@ -26,7 +27,7 @@ from nemo_lab.core.errors import (
     is_out_of_memory,
 )
 from nemo_lab.core.files import read_text
-from nemo_lab.core.runfolder import CONFIG_DIR, RUN_RECORD, foreign_entries
+from nemo_lab.core.runfolder import CONFIG_DIR, METRICS_FILE, RUN_RECORD, foreign_entries
 from nemo_lab.core.signals import interruptible
 from nemo_lab.core.tables import check_yaml_text
 from nemo_lab.run.schema import register_configs
@@ -151,8 +152,16 @@ def check_config_files(argv: list[str]) -> None:
             check_yaml_text(read_text(path, MAX_CONFIG_BYTES, "config"), str(path), "config")
 
 
+def quiet_dependencies() -> None:
+    """Silence what a user cannot act on: Lightning's own deprecation warning about a pytree
+    call inside it, and the INFO lines of Optuna's database migrations (alembic)."""
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
+    logging.getLogger("alembic").setLevel(logging.WARNING)
+
+
 def _call(app, argv: list[str]) -> int:
     register_configs()
+    quiet_dependencies()
     try:
         check_config_files(argv)
     except UserError as error:
@@ -185,7 +194,13 @@ def _eval_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> None
     from nemo_lab.run.eval import evaluate
     from nemo_lab.run.train import format_metrics
 
-    print(format_metrics(evaluate(cfg, output_dir)))
+    payload = evaluate(cfg, output_dir)
+    scored = payload["evaluated"]
+    streams = " and ".join(s for s in ("ego", "box") if s in payload)
+    prior = f", {scored['prior']} ego prior" if scored.get("prior") else ""
+    print(f"evaluated {streams} on the {scored['split']} split (K={scored['k']}{prior})")
+    print(format_metrics(payload))
+    print(f"wrote {Path(output_dir) / METRICS_FILE}")
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="eval")

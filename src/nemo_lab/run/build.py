@@ -19,7 +19,7 @@ from nemo_lab.core.instantiate import build, plain
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.loading import LoadedData
-from nemo_lab.lit.common import StepSeed, compile_decoders
+from nemo_lab.lit.common import StepSeed, compile_decoders, progress_bar
 from nemo_lab.lit.task import CURVE_MAX_K, ForecastTask
 from nemo_lab.run.checkpoint import AtomicCheckpointIO
 from nemo_lab.run.schema import Prior, Stream
@@ -216,6 +216,8 @@ def trainer(
         node, needs = _stage_needs(node, f"logger.{key}")
         loggers.append(build(node, f"logger.{key}")(**{arg: name for arg in needs}))
     callbacks: list[L.Callback] = [StepSeed(int(cfg.seed), stage)]
+    if options.get("enable_progress_bar", True):
+        callbacks.append(progress_bar())
     checkpoint = None
     for key, node in (cfg.callbacks or {}).items():
         node, needs = _stage_needs(node, f"callbacks.{key}")

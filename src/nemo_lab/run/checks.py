@@ -171,6 +171,28 @@ def _check_requirement(path: str, target: Any) -> None:
         raise ConfigError(path, f"needs a package that is not installed: {available}")
 
 
+def check_accelerator(trainer: DictConfig) -> None:
+    """A GPU trainer on a machine without one is refused now, in one line, not by Lightning
+    after the data is read; so is asking for more GPUs than there are."""
+    import torch
+
+    accelerator = str(trainer.get("accelerator", "cpu"))
+    if accelerator in ("gpu", "cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ConfigError(
+                "trainer.accelerator",
+                f"{accelerator}, but this machine has no CUDA device",
+                "trainer=cpu (or a machine with a GPU and a CUDA build of torch)",
+            )
+        devices = trainer.get("devices", 1)
+        if isinstance(devices, int) and devices > count:
+            raise ConfigError("trainer.devices", f"{devices}, this machine has {count} GPU(s)")
+    elif accelerator == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError("trainer.accelerator", "mps, but this machine has no MPS device")
+
+
 def check_config(cfg: DictConfig) -> None:
     check_values(cfg)
+    check_accelerator(cfg.trainer)
     check_targets(cfg)

@@ -28,9 +28,11 @@ from nemo_lab.core.runfolder import (
 )
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
+from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes
 from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
+from nemo_lab.run.checks import check_accelerator
 
 
 def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConfig:
@@ -57,6 +59,7 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     if cfg.seed is not None:
         check_seed(cfg.seed)
     check_threads(cfg.threads)
+    check_accelerator(cfg.trainer)
     folder = RunFolder(output_dir)
     folder.lock()
     try:
@@ -112,12 +115,17 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         enable_model_summary=False,
     )
     seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
-    torch.manual_seed(seed_for(seed, f"test_{kind}"))  # as the training run's test
-    trainer.test(task, datamodule=dm, verbose=False)
-    results = task.test_results()
-    results["per_video"] = task.per_video()
-    if kind == "box":
-        results["flow"] = dm.use_flow
+    scored = {kind: _score(trainer, task, dm, seed)}
+    if kind == "box" and task.ego is not None:  # the row's ego stream too, as training scored it
+        ego_dm = WindowDataModule(
+            data_cfg, "ego", source, modes=eval_modes(task.k), test_split=cfg.split
+        )
+        ego_dm.prepare_data()
+        ego_dm.setup()
+        ego_task = ego_task_of(task, source, float(ego_dm.data.dt))
+        torch.manual_seed(seed_for(seed, "calibrate", "ego"))
+        ego_task.calibrate(ego_dm)
+        scored["ego"] = _score(trainer, ego_task, ego_dm, seed)
     payload = {
         "experiment": meta.get("experiment"),
         "seed": meta.get("seed"),
@@ -127,13 +135,35 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
             "prior": cfg.prior if kind == "box" and task.ego is not None else None,
             "k": task.k,
             "trained_config_hash": meta.get("config_hash"),
+            "folder": str(folder.path),
         },
         "data": dm.data.description,
         "k": task.k,
         "git_rev": git_revision(),
         "runtime_s": round(time.perf_counter() - started, 2),
-        kind: results,
-        "min_error_vs_k": {kind: curve} if (curve := task.test_curve_results()) else {},
+        **{stream: results for stream, (results, _) in scored.items()},
+        "min_error_vs_k": {s: curve for s, (_, curve) in scored.items() if curve},
     }
     atomic_write_json(folder.path / METRICS_FILE, payload)
     return payload
+
+
+def _score(trainer: Any, task: Any, dm: WindowDataModule, seed: int) -> tuple[dict, dict | None]:
+    """The task's test results on the data module's test split (seeded as the training run's
+    test of that stream) and its min-error-vs-K curve."""
+    torch.manual_seed(seed_for(seed, f"test_{task.stream}"))
+    trainer.test(task, datamodule=dm, verbose=False)
+    results = task.test_results()
+    results["per_video"] = task.per_video()
+    if task.stream == "box":
+        results["flow"] = dm.use_flow
+    return results, task.test_curve_results()
+
+
+def ego_task_of(task: Any, odometry: str, dt: float) -> EgoTask:
+    """A Table II row's ego stream as a Table I task (its weights and normalisation; the
+    distribution fitted on validation as training fits it), so eval scores both streams."""
+    ego = EgoTask(task.hparams.ego_net, k=task.k, dt=dt, odometry=odometry, meta=task.hparams.meta)
+    ego.model.load_state_dict(task.ego.state_dict())
+    ego.prepared = True
+    return ego

@@ -110,12 +110,39 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
                 str(out),
                 input_names=["box_past", "flow_past", "ego_past"],
                 output_names=["box_future"],
-                dynamic_axes={n: {0: "batch"} for n in ("box_past", "flow_past", "ego_past")},
+                dynamic_axes={
+                    n: {0: "batch"} for n in ("box_past", "flow_past", "ego_past", "box_future")
+                },
                 dynamo=False,
             )
     return out
 
 
+def interface(ckpt: str | Path) -> str:
+    """What the exported forecaster takes and gives, with this checkpoint's sizes."""
+    task, meta = load_task(ckpt)
+    t_obs, t_pred = int(meta.get("t_obs", 10)), int(task.box.t_pred)
+    width, height = (int(v) for v in task.box.image_scale[:2])
+    dt = float(meta.get("dt", 0.1))
+    flow = "used" if task.box.flow_dim else "not used by this row (any values)"
+    ego = "used" if task.ego is not None else "not used by this row (any values)"
+    return "\n".join(
+        [
+            f"inputs (batch B, the last {t_obs} frames at {dt:g} s, oldest first), in the image "
+            f"geometry the model was trained in, {width} x {height} px (rescale x by "
+            f"{width} / your width and y by {height} / your height, flow too):",
+            f"  box_past  (B, {t_obs}, 4)  x1 y1 x2 y2, px",
+            f"  flow_past (B, {t_obs}, {FLOW_SIZE}) ROI-pooled optical flow of the box, px per "
+            f"frame, x and y of each of {FLOW_GRID} x {FLOW_GRID} cells (x, y interleaved, row "
+            f"by row): {flow}",
+            f"  ego_past  (B, {t_obs}, 2)  speed m/s, yaw rate rad/s: {ego}",
+            f"output: box_future (B, {t_pred}, 4) x1 y1 x2 y2 px, the mean forecast of the next "
+            f"{t_pred} frames (ONNX: the batch dimension is named 'batch')",
+        ]
+    )
+
+
 def export_command(ckpt: str, out: str, format: str) -> int:
-    print(f"wrote {export(ckpt, out, format)}")
+    print(f"wrote {export(ckpt, out, format)} ({format})")
+    print(interface(ckpt))
     return 0

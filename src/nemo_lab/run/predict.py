@@ -84,6 +84,20 @@ def write_jsonl(
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
+FLOW_DOWNSCALE = 0.5  # DIS on frames at half size, for a video of the training image size
+
+
+def flow_resolution(task: BoxTask, width: int) -> float:
+    """The downscale of a video's flow: ``FLOW_DOWNSCALE`` at the training image width, less
+    (up to the full frame) for a smaller video, so a car covers as many flow pixels as it would
+    at the training size. The box rescaling itself is exact (tested: the same flow gives the
+    same forecast at any size); a small video's flow is not: the rendered world at a quarter of
+    the training size gave top-1 ADE 75.2 px at downscale 0.5 and 69.6 px at 1.0, 58.2 px at
+    full size (README, From a video to a forecast)."""
+    trained_width = float(task.box.image_scale[0]) if hasattr(task.box, "image_scale") else width
+    return min(1.0, FLOW_DOWNSCALE * trained_width / width)
+
+
 def predict(
     ckpt: str,
     video: str,
@@ -95,7 +109,7 @@ def predict(
     fps: float | None,
     frame_offset: int,
     flow_preset: str,
-    flow_downscale: float,
+    flow_downscale: float | None,
     video_out: bool,
     seed: int,
 ) -> dict[str, Path]:
@@ -139,7 +153,8 @@ def predict(
     )
     use_flow = bool(getattr(task.box, "flow_dim", 0))
     if use_flow:
-        dense = DenseFlow(FlowConfig("dis", flow_preset, flow_downscale))
+        downscale = flow_downscale or flow_resolution(task, size[0])
+        dense = DenseFlow(FlowConfig("dis", flow_preset, downscale))
         flows = track_flow(read_frames(video), list(rec.tracks), dense, progress=True)
         rec = rec.with_flow(flows)
     t_obs = int(meta.get("t_obs", 10))

@@ -62,6 +62,9 @@ def ego_forecast_figure(
     return _save(fig, path)
 
 
+BOXES_SHOWN = 3  # final boxes drawn per panel: the model's most likely modes
+
+
 def box_forecast_figure(
     path: str | Path,
     image_size: tuple[int, int],
@@ -71,54 +74,61 @@ def box_forecast_figure(
     title: str,
     ranks: np.ndarray | None = None,
 ) -> Path:
-    """Box centres, one panel per example, cropped around the track (with the image edges
-    drawn where they are in view).
+    """Box centres, one panel per example, every panel at one scale, centred on its track and
+    cut at the image edges (a mode leaving the image does not zoom its panel out).
 
     ``past`` (N, T_obs, 4), ``future`` (N, T_pred, 4), ``modes`` (N, K, T_pred, 4), all as
-    centre x, centre y, width, height in pixels. Mode k is drawn in colour k (ego mode k
-    conditioned box mode k: the key below the panels), its final box as a thin rectangle; with
-    ``ranks`` (N, K), the model's own most likely mode is drawn thicker.
+    centre x, centre y, width, height in pixels. Past and truth are black (the truth dashed,
+    its final box dashed); mode k is drawn in colour k (ego mode k conditioned box mode k),
+    the final boxes of the ``BOXES_SHOWN`` most likely modes (``ranks`` (N, K), 0 = the model's
+    own most likely; else the first modes) as thin rectangles, the most likely mode thick and
+    on top.
     """
     width, height = image_size
     n, k_modes = past.shape[0], modes.shape[1]
+    ranks = np.tile(np.arange(k_modes), (n, 1)) if ranks is None else ranks
+    boxes = np.concatenate([past, future, modes.reshape(n, -1, 4)], 1)
+    low = np.clip(boxes[..., :2] - boxes[..., 2:] / 2, 0, [width, height]).min(1)  # (N, 2)
+    high = np.clip(boxes[..., :2] + boxes[..., 2:] / 2, 0, [width, height]).max(1)
+    side = float((high - low).max()) * 1.15 + 10  # one scale for every panel
     fig, axes = plt.subplots(1, n, figsize=(4.6 * n, 4.6), squeeze=False)
     for col in range(n):
         ax = axes[0, col]
-        for k in range(k_modes):
-            colour = MODE_COLOURS(k % 10)
-            top = ranks is not None and ranks[col, k] == 0
+        for k in np.argsort(-ranks[col]):  # the most likely mode drawn last, on top
+            colour = MODE_COLOURS(int(k) % 10)
+            top = ranks[col, k] == 0
             ax.plot(
                 modes[col, k, :, 0],
                 modes[col, k, :, 1],
                 "-",
                 color=colour,
-                lw=2.4 if top else 1.0,
-                alpha=0.9,
+                lw=2.6 if top else 0.9,
+                alpha=1.0 if top else 0.7,
+                zorder=4 if top else 2,
             )
-            cx, cy, w, h = modes[col, k, -1]
+            if ranks[col, k] < BOXES_SHOWN:
+                cx, cy, w, h = modes[col, k, -1]
+                ax.add_patch(
+                    Rectangle(
+                        (cx - w / 2, cy - h / 2),
+                        max(w, 1),
+                        max(h, 1),
+                        fill=False,
+                        ec=colour,
+                        lw=1.6 if top else 0.8,
+                        zorder=4 if top else 2,
+                    )
+                )
+        ax.plot(past[col, :, 0], past[col, :, 1], "k.-", lw=1.2, label="past", zorder=3)
+        ax.plot(future[col, :, 0], future[col, :, 1], "k--", lw=1.2, label="truth", zorder=3)
+        for box, style in ((past[col, -1], "-"), (future[col, -1], "--")):
+            cx, cy, w, h = box
             ax.add_patch(
                 Rectangle(
-                    (cx - w / 2, cy - h / 2),
-                    max(w, 1),
-                    max(h, 1),
-                    fill=False,
-                    ec=colour,
-                    lw=1.2 if top else 0.6,
-                    alpha=0.8,
+                    (cx - w / 2, cy - h / 2), w, h, fill=False, ec="k", ls=style, lw=1.4, zorder=3
                 )
             )
-        ax.plot(past[col, :, 0], past[col, :, 1], "k.-", label="past")
-        ax.plot(future[col, :, 0], future[col, :, 1], "g.-", label="ground truth")
-        for box, style in ((past[col, -1], "k"), (future[col, -1], "g")):
-            cx, cy, w, h = box
-            ax.add_patch(Rectangle((cx - w / 2, cy - h / 2), w, h, fill=False, ec=style, lw=1.6))
-        everything = np.concatenate([past[col], future[col], modes[col].reshape(-1, 4)])
-        x1 = (everything[:, 0] - everything[:, 2] / 2).min()
-        x2 = (everything[:, 0] + everything[:, 2] / 2).max()
-        y1 = (everything[:, 1] - everything[:, 3] / 2).min()
-        y2 = (everything[:, 1] + everything[:, 3] / 2).max()
-        side = max(x2 - x1, y2 - y1) * 1.15 + 10
-        mx, my = (x1 + x2) / 2, (y1 + y2) / 2
+        mx, my = (low[col] + high[col]) / 2
         ax.add_patch(Rectangle((0, 0), width, height, fill=False, ec="0.6", ls=":", lw=1))
         ax.set_xlim(mx - side / 2, mx + side / 2)
         ax.set_ylim(my + side / 2, my - side / 2)
@@ -135,11 +145,12 @@ def box_forecast_figure(
         loc="lower center",
         ncol=min(k_modes, 10),
         fontsize=7,
-        title="colour = ego mode k -> box mode k (thick: the model's most likely)",
+        title=f"colour = ego mode k -> box mode k (thick: the model's most likely; final boxes "
+        f"of the {BOXES_SHOWN} most likely)",
         title_fontsize=7,
         frameon=False,
     )
-    fig.suptitle(f"{title}: K={k_modes} modes and their final boxes (dotted: image edge)")
+    fig.suptitle(f"{title}: K={k_modes} modes, one scale for all panels (dotted: image edge)")
     fig.tight_layout(rect=(0, 0.12, 1, 1))
     return _save(fig, path)
 
@@ -204,6 +215,11 @@ def paper_vs_ours_figure(
 
 
 def training_curves_figure(path: str | Path, stages: Mapping[str, Mapping[str, Any]]) -> Path:
+    """``training_curves_plot`` saved to ``path``."""
+    return _save(training_curves_plot(stages), path)
+
+
+def training_curves_plot(stages: Mapping[str, Mapping[str, Any]]) -> plt.Figure:
     """One panel per training stage: ``stages[stage]["train/loss" | "val/loss" | "val/ade"]``
     = ``{"epoch": [...], "value": [...]}`` (each at the epochs it was logged), the losses on
     the left axis and the validation top-1 ADE that picks the checkpoint on the right one, in
@@ -231,7 +247,7 @@ def training_curves_figure(path: str | Path, stages: Mapping[str, Mapping[str, A
             handles, labels = handles + more_handles, labels + more_labels
         ax.legend(handles, labels, fontsize=7)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
 def reliability_figure(

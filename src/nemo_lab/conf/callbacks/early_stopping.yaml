@@ -1,8 +1,5 @@
-# Stop a stage when its validation ADE has not improved for `patience` epochs.
-early_stopping:
-  _target_: lightning.pytorch.callbacks.EarlyStopping
-  _partial_: true
-  _stage_: [monitor, patience]  # patience in epochs, as validations of the stage's interval
-  mode: min
-  patience: 5
-  min_delta: 0.0
+# The default callbacks (checkpoints, learning-rate monitor) plus early stopping on the stage's
+# validation top-1 ADE (callbacks.early_stopping.patience, in epochs).
+defaults:
+  - default
+  - parts/early_stopping

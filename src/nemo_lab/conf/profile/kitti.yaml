@@ -14,7 +14,7 @@
 # validation sequences of all four folds (experiments/README.md).
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
-  - override /callbacks: stop_early
+  - override /callbacks: early_stopping
 
 data:
   batch_size: 32

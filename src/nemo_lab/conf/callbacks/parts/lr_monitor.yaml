@@ -1,3 +1,4 @@
+# @package callbacks
 # The learning rate of every parameter group, logged each epoch (needs a logger).
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor

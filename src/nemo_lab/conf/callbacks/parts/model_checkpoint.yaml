@@ -1,3 +1,4 @@
+# @package callbacks
 # Best (lowest validation ADE) and last checkpoint of each stage: RUN/checkpoints/<stage>/
 # best-epochNNN.ckpt and last.ckpt (no '=' in the names, so they can be passed as overrides).
 model_checkpoint:
