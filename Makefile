@@ -19,7 +19,7 @@ TABLES12 = $(shell $(PYTHON) -m nemo_lab.report.paper 1 2)
 # Rows that share an ego stage train it once (run/stage_cache.py).
 SWEEP ?= hydra/launcher=joblib hydra.launcher.n_jobs=2 trainer.enable_progress_bar=false
 
-.PHONY: install test test-all train lint clean table1 table2 tables table-kitti bench
+.PHONY: install test test-all train lint clean table1 table2 tables table-kitti table-ood bench
 
 install:  ## torch first (the CPU build on disk by default; override TORCH=... for GPU), then the package
 	$(PYTHON) -m pip install "$(TORCH)"
@@ -56,6 +56,14 @@ tables:  ## Tables I and II, Table II loading Table I's ego stages
 table-kitti:  ## Tables I and II rows on KITTI tracking x sequence folds, then the report
 	$(call sweep,kitti,experiments/kitti,$(TABLES12),,data=kitti profile=kitti \
 		data.folds.index=$(KITTI_FOLDS),$(KITTI_SEEDS))
+
+# Out of distribution: every left-turn video is the test split, none trains or validates
+# (data.split.held_out), so epistemic uncertainty has something to detect: RNN-A against
+# RNN-AE, beside Const-Vel and ridge.
+OOD_ROWS = rnn_ae,rnn_a,const_vel,ridge
+OOD_SEEDS ?= 0,1
+table-ood:  ## RNN-A and RNN-AE tested on a manoeuvre never trained on (left turns), then the report
+	$(call sweep,ood,experiments/ood,$(OOD_ROWS),table=2,data.split.held_out=left,$(OOD_SEEDS))
 
 # $(1) sweep name, $(2) report folder, $(3) experiments, $(4) report options, $(5) overrides,
 # $(6) seeds.

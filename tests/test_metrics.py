@@ -57,6 +57,31 @@ def test_best_of_k_and_fiou_match_numpy_in_several_updates():
     np.testing.assert_allclose([out["ade"], out["fde"], out["fiou"]], [ade, fde, fiou], rtol=1e-9)
 
 
+def test_scene_best_of_k_picks_one_mode_a_scene_and_matches_numpy():
+    from nemo_lab.metrics.classes import SceneBestOfK
+
+    rng = np.random.default_rng(1)
+    pred = rng.normal(0, 5, (9, 4, 6, 2))
+    target = rng.normal(0, 5, (9, 6, 2))
+    scene = np.array([7, 7, 7, 2, 2, 9, 9, 9, 9])  # ids need not be ordered or dense
+    metric = SceneBestOfK()
+    metric.update(Scored(torch.tensor(pred), torch.tensor(target), scene=torch.tensor(scene)))
+    out = metric.compute()
+    err = np.sqrt(((pred - target[:, None]) ** 2).sum(-1))  # (B, K, T)
+    ade, fde = [], []
+    for s in np.unique(scene):
+        rows = np.flatnonzero(scene == s)
+        k = int(np.argmin(err[rows].mean(-1).sum(0)))
+        ade += list(err[rows, k].mean(-1))
+        fde += list(err[rows, k, -1])
+    np.testing.assert_allclose([out["ade_scene"], out["fde_scene"]], [np.mean(ade), np.mean(fde)])
+    per_agent, _, _ = _numpy_best_of_k(pred, target)
+    assert per_agent < np.mean(ade)  # a mode per agent is never worse; here strictly better
+    alone = SceneBestOfK()
+    alone.update(Scored(torch.tensor(pred), torch.tensor(target), scene=torch.arange(9)))
+    np.testing.assert_allclose(alone.compute()["ade_scene"], per_agent)  # one agent a scene
+
+
 def test_calibration_matches_numpy():
     rng = np.random.default_rng(1)
     mean = rng.normal(size=(500, 2))

@@ -105,3 +105,14 @@ def test_the_readme_lists_every_key_of_the_metric_registry():
                 metric.key,
                 STREAMS[stream].unit,
             )
+
+
+def test_every_module_stays_small_enough_to_read():
+    """A module has one job; the house rule is at most 350 lines (issue 26)."""
+    package = Path(__file__).resolve().parents[1] / "src" / "nemo_lab"
+    long = {
+        str(path.relative_to(package)): n
+        for path in package.rglob("*.py")
+        if (n := len(path.read_text().splitlines())) > 350
+    }
+    assert not long, long

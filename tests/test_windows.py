@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nemo_lab.data.splits import split_folds, split_videos
+from nemo_lab.core.errors import ConfigError
+from nemo_lab.data.splits import split_folds, split_held_out, split_videos
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows, window_rows
 
 
@@ -61,6 +63,30 @@ def test_split_is_by_video_disjoint_and_seeded():
     assert a == b and a != c
     assert sorted(a["train"] + a["val"] + a["test"]) == list(range(50))
     assert len(a["test"]) == 10 and len(a["val"]) == 10
+
+
+def test_a_held_out_kind_of_video_is_the_whole_test_split_and_nothing_else():
+    ids = [f"video_{i:04d}_{kind}" for i, kind in enumerate(["left", "right", "straight"] * 7)]
+    split = split_held_out(ids, "left", 0.2, seed=0)
+    assert split["test"] == [i for i, v in enumerate(ids) if "left" in v]
+    assert not {i for name in ("train", "val") for i in split[name]} & set(split["test"])
+    assert sorted(split["train"] + split["val"] + split["test"]) == list(range(21))
+    assert len(split["val"]) == 3 and split == split_held_out(ids, "left", 0.2, seed=0)
+    for bad, says in (("u_turn", "in no video id"), ("video", "leaving 0")):
+        with pytest.raises(ConfigError, match=says):
+            split_held_out(ids, bad, 0.2, seed=0)
+
+
+def test_the_synthetic_world_holds_out_a_manoeuvre():
+    from nemo_lab.data.loading import load_data
+    from tests.conftest import compose_config
+
+    cfg = compose_config(
+        "data.split.held_out=left", "data.synthetic.videos=12", "data.synthetic.seed=5"
+    )
+    splits = load_data(cfg.data).description["splits"]
+    assert splits["test"] and all(v.endswith("_left") for v in splits["test"])
+    assert not any(v.endswith("_left") for v in splits["train"] + splits["val"])
 
 
 @settings(max_examples=200, deadline=None)

@@ -31,11 +31,15 @@ class BadTrackPolicy(StrEnum):
 
 @dataclass
 class SplitConfig:
-    """Split by video (never by window), seeded: fractions of videos for validation and test."""
+    """Split by video (never by window), seeded: fractions of videos for validation and test.
+    ``held_out``: a text of video ids (the synthetic world's manoeuvre, ``left``); the videos
+    whose id holds it are the whole test split, out of distribution (nothing like them trains
+    or validates), the others are split into train and validation by ``val_fraction``."""
 
     val_fraction: float = 0.15
     test_fraction: float = 0.15
     seed: int = 0
+    held_out: str | None = None
 
 
 @dataclass

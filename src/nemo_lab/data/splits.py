@@ -1,13 +1,14 @@
 """Which recordings train, validate and test: never windows of one video in two splits.
 
-Three ways, by config: a seeded random split of videos (``data.split``); explicit sequence
-numbers (``data.sequences``, disjoint); sequence-level cross-validation (``data.folds``): the
-videos are dealt into ``count`` folds balanced by their number of box windows (largest first,
-each to the lightest fold), and fold ``index`` tests on its own videos, validates on the next
-fold's and trains on the rest, so every test video is one the model never trained or validated
-on; development videos (``data.folds.dev``, where defaults are chosen) are never a test or
-validation video of a fold, and ``data.folds.index=dev`` is their own split. Every split must
-be non-empty.
+Three ways, by config: a seeded random split of videos (``data.split``; with
+``data.split.held_out`` the videos of one kind are an out-of-distribution test split); explicit
+sequence numbers (``data.sequences``, disjoint); sequence-level cross-validation
+(``data.folds``): the videos are dealt into ``count`` folds balanced by their number of box
+windows (largest first, each to the lightest fold), and fold ``index`` tests on its own videos,
+validates on the next fold's and trains on the rest, so every test video is one the model never
+trained or validated on; development videos (``data.folds.dev``, where defaults are chosen) are
+never a test or validation video of a fold, and ``data.folds.index=dev`` is their own split.
+Every split must be non-empty.
 """
 
 from __future__ import annotations
@@ -39,6 +40,34 @@ def split_videos(
         "test": sorted(order[:n_test].tolist()),
         "val": sorted(order[n_test : n_test + n_val].tolist()),
         "train": sorted(order[n_test + n_val :].tolist()),
+    }
+
+
+def split_held_out(
+    video_ids: Sequence[str], held_out: str, val_fraction: float, seed: int
+) -> dict[str, list[int]]:
+    """The videos whose id holds ``held_out`` test; the others train and validate (seeded)."""
+    test = [i for i, video in enumerate(video_ids) if held_out in video]
+    rest = np.array([i for i, video in enumerate(video_ids) if held_out not in video])
+    if not held_out or not test:
+        example = video_ids[0] if video_ids else "none"
+        raise ConfigError(
+            "data.split.held_out",
+            f"{held_out!r} is in no video id (first: {example!r})",
+            "a text some video ids hold (the synthetic world's: a manoeuvre, e.g. 'left')",
+        )
+    if len(rest) < 2:
+        raise ConfigError(
+            "data.split.held_out",
+            f"{held_out!r} holds {len(test)} of {len(video_ids)} videos, leaving {len(rest)}",
+            "a text that leaves at least two videos to train and validate on",
+        )
+    order = rest[np.random.default_rng(seed).permutation(len(rest))]
+    n_val = min(len(rest) - 1, max(1, round(val_fraction * len(rest))))
+    return {
+        "test": test,
+        "val": sorted(order[:n_val].tolist()),
+        "train": sorted(order[n_val:].tolist()),
     }
 
 

@@ -191,6 +191,7 @@ class BoxTask(ForecastTask):
             group=batch.video,
             probabilities=forecast.probabilities,
             dt=self.dt,
+            scene=batch.scene,
         )
 
     def decode_loss(self, batch: Batch, validating: bool) -> tuple[torch.Tensor, dict]:

@@ -11,14 +11,12 @@ import torch
 from torchmetrics import Metric
 
 from nemo_lab.metrics.functional import (
-    COVERAGE_LEVELS,
     best_of_k,
     brier_min_fde,
-    calibration,
     chosen,
     displacement,
     final_ious,
-    mixture_nll,
+    scene_best_of_k,
 )
 
 
@@ -53,7 +51,9 @@ class Scored:
     - ``equal_k``: the same batch with K guesses for every row (a row whose modes do not
       differ: K draws of the Gaussian of its own errors), or None;
     - ``priors``: the same batch forecast with other ego priors, by name (``true_ego``,
-      ``constant_ego``), or None.
+      ``constant_ego``), or None;
+    - ``scene`` (B,): each sample's scene (the agents forecast with one set of ego futures), or
+      None.
     """
 
     paths: torch.Tensor
@@ -67,6 +67,7 @@ class Scored:
     dt: float | None = None
     equal_k: Scored | None = None
     priors: dict[str, Scored] | None = None
+    scene: torch.Tensor | None = None
 
 
 class SummedMetric(Metric):
@@ -236,6 +237,24 @@ class EqualK(BestOfK):
         return {f"{name}_eqk": means[name] for name in names}
 
 
+class SceneBestOfK(SummedMetric):
+    """Scene-consistent best-of-K: one mode for every agent of a scene (the lowest summed ADE
+    over them), its ADE and FDE per agent: ``ade_scene``, ``fde_scene``. The agents of a frame
+    share their K ego futures, so mode k of every agent is one world: this oracle picks a world,
+    not a mode per agent (per-agent best-of-K, ``BestOfK``, is never worse)."""
+
+    higher_is_better = False
+    VALUES = ("ade_scene", "fde_scene")
+
+    def applies(self, scored: Scored) -> bool:
+        return scored.scene is not None
+
+    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
+        dist = displacement(scored.paths, scored.target)
+        ade, fde = chosen(dist, scene_best_of_k(dist, scored.scene))
+        return {"ade_scene": ade, "fde_scene": fde}
+
+
 class PriorTop1(SummedMetric):
     """Top-1 ADE and FDE of the batch forecast with each of ``priors`` as the ego prior
     (``Scored.priors``): ``ade_top1_<prior>``, ``fde_top1_<prior>``. Beside the model's own
@@ -264,124 +283,6 @@ class PriorTop1(SummedMetric):
                 top = alt.scores.argmax(1)
             out[f"ade_top1_{name}"], out[f"fde_top1_{name}"] = chosen(dist, top)
         return out
-
-
-class GaussianCalibration(SummedMetric):
-    """The predictive distribution of Eq. 4 (one normal per Gaussian pair, its standard
-    deviations scaled by the pair's one validation-fitted temperature): the mean NLL of the
-    truth, summed over the pairs (the box's centre plus its size); for the first pair the share
-    of true points inside the ellipse of every ``COVERAGE_LEVELS`` level, with that
-    temperature and without it (``raw``), and each step's coverage (``reliability()``).
-    ``min_variance`` is added to both variances before scoring, so a collapsed covariance cannot
-    make the NLL unbounded."""
-
-    higher_is_better = None
-
-    def __init__(self, min_variance: float = 1e-9, pairs: int = 1, groups: int = 0, **kwargs):
-        if min_variance <= 0:
-            raise ValueError(f"min_variance must be positive, got {min_variance}")
-        self.min_variance = min_variance
-        self.pairs = pairs
-        levels = range(len(COVERAGE_LEVELS))
-        self.VALUES = (
-            *(f"nll_{i}" for i in range(pairs)),
-            *(f"inside_{j}" for j in levels),
-            *(f"raw_inside_{j}" for j in levels),
-        )
-        super().__init__(groups, **kwargs)
-        self.add_state("step_inside", default=torch.zeros(0), dist_reduce_fx="sum")
-        self.add_state("step_count", default=torch.zeros(0), dist_reduce_fx="sum")
-
-    def applies(self, scored: Scored) -> bool:
-        return bool(scored.pairs)
-
-    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
-        if len(scored.pairs) != self.pairs:
-            raise ValueError(f"expected {self.pairs} Gaussian pairs, got {len(scored.pairs)}")
-        out = {}
-        for i, pair in enumerate(scored.pairs):
-            if pair.mean.shape != pair.target.shape or pair.cov.shape != (*pair.mean.shape, 2):
-                raise ValueError(
-                    f"expected mean (..., 2), cov (..., 2, 2), target like mean; got "
-                    f"{tuple(pair.mean.shape)}, {tuple(pair.cov.shape)}, {tuple(pair.target.shape)}"
-                )
-            mean, cov, target = pair.mean.double(), pair.cov.double(), pair.target.double()
-            nll, inside = calibration(mean, cov, target, self.min_variance, pair.temperature)
-            out[f"nll_{i}"] = nll
-            if i == 0:
-                _, raw = calibration(mean, cov, target, self.min_variance, 1.0)
-                for j in range(len(COVERAGE_LEVELS)):
-                    out[f"inside_{j}"], out[f"raw_inside_{j}"] = inside[j], raw[j]
-                self._steps(inside)
-        return out
-
-    def _steps(self, inside: torch.Tensor) -> None:
-        """Per level and step: how many true points were inside (for the reliability figure);
-        ``inside`` is (levels, B, T) (or (levels, B): one step)."""
-        inside = inside if inside.ndim == 3 else inside[..., None]
-        per_step = inside.double().sum(1)  # (levels, T)
-        count = torch.full((inside.shape[-1],), float(inside.shape[1]), dtype=torch.float64)
-        if self.step_inside.numel() == 0:
-            self.step_inside = torch.zeros_like(per_step)
-            self.step_count = torch.zeros_like(count)
-        self.step_inside += per_step
-        self.step_count += count
-
-    def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        total = means["nll_0"]
-        for i in range(1, self.pairs):
-            total = total + means[f"nll_{i}"]
-        out = {"nll": total}
-        for prefix, name in (("inside", "coverage"), ("raw_inside", "coverage_raw")):
-            shares = [means[f"{prefix}_{j}"] for j in range(len(COVERAGE_LEVELS))]
-            out[f"{name}_1sigma"], out[f"{name}_2sigma"] = shares[0], shares[3]
-            gaps = [
-                abs(share - level) for share, level in zip(shares, COVERAGE_LEVELS, strict=True)
-            ]
-            out[f"{name}_gap"] = torch.stack(gaps).amax(0)
-        return out
-
-    def reliability(self) -> dict[str, list]:
-        """Per ``COVERAGE_LEVELS`` level, the share of true points inside its ellipse at each
-        step (calibrated): the reliability of the distribution over the horizon."""
-        coverage = self.step_inside / self.step_count.clamp_min(1)
-        return {
-            "levels": [round(level, 4) for level in COVERAGE_LEVELS],
-            "coverage": [[round(float(v), 4) for v in row] for row in coverage],
-        }
-
-
-class MixtureNLL(SummedMetric):
-    """NLL of the truth under Eq. 4's mixture itself (each mode's normal, with its probability
-    or equal weights; the temperature of the pair), summed over the pairs: a proper score of
-    the forecast's density, not of one normal of its two moments. Only for forecasts whose
-    modes carry a covariance."""
-
-    higher_is_better = False
-
-    def __init__(self, min_variance: float = 1e-9, pairs: int = 1, groups: int = 0, **kwargs):
-        self.min_variance, self.pairs = min_variance, pairs
-        self.VALUES = tuple(f"mixture_{i}" for i in range(pairs))
-        super().__init__(groups, **kwargs)
-
-    def applies(self, scored: Scored) -> bool:
-        return bool(scored.pairs) and all(p.mode_covs is not None for p in scored.pairs)
-
-    def values(self, scored: Scored) -> dict[str, torch.Tensor]:
-        out = {}
-        for i, pair in enumerate(scored.pairs):
-            out[f"mixture_{i}"] = mixture_nll(
-                pair.target.double(),
-                pair.mode_means.double(),
-                pair.mode_covs.double(),
-                scored.probabilities,
-                self.min_variance,
-                pair.temperature,
-            )
-        return out
-
-    def derived(self, means: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        return {"nll_mixture": sum(means[f"mixture_{i}"] for i in range(self.pairs))}
 
 
 class MinErrorCurve(Metric):

@@ -46,6 +46,21 @@ def best_of_k(
     return ade_all[rows, best], dist[rows, best, -1], best
 
 
+def scene_best_of_k(dist: torch.Tensor, scene: torch.Tensor) -> torch.Tensor:
+    """The mode (B,) of each sample's scene with the lowest summed ADE over the scene's samples:
+    one oracle choice for all agents conditioned on one set of ego futures.
+
+    Args:
+        dist: (B, K, T) per-step displacement errors.
+        scene: (B,) each sample's scene id.
+    """
+    _, member = torch.unique(scene, return_inverse=True)
+    ade = dist.mean(-1)
+    summed = torch.zeros(int(member.max()) + 1, ade.shape[1], dtype=ade.dtype, device=ade.device)
+    summed.index_add_(0, member, ade)
+    return summed.argmin(1)[member]
+
+
 def chosen(dist: torch.Tensor, mode: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """ADE (B,) and FDE (B,) of ``mode`` (B,) from distances (B, K, T)."""
     rows = _rows(dist)

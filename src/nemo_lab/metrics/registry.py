@@ -18,14 +18,8 @@ import torch
 from torch import nn
 from torchmetrics import Metric
 
-from nemo_lab.metrics.classes import (
-    BestOfK,
-    EqualK,
-    GaussianCalibration,
-    MixtureNLL,
-    PriorTop1,
-    Scored,
-)
+from nemo_lab.metrics.classes import BestOfK, EqualK, PriorTop1, SceneBestOfK, Scored
+from nemo_lab.metrics.distribution import GaussianCalibration, MixtureNLL
 
 
 @dataclass(frozen=True)
@@ -145,6 +139,10 @@ def _prior(stream: str, groups: int, context: MetricContext) -> Metric:
     return PriorTop1(PRIORS, groups=groups)
 
 
+def _scene(stream: str, groups: int, context: MetricContext) -> Metric:
+    return SceneBestOfK(groups=groups)
+
+
 # The metric groups: name -> (stream, groups, context) -> the Metric that computes their values.
 GROUPS: dict[str, Callable[[str, int, MetricContext], Metric]] = {
     "best_of_k": _best_of_k,
@@ -152,6 +150,7 @@ GROUPS: dict[str, Callable[[str, int, MetricContext], Metric]] = {
     "calibration": _calibration,
     "mixture": _mixture,
     "prior": _prior,
+    "scene": _scene,
 }
 
 
@@ -204,6 +203,9 @@ METRICS: list[MetricDef] = [
         for p in PRIORS
         for m in ("ade", "fde")
     ),
+    # one oracle choice per scene (the agents of a frame share their ego futures)
+    MetricDef("ade_{unit}_scene", "ADE scene", "scene", "ade_scene", streams=("box",)),
+    MetricDef("fde_{unit}_scene", "FDE scene", "scene", "fde_scene", streams=("box",)),
     # more of the field's measures
     MetricDef("min_fde_{unit}", "minFDE", "best_of_k", "min_fde"),
     MetricDef("max_fiou", "max FIOU", "best_of_k", "max_fiou", True, ("box",), False),

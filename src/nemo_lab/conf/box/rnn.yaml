@@ -35,8 +35,9 @@ net:
   mean_first: ${sampler.mean_first}
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
   nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
-  mean_loss: nll        # Gaussian heads: nll (the means by the beta-NLL too) | mse (the means by
-                        # squared error, the spread by the NLL at the detached means)
+  mean_loss: mse        # Gaussian heads: mse (the means by squared error, the spread by the NLL
+                        # at the detached means; chosen on validation top-1) | nll (the means by
+                        # the beta-NLL too)
   inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop

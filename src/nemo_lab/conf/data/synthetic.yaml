@@ -9,6 +9,8 @@ split:
   val_fraction: 0.15
   test_fraction: 0.15
   seed: 0
+  held_out: null  # a manoeuvre (left, right, straight, stop_and_go, slow_down): its videos
+                  # are the test split, out of distribution; the rest train and validate
 synthetic:
   videos: 230
   seed: 0

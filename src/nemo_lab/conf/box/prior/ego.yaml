@@ -3,3 +3,6 @@
 prior: ego
 net:
   ego_dim: ${ego.odometry.dim}
+task:
+  prior_schedule: [1.0, 0.0]  # the true future ego first, the ego stream's own samples by the
+                              # last epoch (chosen on validation: experiments/README.md)
