@@ -61,7 +61,7 @@ table-kitti:  ## Tables I and II rows on KITTI tracking x sequence folds, then t
 # (data.split.held_out), so epistemic uncertainty has something to detect: RNN-A against
 # RNN-AE, beside Const-Vel and ridge.
 OOD_ROWS = rnn_ae,rnn_a,const_vel,ridge
-OOD_SEEDS ?= 0,1
+OOD_SEEDS ?= 0
 table-ood:  ## RNN-A and RNN-AE tested on a manoeuvre never trained on (left turns), then the report
 	$(call sweep,ood,experiments/ood,$(OOD_ROWS),table=2,data.split.held_out=left,$(OOD_SEEDS))
 
