@@ -115,3 +115,14 @@ def test_every_callbacks_choice_keeps_the_checkpoints():
     for choice in choices:
         cfg = compose_config("+experiment=rnn_np", f"callbacks={choice}")
         assert "model_checkpoint" in cfg.callbacks, choice
+
+
+@pytest.mark.parametrize("preset", [(), ("data=kitti", "profile=kitti"), ("profile=paper",)])
+def test_every_table_row_passes_the_start_up_checks_under_every_profile(preset):
+    """A profile's setting must suit every row it is used with (baselines have no mean loss)."""
+    from nemo_lab.report.paper import TABLES
+    from nemo_lab.run.checks import check_config
+
+    for table in TABLES.values():
+        for row in table.rows:
+            check_config(compose_config(f"+experiment={row.experiment}", *preset))

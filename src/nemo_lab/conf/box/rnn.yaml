@@ -8,6 +8,9 @@ defaults:
   - prior: none
 stream: rnn
 inputs: absolute        # absolute (the paper's FOL) | relative (no motion in, none out: FOLNet)
+mean_loss: mse          # Gaussian heads: mse (the means by squared error, the spread by the NLL
+                        # at the detached means; chosen on validation top-1) | nll (the means by
+                        # the beta-NLL too)
 size:  # the one place a learned stream's sizes are set (the net gets them; profiles and
        # debug presets set them here)
   embed_dim: 32
@@ -35,9 +38,7 @@ net:
   mean_first: ${sampler.mean_first}
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
   nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
-  mean_loss: mse        # Gaussian heads: mse (the means by squared error, the spread by the NLL
-                        # at the detached means; chosen on validation top-1) | nll (the means by
-                        # the beta-NLL too)
+  mean_loss: ${box.mean_loss}
   inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop

@@ -29,9 +29,8 @@ box:
   optimizer:
     lr: 1.4e-3
   lr_schedule: {every_epochs: 20, factor: 0.5}
-  net:
-    mean_loss: nll  # the means by the beta-NLL and no true-future schedule: on the development
-  task:             # split, the synthetic world's choices (mse, [1, 0]) lost 1.6 px top-1 ADE
+  mean_loss: nll   # the means by the beta-NLL and no true-future schedule: on the development
+  task:            # split, the synthetic world's choices (mse, [1, 0]) lost 1.6 px top-1 ADE
     prior_schedule: null
 callbacks:
   early_stopping:
