@@ -132,7 +132,10 @@ class Bivariate:
 
 
 def mixture_moments(
-    means: torch.Tensor, covs: torch.Tensor | None, dim: int = 1
+    means: torch.Tensor,
+    covs: torch.Tensor | None,
+    dim: int = 1,
+    weights: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Eq. 4: mean and total covariance over N samples along ``dim``.
 
@@ -140,11 +143,21 @@ def mixture_moments(
     aleatoric covariances (..., N, ..., 2, 2) or None for point predictions. Returns the mean
     and ``E[(y - mu)(y - mu)^T] + E[Sigma]`` (the epistemic spread plus the mean aleatoric
     part). Centred first: ``E[y y^T] - mu mu^T`` cancels catastrophically for modes that nearly
-    agree far from the origin (boxes at 1000 px) and can come out indefinite.
+    agree far from the origin (boxes at 1000 px) and can come out indefinite. ``weights``
+    (the dimensions of ``means`` up to ``dim`` inclusive, summing to 1 along ``dim``): the
+    samples' probabilities (a mixture head's), None for equal ones.
     """
-    mu = means.mean(dim)
+    if weights is None:
+        mu = means.mean(dim)
+        centred = means - mu.unsqueeze(dim)
+        total = (centred.unsqueeze(-1) * centred.unsqueeze(-2)).mean(dim)
+        if covs is not None:
+            total = total + covs.mean(dim)
+        return mu, total
+    w = weights.to(means).reshape(*weights.shape, *[1] * (means.dim() - weights.dim()))
+    mu = (w * means).sum(dim)
     centred = means - mu.unsqueeze(dim)
-    total = (centred.unsqueeze(-1) * centred.unsqueeze(-2)).mean(dim)
+    total = (w[..., None] * centred.unsqueeze(-1) * centred.unsqueeze(-2)).sum(dim)
     if covs is not None:
-        total = total + covs.mean(dim)
+        total = total + (w[..., None] * covs).sum(dim)
     return mu, total

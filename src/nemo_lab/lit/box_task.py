@@ -70,6 +70,7 @@ class BoxTask(ForecastTask):
         self.box_epistemic = bool(getattr(self.box, "mc_dropout", False))
         self.ego_aleatoric = self.ego is not None and self.ego.gaussian
         self.ego_epistemic = self.ego is not None and self.ego.mc_dropout
+        self.ego_multimodal = self.ego is not None and self.ego.multimodal
         self.ego_weight, self.box_weight = ego_weight, box_weight
         self.data_scale: torch.Tensor | None = None  # model px per data px (x, y), see below
         self.prior_schedule, self.detach_prior = prior_schedule, detach_prior
@@ -88,8 +89,11 @@ class BoxTask(ForecastTask):
 
     @property
     def modes_differ(self) -> bool:
-        """Whether the K modes differ (sampled draws, dropout masks, or sampled ego priors)."""
-        ego = self.ego is not None and (self.ego_aleatoric or self.ego_epistemic)
+        """Whether the K modes differ (sampled draws, dropout masks, or ego priors that
+        differ: sampled, or a mixture's components)."""
+        ego = self.ego is not None and (
+            self.ego_aleatoric or self.ego_epistemic or self.ego_multimodal
+        )
         return self.learned and (ego or self.box_aleatoric or self.box_epistemic)
 
     def nets(self) -> dict[str, torch.nn.Module]:
@@ -233,7 +237,8 @@ class BoxTask(ForecastTask):
         else:
             teacher = self.ego.norm(future)
             ego_out = loss_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
-        prior = ego_out.values.detach() if self.detach_prior else ego_out.values
+        prior = self.ego.one_future(ego_out, draw=not validating)
+        prior = prior.detach() if self.detach_prior else prior
         true_prob = self.scheduled(self.prior_schedule, validating)
         if true_prob:
             use_true = torch.rand(len(scenes), device=prior.device) < true_prob

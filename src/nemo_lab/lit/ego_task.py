@@ -60,6 +60,7 @@ class EgoTask(ForecastTask):
         self.in_metres = odometry == "imu"
         self.aleatoric = aleatoric
         self.epistemic = bool(getattr(model, "mc_dropout", False))
+        self.multimodal = bool(getattr(model, "multimodal", False))
 
     @property
     def monitor(self) -> str:
@@ -76,8 +77,9 @@ class EgoTask(ForecastTask):
 
     @property
     def modes_differ(self) -> bool:
-        """Whether the K modes differ (Gaussian draws or dropout masks of a learned stream)."""
-        return self.learned and (self.aleatoric or self.epistemic)
+        """Whether the K modes differ (Gaussian draws, dropout masks or mixture components of
+        a learned stream)."""
+        return self.learned and (self.aleatoric or self.epistemic or self.multimodal)
 
     @property
     def scores_anything(self) -> bool:
@@ -148,7 +150,7 @@ class EgoTask(ForecastTask):
         pairs = ()
         if forecast.covs is not None or forecast.modes_differ:
             mode_means, mode_covs = self.path_distribution(forecast)
-            mean, cov = mixture_moments(mode_means, mode_covs, dim=1)
+            mean, cov = mixture_moments(mode_means, mode_covs, 1, forecast.probabilities)
             temperature = float(self.temperature[0])
             pairs = (Pair(mean, cov, target, temperature, mode_means, mode_covs),)
         return Scored(

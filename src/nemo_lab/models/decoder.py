@@ -121,7 +121,7 @@ class Decoder(nn.Module):
                 mean = value = self._means(raw, base)
                 if per_step_draws:
                     dists = [self._pair(raw, i, base) for i in range(self.pairs)]
-                    value = self._drawn(dists, [None] * self.pairs)
+                    value = self.drawn(dists, [None] * self.pairs)
                     values.append(value)
                 prev = mean if self.sampler == "per_mode" else value
                 raws.append(raw)
@@ -144,7 +144,7 @@ class Decoder(nn.Module):
             dists = tuple(self._pair(raw, i, stacked_base) for i in range(self.pairs))
         stacked_values = torch.stack(values, 1) if per_step_draws else stacked_means
         if noise is not None:  # per-mode draws are not fed back: taken once, from all steps
-            stacked_values = self._drawn(dists, [eps[:, None] for eps in noise])
+            stacked_values = self.drawn(dists, [eps[:, None] for eps in noise])
         return StreamOutput(stacked_values, stacked_means, dists, modes)
 
     def can_share(self, sample: bool, teacher: torch.Tensor | None) -> bool:
@@ -153,7 +153,7 @@ class Decoder(nn.Module):
         fed_back = sample and self.pairs and self.sampler != "per_mode"
         return not self.dropout.active and not fed_back and teacher is None
 
-    def _drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:
+    def drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:
         """One draw of each sampled pair (``noise`` per pair, None: fresh), the others' means."""
         drawn = [
             d.sample(e) if i < self.sampled_pairs else d.mu

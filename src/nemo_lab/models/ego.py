@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Annotated, Literal
 
 import torch
@@ -11,7 +12,11 @@ from nemo_lab.core.arguments import Bounds
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
+from nemo_lab.models.mixture import MixtureHead, ranked_modes
 from nemo_lab.models.registry import Fraction, Steps, Units, register_net
+
+# The most components a mixture head may have (far above any useful setting).
+MAX_COMPONENTS = 64
 
 
 @register_net
@@ -25,6 +30,9 @@ class EgoMotionNet(nn.Module):
     or with ``mean_loss="mse"`` the means by squared error and the spread by the NLL).
     ``head="residual"``: the head predicts the change from the last observed odometry, so an
     untrained head forecasts Const-Vel; ``"absolute"`` predicts the odometry itself.
+    ``components`` > 1: a mixture head (``models.mixture``): that many decoded futures with
+    probabilities, trained by relaxed winner-takes-all (``wta_relax``) and cross-entropy; a
+    forecast's modes are its components by probability.
     """
 
     def __init__(
@@ -41,6 +49,8 @@ class EgoMotionNet(nn.Module):
         mean_first: bool = False,
         nll_beta: Fraction = 0.5,
         mean_loss: Literal["nll", "mse"] = "nll",
+        components: Annotated[int, Bounds(1, MAX_COMPONENTS)] = 1,
+        wta_relax: Fraction = 0.05,
     ):
         super().__init__()
         if mean_loss not in ("nll", "mse"):
@@ -71,6 +81,9 @@ class EgoMotionNet(nn.Module):
             sampler=sampler,
             mean_first=mean_first,
         )
+        self.mixture = None
+        if components > 1:
+            self.mixture = MixtureHead(hidden_dim, components, wta_relax)
 
     kind = "network"
 
@@ -85,19 +98,29 @@ class EgoMotionNet(nn.Module):
         """Whether the modes differ by their dropout masks at test (epistemic rows)."""
         return self.decoder.dropout.mc and self.decoder.dropout.p > 0
 
+    @property
+    def multimodal(self) -> bool:
+        """Whether the forecast's modes are a mixture head's components."""
+        return self.mixture is not None
+
     def forward(
         self,
         past: torch.Tensor,
-        modes: int = 1,
+        modes: int | None = None,
         sample: bool = False,
         teacher: torch.Tensor | None = None,
         teacher_prob: float = 1.0,
     ) -> StreamOutput:
         """Decode ``modes`` futures per agent; ``teacher`` (B, T_pred, D), the normalised true
-        future, is fed back instead of the own output with probability ``teacher_prob``."""
+        future, is fed back instead of the own output with probability ``teacher_prob``.
+        ``modes=None`` (training): one future, or a mixture head's M components as decoded
+        (with their logits, for the loss)."""
         x = self.norm(past)
         _, h = self.encoder(self.embed(x))
         h, prev = h[-1], x[:, -1]
+        if self.mixture is not None:
+            return self._mixture(h, prev, modes, sample, teacher, teacher_prob)
+        modes = 1 if modes is None else modes
         shared = modes > 1 and self.decoder.can_share(sample, teacher)
         if not shared:  # each mode its own rollout (a dropout mask, fed-back draws)
             h, prev = h.repeat_interleave(modes, 0), prev.repeat_interleave(modes, 0)
@@ -116,10 +139,61 @@ class EgoMotionNet(nn.Module):
             shared=shared,
         )
 
+    def _mixture(
+        self,
+        h: torch.Tensor,
+        prev: torch.Tensor,
+        modes: int | None,
+        sample: bool,
+        teacher: torch.Tensor | None,
+        teacher_prob: float,
+    ) -> StreamOutput:
+        """The M components decoded together (each its own state offset), then, for a
+        forecast (``modes`` given), ranked into ``modes`` modes."""
+        components = self.mixture.components
+        logits = self.mixture.logits(h)
+        prev = prev.repeat_interleave(components, 0)
+        if teacher is not None:
+            teacher = teacher.repeat_interleave(components, 0)
+        out = self.decoder(  # per-mode draws are taken after ranking; fed-back ones here
+            self.mixture.states(h),
+            prev,
+            self.t_pred,
+            components,
+            sample and self.decoder.sampler != "per_mode",
+            teacher,
+            base=prev if self.residual else None,
+            teacher_prob=teacher_prob,
+        )
+        if modes is None:
+            return replace(out, logits=logits)
+        draw = self.decoder.drawn if sample else None
+        return ranked_modes(out, logits, modes, draw)
+
+    def one_future(self, out: StreamOutput, draw: bool) -> torch.Tensor:
+        """One future per agent (B, T, D) of a training decode (``modes=None``): its values, or
+        for a mixture head one component's, drawn by probability (``draw``) or the most
+        probable (the prior the box stream trains on)."""
+        if out.logits is None:
+            return out.values
+        if draw:
+            chosen = torch.multinomial(out.logits.detach().softmax(1), 1)[:, 0]
+        else:
+            chosen = out.logits.argmax(1)
+        rows = torch.arange(out.logits.shape[0], device=chosen.device) * out.modes + chosen
+        return out.values[rows]
+
     def loss(self, out: StreamOutput, future: torch.Tensor) -> torch.Tensor:
         """Gaussian loss (aleatoric rows, ``mean_loss``) or MSE, in normalised units, averaged
-        over steps."""
+        over steps; a mixture head's relaxed winner-takes-all over its components."""
         target = self.norm(future).repeat_interleave(out.modes, 0)
+        if out.logits is not None:
+            if out.dists is not None:
+                per_step = out.dists[0].loss(target, self.mean_loss, self.nll_beta)
+            else:
+                per_step = (out.means - target).pow(2).mean(-1)
+            per_component = per_step.mean(-1).reshape(-1, out.modes)
+            return self.mixture.loss(per_component, out.logits)
         if out.dists is not None:
             return out.dists[0].loss(target, self.mean_loss, self.nll_beta).mean()
         return (out.means - target).pow(2).mean()
@@ -137,4 +211,4 @@ class EgoMotionNet(nn.Module):
         if out.dists is not None:
             phys = out.dists[0].affine(self.norm.std, self.norm.mean)
             covs = unfold(phys.covariance()).unsqueeze(3)
-        return Forecast(values, means, covs, modes_differ)
+        return Forecast(values, means, covs, modes_differ, out.probabilities)

@@ -13,12 +13,16 @@ from nemo_lab.core.gaussian import Bivariate, mixture_moments
 
 @dataclass(frozen=True)
 class StreamOutput:
-    """A stream's decoded modes in normalised units, folded as (B * K, T, D)."""
+    """A stream's decoded modes in normalised units, folded as (B * K, T, D). A mixture head
+    (``models.mixture``) adds its components' ``logits`` (B, M; training, the K = M components
+    as decoded) or the modes' ``probabilities`` (B, K; a forecast, modes by probability)."""
 
     values: torch.Tensor
     means: torch.Tensor
     dists: tuple[Bivariate, ...] | None
     modes: int
+    logits: torch.Tensor | None = None
+    probabilities: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
@@ -41,7 +45,8 @@ class Forecast:
     probabilities: torch.Tensor | None = None
 
     def predictive(self, pair: int = 0) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """Eq. 4 over the K modes for Gaussian pair ``pair``: mean (B, T, 2), cov (B, T, 2, 2).
+        """Eq. 4 over the K modes (weighted by their probabilities, where given) for Gaussian
+        pair ``pair``: mean (B, T, 2), cov (B, T, 2, 2).
 
         None for a deterministic forecast without covariance (no uncertainty to report).
         """
@@ -49,7 +54,7 @@ class Forecast:
             return None
         means = self.means[..., 2 * pair : 2 * pair + 2]
         covs = None if self.covs is None else self.covs[..., pair, :, :]
-        return mixture_moments(means, covs, dim=1)
+        return mixture_moments(means, covs, dim=1, weights=self.probabilities)
 
     def mode_scores(self, min_variance: float) -> torch.Tensor:
         """(B, K) log-likelihood of each mode's own trajectory (its first pair, e.g. the box

@@ -6,7 +6,7 @@ K futures (the paper's picture, and K times fewer ego decodes than one per agent
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import torch
@@ -61,13 +61,19 @@ class Scenes:
 
 def ego_prior(
     ego: nn.Module, ego_past: torch.Tensor, modes: int, sample: bool, scenes: Scenes | None
-) -> torch.Tensor:
+) -> tuple[torch.Tensor, torch.Tensor | None]:
     """The ego stream's ``modes`` futures of each row (B * modes, T, D), normalised, decoded
-    once per scene (None: once per row; aleatoric rows draw, when ``sample``)."""
+    once per scene (None: once per row; aleatoric rows draw, when ``sample``), and their
+    probabilities (B, modes) where the ego stream gives them (a mixture head), else None."""
     sample = sample and ego.gaussian
     if scenes is None:
-        return ego(ego_past, modes, sample=sample).values
-    return scenes.spread(ego(scenes.pasts(ego_past), modes, sample=sample).values, modes)
+        out = ego(ego_past, modes, sample=sample)
+        return out.values, out.probabilities
+    out = ego(scenes.pasts(ego_past), modes, sample=sample)
+    probabilities = out.probabilities
+    if probabilities is not None:
+        probabilities = scenes.spread(probabilities.reshape(-1), modes).reshape(-1, modes)
+    return scenes.spread(out.values, modes), probabilities
 
 
 def fixed_prior(
@@ -97,9 +103,12 @@ def forecast_boxes(
 ) -> Forecast:
     """K modes of boxes (B, K, T, 4) px. With an ego stream, its K sampled futures (decoded
     once per ``scene``) are the box decoder's priors, one per mode; ``prior``, when given,
-    conditions every mode instead (one future per row, ``fixed_prior``)."""
+    conditions every mode instead (one future per row, ``fixed_prior``). Box mode k has the
+    probability of ego mode k where the ego stream gives its modes probabilities."""
+    probabilities = None
     if prior is None and ego is not None:
         scenes = None if scene is None else Scenes.of(scene, box_past.shape[0], box_past.device)
-        prior = ego_prior(ego, ego_past, modes, sample, scenes)
+        prior, probabilities = ego_prior(ego, ego_past, modes, sample, scenes)
     out = box(box_past, flow_past, prior, modes, sample=sample and box.gaussian)
-    return box.to_forecast(out, box_past, modes_differ)
+    forecast = box.to_forecast(out, box_past, modes_differ)
+    return forecast if probabilities is None else replace(forecast, probabilities=probabilities)
