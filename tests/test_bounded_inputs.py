@@ -28,6 +28,7 @@ from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.store import read_dataset, write_dataset
 from nemo_lab.data.sources.tables import read_imu_csv, read_tracks_csv
 from nemo_lab.data.video import frame_files, read_frames
+from tests.cli import run_nemo_lab
 from tests.kitti_fixtures import write_official
 
 ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
@@ -82,19 +83,7 @@ def test_a_user_config_dir_with_an_alias_bomb_is_refused_in_one_line(tmp_path):
     folder = tmp_path / "conf" / "experiment"
     folder.mkdir(parents=True)
     (folder / "bomb.yaml").write_text("# @package _global_\n" + ALIAS_BOMB)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nemo_lab",
-            "--config-dir",
-            str(tmp_path / "conf"),
-            "experiment=bomb",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    proc = run_nemo_lab("--config-dir", str(tmp_path / "conf"), "experiment=bomb", timeout=60)
     assert proc.returncode == 1 and "bomb.yaml: config: its aliases" in proc.stderr
     assert "Traceback" not in proc.stderr
 

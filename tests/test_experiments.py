@@ -14,6 +14,7 @@ from nemo_lab.core.runfolder import CONFIG_DIR
 from nemo_lab.report.cli import report
 from nemo_lab.report.paper import TABLES, sweep_order
 from nemo_lab.run.train import run
+from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
 
 EXPERIMENTS = sorted(
@@ -21,13 +22,6 @@ EXPERIMENTS = sorted(
     for p in (CONFIG_DIR / "experiment").rglob("*.yaml")
 )
 TABLE_ROWS = [row.experiment for number in (1, 2) for row in TABLES[number].rows]
-
-
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    """``python -m nemo_lab ARGS`` in a subprocess, as a user runs it."""
-    return subprocess.run(
-        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=900
-    )
 
 
 def test_every_table_row_has_an_experiment():
@@ -70,7 +64,7 @@ def test_experiment_runs_with_smoke_profile(experiment, tmp_path):
 
 def test_cli_entry_point_writes_metrics_and_prints_table(tmp_path):
     out = tmp_path / "run"
-    proc = _cli("+experiment=rnn_ae", "debug=smoke", f"hydra.run.dir={out}")
+    proc = run_nemo_lab("+experiment=rnn_ae", "debug=smoke", f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["experiment"] == "rnn_ae" and set(metrics) >= {
@@ -110,7 +104,7 @@ def test_multirun_survives_a_failing_job_and_the_report_marks_it(tmp_path):
 def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
     """One Hydra multirun over every experiment config, as `make table1/table2` run them."""
     sweep = tmp_path / "sweep"
-    proc = _cli(
+    proc = run_nemo_lab(
         "-m",
         f"+experiment={','.join(EXPERIMENTS)}",
         "debug=smoke",

@@ -23,6 +23,7 @@ from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.runfolder import RunFolder
 from nemo_lab.run.checkpoint import load_task, read_checkpoint
 from nemo_lab.run.train import run
+from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
 
 SMOKE = ("debug=smoke", "logger=csv")
@@ -278,12 +279,6 @@ def test_a_misspelled_argument_in_an_experiment_file_is_caught_before_data(tmp_p
 # ---- user errors are one line, exit 1, and leave no empty run folder --------------------------
 
 
-def _main(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=300
-    )
-
-
 @pytest.mark.parametrize(
     ("args", "says"),
     [
@@ -295,7 +290,7 @@ def _main(*args: str) -> subprocess.CompletedProcess:
 )
 def test_cli_user_errors_are_one_line_and_leave_no_run_folder(tmp_path, args, says):
     out = tmp_path / "run"
-    proc = _main(*args, "debug=smoke", f"hydra.run.dir={out}")
+    proc = run_nemo_lab(*args, "debug=smoke", f"hydra.run.dir={out}")
     assert proc.returncode == 1
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and says in errors[0], proc.stderr[-2000:]

@@ -4,8 +4,6 @@ row as a user experiment (inheriting a row, changing a size) in a config folder 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,6 +13,7 @@ from nemo_lab.metrics.classes import Scored, SummedMetric
 from nemo_lab.metrics.registry import MetricDef, register_metric, unregister_metric
 from nemo_lab.report.cli import report
 from nemo_lab.run.train import run
+from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
 
 
@@ -61,21 +60,13 @@ def test_a_user_experiment_in_its_own_config_folder_keeps_its_size_under_smoke(t
         "box:\n  size:\n    hidden_dim: 32\n"
     )
     run_dir = tmp_path / "run"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nemo_lab",
-            "--config-dir",
-            str(tmp_path / "conf"),
-            "experiment=rnn_ae_h32",
-            "debug=smoke",
-            "logger=none",
-            f"hydra.run.dir={run_dir}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    proc = run_nemo_lab(
+        "--config-dir",
+        str(tmp_path / "conf"),
+        "experiment=rnn_ae_h32",
+        "debug=smoke",
+        "logger=none",
+        f"hydra.run.dir={run_dir}",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     stored = torch.load(run_dir / "checkpoints" / "final.ckpt", weights_only=True)

@@ -4,23 +4,17 @@ submitit launcher runs a sweep; joblib runs jobs in parallel."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
-
-def _cli(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=timeout
-    )
+from tests.cli import run_nemo_lab
 
 
 def test_ddp_two_cpu_processes_match_single_process(tmp_path):
     common = ["+experiment=const_vel_scaled", "debug=smoke", "logger=csv"]
-    single = _cli(*common, f"hydra.run.dir={tmp_path / 'single'}")
+    single = run_nemo_lab(*common, f"hydra.run.dir={tmp_path / 'single'}")
     assert single.returncode == 0, single.stderr[-2000:]
-    ddp = _cli(
+    ddp = run_nemo_lab(
         *common,
         "trainer=ddp",
         "trainer.accelerator=cpu",
@@ -39,7 +33,7 @@ def test_sweep_launchers_run_every_job(tmp_path, launcher):
     extra = (
         ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else ["hydra.launcher.timeout_min=10"]
     )
-    proc = _cli(
+    proc = run_nemo_lab(
         "-m",
         "+experiment=const_vel,ego/const_vel",
         "debug=smoke",
@@ -54,7 +48,7 @@ def test_sweep_launchers_run_every_job(tmp_path, launcher):
 
 
 def test_optuna_search_runs_trials_and_reports_the_best(tmp_path):
-    proc = _cli(
+    proc = run_nemo_lab(
         "-m",
         "hparams_search=optuna",
         "+experiment=rnn_np",

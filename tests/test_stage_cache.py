@@ -4,13 +4,12 @@ numbers are those of a sweep that trains each stage itself."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 from omegaconf import OmegaConf
 
 from nemo_lab.report.cli import report
 from nemo_lab.run.stage_cache import stage_key
+from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
 
 
@@ -30,22 +29,15 @@ def test_the_key_is_the_ego_stage_not_the_row():
 
 
 def _sweep(folder, *extra: str, experiments: str = "ego/rnn_e,rnn_ep,rnn_e") -> list[dict]:
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nemo_lab",
-            "-m",
-            f"experiment={experiments}",
-            "debug=smoke",
-            "logger=csv",
-            "hydra/launcher=joblib",
-            "hydra.launcher.n_jobs=2",
-            f"hydra.sweep.dir={folder}",
-            *extra,
-        ],
-        capture_output=True,
-        text=True,
+    proc = run_nemo_lab(
+        "-m",
+        f"experiment={experiments}",
+        "debug=smoke",
+        "logger=csv",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        f"hydra.sweep.dir={folder}",
+        *extra,
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]

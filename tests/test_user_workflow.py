@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import subprocess
 import sys
 import sysconfig
@@ -15,34 +14,23 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tests.cli import run_nemo_lab
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _cli(
-    *args: str, cwd: Path | None = None, env: dict | None = None, python: str = sys.executable
-):
-    return subprocess.run(
-        [python, "-m", "nemo_lab", *args],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        cwd=cwd,
-        env=None if env is None else {**os.environ, **env},
-    )
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> Path:
     """A smoke rnn_ae run with the default loggers (CSV + TensorBoard)."""
     folder = tmp_path_factory.mktemp("trained") / "rnn_ae"
-    proc = _cli("+experiment=rnn_ae", "debug=smoke", f"hydra.run.dir={folder}")
+    proc = run_nemo_lab("+experiment=rnn_ae", "debug=smoke", f"hydra.run.dir={folder}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return folder
 
 
 def test_eval_reproduces_the_run_and_takes_another_k_and_split(trained, tmp_path):
     before = {p: p.stat().st_mtime_ns for p in trained.rglob("*") if p.is_file()}
-    same = _cli("eval", f"ckpt={trained}", f"hydra.run.dir={tmp_path / 'same'}")
+    same = run_nemo_lab("eval", f"ckpt={trained}", f"hydra.run.dir={tmp_path / 'same'}")
     assert same.returncode == 0, same.stderr[-3000:]
     trained_metrics = json.loads((trained / "metrics.json").read_text())
     ran = trained_metrics["box"]
@@ -53,7 +41,9 @@ def test_eval_reproduces_the_run_and_takes_another_k_and_split(trained, tmp_path
         assert again["ego"][key] == trained_metrics["ego"][key], key
     assert "on the test split" in same.stdout
     assert f"wrote {tmp_path / 'same' / 'metrics.json'}" in same.stdout
-    other = _cli("eval", f"ckpt={trained}", "k=7", "split=val", f"hydra.run.dir={tmp_path / 'o'}")
+    other = run_nemo_lab(
+        "eval", f"ckpt={trained}", "k=7", "split=val", f"hydra.run.dir={tmp_path / 'o'}"
+    )
     assert other.returncode == 0, other.stderr[-3000:]
     payload = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert payload["evaluated"]["split"] == "val" and payload["k"] == 7
@@ -88,7 +78,9 @@ def test_loggers_hold_test_metrics_hparams_learning_rate_and_stream_losses(train
 @pytest.mark.parametrize("preset", ["fdr", "overfit", "profiler"])
 def test_debug_presets_run(preset, tmp_path):
     small = ["data.synthetic.videos=12", "ego.size.hidden_dim=16", "box.size.hidden_dim=16"]
-    proc = _cli("+experiment=rnn_p_imu", f"debug={preset}", *small, f"hydra.run.dir={tmp_path}")
+    proc = run_nemo_lab(
+        "+experiment=rnn_p_imu", f"debug={preset}", *small, f"hydra.run.dir={tmp_path}"
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["debug"] == preset
@@ -99,7 +91,7 @@ def test_debug_presets_run(preset, tmp_path):
 def test_optional_loggers_compose_and_a_missing_package_is_named(tmp_path):
     for name, module in (("wandb", "wandb"), ("mlflow", "mlflow")):
         out = tmp_path / name
-        proc = _cli(
+        proc = run_nemo_lab(
             "+experiment=const_vel", "debug=smoke", f"logger={name}", f"hydra.run.dir={out}"
         )
         try:
@@ -115,7 +107,7 @@ def test_optional_loggers_compose_and_a_missing_package_is_named(tmp_path):
 def test_optuna_records_a_failed_trial_and_goes_on(tmp_path):
     """A trial with ego.epochs=0 cannot run: it is recorded as failed (inf) and the search
     runs its other trials; the command still says that a job failed."""
-    proc = _cli(
+    proc = run_nemo_lab(
         "-m",
         "hparams_search=optuna",
         "+experiment=rnn_p_imu",
@@ -185,7 +177,9 @@ def test_wheel_installs_into_a_fresh_environment_and_runs_from_elsewhere(tmp_pat
     )
     assert where.stdout.startswith(str(site)), where.stdout + where.stderr
     env = {"NEMO_LAB_ROOT": str(elsewhere)}
-    proc = _cli("+experiment=const_vel", "debug=smoke", cwd=elsewhere, env=env, python=python)
+    proc = run_nemo_lab(
+        "+experiment=const_vel", "debug=smoke", cwd=elsewhere, env=env, python=python
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert list((elsewhere / "outputs" / "const_vel").glob("*/metrics.json"))
 

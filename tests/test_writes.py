@@ -21,15 +21,10 @@ from nemo_lab.core.files import atomic_directory, atomic_path
 from nemo_lab.core.runfolder import RunFolder
 from nemo_lab.run.checkpoint import AtomicCheckpointIO
 from nemo_lab.run.train import run
+from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
 
 SMOKE = ("debug=smoke", "logger=csv")
-
-
-def _main(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nemo_lab", *args], capture_output=True, text=True, timeout=timeout
-    )
 
 
 # ---- a run folder is new, empty or ours --------------------------------------------------------
@@ -52,11 +47,11 @@ def test_cli_user_error_keeps_a_users_folder_and_removes_only_a_new_one(tmp_path
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "keep.txt").write_text("x")
-    proc = _main("experiment=rnn_np", *SMOKE, f"hydra.run.dir={mine}")
+    proc = run_nemo_lab("experiment=rnn_np", *SMOKE, f"hydra.run.dir={mine}")
     assert proc.returncode == 1 and "did not write" in proc.stderr
     assert (mine / "keep.txt").read_text() == "x"
     new = tmp_path / "new"
-    proc = _main(
+    proc = run_nemo_lab(
         "experiment=rnn_np", *SMOKE, "data=folder", "data.root=/no/such", f"hydra.run.dir={new}"
     )
     assert proc.returncode == 1 and "no such folder" in proc.stderr
@@ -135,10 +130,10 @@ def test_report_never_writes_into_a_run_folder_it_reads(tmp_path):
 def test_a_second_sweep_into_a_finished_sweep_folder_is_refused(tmp_path):
     sweep = tmp_path / "sweep"
     args = ("-m", "experiment=const_vel", "seed=0,1", *SMOKE, f"hydra.sweep.dir={sweep}")
-    first = _main(*args)
+    first = run_nemo_lab(*args)
     assert first.returncode == 0, first.stderr[-2000:]
     before = {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()}
-    again = _main(*args)
+    again = run_nemo_lab(*args)
     assert again.returncode == 1 and "already holds the runs of an earlier sweep" in again.stderr
     assert {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()} == before
     assert not list(sweep.rglob("error.json"))

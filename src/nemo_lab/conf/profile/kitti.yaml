@@ -11,7 +11,9 @@
 # still) and the box stage's batch / lr / validation interval (half the wall time of batch 32,
 # validated every epoch, for +1-5 % validation ADE; every 4th epoch instead of every 2nd: the
 # same stopping epochs and checkpoints on most folds, replayed on the validation curves) on the
-# validation sequences of all four folds (experiments/README.md).
+# validation sequences of all four folds (experiments/README.md). Those were the folds of the
+# time, whose validation sequences are today's test sequences: not yet re-chosen on the
+# development split (data.folds.dev), as experiments/README.md says.
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: early_stopping
