@@ -147,13 +147,20 @@ def mixture_moments(
     (the dimensions of ``means`` up to ``dim`` inclusive, summing to 1 along ``dim``): the
     samples' probabilities (a mixture head's), None for equal ones.
     """
-    if weights is None:
-        mu = means.mean(dim)
-        centred = means - mu.unsqueeze(dim)
-        total = (centred.unsqueeze(-1) * centred.unsqueeze(-2)).mean(dim)
-        if covs is not None:
-            total = total + covs.mean(dim)
-        return mu, total
+
+    def average(x: torch.Tensor) -> torch.Tensor:
+        """The (weighted) mean over the N samples of ``x`` (..., N, ...)."""
+        if weights is None:
+            return x.mean(dim)
+        w = weights.to(x).reshape(*weights.shape, *[1] * (x.dim() - weights.dim()))
+        return (w * x).sum(dim)
+
+    mu = average(means)
+    centred = means - mu.unsqueeze(dim)
+    total = average(centred.unsqueeze(-1) * centred.unsqueeze(-2))
+    if covs is not None:
+        total = total + average(covs)
+    return mu, total
     w = weights.to(means).reshape(*weights.shape, *[1] * (means.dim() - weights.dim()))
     mu = (w * means).sum(dim)
     centred = means - mu.unsqueeze(dim)

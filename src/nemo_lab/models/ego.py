@@ -187,16 +187,14 @@ class EgoMotionNet(nn.Module):
         """Gaussian loss (aleatoric rows, ``mean_loss``) or MSE, in normalised units, averaged
         over steps; a mixture head's relaxed winner-takes-all over its components."""
         target = self.norm(future).repeat_interleave(out.modes, 0)
-        if out.logits is not None:
-            if out.dists is not None:
-                per_step = out.dists[0].loss(target, self.mean_loss, self.nll_beta)
-            else:
-                per_step = (out.means - target).pow(2).mean(-1)
-            per_component = per_step.mean(-1).reshape(-1, out.modes)
-            return self.mixture.loss(per_component, out.logits)
         if out.dists is not None:
-            return out.dists[0].loss(target, self.mean_loss, self.nll_beta).mean()
-        return (out.means - target).pow(2).mean()
+            elementwise = out.dists[0].loss(target, self.mean_loss, self.nll_beta)
+        else:
+            elementwise = (out.means - target).pow(2)
+        if out.logits is None:
+            return elementwise.mean()
+        per_component = elementwise.reshape(-1, out.modes, elementwise[0].numel()).mean(-1)
+        return self.mixture.loss(per_component, out.logits)
 
     @property
     def sampler(self) -> str:
