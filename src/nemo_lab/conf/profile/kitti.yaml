@@ -6,14 +6,11 @@
 # every 4th epoch. Both up to 60 epochs, the lr halved every 20 (no collapse early on), and
 # each stage stops when its validation ADE has not improved for `patience` epochs (the best
 # checkpoint is kept).
-# Box hidden size (64), weight decay (0), patience (8) and beta-NLL were chosen on fold 0's
-# validation sequences; the box inputs (relative: a still track seen from an ego at rest stays
-# still) and the box stage's batch / lr / validation interval (half the wall time of batch 32,
-# validated every epoch, for +1-5 % validation ADE; every 4th epoch instead of every 2nd: the
-# same stopping epochs and checkpoints on most folds, replayed on the validation curves) on the
-# validation sequences of all four folds (experiments/README.md). Those were the folds of the
-# time, whose validation sequences are today's test sequences: not yet re-chosen on the
-# development split (data.folds.dev), as experiments/README.md says.
+# Every choice below was made on the development split (data.folds.dev, never a test or
+# validation sequence of a fold; experiments/README.md "every older default re-screened on the
+# development split"): box hidden size 64, weight decay 0, patience 8, beta-NLL 0.5, relative
+# box inputs (a still track seen from an ego at rest stays still), the box stage's batch 64 /
+# lr 1.4e-3 / validation every 4th epoch, the box means by the beta-NLL with no prior schedule.
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: early_stopping
