@@ -12,6 +12,7 @@ import yaml
 
 from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
+from nemo_lab.report.claims import _combine
 from nemo_lab.report.cli import report
 from nemo_lab.report.paper import TABLES
 
@@ -195,3 +196,19 @@ def test_the_run_shown_is_the_lowest_seed_and_fold_whatever_the_job_number(tmp_p
         _run(tmp_path / str(job + 8), "rnn_ae", seed, box(20.0, 50.0, 0.5), fold=fold)
     group = Group("rnn_ae", find_runs([str(tmp_path)]))
     assert group.first.folder.name == "9"  # seed 0, fold 1; "10" (fold 2) sorts first as text
+
+
+@pytest.mark.parametrize(
+    ("signs", "verdict"),
+    [
+        ([1, 1], "holds"),
+        ([-1, -1], "does not hold"),
+        ([1, 0], "partly"),
+        ([-1, -1, 0], "partly fails"),  # was "not resolved": it hid two measures against
+        ([1, -1], "mixed"),  # was "partly": it hid the measure against
+        ([0, 0], "not resolved"),
+        ([], "not resolved"),
+    ],
+)
+def test_claim_verdict_names_every_measure_against_it(signs, verdict):
+    assert _combine(signs) == verdict

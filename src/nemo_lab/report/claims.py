@@ -29,7 +29,7 @@ PROTOCOLS = {
 @dataclass(frozen=True)
 class Verdict:
     protocol: str
-    verdict: str  # holds | does not hold | not resolved | partly | not checked
+    verdict: str  # holds, does not hold, partly, partly fails, mixed, not resolved, not checked
     detail: str
 
 
@@ -53,11 +53,19 @@ def _measure_verdict(a: RowResult, b: RowResult, metric: MetricDef) -> tuple[int
 
 
 def _combine(signs: list[int]) -> str:
+    """One word for a claim's measures, never hiding a measure that goes against it: a mix of
+    for and unresolved is ``partly``, of against and unresolved ``partly fails``, of for and
+    against ``mixed``."""
+    favour, against = any(s == 1 for s in signs), any(s == -1 for s in signs)
     if signs and all(s == 1 for s in signs):
         return "holds"
     if signs and all(s == -1 for s in signs):
         return "does not hold"
-    return "partly" if any(s == 1 for s in signs) else "not resolved"
+    if favour and against:
+        return "mixed"
+    if against:
+        return "partly fails"
+    return "partly" if favour else "not resolved"
 
 
 def _comparable(a: RowResult, b: RowResult) -> str | None:
