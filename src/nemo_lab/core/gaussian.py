@@ -161,10 +161,3 @@ def mixture_moments(
     if covs is not None:
         total = total + average(covs)
     return mu, total
-    w = weights.to(means).reshape(*weights.shape, *[1] * (means.dim() - weights.dim()))
-    mu = (w * means).sum(dim)
-    centred = means - mu.unsqueeze(dim)
-    total = (w[..., None] * centred.unsqueeze(-1) * centred.unsqueeze(-2)).sum(dim)
-    if covs is not None:
-        total = total + (w[..., None] * covs).sum(dim)
-    return mu, total

@@ -56,16 +56,14 @@ def _combine(signs: list[int]) -> str:
     """One word for a claim's measures, never hiding a measure that goes against it: a mix of
     for and unresolved is ``partly``, of against and unresolved ``partly fails``, of for and
     against ``mixed``."""
-    favour, against = any(s == 1 for s in signs), any(s == -1 for s in signs)
-    if signs and all(s == 1 for s in signs):
-        return "holds"
-    if signs and all(s == -1 for s in signs):
-        return "does not hold"
+    favour, against, unresolved = 1 in signs, -1 in signs, 0 in signs
     if favour and against:
         return "mixed"
+    if favour:
+        return "partly" if unresolved else "holds"
     if against:
-        return "partly fails"
-    return "partly" if favour else "not resolved"
+        return "partly fails" if unresolved else "does not hold"
+    return "not resolved"
 
 
 def _comparable(a: RowResult, b: RowResult) -> str | None:
