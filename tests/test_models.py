@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from nemo_lab.core.gaussian import Bivariate
+from nemo_lab.core.gaussian import Bivariate, mean_outputs
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.decoder import Decoder
@@ -250,3 +250,70 @@ def test_decoder_equals_a_plain_step_by_step_decode(sampler, bias):
     torch.testing.assert_close(torch.cat([d.mu for d in out.dists], -1), mus, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(got_spreads, spreads, rtol=1e-5, atol=1e-6)
     assert not torch.allclose(out.values, out.means)  # the draws are there to compare
+
+
+def _trunk_gradients(net, mean_loss, loss_of):
+    """Every parameter's gradient under ``mean_loss`` except the head's (whose spread rows the
+    NLL trains in every variant)."""
+    net.mean_loss = mean_loss
+    net.decoder.register_buffer(
+        "mean_rows",
+        mean_outputs(net.decoder.pairs) if mean_loss == "point" else None,
+        persistent=False,
+    )
+    net.zero_grad()
+    loss_of(net).backward()
+    return {
+        name: p.grad.clone()
+        for name, p in net.named_parameters()
+        if p.grad is not None and not name.startswith("decoder.head")
+    }
+
+
+@pytest.mark.parametrize("stream", ["ego", "box"])
+def test_point_mean_loss_trains_the_network_by_the_means_squared_error_alone(stream):
+    """``mean_loss="point"``: below the head, the gradient is the means' squared error's alone
+    (as for a point head); with ``"mse"`` the spreads' NLL reaches it too; the forecast itself
+    is the same function of the weights."""
+    ego, box = _nets(epistemic=False, aleatoric=True)
+    gen = torch.Generator().manual_seed(1)
+    if stream == "ego":
+        net, past, future = ego, torch.randn(6, 10, 2, generator=gen), torch.randn(6, 20, 2)
+
+        def decode(n):
+            return n(past)
+
+        def target(n):
+            return n.norm(future)
+
+        def loss_of(n):
+            return n.loss(decode(n), future)
+    else:
+        net, boxes = box, _boxes(6, 30, gen)
+        flow, prior = torch.randn(6, 10, 50, generator=gen), torch.randn(6, 20, 2, generator=gen)
+
+        def decode(n):
+            return n(boxes[:, :10], flow, prior)
+
+        def target(n):
+            return n.targets(boxes[:, :10], boxes[:, 10:])
+
+        def loss_of(n):
+            return n.loss(decode(n), boxes[:, :10], boxes[:, 10:])
+
+    def squared_error(n):
+        pairs = enumerate(decode(n).dists)
+        return sum(
+            (target(n)[..., 2 * i : 2 * i + 2] - d.mu).pow(2).sum(-1) for i, d in pairs
+        ).mean()
+
+    point = _trunk_gradients(net, "point", loss_of)
+    mean_only = _trunk_gradients(net, "point", squared_error)
+    shared = _trunk_gradients(net, "mse", loss_of)
+    assert point.keys() == mean_only.keys() and point
+    for name, grad in point.items():
+        torch.testing.assert_close(grad, mean_only[name], rtol=1e-4, atol=1e-7)
+    assert any(not torch.allclose(shared[n], point[n], rtol=1e-3, atol=1e-6) for n in point)
+    with torch.no_grad():
+        net.eval()
+        torch.testing.assert_close(decode(net).means, decode(net.train()).means)

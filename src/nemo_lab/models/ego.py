@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from nemo_lab.core.arguments import Bounds
+from nemo_lab.core.gaussian import MEAN_LOSSES
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
@@ -27,7 +28,9 @@ class EgoMotionNet(nn.Module):
     together. Each mode has its own dropout mask (epistemic) and, when ``sample``, its own
     Gaussian draws (aleatoric, as ``sampler`` says: see ``models.decoder``). The head is a point
     (D numbers, MSE) or a bivariate Gaussian over (speed, yaw rate) (5 numbers: the beta-NLL,
-    or with ``mean_loss="mse"`` the means by squared error and the spread by the NLL).
+    or with ``mean_loss="mse"`` the means by squared error and the spread by the NLL;
+    ``"point"``: that, and the spread's head reads a detached state, so the network learns from
+    the means' squared error alone, as the point head's does).
     ``head="residual"``: the head predicts the change from the last observed odometry, so an
     untrained head forecasts Const-Vel; ``"absolute"`` predicts the odometry itself.
     ``components`` > 1: a mixture head (``models.mixture``): that many decoded futures with
@@ -48,13 +51,13 @@ class EgoMotionNet(nn.Module):
         sampler: Literal["per_mode", "per_step", "scheduled"] = "per_mode",
         mean_first: bool = False,
         nll_beta: Fraction = 0.5,
-        mean_loss: Literal["nll", "mse"] = "nll",
+        mean_loss: Literal["nll", "mse", "point"] = "nll",
         components: Annotated[int, Bounds(1, MAX_COMPONENTS)] = 1,
         wta_relax: Fraction = 0.05,
     ):
         super().__init__()
-        if mean_loss not in ("nll", "mse"):
-            raise ValueError(f"ego mean_loss must be 'nll' or 'mse', got {mean_loss!r}")
+        if mean_loss not in MEAN_LOSSES:
+            raise ValueError(f"ego mean_loss must be one of {MEAN_LOSSES}, got {mean_loss!r}")
         if head not in ("absolute", "residual"):
             raise ValueError(f"ego head must be 'absolute' or 'residual', got {head!r}")
         if gaussian and dim != 2:
@@ -80,6 +83,7 @@ class EgoMotionNet(nn.Module):
             mc_dropout,
             sampler=sampler,
             mean_first=mean_first,
+            detach_spread=mean_loss == "point",
         )
         self.mixture = None
         if components > 1:

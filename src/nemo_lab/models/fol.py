@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from nemo_lab.core.arguments import Bounds
+from nemo_lab.core.gaussian import MEAN_LOSSES
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import constant_velocity, floor_size
 from nemo_lab.models.decoder import Decoder
@@ -45,7 +46,8 @@ class FOLNet(nn.Module):
     ``sample_size=False``: modes differ in their centre only (each mode's size is its mean).
     ``nll_beta``: the beta-NLL weight of the Gaussian loss (0: the NLL; ``Bivariate``);
     ``mean_loss="mse"``: the means fitted by squared error, the spread by the NLL at the
-    detached means (``Bivariate.decoupled_loss``).
+    detached means (``Bivariate.decoupled_loss``); ``"point"``: that, and the spread's head
+    reads a detached state, so the network learns from the means' squared error alone.
     ``inputs``: what the encoder sees of the past boxes.
     - ``"absolute"``: each frame's box over the image size and its change since the previous
       frame, standardised (the paper's FOL input);
@@ -73,11 +75,11 @@ class FOLNet(nn.Module):
         mean_first: bool = False,
         nll_beta: Fraction = 0.5,
         inputs: Literal["absolute", "relative"] = "absolute",
-        mean_loss: Literal["nll", "mse"] = "nll",
+        mean_loss: Literal["nll", "mse", "point"] = "nll",
     ):
         super().__init__()
-        if mean_loss not in ("nll", "mse"):
-            raise ValueError(f"box mean_loss must be 'nll' or 'mse', got {mean_loss!r}")
+        if mean_loss not in MEAN_LOSSES:
+            raise ValueError(f"box mean_loss must be one of {MEAN_LOSSES}, got {mean_loss!r}")
         self.mean_loss = mean_loss
         if head not in ("offset", "residual"):
             raise ValueError(f"box head must be 'offset' or 'residual', got {head!r}")
@@ -126,6 +128,7 @@ class FOLNet(nn.Module):
             mean_first=mean_first,
             sampled_pairs=None if sample_size else 1,
             bias=bias,
+            detach_spread=mean_loss == "point",
         )
 
     kind = "network"
