@@ -252,15 +252,13 @@ def test_decoder_equals_a_plain_step_by_step_decode(sampler, bias):
     assert not torch.allclose(out.values, out.means)  # the draws are there to compare
 
 
-def _trunk_gradients(net, mean_loss, loss_of):
-    """Every parameter's gradient under ``mean_loss`` except the head's (whose spread rows the
-    NLL trains in every variant)."""
-    net.mean_loss = mean_loss
-    net.decoder.register_buffer(
-        "mean_rows",
-        mean_outputs(net.decoder.pairs) if mean_loss == "point" else None,
-        persistent=False,
-    )
+def _trunk_gradients(net, share, loss_of):
+    """Every parameter's gradient with ``spread_gradient=share`` except the head's (whose
+    spread rows the NLL trains at every share)."""
+    net.mean_loss = "mse"
+    net.decoder.spread_gradient = share
+    rows = mean_outputs(net.decoder.pairs) if share < 1 else None
+    net.decoder.register_buffer("mean_rows", rows, persistent=False)
     net.zero_grad()
     loss_of(net).backward()
     return {
@@ -271,10 +269,10 @@ def _trunk_gradients(net, mean_loss, loss_of):
 
 
 @pytest.mark.parametrize("stream", ["ego", "box"])
-def test_point_mean_loss_trains_the_network_by_the_means_squared_error_alone(stream):
-    """``mean_loss="point"``: below the head, the gradient is the means' squared error's alone
-    (as for a point head); with ``"mse"`` the spreads' NLL reaches it too; the forecast itself
-    is the same function of the weights."""
+def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream):
+    """``spread_gradient=0``: below the head, the gradient is the means' squared error's alone
+    (as for a point head); at 0.25 a quarter of the spreads' NLL gradient is added; at 1 all of
+    it; the forecast is the same function of the weights at every share."""
     ego, box = _nets(epistemic=False, aleatoric=True)
     gen = torch.Generator().manual_seed(1)
     if stream == "ego":
@@ -307,13 +305,19 @@ def test_point_mean_loss_trains_the_network_by_the_means_squared_error_alone(str
             (target(n)[..., 2 * i : 2 * i + 2] - d.mu).pow(2).sum(-1) for i, d in pairs
         ).mean()
 
-    point = _trunk_gradients(net, "point", loss_of)
-    mean_only = _trunk_gradients(net, "point", squared_error)
-    shared = _trunk_gradients(net, "mse", loss_of)
-    assert point.keys() == mean_only.keys() and point
+    point = _trunk_gradients(net, 0.0, loss_of)
+    mean_only = _trunk_gradients(net, 0.0, squared_error)
+    quarter = _trunk_gradients(net, 0.25, loss_of)
+    shared = _trunk_gradients(net, 1.0, loss_of)
+    assert point.keys() == mean_only.keys() == shared.keys() and point
     for name, grad in point.items():
         torch.testing.assert_close(grad, mean_only[name], rtol=1e-4, atol=1e-7)
+        torch.testing.assert_close(
+            quarter[name], grad + 0.25 * (shared[name] - grad), rtol=1e-3, atol=1e-6
+        )
     assert any(not torch.allclose(shared[n], point[n], rtol=1e-3, atol=1e-6) for n in point)
+    with pytest.raises(ValueError, match="spread_gradient"):
+        Decoder(embedding(4, 8), 8, 12, 4, 2, 0.0, False, spread_gradient=1.5)
     with torch.no_grad():
         net.eval()
         torch.testing.assert_close(decode(net).means, decode(net.train()).means)

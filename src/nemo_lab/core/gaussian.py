@@ -21,10 +21,9 @@ LOG_SIGMA_MIN = -7.0
 LOG_SIGMA_MAX = 7.0
 RHO_MAX = 0.99
 RAW_SIZE = 5
-# What fits a Gaussian head's means (``Bivariate.loss``): the beta-NLL; squared error with the
-# spread by the NLL at the detached means; or that with the spread head also reading a detached
-# decoder state (``models.decoder``), so only the means' squared error trains the network.
-MEAN_LOSSES = ("nll", "mse", "point")
+# What fits a Gaussian head's means (``Bivariate.loss``): the beta-NLL, or squared error with
+# the spread by the NLL at the detached means.
+MEAN_LOSSES = ("nll", "mse")
 
 
 def mean_outputs(pairs: int) -> torch.Tensor:
@@ -78,8 +77,7 @@ class Bivariate:
 
     def loss(self, y: torch.Tensor, mean_loss: str, beta: float) -> torch.Tensor:
         """The training loss of ``mean_loss`` (``MEAN_LOSSES``): ``"nll"`` (the beta-NLL,
-        ``weighted_nll``), ``"mse"`` or ``"point"`` (``decoupled_loss``: ``"point"`` differs in
-        what the head reads, not in its loss)."""
+        ``weighted_nll``) or ``"mse"`` (``decoupled_loss``)."""
         if mean_loss not in MEAN_LOSSES:
             raise ValueError(f"mean_loss must be one of {MEAN_LOSSES}, got {mean_loss!r}")
         if mean_loss != "nll":

@@ -4,8 +4,9 @@ Each step embeds what is fed back (and, for the box stream, the step's ego prior
 cell, applies the mode's dropout mask and the head. The head is a point (``dim`` numbers, MSE)
 or ``pairs`` bivariate Gaussians (5 raw numbers each, NLL). ``base`` (N, dim) is added to the
 head's means (residual heads: the head predicts a change from it; zero weights give ``base``).
-``detach_spread``: a Gaussian head's spreads read the state with no gradient into it, so the
-network below the head learns from the means' loss alone, as a point head's does.
+``spread_gradient`` in [0, 1]: the share of the gradient of a Gaussian head's spreads that
+reaches the state they read (0: the network below the head learns from the means' loss alone,
+as a point head's does; 1: the full gradient).
 
 How a Gaussian head's K modes are drawn, ``sampler`` (docs/SAMPLERS.md has the maths):
 - ``per_mode``: one standard-normal draw eps per mode and pair, shared by every step:
@@ -50,7 +51,7 @@ class Decoder(nn.Module):
         sampled_pairs: int | None = None,
         mean_first: bool = False,
         bias: bool = True,
-        detach_spread: bool = False,
+        spread_gradient: float = 1.0,
     ):
         """``bias=False``: no bias on the path to the head's means (the GRU cell, the means'
         rows of the head; the embeddings passed in must match), so a zero state fed zeros
@@ -72,8 +73,11 @@ class Decoder(nn.Module):
             self.head = nn.Linear(hidden_dim, outputs, bias=False)
         self.sampler = sampler
         self.mean_first = mean_first
+        if not 0.0 <= spread_gradient <= 1.0:
+            raise ValueError(f"spread_gradient must be in [0, 1], got {spread_gradient}")
+        self.spread_gradient = spread_gradient
         # Not saved with a checkpoint (a constant of the configuration): old checkpoints load.
-        rows = mean_outputs(pairs) if pairs and detach_spread else None
+        rows = mean_outputs(pairs) if pairs and spread_gradient < 1.0 else None
         self.register_buffer("mean_rows", rows, persistent=False)
         # Pairs beyond this are not drawn (their mean is the mode's value): e.g. the box size.
         self.sampled_pairs = pairs if sampled_pairs is None else sampled_pairs
@@ -160,12 +164,15 @@ class Decoder(nn.Module):
         return not self.dropout.active and not fed_back and teacher is None
 
     def _head(self, state: torch.Tensor) -> torch.Tensor:
-        """The head's raw output; with ``detach_spread`` its spreads' rows from the detached
-        state (the head's own spread weights still learn)."""
+        """The head's raw output; its spreads' rows from the same numbers with their gradient
+        into ``state`` scaled by ``spread_gradient`` (the head's own spread weights learn in
+        full)."""
         raw = self.head(state)
         if self.mean_rows is None or not torch.is_grad_enabled():
             return raw
-        return torch.where(self.mean_rows, raw, self.head(state.detach()))
+        share = self.spread_gradient
+        damped = state.detach() if share == 0 else share * state + (1 - share) * state.detach()
+        return torch.where(self.mean_rows, raw, self.head(damped))
 
     def drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:
         """One draw of each sampled pair (``noise`` per pair, None: fresh), the others' means."""

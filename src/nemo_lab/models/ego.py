@@ -29,8 +29,8 @@ class EgoMotionNet(nn.Module):
     Gaussian draws (aleatoric, as ``sampler`` says: see ``models.decoder``). The head is a point
     (D numbers, MSE) or a bivariate Gaussian over (speed, yaw rate) (5 numbers: the beta-NLL,
     or with ``mean_loss="mse"`` the means by squared error and the spread by the NLL;
-    ``"point"``: that, and the spread's head reads a detached state, so the network learns from
-    the means' squared error alone, as the point head's does).
+    ``spread_gradient``: the share of the spread's gradient that reaches the network below the
+    head, 0: it learns from the means' loss alone, as the point head's does).
     ``head="residual"``: the head predicts the change from the last observed odometry, so an
     untrained head forecasts Const-Vel; ``"absolute"`` predicts the odometry itself.
     ``components`` > 1: a mixture head (``models.mixture``): that many decoded futures with
@@ -51,7 +51,8 @@ class EgoMotionNet(nn.Module):
         sampler: Literal["per_mode", "per_step", "scheduled"] = "per_mode",
         mean_first: bool = False,
         nll_beta: Fraction = 0.5,
-        mean_loss: Literal["nll", "mse", "point"] = "nll",
+        mean_loss: Literal["nll", "mse"] = "nll",
+        spread_gradient: Fraction = 1.0,
         components: Annotated[int, Bounds(1, MAX_COMPONENTS)] = 1,
         wta_relax: Fraction = 0.05,
     ):
@@ -83,7 +84,7 @@ class EgoMotionNet(nn.Module):
             mc_dropout,
             sampler=sampler,
             mean_first=mean_first,
-            detach_spread=mean_loss == "point",
+            spread_gradient=spread_gradient,
         )
         self.mixture = None
         if components > 1:

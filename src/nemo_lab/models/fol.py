@@ -46,8 +46,8 @@ class FOLNet(nn.Module):
     ``sample_size=False``: modes differ in their centre only (each mode's size is its mean).
     ``nll_beta``: the beta-NLL weight of the Gaussian loss (0: the NLL; ``Bivariate``);
     ``mean_loss="mse"``: the means fitted by squared error, the spread by the NLL at the
-    detached means (``Bivariate.decoupled_loss``); ``"point"``: that, and the spread's head
-    reads a detached state, so the network learns from the means' squared error alone.
+    detached means (``Bivariate.decoupled_loss``); ``spread_gradient``: the share of the
+    spread's gradient that reaches the network below the head (0: the means' loss alone).
     ``inputs``: what the encoder sees of the past boxes.
     - ``"absolute"``: each frame's box over the image size and its change since the previous
       frame, standardised (the paper's FOL input);
@@ -75,7 +75,8 @@ class FOLNet(nn.Module):
         mean_first: bool = False,
         nll_beta: Fraction = 0.5,
         inputs: Literal["absolute", "relative"] = "absolute",
-        mean_loss: Literal["nll", "mse", "point"] = "nll",
+        mean_loss: Literal["nll", "mse"] = "nll",
+        spread_gradient: Fraction = 1.0,
     ):
         super().__init__()
         if mean_loss not in MEAN_LOSSES:
@@ -128,7 +129,7 @@ class FOLNet(nn.Module):
             mean_first=mean_first,
             sampled_pairs=None if sample_size else 1,
             bias=bias,
-            detach_spread=mean_loss == "point",
+            spread_gradient=spread_gradient,
         )
 
     kind = "network"

@@ -39,6 +39,8 @@ net:
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
   nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
   mean_loss: ${box.mean_loss}
+  spread_gradient: 1.0  # the share of the spread's NLL gradient that reaches the network below
+                        # the head (0: the means' loss alone trains it, as a point head's)
   inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop
