@@ -321,3 +321,21 @@ def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream):
     with torch.no_grad():
         net.eval()
         torch.testing.assert_close(decode(net).means, decode(net.train()).means)
+
+
+def test_a_spread_mlp_sets_the_spreads_and_leaves_the_means_to_the_head():
+    """``spread_hidden``: the spreads are the MLP's (perturbing it moves them, not the means),
+    and with ``spread_gradient=0`` the spreads' NLL gives the cell no gradient."""
+    torch.manual_seed(0)
+    dec = Decoder(embedding(2, 8), 8, 12, 2, 1, 0.0, False, spread_gradient=0.0, spread_hidden=6)
+    h, prev, truth = torch.randn(5, 12), torch.randn(5, 2), torch.randn(5, 4, 2)
+    before = dec(h, prev, 4, modes=1)
+    with torch.no_grad():
+        dec.spread_head[-1].bias.add_(0.5)
+        after = dec(h, prev, 4, modes=1)
+    torch.testing.assert_close(after.means, before.means)
+    assert not torch.allclose(after.dists[0].sigma, before.dists[0].sigma)
+    spread_only = Bivariate(before.dists[0].mu.detach(), before.dists[0].sigma, before.dists[0].rho)
+    spread_only.nll(truth).mean().backward()
+    assert all(p.grad is None or not p.grad.any() for p in dec.cell.parameters())
+    assert dec.spread_head[0].weight.grad.abs().sum() > 0

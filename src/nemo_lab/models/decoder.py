@@ -6,7 +6,8 @@ or ``pairs`` bivariate Gaussians (5 raw numbers each, NLL). ``base`` (N, dim) is
 head's means (residual heads: the head predicts a change from it; zero weights give ``base``).
 ``spread_gradient`` in [0, 1]: the share of the gradient of a Gaussian head's spreads that
 reaches the state they read (0: the network below the head learns from the means' loss alone,
-as a point head's does; 1: the full gradient).
+as a point head's does; 1: the full gradient). ``spread_hidden`` > 0: the spreads come from
+their own small MLP on the state (one hidden ReLU layer of that width), not from the means' head.
 
 How a Gaussian head's K modes are drawn, ``sampler`` (docs/SAMPLERS.md has the maths):
 - ``per_mode``: one standard-normal draw eps per mode and pair, shared by every step:
@@ -52,6 +53,7 @@ class Decoder(nn.Module):
         mean_first: bool = False,
         bias: bool = True,
         spread_gradient: float = 1.0,
+        spread_hidden: int = 0,
     ):
         """``bias=False``: no bias on the path to the head's means (the GRU cell, the means'
         rows of the head; the embeddings passed in must match), so a zero state fed zeros
@@ -76,9 +78,14 @@ class Decoder(nn.Module):
         if not 0.0 <= spread_gradient <= 1.0:
             raise ValueError(f"spread_gradient must be in [0, 1], got {spread_gradient}")
         self.spread_gradient = spread_gradient
+        self.spread_head = None
+        if pairs and spread_hidden:
+            self.spread_head = nn.Sequential(
+                nn.Linear(hidden_dim, spread_hidden), nn.ReLU(), nn.Linear(spread_hidden, outputs)
+            )
         # Not saved with a checkpoint (a constant of the configuration): old checkpoints load.
-        rows = mean_outputs(pairs) if pairs and spread_gradient < 1.0 else None
-        self.register_buffer("mean_rows", rows, persistent=False)
+        apart = pairs and (spread_gradient < 1.0 or self.spread_head is not None)
+        self.register_buffer("mean_rows", mean_outputs(pairs) if apart else None, persistent=False)
         # Pairs beyond this are not drawn (their mean is the mode's value): e.g. the box size.
         self.sampled_pairs = pairs if sampled_pairs is None else sampled_pairs
 
@@ -164,15 +171,23 @@ class Decoder(nn.Module):
         return not self.dropout.active and not fed_back and teacher is None
 
     def _head(self, state: torch.Tensor) -> torch.Tensor:
-        """The head's raw output; its spreads' rows from the same numbers with their gradient
-        into ``state`` scaled by ``spread_gradient`` (the head's own spread weights learn in
-        full)."""
+        """The head's raw output: the means' rows from ``head``, the spreads' from
+        ``spread_head`` (or ``head``) with their gradient into ``state`` scaled by
+        ``spread_gradient`` (the spreads' own weights learn in full)."""
         raw = self.head(state)
-        if self.mean_rows is None or not torch.is_grad_enabled():
+        if self.mean_rows is None:
             return raw
+        spread_head = self.head if self.spread_head is None else self.spread_head
         share = self.spread_gradient
-        damped = state.detach() if share == 0 else share * state + (1 - share) * state.detach()
-        return torch.where(self.mean_rows, raw, self.head(damped))
+        if not torch.is_grad_enabled() or share == 1:
+            damped = state
+        elif share == 0:
+            damped = state.detach()
+        else:
+            damped = share * state + (1 - share) * state.detach()
+        if spread_head is self.head and damped is state:
+            return raw
+        return torch.where(self.mean_rows, raw, spread_head(damped))
 
     def drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:
         """One draw of each sampled pair (``noise`` per pair, None: fresh), the others' means."""

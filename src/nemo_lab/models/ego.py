@@ -14,7 +14,7 @@ from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
 from nemo_lab.models.mixture import MixtureHead, ranked_modes
-from nemo_lab.models.registry import Fraction, Steps, Units, register_net
+from nemo_lab.models.registry import Features, Fraction, Steps, Units, register_net
 
 # The most components a mixture head may have (far above any useful setting).
 MAX_COMPONENTS = 64
@@ -30,7 +30,8 @@ class EgoMotionNet(nn.Module):
     (D numbers, MSE) or a bivariate Gaussian over (speed, yaw rate) (5 numbers: the beta-NLL,
     or with ``mean_loss="mse"`` the means by squared error and the spread by the NLL;
     ``spread_gradient``: the share of the spread's gradient that reaches the network below the
-    head, 0: it learns from the means' loss alone, as the point head's does).
+    head, 0: it learns from the means' loss alone, as the point head's does; ``spread_hidden``:
+    the spread's own MLP, ``models.decoder``).
     ``head="residual"``: the head predicts the change from the last observed odometry, so an
     untrained head forecasts Const-Vel; ``"absolute"`` predicts the odometry itself.
     ``components`` > 1: a mixture head (``models.mixture``): that many decoded futures with
@@ -53,6 +54,7 @@ class EgoMotionNet(nn.Module):
         nll_beta: Fraction = 0.5,
         mean_loss: Literal["nll", "mse"] = "nll",
         spread_gradient: Fraction = 1.0,
+        spread_hidden: Features = 0,
         components: Annotated[int, Bounds(1, MAX_COMPONENTS)] = 1,
         wta_relax: Fraction = 0.05,
     ):
@@ -85,6 +87,7 @@ class EgoMotionNet(nn.Module):
             sampler=sampler,
             mean_first=mean_first,
             spread_gradient=spread_gradient,
+            spread_hidden=spread_hidden,
         )
         self.mixture = None
         if components > 1:

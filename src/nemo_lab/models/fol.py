@@ -47,7 +47,8 @@ class FOLNet(nn.Module):
     ``nll_beta``: the beta-NLL weight of the Gaussian loss (0: the NLL; ``Bivariate``);
     ``mean_loss="mse"``: the means fitted by squared error, the spread by the NLL at the
     detached means (``Bivariate.decoupled_loss``); ``spread_gradient``: the share of the
-    spread's gradient that reaches the network below the head (0: the means' loss alone).
+    spread's gradient that reaches the network below the head (0: the means' loss alone);
+    ``spread_hidden``: the spread's own MLP (``models.decoder``).
     ``inputs``: what the encoder sees of the past boxes.
     - ``"absolute"``: each frame's box over the image size and its change since the previous
       frame, standardised (the paper's FOL input);
@@ -77,6 +78,7 @@ class FOLNet(nn.Module):
         inputs: Literal["absolute", "relative"] = "absolute",
         mean_loss: Literal["nll", "mse"] = "nll",
         spread_gradient: Fraction = 1.0,
+        spread_hidden: Features = 0,
     ):
         super().__init__()
         if mean_loss not in MEAN_LOSSES:
@@ -130,6 +132,7 @@ class FOLNet(nn.Module):
             sampled_pairs=None if sample_size else 1,
             bias=bias,
             spread_gradient=spread_gradient,
+            spread_hidden=spread_hidden,
         )
 
     kind = "network"

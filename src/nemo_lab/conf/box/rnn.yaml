@@ -41,6 +41,7 @@ net:
   mean_loss: ${box.mean_loss}
   spread_gradient: 1.0  # the share of the spread's NLL gradient that reaches the network below
                         # the head (0: the means' loss alone trains it, as a point head's)
+  spread_hidden: 0      # > 0: the spreads from their own MLP on the decoder state (that width)
   inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop

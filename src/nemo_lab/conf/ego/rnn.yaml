@@ -29,6 +29,7 @@ net:
                         # squared error, the spread by the NLL at the detached means)
   spread_gradient: 1.0  # the share of the spread's NLL gradient that reaches the network below
                         # the head (0: the means' loss alone trains it, as a point head's)
+  spread_hidden: 0      # > 0: the spreads from their own MLP on the decoder state (that width)
   components: 1        # > 1: a mixture head, that many futures with probabilities (top-1: the
                        # most probable), relaxed winner-takes-all + cross-entropy (models/mixture.py)
   wta_relax: 0.05      # the mixture's loss weight shared by the components that did not win
