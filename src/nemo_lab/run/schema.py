@@ -70,7 +70,7 @@ class BoxConfig:
     prior: Prior = Prior.none
     flow: bool = True  # use ROI-pooled flow when the data has it
     inputs: BoxInputs = BoxInputs.absolute  # a learned stream's input encoding (BoxInputs)
-    mean_loss: str = "mse"  # what fits a learned Gaussian stream's means (nll | mse)
+    mean_loss: str = "nll"  # what fits a learned Gaussian stream's means (nll | mse)
     net: Any = None
     optimizer: Any = None
     lr_schedule: Any = None

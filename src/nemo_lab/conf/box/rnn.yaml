@@ -8,9 +8,9 @@ defaults:
   - prior: none
 stream: rnn
 inputs: absolute        # absolute (the paper's FOL) | relative (no motion in, none out: FOLNet)
-mean_loss: mse          # Gaussian heads: mse (the means by squared error, the spread by the NLL
-                        # at the detached means; chosen on validation top-1) | nll (the means by
-                        # the beta-NLL too)
+mean_loss: nll          # Gaussian heads: nll (the means by the beta-NLL; chosen on validation
+                        # with the spreads below) | mse (the means by squared error, the spread by
+                        # the NLL at the detached means)
 size:  # the one place a learned stream's sizes are set (the net gets them; profiles and
        # debug presets set them here)
   embed_dim: 32
@@ -39,9 +39,10 @@ net:
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
   nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
   mean_loss: ${box.mean_loss}
-  spread_gradient: 1.0  # the share of the spread's NLL gradient that reaches the network below
-                        # the head (0: the means' loss alone trains it, as a point head's)
-  spread_hidden: 0      # > 0: the spreads from their own MLP on the decoder state (that width)
+  spread_gradient: 0.0  # the share of the spread's NLL gradient that reaches the network below
+                        # the head (0: the means' loss alone trains it; chosen on validation)
+  spread_hidden: ${box.size.hidden_dim}  # > 0: the spreads from their own MLP on the decoder
+                        # state, that wide (0: rows of the means' head; chosen on validation)
   inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop

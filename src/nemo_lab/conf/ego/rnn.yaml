@@ -27,9 +27,10 @@ net:
   nll_beta: 0.5        # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
   mean_loss: nll        # Gaussian heads: nll (the means by the beta-NLL too) | mse (the means by
                         # squared error, the spread by the NLL at the detached means)
-  spread_gradient: 1.0  # the share of the spread's NLL gradient that reaches the network below
-                        # the head (0: the means' loss alone trains it, as a point head's)
-  spread_hidden: 0      # > 0: the spreads from their own MLP on the decoder state (that width)
+  spread_gradient: 0.0  # the share of the spread's NLL gradient that reaches the network below
+                        # the head (0: the means' loss alone trains it; chosen on validation)
+  spread_hidden: ${ego.size.hidden_dim}  # > 0: the spreads from their own MLP on the decoder
+                        # state, that wide (0: rows of the means' head; chosen on validation)
   components: 1        # > 1: a mixture head, that many futures with probabilities (top-1: the
                        # most probable), relaxed winner-takes-all + cross-entropy (models/mixture.py)
   wta_relax: 0.05      # the mixture's loss weight shared by the components that did not win
