@@ -15,6 +15,11 @@ size:  # the one place a learned stream's sizes are set (the net gets them; prof
        # debug presets set them here)
   embed_dim: 32
   hidden_dim: 64
+spread_gradient: 0.0     # Gaussian heads: the share of the spreads' NLL gradient that reaches the
+                         # decoder state (0: the means' loss alone trains the network below the
+                         # head; chosen on validation, experiments/README.md)
+spread_hidden: ${box.size.hidden_dim}  # the spreads' own MLP on that state, this wide (0: rows
+                         # of the means' head; chosen on validation)
 epochs: 8
 validate_every: 2       # epochs between validations (the best checkpoint is kept); chosen by
                         # replaying the every-epoch validation curves (experiments/README.md)
@@ -39,10 +44,8 @@ net:
   sample_size: false    # false: modes differ in their centre only (true: the size is drawn too)
   nll_beta: 0.5         # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
   mean_loss: ${box.mean_loss}
-  spread_gradient: 0.0  # the share of the spread's NLL gradient that reaches the network below
-                        # the head (0: the means' loss alone trains it; chosen on validation)
-  spread_hidden: ${box.size.hidden_dim}  # > 0: the spreads from their own MLP on the decoder
-                        # state, that wide (0: rows of the means' head; chosen on validation)
+  spread_gradient: ${box.spread_gradient}
+  spread_hidden: ${box.spread_hidden}
   inputs: ${box.inputs}
 optimizer:
   _target_: torch.optim.RMSprop

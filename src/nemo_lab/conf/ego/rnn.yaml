@@ -12,6 +12,11 @@ size:  # the one place a learned stream's sizes are set (the net gets them; prof
        # debug presets set them here)
   embed_dim: 32
   hidden_dim: 64
+spread_gradient: 0.0     # Gaussian heads: the share of the spreads' NLL gradient that reaches the
+                         # decoder state (0: the means' loss alone trains the network below the
+                         # head; chosen on validation, experiments/README.md)
+spread_hidden: ${ego.size.hidden_dim}  # the spreads' own MLP on that state, this wide (0: rows
+                         # of the means' head; chosen on validation)
 epochs: 15
 net:
   _target_: nemo_lab.models.ego.EgoMotionNet
@@ -27,10 +32,8 @@ net:
   nll_beta: 0.5        # beta-NLL weight of the Gaussian loss (0: the paper's NLL; 0.5 chosen on validation)
   mean_loss: nll        # Gaussian heads: nll (the means by the beta-NLL too) | mse (the means by
                         # squared error, the spread by the NLL at the detached means)
-  spread_gradient: 0.0  # the share of the spread's NLL gradient that reaches the network below
-                        # the head (0: the means' loss alone trains it; chosen on validation)
-  spread_hidden: ${ego.size.hidden_dim}  # > 0: the spreads from their own MLP on the decoder
-                        # state, that wide (0: rows of the means' head; chosen on validation)
+  spread_gradient: ${ego.spread_gradient}
+  spread_hidden: ${ego.spread_hidden}
   components: 1        # > 1: a mixture head, that many futures with probabilities (top-1: the
                        # most probable), relaxed winner-takes-all + cross-entropy (models/mixture.py)
   wta_relax: 0.05      # the mixture's loss weight shared by the components that did not win

@@ -10,7 +10,8 @@
 # validation sequence of a fold; experiments/README.md "every older default re-screened on the
 # development split"): box hidden size 64, weight decay 0, patience 8, beta-NLL 0.5, relative
 # box inputs (a still track seen from an ego at rest stays still), the box stage's batch 64 /
-# lr 1.4e-3 / validation every 4th epoch, the box means by the beta-NLL with no prior schedule.
+# lr 1.4e-3 / validation every 4th epoch, the box means by the beta-NLL with no prior schedule,
+# the spreads trained through the decoder state (not the synthetic world's separate spreads).
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: early_stopping
@@ -20,7 +21,11 @@ data:
 ego:
   epochs: 60
   lr_schedule: {every_epochs: 20, factor: 0.5}
-box:
+  spread_gradient: 1.0  # the spreads as before (their gradient into the decoder state, rows of
+  spread_hidden: 0      # the means' head) in both streams: on the development split the
+box:                    # synthetic world's choice won 8 % top-1 box ADE but lost 0.41 box NLL
+  spread_gradient: 1.0
+  spread_hidden: 0
   inputs: relative
   epochs: 60
   batch_size: 64
