@@ -252,10 +252,10 @@ def test_decoder_equals_a_plain_step_by_step_decode(sampler, bias):
     assert not torch.allclose(out.values, out.means)  # the draws are there to compare
 
 
-def _trunk_gradients(net, share, loss_of):
+def _trunk_gradients(net, share, loss_of, mean_loss):
     """Every parameter's gradient with ``spread_gradient=share`` except the head's (whose
     spread rows the NLL trains at every share)."""
-    net.mean_loss = "mse"
+    net.mean_loss = mean_loss
     net.decoder.spread_gradient = share
     rows = mean_outputs(net.decoder.pairs) if share < 1 else None
     net.decoder.register_buffer("mean_rows", rows, persistent=False)
@@ -268,11 +268,13 @@ def _trunk_gradients(net, share, loss_of):
     }
 
 
+@pytest.mark.parametrize("mean_loss", ["mse", "nll"])
 @pytest.mark.parametrize("stream", ["ego", "box"])
-def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream):
-    """``spread_gradient=0``: below the head, the gradient is the means' squared error's alone
-    (as for a point head); at 0.25 a quarter of the spreads' NLL gradient is added; at 1 all of
-    it; the forecast is the same function of the weights at every share."""
+def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream, mean_loss):
+    """``spread_gradient=0``: below the head, the gradient is the means' loss alone (squared
+    error, or the beta-NLL with the spreads held: as for a point head); at 0.25 a quarter of
+    the spreads' gradient is added; at 1 all of it; the forecast is the same function of the
+    weights at every share."""
     ego, box = _nets(epistemic=False, aleatoric=True)
     gen = torch.Generator().manual_seed(1)
     if stream == "ego":
@@ -299,16 +301,22 @@ def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream):
         def loss_of(n):
             return n.loss(decode(n), boxes[:, :10], boxes[:, 10:])
 
-    def squared_error(n):
-        pairs = enumerate(decode(n).dists)
-        return sum(
-            (target(n)[..., 2 * i : 2 * i + 2] - d.mu).pow(2).sum(-1) for i, d in pairs
-        ).mean()
+    def means_loss(n):
+        """The loss as a function of the means alone (the spreads held)."""
+        total = 0.0
+        for i, d in enumerate(decode(n).dists):
+            y = target(n)[..., 2 * i : 2 * i + 2]
+            if mean_loss == "mse":
+                total = total + (y - d.mu).pow(2).sum(-1)
+            else:
+                held = Bivariate(d.mu, d.sigma.detach(), d.rho.detach())
+                total = total + held.weighted_nll(y, n.nll_beta)
+        return total.mean()
 
-    point = _trunk_gradients(net, 0.0, loss_of)
-    mean_only = _trunk_gradients(net, 0.0, squared_error)
-    quarter = _trunk_gradients(net, 0.25, loss_of)
-    shared = _trunk_gradients(net, 1.0, loss_of)
+    point = _trunk_gradients(net, 0.0, loss_of, mean_loss)
+    mean_only = _trunk_gradients(net, 0.0, means_loss, mean_loss)
+    quarter = _trunk_gradients(net, 0.25, loss_of, mean_loss)
+    shared = _trunk_gradients(net, 1.0, loss_of, mean_loss)
     assert point.keys() == mean_only.keys() == shared.keys() and point
     for name, grad in point.items():
         torch.testing.assert_close(grad, mean_only[name], rtol=1e-4, atol=1e-7)
