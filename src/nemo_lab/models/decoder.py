@@ -177,17 +177,13 @@ class Decoder(nn.Module):
         raw = self.head(state)
         if self.mean_rows is None:
             return raw
-        spread_head = self.head if self.spread_head is None else self.spread_head
-        share = self.spread_gradient
-        if not torch.is_grad_enabled() or share == 1:
-            damped = state
-        elif share == 0:
-            damped = state.detach()
-        else:
-            damped = share * state + (1 - share) * state.detach()
-        if spread_head is self.head and damped is state:
+        if torch.is_grad_enabled() and self.spread_gradient < 1:
+            held = state.detach()  # the same numbers, a share of the gradient
+            state = held + self.spread_gradient * (state - held)
+        elif self.spread_head is None:
             return raw
-        return torch.where(self.mean_rows, raw, spread_head(damped))
+        spread_head = self.head if self.spread_head is None else self.spread_head
+        return torch.where(self.mean_rows, raw, spread_head(state))
 
     def drawn(self, dists: Sequence[Bivariate], noise: list[torch.Tensor | None]) -> torch.Tensor:
         """One draw of each sampled pair (``noise`` per pair, None: fresh), the others' means."""
