@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from nemo_lab.core.gaussian import Bivariate, mean_outputs
+from nemo_lab.core.gaussian import Bivariate
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.decoder import Decoder
@@ -24,10 +24,19 @@ def _boxes(batch: int, steps: int, generator: torch.Generator) -> torch.Tensor:
     return torch.cat([x1y1, x1y1 + size + 0.5 * t], -1)
 
 
-def _nets(epistemic: bool, aleatoric: bool):
+def _nets(epistemic: bool, aleatoric: bool, **spreads):
+    """Both streams, the same weights for the same seed; ``spreads``: ``mean_loss`` and
+    ``spread_gradient`` for both."""
     torch.manual_seed(0)
     ego = EgoMotionNet(
-        2, 20, 8, 16, gaussian=aleatoric, dropout=0.3 if epistemic else 0.0, mc_dropout=epistemic
+        2,
+        20,
+        8,
+        16,
+        gaussian=aleatoric,
+        dropout=0.3 if epistemic else 0.0,
+        mc_dropout=epistemic,
+        **spreads,
     )
     box = FOLNet(
         (1920, 1200),
@@ -39,6 +48,7 @@ def _nets(epistemic: bool, aleatoric: bool):
         mc_dropout=epistemic,
         flow_dim=50,
         ego_dim=2,
+        **spreads,
     )
     return ego, box
 
@@ -252,14 +262,11 @@ def test_decoder_equals_a_plain_step_by_step_decode(sampler, bias):
     assert not torch.allclose(out.values, out.means)  # the draws are there to compare
 
 
-def _trunk_gradients(net, share, loss_of, mean_loss):
-    """Every parameter's gradient with ``spread_gradient=share`` except the head's (whose
-    spread rows the NLL trains at every share)."""
-    net.mean_loss = mean_loss
-    net.decoder.spread_gradient = share
-    rows = mean_outputs(net.decoder.pairs) if share < 1 else None
-    net.decoder.register_buffer("mean_rows", rows, persistent=False)
-    net.zero_grad()
+def _trunk_gradients(stream, share, loss_of, mean_loss):
+    """Every parameter's gradient of ``stream``'s net built with ``spread_gradient=share``
+    except the head's (whose spread rows the NLL trains at every share)."""
+    ego, box = _nets(False, True, mean_loss=mean_loss, spread_gradient=share)
+    net = ego if stream == "ego" else box
     loss_of(net).backward()
     return {
         name: p.grad.clone()
@@ -275,10 +282,9 @@ def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream, m
     error, or the beta-NLL with the spreads held: as for a point head); at 0.25 a quarter of
     the spreads' gradient is added; at 1 all of it; the forecast is the same function of the
     weights at every share."""
-    ego, box = _nets(epistemic=False, aleatoric=True)
     gen = torch.Generator().manual_seed(1)
     if stream == "ego":
-        net, past, future = ego, torch.randn(6, 10, 2, generator=gen), torch.randn(6, 20, 2)
+        past, future = torch.randn(6, 10, 2, generator=gen), torch.randn(6, 20, 2)
 
         def decode(n):
             return n(past)
@@ -289,7 +295,7 @@ def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream, m
         def loss_of(n):
             return n.loss(decode(n), future)
     else:
-        net, boxes = box, _boxes(6, 30, gen)
+        boxes = _boxes(6, 30, gen)
         flow, prior = torch.randn(6, 10, 50, generator=gen), torch.randn(6, 20, 2, generator=gen)
 
         def decode(n):
@@ -313,10 +319,10 @@ def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream, m
                 total = total + held.weighted_nll(y, n.nll_beta)
         return total.mean()
 
-    point = _trunk_gradients(net, 0.0, loss_of, mean_loss)
-    mean_only = _trunk_gradients(net, 0.0, means_loss, mean_loss)
-    quarter = _trunk_gradients(net, 0.25, loss_of, mean_loss)
-    shared = _trunk_gradients(net, 1.0, loss_of, mean_loss)
+    point = _trunk_gradients(stream, 0.0, loss_of, mean_loss)
+    mean_only = _trunk_gradients(stream, 0.0, means_loss, mean_loss)
+    quarter = _trunk_gradients(stream, 0.25, loss_of, mean_loss)
+    shared = _trunk_gradients(stream, 1.0, loss_of, mean_loss)
     assert point.keys() == mean_only.keys() == shared.keys() and point
     for name, grad in point.items():
         torch.testing.assert_close(grad, mean_only[name], rtol=1e-4, atol=1e-7)
@@ -326,6 +332,8 @@ def test_spread_gradient_scales_what_the_spreads_nll_gives_the_network(stream, m
     assert any(not torch.allclose(shared[n], point[n], rtol=1e-3, atol=1e-6) for n in point)
     with pytest.raises(ValueError, match="spread_gradient"):
         Decoder(embedding(4, 8), 8, 12, 4, 2, 0.0, False, spread_gradient=1.5)
+    ego, box = _nets(False, True, mean_loss=mean_loss, spread_gradient=0.25)
+    net = ego if stream == "ego" else box
     with torch.no_grad():
         net.eval()
         torch.testing.assert_close(decode(net).means, decode(net.train()).means)

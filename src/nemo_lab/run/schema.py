@@ -59,8 +59,9 @@ class EgoConfig:
     batch_size: int | None = None  # the stage's training batch (None: data.batch_size)
     validate_every: int | None = None  # epochs (None: trainer.check_val_every_n_epoch)
     size: Any = None  # embed_dim, hidden_dim of a learned stream: the one key of each size
-    spread_gradient: float = 0.0  # a Gaussian head's spreads: the share of their gradient into
-    spread_hidden: int = 0  # the decoder state, and their own MLP's width (models/decoder.py)
+    spread_gradient: float = 1.0  # a Gaussian head's spreads: the share of their gradient into
+    spread_hidden: int = 0  # the decoder state, and their own MLP's width (models/decoder.py;
+    # the Decoder's defaults, the shared head; conf/{ego,box}/rnn.yaml set the chosen ones)
     task: Any = None  # the LightningModule's _target_ config and its own options
 
 
@@ -80,7 +81,7 @@ class BoxConfig:
     batch_size: int | None = None  # the stage's training batch (None: data.batch_size)
     validate_every: int | None = None  # epochs (None: trainer.check_val_every_n_epoch)
     size: Any = None
-    spread_gradient: float = 0.0  # as EgoConfig's
+    spread_gradient: float = 1.0  # as EgoConfig's
     spread_hidden: int = 0
     task: Any = None
 
