@@ -53,12 +53,33 @@ def test_training_benchmark_runs_every_stage_kind(tmp_path):
 
     rows = _training(quick=False, compiled=False, cache=str(tmp_path), overrides=("debug=smoke",))
     # profile=kitti's box stage trains at batch 64 (its ego stage at data.batch_size, 32)
-    assert [r["task"] for r in rows] == ["ego", "box", "joint", "joint, batch 64", "joint"]
-    assert rows[3]["batch"] == 64
-    assert [r["bf16"] for r in rows] == [False] * 4 + [True]  # the joint step under autocast
+    shared = "joint, spreads from the means' head"
+    assert [r["task"] for r in rows] == ["ego", "box", "joint", shared, "joint, batch 64", "joint"]
+    assert rows[4]["batch"] == 64
+    assert [r["bf16"] for r in rows] == [False] * 5 + [True]  # the joint step under autocast
     assert all(r["samples_per_s"] > 0 for r in rows)
-    # The joint step's arithmetic holds the ego stream's and the box stream's
+    # The joint step's arithmetic holds the ego stream's and the box stream's, and the default's
+    # spread MLPs are counted: the step without them does less
     assert rows[2]["step_mflop"] > max(rows[0]["step_mflop"], rows[1]["step_mflop"]) > 0
+    assert 0 < rows[3]["step_mflop"] < rows[2]["step_mflop"]
+
+
+def test_forecast_arithmetic_counts_the_spread_mlp_of_every_decoded_mode(tmp_path):
+    from nemo_lab.bench.inference import forecast_flops
+
+    def task_with(hidden: int):
+        spreads = [f"{s}.spread_hidden={hidden}" for s in ("ego", "box")]
+        return row_tasks(row_config("rnn_ae", str(tmp_path), "debug=smoke", *spreads))["box"]
+
+    (dm, own), (_, shared) = task_with(16), task_with(0)
+    t_obs, agents, k = int(dm.cfg.t_obs), 3, 4
+    extra = forecast_flops(own, agents, k, t_obs) - forecast_flops(shared, agents, k, t_obs)
+    # MC dropout: every mode its own rollout in both streams, each step one MLP per stream
+    per_mode = sum(
+        net.t_pred * 2 * (net.decoder.cell.hidden_size * 16 + 16 * net.decoder.head.out_features)
+        for net in own.nets().values()
+    )
+    assert extra == agents * k * per_mode
 
 
 def test_projection_counts_a_shared_ego_stage_once_and_every_box_stage(tmp_path, monkeypatch):

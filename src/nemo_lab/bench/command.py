@@ -25,6 +25,14 @@ log = logging.getLogger(__name__)
 
 K = 10
 STAGE_KINDS = ("ego", "box", "joint")  # at the CPU profile's sizes: what the sweeps run
+# Both streams' spreads as rows of the means' head, their gradient into the decoder state (the
+# heads before the spreads had their own MLP): the default's MLP cost, measured in the same run.
+SHARED_SPREAD_HEAD = (
+    "ego.spread_gradient=1.0",
+    "ego.spread_hidden=0",
+    "box.spread_gradient=1.0",
+    "box.spread_hidden=0",
+)
 
 
 def _cpu() -> str:
@@ -51,30 +59,32 @@ def _training(
     overrides: tuple[str, ...] = ("data.synthetic.videos=40",),
 ) -> list[dict[str, Any]]:
     """Training throughput of each stage kind: ego, box alone (a row without a prior), joint,
-    at the CPU profile's batch; the joint step at ``profile=kitti``'s batch (labelled
+    at the CPU profile's batch; the joint step with the spreads from the means' head
+    (``SHARED_SPREAD_HEAD``); the joint step at ``profile=kitti``'s batch (labelled
     ``joint, batch B``), where per-operator overhead weighs most; and (not ``quick``) the joint
     step under bfloat16 autocast, eager."""
     steps = 10 if quick else 40
-    kinds = [
-        ("ego", "ego/rnn_ae", ()),
-        ("box", "rnn_np", ()),
-        ("joint", "rnn_ae", ()),
-        ("joint", "rnn_ae", ("profile=kitti",)),
+    kinds = [  # (label, experiment, overrides, also in quick mode)
+        ("ego", "ego/rnn_ae", (), True),
+        ("box", "rnn_np", (), False),
+        ("joint", "rnn_ae", (), True),
+        ("joint, spreads from the means' head", "rnn_ae", SHARED_SPREAD_HEAD, True),
+        ("joint, batch {batch}", "rnn_ae", ("profile=kitti",), False),
     ]
     runs = [
-        (kind, experiment, extra, compile_, False)
-        for kind, experiment, extra in kinds
-        if not (quick and (kind == "box" or extra))
+        (label, experiment, extra, compile_, False)
+        for label, experiment, extra, in_quick in kinds
+        if in_quick or not quick
         for compile_ in ((False, True) if compiled else (False,))
     ]
     if not quick:
         runs.append(("joint", "rnn_ae", (), False, True))
     rows = []
-    for kind, experiment, extra, compile_, bf16 in runs:
+    for label, experiment, extra, compile_, bf16 in runs:
         switch = f"compile={str(compile_).lower()}"
         cfg = row_config(experiment, cache, *overrides, *extra, switch)
-        dm, task = row_tasks(cfg)["ego" if kind == "ego" else "box"]
-        name = f"{kind}, batch {dm.batch_size}" if extra else kind
+        dm, task = row_tasks(cfg)["ego" if label == "ego" else "box"]
+        name = label.format(batch=dm.batch_size)
         row = bench_training(name, task, dm, steps, bf16)
         rows.append({"task": name, "compiled": compile_, "bf16": bf16, **row})
     return rows

@@ -101,6 +101,7 @@ def _stream_flops(stream: nn.Module, t_obs: int) -> tuple[int, int]:
     per_agent += t_obs * sum(_linears(e) for e in embeds)
     dec = stream.decoder
     step = _gru(dec.cell.input_size, dec.cell.hidden_size) + _linears(dec.head)
+    step += _linears(dec.spread_head)  # a Gaussian head's spreads from their own MLP
     step += _linears(dec.feedback_embed) + _linears(dec.prior_embed)
     return per_agent, stream.t_pred * step
 
