@@ -41,6 +41,10 @@ def test_groups_override_the_main_file_and_experiments_pick_rows():
     assert orb.box.net.inputs == "absolute"
     kitti = compose_config("experiment=rnn_np", "data=kitti", "profile=kitti")
     assert kitti.box.net.inputs == "relative"  # chosen on KITTI validation
+    # the spreads chosen on the KITTI development split reach both nets
+    kitti = compose_config("experiment=rnn_a", "data=kitti", "profile=kitti")
+    assert (kitti.ego.net.spread_gradient, kitti.ego.net.spread_hidden) == (1.0, 0)
+    assert (kitti.box.net.spread_gradient, kitti.box.net.spread_hidden) == (0.3, 64)
 
 
 def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_path):

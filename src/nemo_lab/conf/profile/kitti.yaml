@@ -11,7 +11,8 @@
 # development split"): box hidden size 64, weight decay 0, patience 8, beta-NLL 0.5, relative
 # box inputs (a still track seen from an ego at rest stays still), the box stage's batch 64 /
 # lr 1.4e-3 / validation every 4th epoch, the box means by the beta-NLL with no prior schedule,
-# the spreads trained through the decoder state (not the synthetic world's separate spreads).
+# the ego spreads as rows of the means' head with their full gradient into the decoder state,
+# the box spreads from their own MLP with 0.3 of their gradient into it.
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: early_stopping
@@ -21,11 +22,11 @@ data:
 ego:
   epochs: 60
   lr_schedule: {every_epochs: 20, factor: 0.5}
-  spread_gradient: 1.0  # the spreads as before (their gradient into the decoder state, rows of
-  spread_hidden: 0      # the means' head) in both streams: on the development split the
-box:                    # synthetic world's choice won 8 % top-1 box ADE but lost 0.41 box NLL
-  spread_gradient: 1.0
-  spread_hidden: 0
+  spread_gradient: 1.0  # development split (RNN-A, the rule: better top-1 box ADE and box NLL):
+  spread_hidden: 0      # the synthetic world's spreads in both streams won 8 % top-1 but lost
+box:                    # 0.41 NLL; the ego's as before and the box's MLP with share 0.3 won
+  spread_gradient: 0.3  # both (17.73 against 19.81 px, NLL 11.75 against 11.94; share 0:
+  spread_hidden: ${box.size.hidden_dim}  # 17.95 px, NLL 12.43). experiments/README.md
   inputs: relative
   epochs: 60
   batch_size: 64
