@@ -130,3 +130,19 @@ def test_every_table_row_passes_the_start_up_checks_under_every_profile(preset):
     for table in TABLES.values():
         for row in table.rows:
             check_config(compose_config(f"+experiment={row.experiment}", *preset))
+
+
+def test_an_interpolation_a_row_cannot_resolve_is_refused_at_start_up_naming_its_key():
+    """A profile's ``${box.size.hidden_dim}`` reaches the baseline rows too, which have no net
+    sizes: the start-up check names the key instead of a job failing mid-sweep."""
+    from omegaconf import open_dict
+
+    from nemo_lab.core.errors import ConfigError
+    from nemo_lab.run.checks import check_config
+
+    cfg = compose_config("+experiment=ridge", "data=kitti", "profile=kitti")
+    check_config(cfg)
+    with open_dict(cfg):
+        cfg.box.spread_hidden = "${box.size.hidden_dim}"
+    with pytest.raises(ConfigError, match=r"box\.spread_hidden: .*box\.size"):
+        check_config(cfg)

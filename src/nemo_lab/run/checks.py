@@ -14,6 +14,7 @@ from typing import Any
 
 from hydra.utils import get_object
 from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import InterpolationResolutionError
 
 from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError
@@ -192,7 +193,20 @@ def check_accelerator(trainer: DictConfig) -> None:
         raise ConfigError("trainer.accelerator", "mps, but this machine has no MPS device")
 
 
+def check_resolves(cfg: DictConfig) -> None:
+    """Every interpolation resolves: a profile's ``${...}`` may name a key some row lacks (a
+    baseline row has no net sizes), which must fail here, naming the key, for every row a
+    sweep holds, not in that row's job after the others have started."""
+    try:
+        OmegaConf.to_container(cfg, resolve=True)
+    except InterpolationResolutionError as err:
+        key = getattr(err, "full_key", None) or "an interpolation"
+        reason = str(err).splitlines()[0]
+        raise ConfigError(key, reason, "a value, or an interpolation this row can resolve") from err
+
+
 def check_config(cfg: DictConfig) -> None:
+    check_resolves(cfg)
     check_values(cfg)
     check_accelerator(cfg.trainer)
     check_targets(cfg)
