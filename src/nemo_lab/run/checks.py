@@ -195,8 +195,8 @@ def check_accelerator(trainer: DictConfig) -> None:
 
 def check_resolves(cfg: DictConfig) -> None:
     """Every interpolation resolves: a profile's ``${...}`` may name a key some row lacks (a
-    baseline row has no net sizes), which must fail here, naming the key, for every row a
-    sweep holds, not in that row's job after the others have started."""
+    baseline row has no net sizes). Refused here, naming the key, so the start-up test of every
+    table row under every profile (tests/test_config.py) catches it before a sweep does."""
     try:
         OmegaConf.to_container(cfg, resolve=True)
     except InterpolationResolutionError as err:
