@@ -18,6 +18,7 @@ from omegaconf.errors import InterpolationResolutionError
 
 from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError
+from nemo_lab.core.instantiate import plain
 from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import eval_batch_size
 from nemo_lab.data.synthetic.config import check_world
@@ -198,7 +199,7 @@ def check_resolves(cfg: DictConfig) -> None:
     baseline row has no net sizes). Refused here, naming the key, so the start-up test of every
     table row under every profile (tests/test_config.py) catches it before a sweep does."""
     try:
-        OmegaConf.to_container(cfg, resolve=True)
+        plain(cfg)
     except InterpolationResolutionError as err:
         key = getattr(err, "full_key", None) or "an interpolation"
         reason = str(err).splitlines()[0]
