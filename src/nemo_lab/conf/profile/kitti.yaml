@@ -26,8 +26,8 @@ ego:
   spread_hidden: 0      # the synthetic world's spreads in both streams won 8 % top-1 but lost
 box:                    # 0.41 NLL; the ego's as before and the box's MLP with share 0.3 won
   spread_gradient: 0.3  # both (17.73 against 19.81 px, NLL 11.75 against 11.94; share 0:
-  spread_hidden: 64     # 17.95 px, NLL 12.43; experiments/README.md). 64: the box hidden size,
-                        # written out (a baseline row has no box.size to interpolate)
+                        # 17.95 px, NLL 12.43; experiments/README.md); spread_hidden stays
+                        # conf/box/rnn.yaml's, the box hidden size (baselines have none)
   inputs: relative
   epochs: 60
   batch_size: 64
