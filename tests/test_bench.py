@@ -53,15 +53,20 @@ def test_training_benchmark_runs_every_stage_kind(tmp_path):
 
     rows = _training(quick=False, compiled=False, cache=str(tmp_path), overrides=("debug=smoke",))
     # profile=kitti's box stage trains at batch 64 (its ego stage at data.batch_size, 32)
-    shared = "joint, spreads from the means' head"
-    assert [r["task"] for r in rows] == ["ego", "box", "joint", shared, "joint, batch 64", "joint"]
-    assert rows[4]["batch"] == 64
-    assert [r["bf16"] for r in rows] == [False] * 5 + [True]  # the joint step under autocast
+    shared, scenes = "joint, spreads from the means' head", "joint, batches of whole scenes"
+    names = ["ego", "box", "joint", shared, scenes, "joint, batch 64", "joint"]
+    assert [r["task"] for r in rows] == names
+    assert 32 < rows[5]["batch"] <= 64  # the mean batch trained (an epoch's last is short)
+    assert [r["bf16"] for r in rows] == [False] * 6 + [True]  # the joint step under autocast
     assert all(r["samples_per_s"] > 0 for r in rows)
     # The joint step's arithmetic holds the ego stream's and the box stream's, and the default's
     # spread MLPs are counted: the step without them does less
     assert rows[2]["step_mflop"] > max(rows[0]["step_mflop"], rows[1]["step_mflop"]) > 0
     assert 0 < rows[3]["step_mflop"] < rows[2]["step_mflop"]
+    # Batches of whole scenes: fewer scenes than windows a batch, so fewer ego decodes a window
+    assert rows[4]["scenes_per_batch"] < rows[4]["batch"]
+    per_window = [r["step_mflop"] / r["batch"] for r in rows[2:5:2]]
+    assert per_window[1] < per_window[0]
 
 
 def test_forecast_arithmetic_counts_the_spread_mlp_of_every_decoded_mode(tmp_path):

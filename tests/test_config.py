@@ -80,6 +80,27 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
     assert (kitti.ego.batch_size, kitti.ego.validate_every) == (None, None)
 
 
+def test_training_batches_of_whole_scenes_are_a_data_setting(tmp_path):
+    """``data.train_batches=scenes`` gives the box stage batches of whole scenes (fewer ego
+    pasts than windows a batch); a value that is not a choice is refused when composed."""
+    from hydra.errors import ConfigCompositionException
+
+    from nemo_lab.data.datamodule import ShuffledSceneBatches
+    from nemo_lab.run import build
+
+    common = ("experiment=rnn_a", "debug=smoke", f"paths.cache_dir={tmp_path}")
+    cfg = compose_config(*common, "data.train_batches=scenes")
+    dm = build.data_module(cfg, "box")
+    loader = dm.train_dataloader()
+    assert isinstance(loader.batch_sampler, ShuffledSceneBatches)
+    batch = next(iter(loader))
+    assert len(batch.scene.unique()) < len(batch)
+    default = build.data_module(compose_config(*common), "box").train_dataloader()
+    assert not isinstance(default.batch_sampler, ShuffledSceneBatches)
+    with pytest.raises(ConfigCompositionException, match="train_batches=frames"):
+        compose_config(*common, "data.train_batches=frames")
+
+
 def test_an_evaluation_batch_holds_at_most_eval_rollouts_agent_modes(tmp_path):
     from nemo_lab.core.errors import ConfigError
     from nemo_lab.data.datamodule import eval_batch_size

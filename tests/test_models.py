@@ -355,3 +355,49 @@ def test_a_spread_mlp_sets_the_spreads_and_leaves_the_means_to_the_head():
     spread_only.nll(truth).mean().backward()
     assert all(p.grad is None or not p.grad.any() for p in dec.cell.parameters())
     assert dec.spread_head[0].weight.grad.abs().sum() > 0
+
+
+def small_joint_task(**options):
+    """A joint task of small Gaussian streams (an ego prior, 50 flow features), seed 0."""
+    from nemo_lab.lit.box_task import BoxTask
+
+    small_net = {"t_pred": 20, "embed_dim": 8, "hidden_dim": 16, "gaussian": True}
+    small_net |= {"dropout": 0.0, "mc_dropout": False}
+    box_net = {"_target_": "nemo_lab.models.fol.FOLNet", "image_size": [1920, 1200], **small_net}
+    box_net |= {"flow_dim": 50, "ego_dim": 2}
+    ego_net = {"_target_": "nemo_lab.models.ego.EgoMotionNet", "dim": 2, **small_net}
+    torch.manual_seed(0)
+    return BoxTask(box_net, ego_net, k=3, **options)
+
+
+@pytest.mark.parametrize("own_prior", ["draw", "mean"])
+def test_the_box_stream_trains_on_a_draw_of_the_ego_forecast_or_its_mean(own_prior):
+    """``own_prior=mean`` conditions training on the ego mean path (what top-1 is conditioned on
+    at test), one per scene; ``draw`` on one draw of the Gaussian ego forecast."""
+    from nemo_lab.data.batch import Batch
+
+    task = small_joint_task(own_prior=own_prior)
+    g = torch.Generator().manual_seed(2)
+    ego_past = torch.randn(2, 10, 2, generator=g)
+    batch = Batch(
+        ego_past=ego_past[[0, 0, 1, 1]],
+        ego_future=torch.randn(4, 20, 2, generator=g),
+        box_past=_boxes(4, 10, g),
+        flow_past=torch.randn(4, 10, 50, generator=g),
+        scene=torch.tensor([0, 0, 1, 1]),
+    )
+    prior, _ = task._training_prior(batch, None, validating=False)
+    mean = task.ego(ego_past).values.repeat_interleave(2, 0)
+    assert torch.equal(prior[0], prior[1])  # one ego future per scene
+    if own_prior == "mean":
+        torch.testing.assert_close(prior, mean)
+    else:
+        assert (prior - mean).abs().amax() > 1e-3
+
+
+def test_an_unknown_own_prior_is_refused():
+    from nemo_lab.lit.box_task import BoxTask
+
+    const_vel = {"_target_": "nemo_lab.models.baselines.ConstVelBox", "t_pred": 5}
+    with pytest.raises(ValueError, match="own_prior must be one of"):
+        BoxTask(const_vel, k=1, own_prior="mode")

@@ -10,13 +10,18 @@ import numpy as np
 import pytest
 import torch
 
-from nemo_lab.data.datamodule import SceneBatches, box_batch
+from nemo_lab.data.datamodule import (
+    EpochShuffle,
+    SceneBatches,
+    ShuffledSceneBatches,
+    box_batch,
+)
 from nemo_lab.data.windows import WindowSpec, cut_box_windows
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
 from nemo_lab.models.nemo import Scenes, forecast_boxes
-from tests.test_models import _boxes
+from tests.test_models import _boxes, small_joint_task
 
 
 def _unshared(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -137,6 +142,50 @@ def test_evaluation_batches_hold_whole_scenes_and_every_window_once(batch_size):
             assert int((scene == scene[left[-1]]).sum()) > batch_size
 
 
+@pytest.mark.parametrize("batch_size", [1, 3, 4, 7, 50])
+def test_training_batches_of_scenes_hold_whole_scenes_every_window_once_an_epoch(batch_size):
+    scene = torch.tensor([0, 0, 0, 1, 2, 2, 3, 3, 3, 3, 3, 4, 5, 5])
+    sampler = ShuffledSceneBatches(len(scene), batch_size, scene, seed=3)
+    orders = []
+    for epoch in (0, 1, 0):
+        sampler.sampler.set_epoch(epoch)  # what Lightning calls
+        batches = list(sampler)
+        assert len(sampler) == len(batches)
+        assert sorted(i for b in batches for i in b) == list(range(len(scene)))
+        assert all(0 < len(b) <= batch_size for b in batches)
+        for b in batches:  # a scene's windows together, split only when larger than a batch
+            for s in scene[b].unique():
+                size = int((scene == s).sum())
+                assert int((scene[b] == s).sum()) == min(size, batch_size) or size > batch_size
+        orders.append([int(scene[b[0]]) for b in batches])
+    assert orders[0] == orders[2]  # (seed, epoch) fixes the batches: a resumed run sees them
+    if batch_size < len(scene):
+        assert orders[0] != orders[1]
+
+
+def test_training_batches_of_scenes_without_scene_ids_are_the_window_batches():
+    sampler = ShuffledSceneBatches(23, 5, None, seed=7)
+    sampler.sampler.set_epoch(2)
+    shuffle = EpochShuffle(23, 7)
+    shuffle.set_epoch(2)
+    order = list(shuffle)
+    assert list(sampler) == [order[i : i + 5] for i in range(0, 23, 5)]
+
+
+def test_processes_take_disjoint_scene_batches_of_equal_count(monkeypatch):
+    import nemo_lab.data.datamodule as datamodule
+
+    scene = torch.tensor([0, 0, 0, 1, 2, 2, 3, 3, 3, 3, 3, 4, 5, 5, 6])
+    seen, counts = [], []
+    for rank in (0, 1):
+        monkeypatch.setattr(datamodule, "_rank_and_world", lambda rank=rank: (rank, 2))
+        batches = list(ShuffledSceneBatches(len(scene), 4, scene, seed=0))
+        counts.append(len(batches))
+        seen.append({i for b in batches for i in b})
+    assert counts[0] == counts[1] > 0  # every process steps alike
+    assert not seen[0] & seen[1]
+
+
 def test_box_windows_come_by_scene_with_one_grid_for_all_tracks(tiny_recordings):
     """Every track seen at a frame of the video's grid has its window there, and a scene's
     windows are neighbours, all with one ego past."""
@@ -171,15 +220,7 @@ def test_processes_take_whole_scenes_and_every_window_once(monkeypatch):
 def test_a_video_of_another_size_is_forecast_as_at_the_training_size():
     """Boxes and flow of a video at a quarter of the training width (and half its height)
     forecast, scaled back, what the same scene forecasts at the training size."""
-    from nemo_lab.lit.box_task import BoxTask
-
-    small_net = {"t_pred": 20, "embed_dim": 8, "hidden_dim": 16, "gaussian": True}
-    small_net |= {"dropout": 0.0, "mc_dropout": False}
-    box_net = {"_target_": "nemo_lab.models.fol.FOLNet", "image_size": [1920, 1200], **small_net}
-    box_net |= {"flow_dim": 50, "ego_dim": 2}
-    ego_net = {"_target_": "nemo_lab.models.ego.EgoMotionNet", "dim": 2, **small_net}
-    torch.manual_seed(0)
-    task = BoxTask(box_net, ego_net, k=3)
+    task = small_joint_task()
     task.eval()
     g = torch.Generator().manual_seed(4)
     boxes = _boxes(5, 10, g) * 2

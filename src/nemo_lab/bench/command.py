@@ -60,15 +60,17 @@ def _training(
 ) -> list[dict[str, Any]]:
     """Training throughput of each stage kind: ego, box alone (a row without a prior), joint,
     at the CPU profile's batch; the joint step with the spreads from the means' head
-    (``SHARED_SPREAD_HEAD``); the joint step at ``profile=kitti``'s batch (labelled
-    ``joint, batch B``), where per-operator overhead weighs most; and (not ``quick``) the joint
-    step under bfloat16 autocast, eager."""
+    (``SHARED_SPREAD_HEAD``); the joint step on batches of whole scenes
+    (``data.train_batches=scenes``: the ego stream decoded once per frame); the joint step at
+    ``profile=kitti``'s batch (labelled ``joint, batch B``), where per-operator overhead weighs
+    most; and (not ``quick``) the joint step under bfloat16 autocast, eager."""
     steps = 10 if quick else 40
     kinds = [  # (label, experiment, overrides, also in quick mode)
         ("ego", "ego/rnn_ae", (), True),
         ("box", "rnn_np", (), False),
         ("joint", "rnn_ae", (), True),
         ("joint, spreads from the means' head", "rnn_ae", SHARED_SPREAD_HEAD, True),
+        ("joint, batches of whole scenes", "rnn_ae", ("data.train_batches=scenes",), True),
         ("joint, batch {batch}", "rnn_ae", ("profile=kitti",), False),
     ]
     runs = [

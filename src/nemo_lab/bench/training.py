@@ -1,8 +1,10 @@
 """Training throughput of a task through its real data module: samples/s of full optimiser
-steps against the time spent only fetching their batches (the data-wait share)."""
+steps against the time spent only fetching their batches (the data-wait share), and the
+arithmetic of those steps as they run (a joint step decodes the ego stream once per scene)."""
 
 from __future__ import annotations
 
+import itertools
 from contextlib import nullcontext
 from typing import Any
 
@@ -40,14 +42,24 @@ def bench_training(name: str, task: Any, dm: Any, steps: int, bf16: bool = False
 
     fetch = median_ms(fetch_all, 3, warmup=1)
     total = median_ms(train_all, 3, warmup=1)
-    batch = loader.batch_size
-    flops = BACKWARD_FACTOR * forecast_flops(task, batch, 1, int(dm.cfg.t_obs))
+    batches = list(itertools.islice(loader, steps))  # the same batches each pass: one epoch's
+    sizes = [len(b) for b in batches]
+    t_obs = int(dm.cfg.t_obs)
+    flops = [  # a box task's ego stream runs once per scene of the batch
+        BACKWARD_FACTOR * forecast_flops(task, len(b), 1, t_obs, scenes=_scenes(b)) for b in batches
+    ]
     return {
         "task": name,
-        "batch": batch,
-        "steps": steps,
-        "samples_per_s": round(steps * batch / (total / 1000), 1),
-        "step_ms": round(total / steps, 2),
+        "batch": round(sum(sizes) / len(sizes), 1),
+        "scenes_per_batch": round(sum(_scenes(b) or len(b) for b in batches) / len(batches), 1),
+        "steps": len(batches),  # fewer than asked where an epoch is shorter
+        "samples_per_s": round(sum(sizes) / (total / 1000), 1),
+        "step_ms": round(total / len(batches), 2),
         "data_wait_share": round(fetch / total, 4),
-        "step_mflop": round(flops / 1e6, 2),
+        "step_mflop": round(sum(flops) / len(flops) / 1e6, 2),
     }
+
+
+def _scenes(batch: Any) -> int | None:
+    """The distinct scenes of a batch (None: windows without scene ids, each its own)."""
+    return None if batch.scene is None else len(torch.unique(batch.scene))

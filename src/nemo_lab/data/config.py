@@ -29,6 +29,14 @@ class BadTrackPolicy(StrEnum):
     drop = "drop"
 
 
+class TrainBatches(StrEnum):
+    """What a training batch is made of: windows drawn independently, or whole scenes (the
+    agents of one frame, which share one ego past: the joint stage decodes it once)."""
+
+    windows = "windows"
+    scenes = "scenes"
+
+
 @dataclass
 class SplitConfig:
     """Split by video (never by window), seeded: fractions of videos for validation and test.
@@ -74,6 +82,7 @@ class DataConfig:
     ego_stride: int = 1
     box_stride: int = 1
     batch_size: int = 32
+    train_batches: TrainBatches = TrainBatches.windows
     eval_batch_size: int = 512
     # The most agent-modes one evaluation batch decodes at once: a larger K takes fewer agents
     # per batch (memory grows with agents x modes), a K beyond it is refused.

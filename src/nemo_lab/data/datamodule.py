@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 
 import lightning as L
@@ -14,7 +15,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.data.batch import Batch
-from nemo_lab.data.config import DataConfig
+from nemo_lab.data.config import DataConfig, TrainBatches
 from nemo_lab.data.loading import LoadedData, data_config, data_key, load_data, prepare_source
 from nemo_lab.data.windows import (
     BoxWindows,
@@ -88,21 +89,78 @@ class EpochShuffle(Sampler[int]):
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
+    def order(self) -> torch.Tensor:
+        """This epoch's permutation of all ``size`` indices (every process's the same)."""
+        generator = torch.Generator().manual_seed(seed_for(self.seed, "shuffle", self.epoch))
+        return torch.randperm(self.size, generator=generator)
+
     def __len__(self) -> int:
         return self.size // _rank_and_world()[1]
 
     def __iter__(self):
         rank, world = _rank_and_world()
-        generator = torch.Generator().manual_seed(seed_for(self.seed, "shuffle", self.epoch))
-        order = torch.randperm(self.size, generator=generator)[rank::world]
-        return iter(order[: len(self)].tolist())
+        return iter(self.order()[rank::world][: len(self)].tolist())
+
+
+def scene_spans(size: int, scene: torch.Tensor | None) -> list[tuple[int, int]]:
+    """The [start, end) rows of each scene (``scene``: the windows of a scene contiguous, as
+    ``cut_box_windows`` orders them; None: every window its own scene)."""
+    if scene is None or size == 0:
+        return [(i, i + 1) for i in range(size)]
+    change = torch.nonzero(scene[1:] != scene[:-1]).flatten() + 1
+    starts = [0, *change.tolist(), size]
+    return list(itertools.pairwise(starts))
+
+
+def pack_scenes(spans: list[tuple[int, int]], batch_size: int) -> list[list[int]]:
+    """Batches of up to ``batch_size`` rows, the scenes ``spans`` in the order given, each batch
+    ending at a scene's end where one fits (a scene larger than a batch is split)."""
+    batches: list[list[int]] = []
+    current: list[int] = []
+    for start, end in spans:
+        if current and len(current) + end - start > batch_size:
+            batches.append(current)
+            current = []
+        for first in range(start, end, batch_size):
+            part = list(range(first, min(first + batch_size, end)))
+            if current and len(current) + len(part) > batch_size:
+                batches.append(current)
+                current = []
+            current += part
+    return [*batches, current] if current else batches
+
+
+class ShuffledSceneBatches(Sampler[list[int]]):
+    """Training batches of whole scenes (``data.train_batches=scenes``): the scenes in a fresh
+    order each epoch, packed into batches of up to ``batch_size`` windows, so the joint stage
+    decodes the ego stream once for all agents of a frame. The order is an ``EpochShuffle`` of
+    the scenes (``sampler``: Lightning sets its epoch, so a resumed run sees the same batches);
+    under DDP each process takes every world-th batch, cut to equal count."""
+
+    def __init__(self, size: int, batch_size: int, scene: torch.Tensor | None, seed: int):
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        self.batch_size = batch_size
+        self.spans = scene_spans(size, scene)
+        self.sampler = EpochShuffle(len(self.spans), seed)
+
+    def _batches(self) -> list[list[int]]:
+        rank, world = _rank_and_world()
+        spans = [self.spans[i] for i in self.sampler.order().tolist()]
+        batches = pack_scenes(spans, self.batch_size)
+        return batches[rank::world][: len(batches) // world]
+
+    def __len__(self) -> int:
+        return len(self._batches())
+
+    def __iter__(self):
+        return iter(self._batches())
 
 
 class SceneBatches(Sampler[list[int]]):
     """Evaluation batches of whole scenes: every window exactly once over all processes (no
     padding, so summed metric states equal the single-process result), each process taking
-    every world-th scene (``scene``: the windows of a scene contiguous, as ``cut_box_windows``
-    orders them; None: every window its own), in order, batches of up to ``batch_size``
+    every world-th scene (``scene_spans``), in order, batches of up to ``batch_size``
     windows that end at a scene's end where one fits: the agents of one frame are forecast
     together, conditioned on one set of ego futures."""
 
@@ -110,28 +168,11 @@ class SceneBatches(Sampler[list[int]]):
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         self.batch_size = batch_size  # the most windows of a batch
-        if scene is None or size == 0:
-            self.starts = list(range(size + 1))
-        else:
-            change = torch.nonzero(scene[1:] != scene[:-1]).flatten() + 1
-            self.starts = [0, *change.tolist(), size]
+        self.spans = scene_spans(size, scene)
 
     def _batches(self) -> list[list[int]]:
         rank, world = _rank_and_world()
-        scenes = list(zip(self.starts[:-1], self.starts[1:], strict=True))[rank::world]
-        batches: list[list[int]] = []
-        current: list[int] = []
-        for start, end in scenes:
-            if current and len(current) + end - start > self.batch_size:
-                batches.append(current)
-                current = []
-            for first in range(start, end, self.batch_size):  # a scene larger than a batch
-                part = list(range(first, min(first + self.batch_size, end)))
-                if current and len(current) + len(part) > self.batch_size:
-                    batches.append(current)
-                    current = []
-                current += part
-        return [*batches, current] if current else batches
+        return pack_scenes(self.spans[rank::world], self.batch_size)
 
     def __len__(self) -> int:
         return len(self._batches())
@@ -262,8 +303,13 @@ class WindowDataModule(L.LightningDataModule):
         log.info("%s windows: %s", self.task, {k: len(v) for k, v in self.sets.items()})
 
     def loader(self, split: str, train: bool = False) -> DataLoader:
-        """The windows of ``split``: shuffled batches to train, or every window once in order."""
+        """The windows of ``split``: shuffled batches to train (of windows, or of whole scenes:
+        ``data.train_batches``), or every window once in order, by scene."""
         data = self.sets[split]
+        if train and self.cfg.train_batches == TrainBatches.scenes:
+            scene = data.windows.scene
+            batches = ShuffledSceneBatches(len(data), self.batch_size, scene, self.seed)
+            return DataLoader(data, batch_sampler=batches, collate_fn=_whole_batch)
         if train:
             return DataLoader(
                 data,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
+from typing import Any, Literal, get_args
 
 import torch
 
@@ -15,6 +15,8 @@ from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import PriorSource, Scenes, fixed_prior, forecast_boxes
 from nemo_lab.models.registry import Fraction, LossWeight, Modes, net_from_config
+
+OwnPrior = Literal["draw", "mean"]  # what of the ego stream's forecast trains the box stream
 
 
 class BoxTask(ForecastTask):
@@ -31,7 +33,9 @@ class BoxTask(ForecastTask):
     decoder is conditioned on the ego stream's draws (the noisy prior) from that same rollout,
     or, with probability ``prior_schedule`` (linear from its first to its second value over the
     epochs), on the true future ego motion: the box stream first learns what the ego future
-    says, then to read the ego stream's own. ``detach_prior``: no gradient of the box loss
+    says, then to read the ego stream's own. ``own_prior``: the ego stream's own prior in
+    training is one draw of its forecast (``draw``) or its mean path (``mean``: what conditions
+    top-1 at test, and what validation uses). ``detach_prior``: no gradient of the box loss
     reaches the ego stream through its prior (it trains on its own loss).
     ``prior_source`` (not stored: ``nemo-lab eval prior=...``) picks what conditions the box
     stream at test (``PriorSource``).
@@ -55,9 +59,12 @@ class BoxTask(ForecastTask):
         box_weight: LossWeight = 1.0,
         teacher_schedule: list[Fraction] | None = None,
         prior_schedule: list[Fraction] | None = None,
+        own_prior: OwnPrior = "draw",
         detach_prior: bool = True,
         meta: dict[str, Any] | None = None,
     ):
+        if own_prior not in get_args(OwnPrior):
+            raise ValueError(f"own_prior must be one of {get_args(OwnPrior)}, got {own_prior!r}")
         box = net_from_config(box_net, "box.net")
         super().__init__(k, teacher_schedule, box.t_pred)
         self.save_hyperparameters()
@@ -74,6 +81,7 @@ class BoxTask(ForecastTask):
         self.ego_weight, self.box_weight = ego_weight, box_weight
         self.data_scale: torch.Tensor | None = None  # model px per data px (x, y), see below
         self.prior_schedule, self.detach_prior = prior_schedule, detach_prior
+        self.own_prior = own_prior
         self.prior_source = PriorSource.model
 
     @property
@@ -227,7 +235,8 @@ class BoxTask(ForecastTask):
         prior of every row (B, T, D), normalised."""
         scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
         past, future = scenes.pasts(batch.ego_past), batch.ego_future[scenes.first]
-        noisy = self.ego_aleatoric and not validating
+        drawn = not validating and self.own_prior == "draw"
+        noisy = self.ego_aleatoric and drawn
         if prob is None or not self.ego_aleatoric:
             ego_out = loss_out = self.ego(past, sample=noisy)
             if noisy and self.ego.decoder.sampler == "per_step":
@@ -237,7 +246,9 @@ class BoxTask(ForecastTask):
         else:
             teacher = self.ego.norm(future)
             ego_out = loss_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
-        prior = self.ego.one_future(ego_out, draw=not validating)
+            if self.own_prior == "mean":
+                ego_out = replace(ego_out, values=ego_out.means)
+        prior = self.ego.one_future(ego_out, draw=drawn)
         prior = prior.detach() if self.detach_prior else prior
         true_prob = self.scheduled(self.prior_schedule, validating)
         if true_prob:

@@ -30,6 +30,8 @@ task:
   teacher_schedule: ${sampler.teacher}
   prior_schedule: null  # [start, end]: the probability of the true future ego as the prior in
                         # training, linear over the epochs (null: the ego stream's own always)
+  own_prior: draw       # the ego stream's own prior in training: one draw of its forecast (draw)
+                        # or its mean path (mean: what conditions top-1 at test)
   detach_prior: true    # no box-loss gradient into the ego stream through its prior
 net:
   _target_: nemo_lab.models.fol.FOLNet

@@ -7,6 +7,8 @@ source: kitti
 root: ${oc.env:NEMO_LAB_KITTI,${paths.root_dir}/../shared/data/kitti_tracking}
 cache_dir: ${paths.cache_dir}
 batch_size: 128
+train_batches: windows  # windows | scenes (whole scenes a batch: the joint stage decodes the
+                        # ego stream once per frame; experiments/README.md)
 box_stride: 1
 folds:
   count: 4

@@ -4,6 +4,8 @@
 source: synthetic
 cache_dir: ${paths.cache_dir}
 batch_size: 128
+train_batches: windows  # windows | scenes (whole scenes a batch: the joint stage decodes the
+                        # ego stream once per frame; experiments/README.md)
 box_stride: 4
 split:
   val_fraction: 0.15
