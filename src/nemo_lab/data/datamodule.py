@@ -130,33 +130,6 @@ def pack_scenes(spans: list[tuple[int, int]], batch_size: int) -> list[list[int]
     return [*batches, current] if current else batches
 
 
-class ShuffledSceneBatches(Sampler[list[int]]):
-    """Training batches of whole scenes (``data.train_batches=scenes``): the scenes in a fresh
-    order each epoch, packed into batches of up to ``batch_size`` windows, so the joint stage
-    decodes the ego stream once for all agents of a frame. The order is an ``EpochShuffle`` of
-    the scenes (``sampler``: Lightning sets its epoch, so a resumed run sees the same batches);
-    under DDP each process takes every world-th batch, cut to equal count."""
-
-    def __init__(self, size: int, batch_size: int, scene: torch.Tensor | None, seed: int):
-        if batch_size < 1:
-            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
-        self.batch_size = batch_size
-        self.spans = scene_spans(size, scene)
-        self.sampler = EpochShuffle(len(self.spans), seed)
-
-    def _batches(self) -> list[list[int]]:
-        rank, world = _rank_and_world()
-        spans = [self.spans[i] for i in self.sampler.order().tolist()]
-        batches = pack_scenes(spans, self.batch_size)
-        return batches[rank::world][: len(batches) // world]
-
-    def __len__(self) -> int:
-        return len(self._batches())
-
-    def __iter__(self):
-        return iter(self._batches())
-
-
 class SceneBatches(Sampler[list[int]]):
     """Evaluation batches of whole scenes: every window exactly once over all processes (no
     padding, so summed metric states equal the single-process result), each process taking
@@ -179,6 +152,24 @@ class SceneBatches(Sampler[list[int]]):
 
     def __iter__(self):
         return iter(self._batches())
+
+
+class ShuffledSceneBatches(SceneBatches):
+    """Training batches of whole scenes (``data.train_batches=scenes``): the scenes in a fresh
+    order each epoch, packed into batches of up to ``batch_size`` windows, so the joint stage
+    decodes the ego stream once for all agents of a frame. The order is an ``EpochShuffle`` of
+    the scenes (``sampler``: Lightning sets its epoch, so a resumed run sees the same batches);
+    under DDP each process takes every world-th batch, cut to equal count."""
+
+    def __init__(self, size: int, batch_size: int, scene: torch.Tensor | None, seed: int):
+        super().__init__(size, batch_size, scene)
+        self.sampler = EpochShuffle(len(self.spans), seed)
+
+    def _batches(self) -> list[list[int]]:
+        rank, world = _rank_and_world()
+        spans = [self.spans[i] for i in self.sampler.order().tolist()]
+        batches = pack_scenes(spans, self.batch_size)
+        return batches[rank::world][: len(batches) // world]
 
 
 def _odometry(windows: EgoWindows | BoxWindows, source: str) -> torch.Tensor:
