@@ -44,14 +44,18 @@ def bench_training(name: str, task: Any, dm: Any, steps: int, bf16: bool = False
     total = median_ms(train_all, 3, warmup=1)
     batches = list(itertools.islice(loader, steps))  # the same batches each pass: one epoch's
     sizes = [len(b) for b in batches]
+    scenes = [_scenes(b) for b in batches]
     t_obs = int(dm.cfg.t_obs)
     flops = [  # a box task's ego stream runs once per scene of the batch
-        BACKWARD_FACTOR * forecast_flops(task, len(b), 1, t_obs, scenes=_scenes(b)) for b in batches
+        BACKWARD_FACTOR * forecast_flops(task, size, 1, t_obs, scenes=n)
+        for size, n in zip(sizes, scenes, strict=True)
     ]
     return {
         "task": name,
         "batch": round(sum(sizes) / len(sizes), 1),
-        "scenes_per_batch": round(sum(_scenes(b) or len(b) for b in batches) / len(batches), 1),
+        "scenes_per_batch": round(
+            sum(n or size for size, n in zip(sizes, scenes, strict=True)) / len(batches), 1
+        ),
         "steps": len(batches),  # fewer than asked where an epoch is shorter
         "samples_per_s": round(sum(sizes) / (total / 1000), 1),
         "step_ms": round(total / len(batches), 2),
