@@ -48,7 +48,7 @@ table2:  ## every row of Table II x seeds on the synthetic world, then the repor
 	$(call sweep,table2,experiments/table2,$(TABLE2),table=2,,$(SEEDS))
 
 # One stage folder for both sweeps: Table II's rows load the ego stages Table I's rows trained
-# (a stage's key hashes every input it reads and the code revision: the same numbers).
+# (a stage's key hashes every input it reads and the package's source: the same numbers).
 TABLES_STAGES = $(CURDIR)/multirun/stages-tables
 tables:  ## Tables I and II, Table II loading Table I's ego stages
 	rm -rf $(TABLES_STAGES)

@@ -4,9 +4,11 @@ numbers are those of a sweep that trains each stage itself."""
 from __future__ import annotations
 
 import json
+import subprocess
 
 from omegaconf import OmegaConf
 
+from nemo_lab.core.runfolder import PACKAGE_DIR, git_revision, source_digest
 from nemo_lab.report.cli import report
 from nemo_lab.run.stage_cache import stage_key
 from tests.cli import run_nemo_lab
@@ -26,6 +28,52 @@ def test_the_key_is_the_ego_stage_not_the_row():
     assert table1 != _key("experiment=rnn_e", "ego.epochs=3")
     assert table1 != _key("experiment=rnn_e", "data.synthetic.videos=40")
     assert table1 == _key("experiment=rnn_e", "box.epochs=3", "figures=false")
+
+
+def test_the_key_follows_the_package_source_not_the_checkout(tmp_path, monkeypatch):
+    """A code edit, committed or not, gives new keys; results written beside the package (what a
+    sweep writes into the checkout) do not, so Table II reuses Table I's stages under one make."""
+    package = tmp_path / "nemo_lab"
+    (package / "conf").mkdir(parents=True)
+    (package / "model.py").write_text("SIZE = 1\n")
+    (package / "conf" / "train.yaml").write_text("epochs: 8\n")
+    before = source_digest(package)
+    (tmp_path / "results.csv").write_text("row,ade\n")
+    (package / "__pycache__").mkdir()
+    (package / "__pycache__" / "model.cpython-311.pyc").write_bytes(b"\0")
+    (package / "notes.md").write_text("not code\n")
+    assert source_digest(package) == before
+    for edit in ("model.py", "conf/train.yaml"):
+        original = (package / edit).read_text()
+        (package / edit).write_text(original + "# edited\n")
+        assert source_digest(package) != before, edit
+        (package / edit).write_text(original)
+    assert source_digest(package) == before
+    (package / "new_module.py").write_text("")
+    assert source_digest(package) != before
+
+    key = _key("experiment=rnn_e")
+    monkeypatch.setattr("nemo_lab.run.stage_cache.source_digest", lambda: "another-code")
+    assert _key("experiment=rnn_e") != key
+    assert source_digest() == source_digest(PACKAGE_DIR)
+
+
+def test_the_recorded_revision_is_dirty_for_code_edits_only(tmp_path):
+    package = tmp_path / "src" / "nemo_lab"
+    package.mkdir(parents=True)
+    (package / "model.py").write_text("SIZE = 1\n")
+    (tmp_path / "pyproject.toml").write_text("[project]\n")
+    (tmp_path / "results.csv").write_text("row,ade\n")
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(tmp_path)]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "start"], check=True)
+    clean = git_revision(package)
+    assert clean is not None and not clean.endswith("-dirty")
+    (tmp_path / "results.csv").write_text("row,ade\nRNN-A,0.39\n")
+    assert git_revision(package) == clean
+    (package / "model.py").write_text("SIZE = 2\n")
+    assert git_revision(package) == clean + "-dirty"
 
 
 def _sweep(folder, *extra: str, experiments: str = "ego/rnn_e,rnn_ep,rnn_e") -> list[dict]:

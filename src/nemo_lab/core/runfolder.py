@@ -54,18 +54,18 @@ VOLATILE_KEYS = (
 )
 
 
-def git_revision() -> str | None:
-    """The source checkout's HEAD commit (``-dirty`` when tracked files changed), or None for an
-    installed package."""
-    repo = PACKAGE_DIR.parent.parent
-    if PACKAGE_DIR.parent.name != "src" or not (repo / "pyproject.toml").is_file():
+def git_revision(package_dir: Path = PACKAGE_DIR) -> str | None:
+    """The source checkout's HEAD commit (``-dirty`` when tracked files of the package changed:
+    results a sweep writes into the checkout are not code), or None for an installed package."""
+    repo = package_dir.parent.parent
+    if package_dir.parent.name != "src" or not (repo / "pyproject.toml").is_file():
         return None
     try:
         rev = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", str(package_dir)],
             cwd=repo,
             capture_output=True,
             text=True,
@@ -74,6 +74,26 @@ def git_revision() -> str | None:
     except (OSError, subprocess.CalledProcessError):
         return None
     return rev + ("-dirty" if dirty else "")
+
+
+SOURCE_SUFFIXES = (".py", ".yaml")
+
+
+def source_digest(package_dir: Path = PACKAGE_DIR) -> str:
+    """A digest of the package's own code and configs (every ``.py`` and ``.yaml`` under it, by
+    path and content): what a cached result computed with this code must match. Unlike the git
+    revision it tells two uncommitted edits apart, ignores files outside the package (a sweep's
+    results written into the checkout) and works for an installed package."""
+    sha = hashlib.sha256()
+    files = sorted(
+        path
+        for path in package_dir.rglob("*")
+        if path.suffix in SOURCE_SUFFIXES and path.is_file() and "__pycache__" not in path.parts
+    )
+    for path in files:
+        sha.update(path.relative_to(package_dir).as_posix().encode() + b"\0")
+        sha.update(path.read_bytes() + b"\0")
+    return sha.hexdigest()[:16]
 
 
 def drop_keys(config: dict[str, Any], keys: Iterable[str]) -> dict[str, Any]:

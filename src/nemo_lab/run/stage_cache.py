@@ -6,7 +6,9 @@ deterministic, so the second row would only repeat the first row's work, bit for
 An entry is ``<folder>/<stage>-<key>/``: ``stage.ckpt`` (the stage's best weights, read back
 with ``weights_only``), ``stage.json`` (its best validation score and the run that trained it)
 and ``csv/`` (that run's training log of the stage, for the curves of the row that reuses it).
-The key hashes every config section the stage reads and the code revision; an entry is
+The key hashes every config section the stage reads and the package's source (its code and
+configs, ``source_digest``: not the git revision, whose ``-dirty`` flag cannot tell two edits
+apart and flips when a sweep writes its results into the checkout); an entry is
 published whole (renamed into place) or not at all, so a killed job leaves nothing half-written.
 A job holds the key's lock while it trains, so a second job that needs the same stage waits for
 it instead of training it again.
@@ -26,7 +28,7 @@ from typing import Any
 import torch
 
 from nemo_lab.core.files import atomic_directory, atomic_write_json, open_lock_file, read_json
-from nemo_lab.core.runfolder import config_hash, git_revision
+from nemo_lab.core.runfolder import config_hash, source_digest
 from nemo_lab.run.checkpoint import read_checkpoint
 
 log = logging.getLogger(__name__)
@@ -53,7 +55,7 @@ def stage_key(resolved: dict[str, Any], stage: str) -> str:
     if stage != "ego":
         raise ValueError(f"only the ego stage is shared between rows, not {stage!r}")
     inputs = {name: resolved.get(name) for name in EGO_STAGE_INPUTS}
-    return config_hash({"stage": stage, "inputs": inputs, "code": git_revision()})
+    return config_hash({"stage": stage, "inputs": inputs, "code": source_digest()})
 
 
 @dataclass
