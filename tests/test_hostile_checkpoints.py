@@ -142,3 +142,26 @@ def test_the_real_checkpoint_still_loads_and_forecasts(final):
     assert task.hparams.box_optimizer is None  # training-only settings are not rebuilt
     state = task.state_dict()
     assert all(torch.equal(state[k], v) for k, v in content["state_dict"].items())
+
+
+@pytest.mark.parametrize("experiment", ["ridge", "const_vel", "ego/ridge", "ego/const_vel"])
+def test_a_baseline_run_under_a_profile_loads_back(tmp_path, experiment):
+    """``profile=kitti`` sets the learned rows' optimiser and schedule; a baseline neither trains
+    nor stores them, so its checkpoint reads back (it had stored settings that name nothing and
+    was refused by ``eval``, ``predict`` and ``export``)."""
+    out = tmp_path / "run"
+    run(
+        compose_config(f"experiment={experiment}", "profile=kitti", *SMOKE),
+        out,
+        experiment=experiment,
+    )
+    task, meta = load_task(out / "checkpoints" / "final.ckpt")
+    assert meta["experiment"] == experiment
+    assert not task.trains
+
+
+def test_a_learned_row_keeps_its_training_settings(final):
+    _, content = final
+    stored = content["hyper_parameters"]
+    assert stored["box_optimizer"]["_target_"].startswith("torch.optim.")
+    assert stored["ego_optimizer"]["_target_"].startswith("torch.optim.")

@@ -10,6 +10,7 @@ import torch
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.recording import FLOW_GRID
+from nemo_lab.lit.common import own_training_settings
 from nemo_lab.lit.task import ForecastTask
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
@@ -66,13 +67,18 @@ class BoxTask(ForecastTask):
         if own_prior not in get_args(OwnPrior):
             raise ValueError(f"own_prior must be one of {get_args(OwnPrior)}, got {own_prior!r}")
         box = net_from_config(box_net, "box.net")
+        box_optimizer, box_lr_schedule = own_training_settings(box, box_optimizer, box_lr_schedule)
+        ego = None
+        if ego_net is not None:
+            with torch.random.fork_rng(devices=[]):  # its weights come from the ego stage
+                ego = net_from_config(ego_net, "ego.net")
+            ego_optimizer, ego_lr_schedule = own_training_settings(
+                ego, ego_optimizer, ego_lr_schedule
+            )
         super().__init__(k, teacher_schedule, box.t_pred)
         self.save_hyperparameters()
         self.box = box
-        self.ego = None
-        if ego_net is not None:
-            with torch.random.fork_rng(devices=[]):  # its weights come from the ego stage
-                self.ego = net_from_config(ego_net, "ego.net")
+        self.ego = ego
         self.box_aleatoric = bool(getattr(self.box, "gaussian", False))
         self.box_epistemic = bool(getattr(self.box, "mc_dropout", False))
         self.ego_aleatoric = self.ego is not None and self.ego.gaussian

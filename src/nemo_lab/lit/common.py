@@ -52,6 +52,13 @@ def log_training_step(
             module.log(name, value.detach(), prog_bar=name == "train/loss", batch_size=batch_size)
 
 
+def own_training_settings(net: nn.Module, *settings: dict | None) -> tuple[dict | None, ...]:
+    """A stream's optimiser and schedule settings as its task stores them: None for a net that
+    does not train (a baseline). A profile sets them for the learned rows; a baseline that kept
+    them would store settings that name nothing, and its checkpoint could not be read back."""
+    return settings if net.kind == "network" else (None,) * len(settings)
+
+
 def optimisers(groups: list[tuple[str, nn.Module, dict, dict]]) -> dict[str, Any]:
     """One optimiser over ``(name, module, optimizer config, lr schedule config)`` groups.
 

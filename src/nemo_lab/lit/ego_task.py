@@ -10,6 +10,7 @@ from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.gaussian import mixture_moments
 from nemo_lab.core.geometry import path_from_speed_yaw_rate
 from nemo_lab.data.batch import Batch
+from nemo_lab.lit.common import own_training_settings
 from nemo_lab.lit.task import ForecastTask, stream_monitor
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
@@ -49,6 +50,7 @@ class EgoTask(ForecastTask):
         meta: dict[str, Any] | None = None,
     ):
         model = net_from_config(net, "ego.net")
+        optimizer, lr_schedule = own_training_settings(model, optimizer, lr_schedule)
         aleatoric = bool(getattr(model, "gaussian", False))
         super().__init__(k, teacher_schedule if aleatoric else None, model.t_pred)
         self.save_hyperparameters()
