@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 
 import numpy as np
@@ -9,12 +10,13 @@ import pytest
 import torch
 
 from nemo_lab.core.geometry import xyxy_to_cxcywh
+from nemo_lab.data import loading
 from nemo_lab.data.recording import check_recording
 from nemo_lab.data.synthetic.config import MANOEUVRES, WorldConfig
 from nemo_lab.data.synthetic.generate import generate_world
 from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
 from nemo_lab.models.baselines import ConstVelBox
-from tests.conftest import TINY_WORLD
+from tests.conftest import TINY_WORLD, compose_config
 
 SPEC = WindowSpec(10, 20, 1)
 
@@ -101,3 +103,19 @@ def test_orb_odometry_is_worse_than_imu():
     # ORB translation is unit length: the speed is not observable from it.
     orb = np.concatenate([r.ego_orb[1:, 1:] for r in noisy])
     np.testing.assert_allclose(np.linalg.norm(orb, axis=1), 1.0, rtol=1e-9)
+
+
+def test_an_edited_generator_writes_a_new_world_not_the_cached_one(tmp_path, monkeypatch):
+    """The world's cache folder is keyed by its settings and by the generator's code: an edit
+    of the generator (committed or not) never reads the world the old code wrote."""
+    generator = tmp_path / "synthetic"
+    shutil.copytree(
+        loading.GENERATOR_SOURCE, generator, ignore=shutil.ignore_patterns("__pycache__")
+    )
+    monkeypatch.setattr(loading, "GENERATOR_SOURCE", generator)
+    cfg = loading.data_config(compose_config("experiment=rnn_a").data)
+    before = loading.synthetic_root(cfg)
+    dynamics = generator / "dynamics.py"
+    dynamics.write_text(dynamics.read_text() + "\nTURN_GAIN = 2.0\n")
+    assert loading.synthetic_root(cfg) != before
+    assert loading.synthetic_root(replace(cfg, synthetic=replace(cfg.synthetic, seed=1))) != before

@@ -79,20 +79,20 @@ def git_revision(package_dir: Path = PACKAGE_DIR) -> str | None:
 SOURCE_SUFFIXES = (".py", ".yaml")
 
 
-def source_digest(package_dir: Path = PACKAGE_DIR) -> str:
-    """A digest of the package's own code and configs (every ``.py`` and ``.yaml`` under it, by
-    path and content): what a cached result computed with this code must match. Unlike the git
-    revision it tells two uncommitted edits apart, ignores files outside the package (a sweep's
-    results written into the checkout) and works for an installed package."""
+def source_digest(*roots: Path) -> str:
+    """A digest of code and configs (every ``.py`` and ``.yaml`` file given, or under a folder
+    given; the whole package by default), by path and content: what a cached result computed by
+    that code must match. Unlike the git revision it tells two uncommitted edits apart, ignores
+    files outside the code (a sweep's results written into the checkout) and works for an
+    installed package."""
     sha = hashlib.sha256()
-    files = sorted(
-        path
-        for path in package_dir.rglob("*")
-        if path.suffix in SOURCE_SUFFIXES and path.is_file() and "__pycache__" not in path.parts
-    )
-    for path in files:
-        sha.update(path.relative_to(package_dir).as_posix().encode() + b"\0")
-        sha.update(path.read_bytes() + b"\0")
+    for root in roots or (PACKAGE_DIR,):
+        files = [root] if root.is_file() else sorted(root.rglob("*"))
+        for path in files:
+            code = path.suffix in SOURCE_SUFFIXES and "__pycache__" not in path.parts
+            if code and path.is_file():
+                sha.update(path.relative_to(root.parent).as_posix().encode() + b"\0")
+                sha.update(path.read_bytes() + b"\0")
     return sha.hexdigest()[:16]
 
 

@@ -16,6 +16,8 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.core.runfolder import source_digest
+from nemo_lab.data import synthetic
 from nemo_lab.data.config import DataConfig, FoldsConfig, SequencesConfig
 from nemo_lab.data.recording import Recording, all_have_flow
 from nemo_lab.data.sources.store import read_dataset
@@ -24,6 +26,7 @@ from nemo_lab.data.synthetic.generate import write_world
 from nemo_lab.data.windows import WindowSpec, cut_box_windows
 
 log = logging.getLogger(__name__)
+GENERATOR_SOURCE = Path(synthetic.__file__).parent  # the synthetic world's generator
 
 
 @dataclass(frozen=True)
@@ -52,8 +55,10 @@ def data_key(cfg: DataConfig) -> str:
 
 
 def synthetic_root(cfg: DataConfig) -> Path:
-    """Cache folder of the synthetic world for these settings (generated there on first use)."""
-    world = asdict(cfg.synthetic)
+    """Cache folder of the synthetic world for these settings and this generator's code
+    (generated there on first use; an edited generator writes a new world, never reads a stale
+    one)."""
+    world = {**asdict(cfg.synthetic), "code": source_digest(GENERATOR_SOURCE)}
     key = hashlib.sha256(json.dumps(world, sort_keys=True).encode()).hexdigest()[:12]
     return Path(cfg.cache_dir).expanduser().resolve() / f"synthetic-{key}"
 

@@ -3,10 +3,10 @@ through the same OpenCV pipeline as videos (``data.video``), cached on disk.
 
 The images are the sequence's frames by number (``frame_files``: ``000010.png`` after
 ``000009.png``, no gap), one for every frame of its poses, each of the sequence's image size.
-The cache key holds what the flow depends on: the sequence, the flow settings, the boxes of
-its tracks and the images' content (a digest of their bytes, so an image changed in place
-recomputes, whatever its name and size); the cached arrays are read back through the bounded
-``.npz`` reader.
+The cache key holds what the flow depends on: the sequence, the flow settings, the code that
+computes it (this module and ``data.video``), the boxes of its tracks and the images' content
+(a digest of their bytes, so an image changed in place recomputes, whatever its name and
+size); the cached arrays are read back through the bounded ``.npz`` reader.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import numpy as np
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
+from nemo_lab.core.runfolder import source_digest
+from nemo_lab.data import video
 from nemo_lab.data.recording import FLOW_GRID, Recording
 from nemo_lab.data.sources.arrays import load_npz
 from nemo_lab.data.video import (
@@ -40,7 +42,9 @@ MAX_IMAGE_BYTES = 64 << 20
 
 def _key(rec: Recording, images: list[Path], cfg: FlowConfig) -> str:
     digest = hashlib.sha256()
-    digest.update(json.dumps({"video": rec.video_id, **asdict(cfg)}, sort_keys=True).encode())
+    code = source_digest(Path(__file__), Path(video.__file__))
+    settings = {"video": rec.video_id, "code": code, **asdict(cfg)}
+    digest.update(json.dumps(settings, sort_keys=True).encode())
     for track in rec.tracks:
         digest.update(track.track_id.encode())
         digest.update(np.ascontiguousarray(track.frame_ids).tobytes())
