@@ -6,7 +6,7 @@ ARGS ?=
 SEEDS ?= 0,1,2,3,4
 # KITTI: every row on each sequence fold (test on the fold, validate on the next, train on the
 # rest); one seed a fold: `make table-kitti` took 37.3 min on 2 cores at e7032b1, alone on the
-# machine (KITTI_FOLDS=0,1 halves it). `make tables` (5 seeds): 82.4 min at 1629073, alone.
+# machine (KITTI_FOLDS=0,1 halves it). `make tables` (5 seeds): 69.3 min at 4a46f68, alone.
 KITTI_FOLDS ?= 0,1,2,3
 KITTI_SEEDS ?= 0
 # The rows of the tables (one list: src/nemo_lab/report/paper.py), in the order a sweep launches
