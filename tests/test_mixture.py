@@ -1,19 +1,27 @@
 """Modes with probabilities (``models.mixture``): the ranking of components into modes, the
 relaxed winner-takes-all loss and the weighted Eq. 4 against numpy, a mixture that learns two
-futures of one past, and the probabilities carried to the box stream and the metrics."""
+futures of one past, the probabilities carried to the box stream and the metrics, and the box
+stream's own mixture head (each mode its component and its ego future; a row end to end)."""
 
 from __future__ import annotations
+
+import json
+import math
 
 import numpy as np
 import pytest
 import torch
 
+from nemo_lab.cli.main import main as cli
 from nemo_lab.core.gaussian import Bivariate, mixture_moments
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
 from nemo_lab.models.forecast import StreamOutput
 from nemo_lab.models.mixture import MixtureHead, ranked_modes
 from nemo_lab.models.nemo import forecast_boxes
+from nemo_lab.run.checkpoint import load_task
+from nemo_lab.run.train import run
+from tests.conftest import compose_config
 from tests.test_models import _boxes
 
 
@@ -149,3 +157,94 @@ def test_a_mixture_trains_the_box_stream_on_one_ego_future_per_agent():
     single = EgoMotionNet(2, 5, 8, 16, gaussian=False, dropout=0.0, mc_dropout=False)
     plain = single(torch.randn(6, 7, 2))
     assert single.one_future(plain, draw=True) is plain.values
+
+
+def _box_mixture(components: int = 3, gaussian: bool = True, ego_dim: int = 2) -> FOLNet:
+    torch.manual_seed(0)
+    box = FOLNet(
+        (1920, 1200), 6, 8, 16, gaussian, 0.0, False, ego_dim=ego_dim, components=components
+    )
+    g = torch.Generator().manual_seed(3)
+    past, future = _boxes(32, 10, g), _boxes(32, 16, g)[:, 10:]
+    box.fit_normalisation(past, future, None)
+    return box.eval()
+
+
+def test_a_box_mixture_trains_on_every_component_by_relaxed_winner_takes_all():
+    box = _box_mixture(components=3)
+    g = torch.Generator().manual_seed(4)
+    past, future = _boxes(5, 10, g), _boxes(5, 16, g)[:, 10:]
+    prior = torch.randn(5, 6, 2, generator=g)
+    out = box(past, None, prior)
+    assert out.modes == 3 and out.values.shape == (15, 6, 4) and out.logits.shape == (5, 3)
+    target = box.targets(past, future).repeat_interleave(3, 0)
+    centre, size = out.dists
+    per_step = centre.loss(target[..., :2], "nll", 0.5) + size.loss(target[..., 2:], "nll", 0.5)
+    expected = box.mixture.loss(per_step.reshape(5, 3, -1).mean(-1), out.logits)
+    torch.testing.assert_close(box.loss(out, past, future), expected)
+    box.loss(out, past, future).backward()
+    assert box.mixture.offsets.grad.abs().sum() > 0 and box.mixture.logits.weight.grad is not None
+    point = _box_mixture(components=2, gaussian=False)
+    plain = point(past, None, prior)
+    per_component = (plain.means - point.targets(past, future).repeat_interleave(2, 0)).pow(2)
+    expected = point.mixture.loss(per_component.reshape(5, 2, -1).mean(-1), plain.logits)
+    torch.testing.assert_close(point.loss(plain, past, future), expected)
+
+
+def test_box_modes_are_its_components_by_probability_each_with_its_own_ego_future():
+    box = _box_mixture(components=3)
+    g = torch.Generator().manual_seed(5)
+    past = _boxes(4, 10, g)
+    one = torch.randn(4, 6, 2, generator=g)
+    with torch.no_grad():
+        components = box(past, None, one)  # as trained: every component, one prior
+        forecast = box.to_forecast(box(past, None, one, modes=5, sample=True), past, True)
+    probabilities = components.logits.softmax(1)
+    order = probabilities.argsort(1, descending=True)
+    decoded = box.to_forecast(components, past, True).means  # (4, 3, T, 4), component order
+    ranked = decoded[torch.arange(4)[:, None], order]
+    torch.testing.assert_close(forecast.means[:, :3], ranked)
+    torch.testing.assert_close(forecast.means[:, 3:], ranked[:, :2])
+    torch.testing.assert_close(forecast.values[:, :3], forecast.means[:, :3])  # the means
+    assert (forecast.values[:, 3:, :, :2] != forecast.means[:, 3:, :, :2]).all()  # draws
+    expected = torch.cat([probabilities.gather(1, order), torch.zeros(4, 2)], 1)
+    torch.testing.assert_close(forecast.probabilities, expected)
+    assert forecast.mode_scores(1e-6).argmax(1).eq(0).all()  # top-1: the most probable
+    per_mode = one.repeat_interleave(5, 0).clone()
+    per_mode[2::5] += 1.0  # another ego future for mode 2 of every agent only
+    with torch.no_grad():
+        moved = box.to_forecast(box(past, None, per_mode, modes=5), past, True).means
+    changed = (moved != forecast.means).flatten(2).any(-1)
+    assert changed[:, 2].all() and not changed[:, [0, 1, 3, 4]].any()
+
+
+def test_forecast_boxes_carries_the_box_mixtures_probabilities():
+    torch.manual_seed(0)
+    ego = EgoMotionNet(2, 6, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False).eval()
+    box = _box_mixture(components=2)
+    g = torch.Generator().manual_seed(6)
+    past, ego_past = _boxes(3, 10, g), torch.randn(3, 10, 2, generator=g)
+    forecast = forecast_boxes(box, ego, past, None, ego_past, 4, True, True)
+    assert forecast.probabilities.shape == (3, 4)
+    torch.testing.assert_close(forecast.probabilities.sum(1), torch.ones(3))
+    assert (forecast.probabilities[:, 2:] == 0).all()
+
+
+def test_a_box_mixture_row_runs_end_to_end_and_its_checkpoint_evaluates(tmp_path):
+    overrides = ("debug=smoke", "logger=csv", "box.net.components=3", "box.net.wta_relax=0.2")
+    out = tmp_path / "run"
+    run(compose_config("experiment=rnn_a", *overrides), out, experiment="rnn_a")
+    box = json.loads((out / "metrics.json").read_text())["box"]
+    assert all(
+        math.isfinite(box[k]) for k in ("ade_px_top1", "ade_px_eqk", "nll", "brier_min_fde_px")
+    )
+    task, _ = load_task(out / "checkpoints" / "final.ckpt")
+    assert task.box.multimodal and task.modes_differ
+    args = [f"ckpt={out}", "split=val", f"hydra.run.dir={tmp_path / 'eval'}"]
+    assert cli(["eval", *args]) == 0
+    with pytest.raises(ValueError, match="one stream a mixture head"):
+        run(
+            compose_config("experiment=rnn_a", *overrides, "ego.net.components=3"),
+            tmp_path / "both",
+            experiment="rnn_a",
+        )

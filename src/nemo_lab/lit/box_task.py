@@ -84,6 +84,13 @@ class BoxTask(ForecastTask):
         self.ego_aleatoric = self.ego is not None and self.ego.gaussian
         self.ego_epistemic = self.ego is not None and self.ego.mc_dropout
         self.ego_multimodal = self.ego is not None and self.ego.multimodal
+        self.box_multimodal = bool(getattr(self.box, "multimodal", False))
+        if self.ego_multimodal and self.box_multimodal:
+            raise ValueError(
+                "box.net.components > 1 with ego.net.components > 1: box mode k is conditioned "
+                "on ego mode k, and two mixtures' probabilities do not make one mode's; give "
+                "one stream a mixture head"
+            )
         self.ego_weight, self.box_weight = ego_weight, box_weight
         self.data_scale: torch.Tensor | None = None  # model px per data px (x, y), see below
         self.prior_schedule, self.detach_prior = prior_schedule, detach_prior
@@ -103,12 +110,17 @@ class BoxTask(ForecastTask):
 
     @property
     def modes_differ(self) -> bool:
-        """Whether the K modes differ (sampled draws, dropout masks, or ego priors that
-        differ: sampled, or a mixture's components)."""
+        """Whether the K modes differ (sampled draws, dropout masks, a mixture's components,
+        or ego priors that differ: sampled, or a mixture's components)."""
         ego = self.ego is not None and (
             self.ego_aleatoric or self.ego_epistemic or self.ego_multimodal
         )
-        return self.learned and (ego or self.box_aleatoric or self.box_epistemic)
+        return self.learned and (ego or self.box_differs)
+
+    @property
+    def box_differs(self) -> bool:
+        """Whether the box stream's own modes differ (under one ego future for all)."""
+        return self.box_aleatoric or self.box_epistemic or self.box_multimodal
 
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"box": self.box} if self.ego is None else {"box": self.box, "ego": self.ego}
@@ -161,7 +173,7 @@ class BoxTask(ForecastTask):
             return self.box(batch.box_past)
         fixed = self.ego is not None and source != PriorSource.model
         if fixed:  # one ego future for all modes: they differ by the box stream's own only
-            modes_differ = (self.box_aleatoric or self.box_epistemic) and not deterministic
+            modes_differ = self.box_differs and not deterministic
         else:
             modes_differ = self.modes_differ and not deterministic
         modes = (modes or self.k) if modes_differ else 1

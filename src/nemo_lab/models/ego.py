@@ -13,11 +13,8 @@ from nemo_lab.core.gaussian import MEAN_LOSSES
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
-from nemo_lab.models.mixture import MixtureHead, ranked_modes
+from nemo_lab.models.mixture import MAX_COMPONENTS, MixtureHead, ranked_modes
 from nemo_lab.models.registry import Features, Fraction, Steps, Units, register_net
-
-# The most components a mixture head may have (far above any useful setting).
-MAX_COMPONENTS = 64
 
 
 @register_net
@@ -199,10 +196,7 @@ class EgoMotionNet(nn.Module):
             elementwise = out.dists[0].loss(target, self.mean_loss, self.nll_beta)
         else:
             elementwise = (out.means - target).pow(2)
-        if out.logits is None:
-            return elementwise.mean()
-        per_component = elementwise.reshape(-1, out.modes, elementwise[0].numel()).mean(-1)
-        return self.mixture.loss(per_component, out.logits)
+        return elementwise.mean() if out.logits is None else self.mixture.averaged(elementwise, out)
 
     @property
     def sampler(self) -> str:

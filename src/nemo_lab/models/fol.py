@@ -16,6 +16,7 @@ from nemo_lab.models.baselines import constant_velocity, floor_size
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.forecast import Forecast, StreamOutput
 from nemo_lab.models.layers import Standardizer, embedding
+from nemo_lab.models.mixture import MAX_COMPONENTS, MixtureHead
 from nemo_lab.models.registry import Features, Fraction, Pixels, Steps, Units, register_net
 
 BOX_FEATURES = 8  # normalised cx, cy, w, h and their change since the previous frame
@@ -57,6 +58,11 @@ class FOLNet(nn.Module):
       (embeddings, GRUs, the means' head rows). A track that has not moved, seen from an ego at
       rest, then decodes zero increments: it is forecast not to move, whatever the training
       windows' mean motion (the ridge baseline has no intercept for the same reason).
+    ``components`` > 1: a mixture head (``models.mixture``): that many box futures per agent,
+    each decoded from the encoder state plus its component's offset, with probabilities from
+    the encoder state, trained by relaxed winner-takes-all (``wta_relax``) and cross-entropy; a
+    forecast's mode k is the k-th most probable component (a draw of it beyond M), conditioned
+    on the k-th ego future.
     """
 
     def __init__(
@@ -79,6 +85,8 @@ class FOLNet(nn.Module):
         mean_loss: Literal["nll", "mse"] = "nll",
         spread_gradient: Fraction = 1.0,
         spread_hidden: Features = 0,
+        components: Annotated[int, Bounds(1, MAX_COMPONENTS)] = 1,
+        wta_relax: Fraction = 0.05,
     ):
         super().__init__()
         if mean_loss not in MEAN_LOSSES:
@@ -134,6 +142,9 @@ class FOLNet(nn.Module):
             spread_gradient=spread_gradient,
             spread_hidden=spread_hidden,
         )
+        self.mixture = None
+        if components > 1:
+            self.mixture = MixtureHead(decoder_hidden, components, wta_relax)
 
     kind = "network"
 
@@ -147,6 +158,11 @@ class FOLNet(nn.Module):
     def mc_dropout(self) -> bool:
         """Whether the modes differ by their dropout masks at test (epistemic rows)."""
         return self.decoder.dropout.mc and self.decoder.dropout.p > 0
+
+    @property
+    def multimodal(self) -> bool:
+        """Whether the forecast's modes are a mixture head's components."""
+        return self.mixture is not None
 
     def box_features(self, box_past: torch.Tensor) -> torch.Tensor:
         """(B, T, 4) xyxy px -> (B, T, 8): boxes over the image size (minus the last observed
@@ -200,7 +216,7 @@ class FOLNet(nn.Module):
         box_past: torch.Tensor,
         flow_past: torch.Tensor | None = None,
         ego_prior: torch.Tensor | None = None,
-        modes: int = 1,
+        modes: int | None = None,
         sample: bool = False,
         teacher: torch.Tensor | None = None,
         teacher_prob: float = 1.0,
@@ -209,7 +225,9 @@ class FOLNet(nn.Module):
         future per mode, or (B, T_pred, ego_dim), one for all modes of a row; ``teacher`` (B,
         T_pred, 4), the normalised true targets, is fed back instead of the own output with
         probability ``teacher_prob``. Modes that differ by their per-mode draws only (one prior
-        for all, no dropout mask) are decoded once (``Decoder.can_share``)."""
+        for all, no dropout mask) are decoded once (``Decoder.can_share``). ``modes=None``
+        (training): one future, or a mixture head's M components as decoded (with their
+        logits, for the loss), each conditioned on the row's one prior."""
         _, h = self.box_encoder(self.box_embed(self.box_norm(self.box_features(box_past))))
         h = h[-1]
         if self.flow_dim:
@@ -220,7 +238,7 @@ class FOLNet(nn.Module):
         rows = h.shape[0]
         one_prior = True
         if self.ego_dim:
-            if ego_prior is None or ego_prior.shape[0] not in (rows, rows * modes):
+            if ego_prior is None or ego_prior.shape[0] not in (rows, rows * (modes or 1)):
                 raise ValueError(
                     "this FOLNet is conditioned on the ego stream: pass one ego future per row "
                     "or per mode"
@@ -228,6 +246,14 @@ class FOLNet(nn.Module):
             one_prior = ego_prior.shape[0] == rows
             if self.prior_shift is not None:
                 ego_prior = ego_prior + self.prior_shift
+        if self.mixture is not None:
+            if self.ego_dim and one_prior:
+                ego_prior = ego_prior.repeat_interleave(modes or self.mixture.components, 0)
+            prev = torch.zeros(rows, 4, dtype=h.dtype, device=h.device)
+            return self.mixture.decode(
+                self.decoder, h, prev, self.t_pred, modes, sample, teacher, ego_prior, teacher_prob
+            )
+        modes = modes or 1
         shared = modes > 1 and one_prior and self.decoder.can_share(sample, teacher)
         if not shared:  # each mode its own rollout (a prior, a dropout mask, fed-back draws)
             h = h.repeat_interleave(modes, 0)
@@ -251,14 +277,18 @@ class FOLNet(nn.Module):
     def loss(
         self, out: StreamOutput, box_past: torch.Tensor, box_future: torch.Tensor
     ) -> torch.Tensor:
+        """Gaussian loss (centre and size pairs, ``mean_loss``) or MSE, in normalised units,
+        averaged over steps; a mixture head's relaxed winner-takes-all over its components."""
         target = self.targets(box_past, box_future).repeat_interleave(out.modes, 0)
         if out.dists is not None:
             centre, size = out.dists
             kind, beta = self.mean_loss, self.nll_beta
-            return (
-                centre.loss(target[..., :2], kind, beta) + size.loss(target[..., 2:], kind, beta)
-            ).mean()
-        return (out.means - target).pow(2).mean()
+            elementwise = centre.loss(target[..., :2], kind, beta) + size.loss(
+                target[..., 2:], kind, beta
+            )
+        else:
+            elementwise = (out.means - target).pow(2)
+        return elementwise.mean() if out.logits is None else self.mixture.averaged(elementwise, out)
 
     def to_forecast(
         self, out: StreamOutput, box_past: torch.Tensor, modes_differ: bool
@@ -275,7 +305,7 @@ class FOLNet(nn.Module):
                 centre = out.dists[0].affine(scale[:2], last[..., :2]).covariance()
                 size = out.dists[1].affine(scale[2:], last[..., 2:]).covariance()
                 covs = unfold(torch.stack([centre, size], 2))
-            return Forecast(values, means, covs, modes_differ)
+            return Forecast(values, means, covs, modes_differ, out.probabilities)
         path = constant_velocity(box_past, self.t_pred, scaling=True)
         path = path.repeat_interleave(out.modes, 0)
         values = floor_size(path + torch.cumsum(out.values * scale, 1))
@@ -291,4 +321,4 @@ class FOLNet(nn.Module):
                 else:
                     pairs.append(torch.cumsum(step.covariance(), 1))
             covs = unfold(torch.stack(pairs, 2))
-        return Forecast(unfold(values), unfold(means), covs, modes_differ)
+        return Forecast(unfold(values), unfold(means), covs, modes_differ, out.probabilities)

@@ -49,6 +49,11 @@ net:
   spread_gradient: ${box.spread_gradient}
   spread_hidden: ${box.spread_hidden}
   inputs: ${box.inputs}
+  components: 1         # > 1: a mixture head, that many box futures with probabilities (top-1:
+                        # the most probable; mode k conditioned on ego mode k), relaxed
+                        # winner-takes-all + cross-entropy (models/mixture.py); not with an ego
+                        # mixture. Not a default: experiments/README.md (validation)
+  wta_relax: 0.05       # the mixture's loss weight shared by the components that did not win
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true
