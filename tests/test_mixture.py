@@ -110,7 +110,9 @@ def test_a_mixture_learns_both_futures_of_one_past_and_their_probabilities():
     }
     for net in nets.values():
         net.norm.fit(torch.cat([past, future], 1))
-        optimiser = torch.optim.Adam(net.parameters(), lr=1e-2)
+        # lr 3e-3: at 1e-2 the spreads' NLL spikes after ~500 steps and the two components
+        # can fall together for a while, so the outcome hung on float rounding (threads)
+        optimiser = torch.optim.Adam(net.parameters(), lr=3e-3)
         for _ in range(300):
             optimiser.zero_grad()
             net.loss(net(past), future).backward()

@@ -71,6 +71,32 @@ def test_dropout_is_on_at_eval_only_for_epistemic_rows():
     assert not ego.decoder.dropout.active  # p = 0: deterministic rows have no dropout at all
 
 
+def test_modes_share_the_masks_they_are_given_and_keep_their_own_draws():
+    """``masks`` N: an agent's modes k and k + N have one dropout mask (the same mean path,
+    different draws); as many masks as modes or more is one per mode, and training is a mask a
+    row."""
+    past = torch.randn(3, 10, 2)
+    ego, _ = _nets(epistemic=True, aleatoric=True)
+    ego.eval()
+    ego.decoder.dropout.masks = 2
+    torch.manual_seed(4)
+    out = ego(past, modes=5, sample=True)
+    means, values = out.means.reshape(3, 5, 20, 2), out.values.reshape(3, 5, 20, 2)
+    torch.testing.assert_close(means[:, [0, 1, 0]], means[:, [2, 3, 4]])
+    assert not torch.allclose(means[:, 0], means[:, 1])  # two masks, two mean paths
+    assert not torch.allclose(values[:, 0], values[:, 2])  # one mask, two draws
+    for masks in (None, 5, 9):  # one per mode (as many or more masks than modes)
+        ego.decoder.dropout.masks = masks
+        torch.manual_seed(4)
+        each = ego(past, modes=5, sample=True).means.reshape(3, 5, 20, 2)
+        assert not torch.allclose(each[:, 0], each[:, 2])
+    ego.train()
+    ego.decoder.dropout.masks = 1
+    torch.manual_seed(4)
+    trained = ego(past, modes=5).means.reshape(3, 5, 20, 2)
+    assert not torch.allclose(trained[:, 0], trained[:, 1])  # training: a mask a row
+
+
 def test_batched_modes_equal_a_loop_over_agents_and_modes():
     """Folding K modes and all agents into one batch changes nothing about any single one."""
     ego, box = _nets(epistemic=True, aleatoric=True)

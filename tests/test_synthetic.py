@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import shutil
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -119,3 +121,24 @@ def test_an_edited_generator_writes_a_new_world_not_the_cached_one(tmp_path, mon
     dynamics.write_text(dynamics.read_text() + "\nTURN_GAIN = 2.0\n")
     assert loading.synthetic_root(cfg) != before
     assert loading.synthetic_root(replace(cfg, synthetic=replace(cfg.synthetic, seed=1))) != before
+
+
+def test_jobs_that_start_together_generate_the_world_once_and_all_read_it(tmp_path, monkeypatch):
+    """Two jobs of a sweep on a fresh machine both find no world: one generates it under the
+    lock, the other waits and reads it (both had generated it, and the second one's rename over
+    the first's world broke the first job's reading: a file 'missing' mid-read)."""
+    base = loading.data_config(compose_config("experiment=rnn_a").data)
+    cfg = replace(base, cache_dir=str(tmp_path), synthetic=TINY_WORLD)
+    written = []
+    real = loading.write_world
+
+    def slow_write(world, root):
+        written.append(root)
+        time.sleep(0.5)  # a window in which the other job looks for the world
+        real(world, root)
+
+    monkeypatch.setattr(loading, "write_world", slow_write)
+    with ThreadPoolExecutor(2) as pool:
+        reads = list(pool.map(lambda _: loading.load_data(cfg), range(2)))
+    assert len(written) == 1
+    assert [len(r.recordings) for r in reads] == [TINY_WORLD.videos] * 2

@@ -4,6 +4,8 @@
 #   nemo-lab eval ckpt=RUN data=kitti                      another dataset (its test split)
 #   nemo-lab eval ckpt=RUN prior=true                      a prior row's box stream on the true
 #                                                          future ego motion (or constant)
+#   nemo-lab eval ckpt=RUN masks=2                         an MC-dropout row's K modes from 2
+#                                                          dropout masks (each mode its draws)
 # ckpt is a run folder (its final model) or a .ckpt file. Writes RUN_EVAL/metrics.json.
 defaults:
   - eval_schema
@@ -15,6 +17,7 @@ defaults:
 task_name: eval
 ckpt: ???
 k: null                    # null: the checkpoint's K
+masks: null                # MC-dropout masks the K modes share (null: the checkpoint's)
 split: test                # train | val | test
 prior: model               # a row with an ego prior: model (its own ego futures) | true (the
                            # true future ego motion) | constant (the last ego motion held)

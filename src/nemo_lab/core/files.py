@@ -9,6 +9,7 @@ never one that is, holds or lies inside an input, nor a non-empty folder we did 
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import re
@@ -170,6 +171,18 @@ def open_lock_file(path: str | Path, what: str) -> IO[str]:
         os.close(fd)
         raise DataError(str(path), what, "is not a regular file", "a plain lock file")
     return os.fdopen(fd, "r+")
+
+
+@contextmanager
+def held_lock(path: str | Path, what: str) -> Iterator[None]:
+    """Hold an exclusive lock on the lock file ``path`` (``open_lock_file``; blocking): the
+    processes that fill one shared entry take turns, the first fills it, the others find it."""
+    with open_lock_file(path, what) as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _umask() -> int:

@@ -16,6 +16,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.core.files import held_lock
 from nemo_lab.core.runfolder import source_digest
 from nemo_lab.data import synthetic
 from nemo_lab.data.config import DataConfig, FoldsConfig, SequencesConfig
@@ -64,10 +65,16 @@ def synthetic_root(cfg: DataConfig) -> Path:
 
 
 def _prepare_synthetic(cfg: DataConfig) -> None:
+    """Generate the world once: the jobs of a sweep that start together take turns under one
+    lock, so a world is never written again (renamed over) while another job reads it."""
     root = synthetic_root(cfg)
-    if not (root / "manifest.json").is_file():
-        log.info("generating the synthetic world into %s", root)
-        write_world(cfg.synthetic, root)
+    if (root / "manifest.json").is_file():
+        return
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with held_lock(root.parent / f"{root.name}.lock", "synthetic world lock"):
+        if not (root / "manifest.json").is_file():
+            log.info("generating the synthetic world into %s", root)
+            write_world(cfg.synthetic, root)
 
 
 def _read_folder(cfg: DataConfig, root: Path) -> tuple[tuple[Recording, ...], dict]:

@@ -52,6 +52,7 @@ class BoxTask(ForecastTask):
         ego_net: dict[str, Any] | None = None,
         *,
         k: Modes,
+        masks: Modes | None = None,
         box_optimizer: dict[str, Any] | None = None,
         box_lr_schedule: dict[str, Any] | None = None,
         ego_optimizer: dict[str, Any] | None = None,
@@ -96,6 +97,7 @@ class BoxTask(ForecastTask):
         self.prior_schedule, self.detach_prior = prior_schedule, detach_prior
         self.own_prior = own_prior
         self.prior_source = PriorSource.model
+        self.masks = masks
 
     @property
     def learned(self) -> bool:

@@ -42,6 +42,7 @@ class EgoTask(ForecastTask):
         net: dict[str, Any],
         *,
         k: Modes,
+        masks: Modes | None = None,
         dt: Annotated[float, Bounds(1e-4, 60.0)],
         odometry: Literal["imu", "orb"] = "imu",
         optimizer: dict[str, Any] | None = None,
@@ -63,6 +64,7 @@ class EgoTask(ForecastTask):
         self.aleatoric = aleatoric
         self.epistemic = bool(getattr(model, "mc_dropout", False))
         self.multimodal = bool(getattr(model, "multimodal", False))
+        self.masks = masks
 
     @property
     def monitor(self) -> str:

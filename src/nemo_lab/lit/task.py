@@ -61,6 +61,7 @@ class ForecastTask(L.LightningModule):
     def __init__(self, k: int, teacher_schedule: list[float] | None, steps: int):
         super().__init__()
         self.k = k
+        self._masks: int | None = None
         self.teacher_schedule = teacher_schedule
         spec = STREAMS[self.stream]
         self.min_variance = spec.min_variance
@@ -80,6 +81,25 @@ class ForecastTask(L.LightningModule):
     def monitor(self) -> str:
         """What picks the best checkpoint (``stream_monitor``)."""
         return stream_monitor(self.stream)
+
+    @property
+    def masks(self) -> int | None:
+        """How many MC-dropout masks an agent's K modes share at test (None: one per mode;
+        ``models.layers.ModeDropout``): the task's, applied to every net it holds."""
+        return self._masks
+
+    @masks.setter
+    def masks(self, value: int | None) -> None:
+        if value is not None and value < 1:
+            raise ValueError(f"masks must be >= 1 or None, got {value}")
+        self._masks = value
+        for net in self.nets().values():
+            dropout = getattr(getattr(net, "decoder", None), "dropout", None)
+            if dropout is not None:
+                dropout.masks = value
+
+    def nets(self) -> dict[str, nn.Module]:
+        raise NotImplementedError
 
     @property
     def learned(self) -> bool:

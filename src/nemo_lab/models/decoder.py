@@ -115,7 +115,7 @@ class Decoder(nn.Module):
         rows = h.shape[0] * modes if shared else h.shape[0]
         if shared and not self.can_share(sample, teacher):
             raise ValueError("a shared decode needs modes that differ by per-mode draws only")
-        mask = self.dropout.mask(h)
+        mask = self.dropout.mask(h, 1 if shared else modes)
         noise = None
         if sample and self.pairs and self.sampler == "per_mode":
             noise = [

@@ -36,7 +36,10 @@ class ModeDropout(nn.Module):
 
     A mode is one dropout mask: the same units stay dropped for all future steps of a sampled
     trajectory (Gal's variational dropout). Active while training, and at inference too when
-    ``mc`` (the epistemic rows, MC dropout); otherwise the identity.
+    ``mc`` (the epistemic rows, MC dropout); otherwise the identity. ``masks`` (inference; None:
+    one per mode): the K modes of an agent share that many masks, mode k mask k mod N, so
+    Eq. 4's mixture has N components and the K modes are draws from it (set by the task, not
+    stored with the net).
     """
 
     def __init__(self, p: float, mc: bool):
@@ -45,15 +48,24 @@ class ModeDropout(nn.Module):
             raise ValueError(f"dropout probability must be in [0, 1), got {p}")
         self.p = p
         self.mc = mc
+        self.masks: int | None = None
 
     @property
     def active(self) -> bool:
         return self.p > 0 and (self.training or self.mc)
 
-    def mask(self, like: torch.Tensor) -> torch.Tensor | None:
+    def mask(self, like: torch.Tensor, modes: int = 1) -> torch.Tensor | None:
+        """A mask for each row of ``like`` (N, H), its rows agent-major with ``modes`` modes
+        each; None when inactive."""
         if not self.active:
             return None
-        keep = torch.rand_like(like) >= self.p
+        if self.training or self.masks is None or self.masks >= modes:
+            keep = torch.rand_like(like) >= self.p
+        else:
+            shape = (like.shape[0] // modes, self.masks, like.shape[1])
+            drawn = torch.rand(shape, dtype=like.dtype, device=like.device) >= self.p
+            of_mode = torch.arange(modes, device=like.device) % self.masks
+            keep = drawn[:, of_mode].reshape(like.shape)
         return keep.to(like.dtype) / (1.0 - self.p)
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:

@@ -56,6 +56,8 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         raise ConfigError("prior", f"{cfg.prior!r}", " | ".join(PriorSource))
     if cfg.k is not None and cfg.k < 1:
         raise ConfigError("k", f"{cfg.k}", ">= 1")
+    if cfg.masks is not None and cfg.masks < 1:
+        raise ConfigError("masks", f"{cfg.masks}", ">= 1 (or null: the checkpoint's)")
     if cfg.seed is not None:
         check_seed(cfg.seed)
     check_threads(cfg.threads)
@@ -90,6 +92,8 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     data_cfg = _data_config(cfg, meta, str(final_checkpoint(cfg.ckpt)))
     if cfg.k is not None:
         task.k = int(cfg.k)
+    if cfg.masks is not None:
+        task.masks = int(cfg.masks)
     atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -134,6 +138,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
             "split": cfg.split,
             "prior": cfg.prior if kind == "box" and task.ego is not None else None,
             "k": task.k,
+            "masks": task.masks,
             "trained_config_hash": meta.get("config_hash"),
             "folder": str(folder.path),
         },
@@ -163,7 +168,14 @@ def _score(trainer: Any, task: Any, dm: WindowDataModule, seed: int) -> tuple[di
 def ego_task_of(task: Any, odometry: str, dt: float) -> EgoTask:
     """A Table II row's ego stream as a Table I task (its weights and normalisation; the
     distribution fitted on validation as training fits it), so eval scores both streams."""
-    ego = EgoTask(task.hparams.ego_net, k=task.k, dt=dt, odometry=odometry, meta=task.hparams.meta)
+    ego = EgoTask(
+        task.hparams.ego_net,
+        k=task.k,
+        masks=task.masks,
+        dt=dt,
+        odometry=odometry,
+        meta=task.hparams.meta,
+    )
     ego.model.load_state_dict(task.ego.state_dict())
     ego.prepared = True
     return ego

@@ -139,6 +139,7 @@ class TrainConfig:
     tags: list[str] = field(default_factory=list)
     seed: int = 0
     k: int = 10
+    masks: int | None = None  # MC dropout at test: masks an agent's K modes share (null: K)
     ckpt_path: str | None = None
     threads: int = 1
     compile: bool = False  # torch.compile the decoders (float rounding may differ from eager)
@@ -162,6 +163,7 @@ class EvalConfig:
     task_name: str = "eval"
     ckpt: str = MISSING
     k: int | None = None
+    masks: int | None = None  # null: the checkpoint's
     split: str = "test"
     prior: str = "model"  # what conditions a prior row's box stream: model | true | constant
     seed: int | None = None  # the seed of the test draws; null: the training run's seed

@@ -16,7 +16,6 @@ it instead of training it again.
 
 from __future__ import annotations
 
-import fcntl
 import logging
 import shutil
 from collections.abc import Iterator
@@ -27,7 +26,7 @@ from typing import Any
 
 import torch
 
-from nemo_lab.core.files import atomic_directory, atomic_write_json, open_lock_file, read_json
+from nemo_lab.core.files import atomic_directory, atomic_write_json, held_lock, read_json
 from nemo_lab.core.runfolder import config_hash, source_digest
 from nemo_lab.run.checkpoint import read_checkpoint
 
@@ -42,6 +41,7 @@ EGO_STAGE_INPUTS = (
     "trainer",
     "callbacks",
     "k",
+    "masks",  # MC dropout in validation too: it picks the stage's checkpoint
     "seed",
     "threads",
     "compile",
@@ -86,12 +86,8 @@ class StageCache:
     def claim(self, stage: str, key: str) -> Iterator[None]:
         """Hold the key's lock (blocking: another job may be training this stage now)."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        with open_lock_file(self.folder / f"{stage}-{key}.lock", "shared stage lock") as handle:
-            fcntl.flock(handle, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
+        with held_lock(self.folder / f"{stage}-{key}.lock", "shared stage lock"):
+            yield
 
     def load(self, stage: str, key: str) -> Entry | None:
         """The published entry, or None."""
