@@ -52,7 +52,7 @@ def test_eval_reproduces_the_run_and_takes_another_k_and_split(trained, tmp_path
     assert after == before  # evaluation never writes into the training run
 
 
-def test_eval_shares_the_mc_dropout_masks_it_is_told_to_in_both_streams(trained, tmp_path):
+def test_eval_takes_the_mc_dropout_masks_and_draws_it_is_told_in_both_streams(trained, tmp_path):
     shared = run_nemo_lab("eval", f"ckpt={trained}", "masks=2", f"hydra.run.dir={tmp_path / 's'}")
     assert shared.returncode == 0, shared.stderr[-3000:]
     payload = json.loads((tmp_path / "s" / "metrics.json").read_text())
@@ -62,6 +62,13 @@ def test_eval_shares_the_mc_dropout_masks_it_is_told_to_in_both_streams(trained,
     assert payload["ego"]["ade_m"] != ran["ego"]["ade_m"]  # the row's ego stream shares them too
     refused = run_nemo_lab("eval", f"ckpt={trained}", "masks=0", f"hydra.run.dir={tmp_path / 'r'}")
     assert refused.returncode != 0 and "masks" in refused.stderr
+    means = run_nemo_lab(
+        "eval", f"ckpt={trained}", "draws=false", f"hydra.run.dir={tmp_path / 'd'}"
+    )
+    assert means.returncode == 0, means.stderr[-3000:]
+    payload = json.loads((tmp_path / "d" / "metrics.json").read_text())
+    assert payload["evaluated"]["draws"] is False
+    assert payload["box"]["ade_px_eqk"] != ran["box"]["ade_px_eqk"]  # modes: masks only
 
 
 def _csv_columns(path: Path) -> set[str]:

@@ -18,6 +18,8 @@ task_name: eval
 ckpt: ???
 k: null                    # null: the checkpoint's K
 masks: null                # MC-dropout masks the K modes share (null: the checkpoint's)
+draws: null                # false: each mode its mean path, MC-dropout rows' modes their masks
+                           # only (null: the checkpoint's)
 split: test                # train | val | test
 prior: model               # a row with an ego prior: model (its own ego futures) | true (the
                            # true future ego motion) | constant (the last ego motion held)

@@ -25,9 +25,6 @@ task_name: ${nemo_lab.experiment:}  # names the run folder: outputs/<task_name>/
 tags: []                  # free labels recorded with the run
 seed: 0                   # seeds the model init, every epoch's shuffling, dropout and sampling
 k: 10                     # modes sampled at evaluation (best-of-K ADE/FDE/FIOU)
-masks: null               # MC-dropout rows at test: the K modes of an agent share this many
-                          # dropout masks (mode k: mask k mod N, each mode its own draws), so
-                          # Eq. 4's mixture has N components; null: one per mode
 ckpt_path: null           # resume: `last` (this run folder's last checkpoints) or a .ckpt file
 threads: 1                # torch intra-op threads (0: torch's default). 1 is as fast as 2 on an idle
                           # 2-core machine and 3.5x faster on a loaded one (README, Performance)

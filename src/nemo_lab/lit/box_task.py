@@ -53,6 +53,7 @@ class BoxTask(ForecastTask):
         *,
         k: Modes,
         masks: Modes | None = None,
+        draws: bool = True,
         box_optimizer: dict[str, Any] | None = None,
         box_lr_schedule: dict[str, Any] | None = None,
         ego_optimizer: dict[str, Any] | None = None,
@@ -98,6 +99,7 @@ class BoxTask(ForecastTask):
         self.own_prior = own_prior
         self.prior_source = PriorSource.model
         self.masks = masks
+        self.draws = draws
 
     @property
     def learned(self) -> bool:
@@ -123,6 +125,11 @@ class BoxTask(ForecastTask):
     def box_differs(self) -> bool:
         """Whether the box stream's own modes differ (under one ego future for all)."""
         return self.box_aleatoric or self.box_epistemic or self.box_multimodal
+
+    @property
+    def differs_without_draws(self) -> bool:
+        ego = self.ego is not None and (self.ego_epistemic or self.ego_multimodal)
+        return self.learned and (ego or self.box_epistemic or self.box_multimodal)
 
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"box": self.box} if self.ego is None else {"box": self.box, "ego": self.ego}
@@ -187,7 +194,7 @@ class BoxTask(ForecastTask):
             batch.flow_past,
             batch.ego_past,
             modes,
-            sample=not deterministic,
+            sample=not deterministic and self.draws,
             modes_differ=modes_differ,
             scene=batch.scene,
             prior=prior,

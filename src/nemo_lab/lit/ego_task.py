@@ -43,6 +43,7 @@ class EgoTask(ForecastTask):
         *,
         k: Modes,
         masks: Modes | None = None,
+        draws: bool = True,
         dt: Annotated[float, Bounds(1e-4, 60.0)],
         odometry: Literal["imu", "orb"] = "imu",
         optimizer: dict[str, Any] | None = None,
@@ -65,6 +66,7 @@ class EgoTask(ForecastTask):
         self.epistemic = bool(getattr(model, "mc_dropout", False))
         self.multimodal = bool(getattr(model, "multimodal", False))
         self.masks = masks
+        self.draws = draws
 
     @property
     def monitor(self) -> str:
@@ -89,6 +91,10 @@ class EgoTask(ForecastTask):
     def scores_anything(self) -> bool:
         return self.in_metres
 
+    @property
+    def differs_without_draws(self) -> bool:
+        return self.learned and (self.epistemic or self.multimodal)
+
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"ego": self.model}
 
@@ -106,7 +112,7 @@ class EgoTask(ForecastTask):
         if not self.learned:
             return self.model(past)
         modes = (modes or self.k) if self.modes_differ else 1
-        out = self.model(past, modes, sample=self.aleatoric)
+        out = self.model(past, modes, sample=self.aleatoric and self.draws)
         return self.model.to_forecast(out, self.modes_differ)
 
     def path(self, speed_yaw_rate: torch.Tensor) -> torch.Tensor:

@@ -62,6 +62,7 @@ class ForecastTask(L.LightningModule):
         super().__init__()
         self.k = k
         self._masks: int | None = None
+        self._draws = True
         self.teacher_schedule = teacher_schedule
         spec = STREAMS[self.stream]
         self.min_variance = spec.min_variance
@@ -97,6 +98,26 @@ class ForecastTask(L.LightningModule):
             dropout = getattr(getattr(net, "decoder", None), "dropout", None)
             if dropout is not None:
                 dropout.masks = value
+
+    @property
+    def draws(self) -> bool:
+        """Whether a Gaussian row draws its modes at test (False: each mode is its mean path,
+        so the modes differ by their dropout masks or mixture components only)."""
+        return self._draws
+
+    @draws.setter
+    def draws(self, value: bool) -> None:
+        if not value and not self.differs_without_draws:
+            raise ValueError(
+                "draws=false leaves modes that differ by dropout masks or mixture components "
+                "only, and this row has neither (its K modes would be one forecast)"
+            )
+        self._draws = value
+
+    @property
+    def differs_without_draws(self) -> bool:
+        """Whether its modes differ with no Gaussian draw (MC dropout, a mixture head)."""
+        raise NotImplementedError
 
     def nets(self) -> dict[str, nn.Module]:
         raise NotImplementedError

@@ -94,6 +94,11 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         task.k = int(cfg.k)
     if cfg.masks is not None:
         task.masks = int(cfg.masks)
+    if cfg.draws is not None:
+        try:
+            task.draws = bool(cfg.draws)
+        except ValueError as err:
+            raise ConfigError("draws", f"{cfg.draws} ({err})", "a row with MC dropout") from None
     atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -139,6 +144,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
             "prior": cfg.prior if kind == "box" and task.ego is not None else None,
             "k": task.k,
             "masks": task.masks,
+            "draws": task.draws,
             "trained_config_hash": meta.get("config_hash"),
             "folder": str(folder.path),
         },
@@ -172,6 +178,7 @@ def ego_task_of(task: Any, odometry: str, dt: float) -> EgoTask:
         task.hparams.ego_net,
         k=task.k,
         masks=task.masks,
+        draws=task.draws,
         dt=dt,
         odometry=odometry,
         meta=task.hparams.meta,

@@ -93,6 +93,8 @@ class SamplerConfig:
     kind: str = "per_mode"  # per_mode | per_step | scheduled
     teacher: list[float] | None = None  # scheduled sampling: truth probability, start and end
     mean_first: bool = False  # per_mode: in evaluation mode 0 is the mean path (eps = 0)
+    masks: int | None = None  # MC dropout: masks an agent's K modes share (null: one each)
+    draws: bool = True  # false: each mode its mean path (MC dropout rows: masks only)
 
 
 @dataclass
@@ -139,7 +141,6 @@ class TrainConfig:
     tags: list[str] = field(default_factory=list)
     seed: int = 0
     k: int = 10
-    masks: int | None = None  # MC dropout at test: masks an agent's K modes share (null: K)
     ckpt_path: str | None = None
     threads: int = 1
     compile: bool = False  # torch.compile the decoders (float rounding may differ from eager)
@@ -164,6 +165,7 @@ class EvalConfig:
     ckpt: str = MISSING
     k: int | None = None
     masks: int | None = None  # null: the checkpoint's
+    draws: bool | None = None  # null: the checkpoint's
     split: str = "test"
     prior: str = "model"  # what conditions a prior row's box stream: model | true | constant
     seed: int | None = None  # the seed of the test draws; null: the training run's seed

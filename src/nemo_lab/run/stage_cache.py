@@ -41,7 +41,6 @@ EGO_STAGE_INPUTS = (
     "trainer",
     "callbacks",
     "k",
-    "masks",  # MC dropout in validation too: it picks the stage's checkpoint
     "seed",
     "threads",
     "compile",

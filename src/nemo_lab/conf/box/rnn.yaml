@@ -28,6 +28,8 @@ task:
   ego_weight: 0.2     # paper, V-B: loss = 0.2 ego + 1.0 box in the joint stage
   box_weight: 1.0
   teacher_schedule: ${sampler.teacher}
+  masks: ${sampler.masks}
+  draws: ${sampler.draws}
   prior_schedule: null  # [start, end]: the probability of the true future ego as the prior in
                         # training, linear over the epochs (null: the ego stream's own always)
   own_prior: draw       # the ego stream's own prior in training: one draw of its forecast (draw)

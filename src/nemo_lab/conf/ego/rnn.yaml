@@ -40,6 +40,8 @@ net:
 task:
   _target_: nemo_lab.lit.ego_task.EgoTask
   teacher_schedule: ${sampler.teacher}
+  masks: ${sampler.masks}
+  draws: ${sampler.draws}
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true

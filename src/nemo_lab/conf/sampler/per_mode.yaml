@@ -6,3 +6,6 @@ teacher: null
 # In evaluation, mode 0 of each agent is the mean path (eps = 0), the distribution's own mode;
 # the other K - 1 modes are draws. Chosen on validation (experiments/README.md).
 mean_first: true
+masks: null   # MC-dropout rows: the K modes of an agent share this many dropout masks (mode k:
+              # mask k mod N, its draws its own): Eq. 4's mixture of N; null: a mask a mode
+draws: true   # false: each mode is its mean path (an MC-dropout row's modes: its masks only)

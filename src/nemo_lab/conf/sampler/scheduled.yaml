@@ -4,3 +4,6 @@
 kind: scheduled
 teacher: [1.0, 0.0]
 mean_first: false
+masks: null   # MC-dropout rows: the K modes of an agent share this many dropout masks (mode k:
+              # mask k mod N, its draws its own): Eq. 4's mixture of N; null: a mask a mode
+draws: true   # false: each mode is its mean path (an MC-dropout row's modes: its masks only)
