@@ -244,6 +244,8 @@ def test_a_box_mixture_row_runs_end_to_end_and_its_checkpoint_evaluates(tmp_path
     assert task.box.multimodal and task.modes_differ
     args = [f"ckpt={out}", "split=val", f"hydra.run.dir={tmp_path / 'eval'}"]
     assert cli(["eval", *args]) == 0
+    # its box modes differ without draws, its ego stream's (RNN-A's) would not: refused
+    assert cli(["eval", f"ckpt={out}", "draws=false", f"hydra.run.dir={tmp_path / 'd'}"]) == 1
     with pytest.raises(ValueError, match="neither"):  # modes that would all be one forecast
         run(
             compose_config("experiment=rnn_a", "debug=smoke", "sampler.draws=false"),
