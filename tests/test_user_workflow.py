@@ -12,8 +12,11 @@ import sysconfig
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
+from nemo_lab.models.forecast import Forecast
+from nemo_lab.run.checkpoint import load_task
 from tests.cli import run_nemo_lab
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,6 +72,31 @@ def test_eval_takes_the_mc_dropout_masks_and_draws_it_is_told_in_both_streams(tr
     payload = json.loads((tmp_path / "d" / "metrics.json").read_text())
     assert payload["evaluated"]["draws"] is False
     assert payload["box"]["ade_px_eqk"] != ran["box"]["ade_px_eqk"]  # modes: masks only
+
+
+def test_the_predictive_mean_as_mode_zero_is_the_k_modes_mean_and_eval_takes_it(trained, tmp_path):
+    task, _ = load_task(trained / "checkpoints" / "final.ckpt")
+    g = torch.Generator().manual_seed(0)
+    means = torch.randn(3, 20, 5, 4, generator=g)
+    forecast = Forecast(means + 1.0, means, None, modes_differ=True)
+    assert task.first_guess(forecast) is forecast  # off by default
+    task.predictive_first = True
+    first = task.first_guess(forecast)
+    torch.testing.assert_close(first.values[:, 0], means[:, : task.k].mean(1))
+    torch.testing.assert_close(first.values[:, 1:], forecast.values[:, 1:])
+    weights = torch.softmax(torch.randn(3, 20, generator=g), 1)
+    weighted = task.first_guess(Forecast(means, means, None, True, weights))
+    k = weights[:, : task.k] / weights[:, : task.k].sum(1, keepdim=True)
+    torch.testing.assert_close(
+        weighted.values[:, 0], (k[:, :, None, None] * means[:, : task.k]).sum(1)
+    )
+    out = tmp_path / "p"
+    proc = run_nemo_lab("eval", f"ckpt={trained}", "predictive_first=true", f"hydra.run.dir={out}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    payload = json.loads((out / "metrics.json").read_text())
+    ran = json.loads((trained / "metrics.json").read_text())
+    assert payload["evaluated"]["predictive_first"] is True
+    assert payload["box"]["ade_px_top1"] != ran["box"]["ade_px_top1"]
 
 
 def _csv_columns(path: Path) -> set[str]:

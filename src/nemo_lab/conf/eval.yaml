@@ -20,6 +20,8 @@ k: null                    # null: the checkpoint's K
 masks: null                # MC-dropout masks the K modes share (null: the checkpoint's)
 draws: null                # false: each mode its mean path, MC-dropout rows' modes their masks
                            # only (null: the checkpoint's)
+predictive_first: null     # true: mode 0's guess is Eq. 4's mean of the K modes (null: the
+                           # checkpoint's)
 split: test                # train | val | test
 prior: model               # a row with an ego prior: model (its own ego futures) | true (the
                            # true future ego motion) | constant (the last ego motion held)

@@ -54,6 +54,7 @@ class BoxTask(ForecastTask):
         k: Modes,
         masks: Modes | None = None,
         draws: bool = True,
+        predictive_first: bool = False,
         box_optimizer: dict[str, Any] | None = None,
         box_lr_schedule: dict[str, Any] | None = None,
         ego_optimizer: dict[str, Any] | None = None,
@@ -100,6 +101,7 @@ class BoxTask(ForecastTask):
         self.prior_source = PriorSource.model
         self.masks = masks
         self.draws = draws
+        self.predictive_first = predictive_first
 
     @property
     def learned(self) -> bool:
@@ -187,7 +189,7 @@ class BoxTask(ForecastTask):
             modes_differ = self.modes_differ and not deterministic
         modes = (modes or self.k) if modes_differ else 1
         prior = fixed_prior(self.ego, source, batch.ego_past, batch.ego_future) if fixed else None
-        return forecast_boxes(
+        forecast = forecast_boxes(
             self.box,
             self.ego,
             batch.box_past,
@@ -199,6 +201,7 @@ class BoxTask(ForecastTask):
             scene=batch.scene,
             prior=prior,
         )
+        return self.first_guess(forecast)
 
     def forecast_target(self, batch: Batch) -> torch.Tensor:
         return xyxy_to_cxcywh(batch.box_future)

@@ -44,6 +44,7 @@ class EgoTask(ForecastTask):
         k: Modes,
         masks: Modes | None = None,
         draws: bool = True,
+        predictive_first: bool = False,
         dt: Annotated[float, Bounds(1e-4, 60.0)],
         odometry: Literal["imu", "orb"] = "imu",
         optimizer: dict[str, Any] | None = None,
@@ -67,6 +68,7 @@ class EgoTask(ForecastTask):
         self.multimodal = bool(getattr(model, "multimodal", False))
         self.masks = masks
         self.draws = draws
+        self.predictive_first = predictive_first
 
     @property
     def monitor(self) -> str:
@@ -113,7 +115,7 @@ class EgoTask(ForecastTask):
             return self.model(past)
         modes = (modes or self.k) if self.modes_differ else 1
         out = self.model(past, modes, sample=self.aleatoric and self.draws)
-        return self.model.to_forecast(out, self.modes_differ)
+        return self.first_guess(self.model.to_forecast(out, self.modes_differ))
 
     def path(self, speed_yaw_rate: torch.Tensor) -> torch.Tensor:
         return path_from_speed_yaw_rate(speed_yaw_rate[..., 0], speed_yaw_rate[..., 1], self.dt)

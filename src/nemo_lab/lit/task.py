@@ -63,6 +63,7 @@ class ForecastTask(L.LightningModule):
         self.k = k
         self._masks: int | None = None
         self._draws = True
+        self.predictive_first = False
         self.teacher_schedule = teacher_schedule
         spec = STREAMS[self.stream]
         self.min_variance = spec.min_variance
@@ -113,6 +114,21 @@ class ForecastTask(L.LightningModule):
                 "only, and this row has neither (its K modes would be one forecast)"
             )
         self._draws = value
+
+    def first_guess(self, forecast: Forecast) -> Forecast:
+        """``forecast`` with mode 0's guess Eq. 4's mean of its first K modes (weighted by their
+        probabilities where given) when ``predictive_first`` and its modes differ: the point
+        forecast of the whole distribution, not one mask's or one ego draw's path."""
+        if not self.predictive_first or not forecast.modes_differ or forecast.values.shape[1] < 2:
+            return forecast
+        modes = forecast.first(self.k)
+        weights = modes.probabilities
+        if weights is None:
+            mean = modes.means.mean(1)
+        else:
+            mean = (weights[:, :, None, None] * modes.means).sum(1)
+        values = torch.cat([mean[:, None], forecast.values[:, 1:]], 1)
+        return replace(forecast, values=values)
 
     @property
     def differs_without_draws(self) -> bool:

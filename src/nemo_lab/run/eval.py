@@ -96,6 +96,8 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         task.masks = int(cfg.masks)
     if cfg.draws is not None:
         task.draws = _checked_draws(task, bool(cfg.draws))
+    if cfg.predictive_first is not None:
+        task.predictive_first = bool(cfg.predictive_first)
     atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -142,6 +144,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
             "k": task.k,
             "masks": task.masks,
             "draws": task.draws,
+            "predictive_first": task.predictive_first,
             "trained_config_hash": meta.get("config_hash"),
             "folder": str(folder.path),
         },
@@ -190,6 +193,7 @@ def ego_task_of(task: Any, odometry: str, dt: float) -> EgoTask:
         k=task.k,
         masks=task.masks,
         draws=task.draws,
+        predictive_first=task.predictive_first,
         dt=dt,
         odometry=odometry,
         meta=task.hparams.meta,

@@ -95,6 +95,7 @@ class SamplerConfig:
     mean_first: bool = False  # per_mode: in evaluation mode 0 is the mean path (eps = 0)
     masks: int | None = None  # MC dropout: masks an agent's K modes share (null: one each)
     draws: bool = True  # false: each mode its mean path (MC dropout rows: masks only)
+    predictive_first: bool = False  # mode 0's guess: Eq. 4's mean of the K modes
 
 
 @dataclass
@@ -166,6 +167,7 @@ class EvalConfig:
     k: int | None = None
     masks: int | None = None  # null: the checkpoint's
     draws: bool | None = None  # null: the checkpoint's
+    predictive_first: bool | None = None  # null: the checkpoint's
     split: str = "test"
     prior: str = "model"  # what conditions a prior row's box stream: model | true | constant
     seed: int | None = None  # the seed of the test draws; null: the training run's seed

@@ -30,6 +30,7 @@ task:
   teacher_schedule: ${sampler.teacher}
   masks: ${sampler.masks}
   draws: ${sampler.draws}
+  predictive_first: ${sampler.predictive_first}
   prior_schedule: null  # [start, end]: the probability of the true future ego as the prior in
                         # training, linear over the epochs (null: the ego stream's own always)
   own_prior: draw       # the ego stream's own prior in training: one draw of its forecast (draw)

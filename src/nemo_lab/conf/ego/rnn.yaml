@@ -42,6 +42,7 @@ task:
   teacher_schedule: ${sampler.teacher}
   masks: ${sampler.masks}
   draws: ${sampler.draws}
+  predictive_first: ${sampler.predictive_first}
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true
