@@ -99,9 +99,7 @@ class BoxTask(ForecastTask):
         self.prior_schedule, self.detach_prior = prior_schedule, detach_prior
         self.own_prior = own_prior
         self.prior_source = PriorSource.model
-        self.masks = masks
-        self.draws = draws
-        self.predictive_first = predictive_first
+        self.use_mode_settings(masks, draws, predictive_first)
 
     @property
     def learned(self) -> bool:
@@ -130,8 +128,11 @@ class BoxTask(ForecastTask):
 
     @property
     def differs_without_draws(self) -> bool:
-        ego = self.ego is not None and (self.ego_epistemic or self.ego_multimodal)
-        return self.learned and (ego or self.box_epistemic or self.box_multimodal)
+        """Its modes differ by masks or components, and so do its ego stream's (eval and the
+        ego stage score that stream as a task of its own, under the same setting)."""
+        ego_masks = self.ego is not None and (self.ego_epistemic or self.ego_multimodal)
+        own = self.box_epistemic or self.box_multimodal
+        return self.learned and (ego_masks if self.ego is not None else own)
 
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"box": self.box} if self.ego is None else {"box": self.box, "ego": self.ego}

@@ -66,9 +66,7 @@ class EgoTask(ForecastTask):
         self.aleatoric = aleatoric
         self.epistemic = bool(getattr(model, "mc_dropout", False))
         self.multimodal = bool(getattr(model, "multimodal", False))
-        self.masks = masks
-        self.draws = draws
-        self.predictive_first = predictive_first
+        self.use_mode_settings(masks, draws, predictive_first)
 
     @property
     def monitor(self) -> str:

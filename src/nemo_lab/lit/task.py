@@ -111,9 +111,15 @@ class ForecastTask(L.LightningModule):
         if not value and not self.differs_without_draws:
             raise ValueError(
                 "draws=false leaves modes that differ by dropout masks or mixture components "
-                "only, and this row has neither (its K modes would be one forecast)"
+                "only, and this row (or its ego stream) has neither (its K modes would be one "
+                "forecast)"
             )
         self._draws = value
+
+    def use_mode_settings(self, masks: int | None, draws: bool, predictive_first: bool) -> None:
+        """How its K modes are made at test (``sampler.masks``, ``draws``, ``predictive_first``);
+        set once its nets are built."""
+        self.masks, self.draws, self.predictive_first = masks, draws, predictive_first
 
     def first_guess(self, forecast: Forecast) -> Forecast:
         """``forecast`` with mode 0's guess Eq. 4's mean of its first K modes (weighted by their
@@ -132,7 +138,8 @@ class ForecastTask(L.LightningModule):
 
     @property
     def differs_without_draws(self) -> bool:
-        """Whether its modes differ with no Gaussian draw (MC dropout, a mixture head)."""
+        """Whether its modes differ with no Gaussian draw (MC dropout, a mixture head), every
+        stream that draws included."""
         raise NotImplementedError
 
     def nets(self) -> dict[str, nn.Module]:

@@ -95,7 +95,10 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     if cfg.masks is not None:
         task.masks = int(cfg.masks)
     if cfg.draws is not None:
-        task.draws = _checked_draws(task, bool(cfg.draws))
+        try:
+            task.draws = bool(cfg.draws)
+        except ValueError as err:
+            raise ConfigError("draws", f"{cfg.draws}: {err}", "an MC-dropout row") from None
     if cfg.predictive_first is not None:
         task.predictive_first = bool(cfg.predictive_first)
     atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
@@ -169,20 +172,6 @@ def _score(trainer: Any, task: Any, dm: WindowDataModule, seed: int) -> tuple[di
     if task.stream == "box":
         results["flow"] = dm.use_flow
     return results, task.test_curve_results()
-
-
-def _checked_draws(task: Any, draws: bool) -> bool:
-    """``draws`` for ``task``, refused where a stream's modes would all be one forecast: the row
-    (``ForecastTask.draws``) or a Table II row's ego stream, which eval scores as a task too."""
-    ego = getattr(task, "ego", None)
-    can = task.differs_without_draws and (ego is None or task.ego_epistemic or task.ego_multimodal)
-    if not draws and not can:
-        raise ConfigError(
-            "draws",
-            "false for a row (or its ego stream) without dropout masks or mixture components",
-            "an MC-dropout row (its modes then differ by their masks only)",
-        )
-    return draws
 
 
 def ego_task_of(task: Any, odometry: str, dt: float) -> EgoTask:
