@@ -79,8 +79,7 @@ def test_the_predictive_mean_as_mode_zero_is_the_k_modes_mean_and_eval_takes_it(
     g = torch.Generator().manual_seed(0)
     means = torch.randn(3, 20, 5, 4, generator=g)
     forecast = Forecast(means + 1.0, means, None, modes_differ=True)
-    assert task.first_guess(forecast) is forecast  # off by default
-    task.predictive_first = True
+    assert task.predictive_first  # the per-mode sampler's default
     first = task.first_guess(forecast)
     torch.testing.assert_close(first.values[:, 0], means[:, : task.k].mean(1))
     torch.testing.assert_close(first.values[:, 1:], forecast.values[:, 1:])
@@ -90,12 +89,14 @@ def test_the_predictive_mean_as_mode_zero_is_the_k_modes_mean_and_eval_takes_it(
     torch.testing.assert_close(
         weighted.values[:, 0], (k[:, :, None, None] * means[:, : task.k]).sum(1)
     )
+    task.predictive_first = False
+    assert task.first_guess(forecast) is forecast
     out = tmp_path / "p"
-    proc = run_nemo_lab("eval", f"ckpt={trained}", "predictive_first=true", f"hydra.run.dir={out}")
+    proc = run_nemo_lab("eval", f"ckpt={trained}", "predictive_first=false", f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     payload = json.loads((out / "metrics.json").read_text())
     ran = json.loads((trained / "metrics.json").read_text())
-    assert payload["evaluated"]["predictive_first"] is True
+    assert payload["evaluated"]["predictive_first"] is False
     assert payload["box"]["ade_px_top1"] != ran["box"]["ade_px_top1"]
 
 

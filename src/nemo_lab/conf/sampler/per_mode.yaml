@@ -9,5 +9,7 @@ mean_first: true
 masks: null   # MC-dropout rows: the K modes of an agent share this many dropout masks (mode k:
               # mask k mod N, its draws its own): Eq. 4's mixture of N; null: a mask a mode
 draws: true   # false: each mode is its mean path (an MC-dropout row's modes: its masks only)
-predictive_first: false  # true: mode 0's guess is Eq. 4's mean of the K modes (the predictive
-                         # mean), the others as drawn
+# Mode 0's guess is Eq. 4's mean of the K modes (the predictive mean), the others as drawn; a
+# row whose modes do not differ keeps its one forecast. Chosen on validation and the KITTI
+# development split (experiments/README.md "Eq. 4's mean as mode 0"); false: the mean path.
+predictive_first: true
