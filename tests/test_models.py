@@ -182,13 +182,11 @@ def test_const_vel_baselines():
     )
 
 
-@pytest.mark.parametrize("features", ["rates", "rates_and_totals"])
 @pytest.mark.parametrize("gaussian", [False, True])
-def test_relative_inputs_forecast_a_still_track_as_still(gaussian, features):
+def test_relative_inputs_forecast_a_still_track_as_still(gaussian):
     """``inputs="relative"``: a track that has not moved, seen from an ego at rest, is
     forecast exactly where it is, even after training has moved every weight away from its
-    initial value (here: random weights and biases), with the prior's running totals too;
-    ``"absolute"`` inputs are not."""
+    initial value (here: random weights and biases); ``"absolute"`` inputs are not."""
     g = torch.Generator().manual_seed(3)
     boxes = _boxes(16, 30, g)
     ego = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False)
@@ -198,18 +196,7 @@ def test_relative_inputs_forecast_a_still_track_as_still(gaussian, features):
     means = {}
     for inputs in ("absolute", "relative"):
         torch.manual_seed(0)
-        net = FOLNet(
-            (1920, 1200),
-            20,
-            8,
-            16,
-            gaussian,
-            0.0,
-            False,
-            ego_dim=2,
-            inputs=inputs,
-            prior_features=features,
-        )
+        net = FOLNet((1920, 1200), 20, 8, 16, gaussian, 0.0, False, ego_dim=2, inputs=inputs)
         noisy_future = boxes[:, 10:] + torch.randn(16, 20, 4, generator=g) * 5
         net.fit_normalisation(boxes[:, :10], noisy_future, None, ego.norm)
         with torch.no_grad():
@@ -229,40 +216,6 @@ def test_relative_inputs_with_a_prior_need_the_ego_normaliser():
         net.fit_normalisation(boxes[:, :10], boxes[:, 10:], None)
     with pytest.raises(ValueError, match="box inputs"):
         FOLNet((1920, 1200), 20, 8, 16, False, 0.0, False, inputs="centred")
-
-
-@pytest.mark.parametrize("inputs", ["absolute", "relative"])
-def test_prior_totals_are_the_running_sums_of_the_uncentred_rates(inputs):
-    """``prior_features="rates_and_totals"``: each step sees its rates as ``"rates"`` does, and
-    the sum of the uncentred rates up to that step over the horizon (distance and heading
-    change so far, whatever the ego normaliser's centre)."""
-    g = torch.Generator().manual_seed(5)
-    ego = EgoMotionNet(2, 20, 8, 16, gaussian=True, dropout=0.0, mc_dropout=False)
-    ego.norm.fit(torch.rand(16, 30, 2, generator=g) * torch.tensor([15.0, 0.2]) + 1.0)
-    boxes = _boxes(4, 30, g)
-    nets = {}
-    for features in ("rates", "rates_and_totals"):
-        net = FOLNet(
-            (1920, 1200),
-            20,
-            8,
-            16,
-            True,
-            0.0,
-            False,
-            ego_dim=2,
-            inputs=inputs,
-            prior_features=features,
-        )
-        net.fit_normalisation(boxes[:, :10], boxes[:, 10:], None, ego.norm)
-        nets[features] = net
-    physical = torch.rand(4, 20, 2, generator=g) * torch.tensor([15.0, 0.2])
-    features = nets["rates_and_totals"].prior_inputs(ego.norm(physical))
-    torch.testing.assert_close(features[..., :2], nets["rates"].prior_inputs(ego.norm(physical)))
-    totals = torch.cumsum(physical / ego.norm.std, 1) / 20
-    torch.testing.assert_close(features[..., 2:], totals, rtol=1e-5, atol=1e-5)
-    with pytest.raises(ValueError, match="prior_features"):
-        FOLNet((1920, 1200), 20, 8, 16, False, 0.0, False, ego_dim=2, prior_features="sums")
 
 
 def _reference_decode(dec, h, prev, steps, prior, base, per_mode):

@@ -22,9 +22,6 @@ from nemo_lab.models.registry import Features, Fraction, Pixels, Steps, Units, r
 BOX_FEATURES = 8  # normalised cx, cy, w, h and their change since the previous frame
 
 
-PRIOR_FEATURES = ("rates", "rates_and_totals")  # what a decoder step sees of the ego prior
-
-
 class BoxInputs(StrEnum):
     """What a learned box stream sees of the past (``FOLNet``'s ``inputs``)."""
 
@@ -53,10 +50,6 @@ class FOLNet(nn.Module):
     detached means (``Bivariate.decoupled_loss``); ``spread_gradient``: the share of the
     spread's gradient that reaches the network below the head (0: the means' loss alone);
     ``spread_hidden``: the spread's own MLP (``models.decoder``).
-    ``prior_features``: what each decoder step sees of the ego prior: ``"rates"``, that step's
-    speed and yaw rate; ``"rates_and_totals"``, also their running sums since the last
-    observed frame over the horizon's steps (distance travelled and heading change so far, in
-    the rates' scale): what moves a box in the image, so the decoder need not integrate it.
     ``inputs``: what the encoder sees of the past boxes.
     - ``"absolute"``: each frame's box over the image size and its change since the previous
       frame, standardised (the paper's FOL input);
@@ -94,7 +87,6 @@ class FOLNet(nn.Module):
         spread_hidden: Features = 0,
         components: Annotated[int, Bounds(1, MAX_COMPONENTS)] = 1,
         wta_relax: Fraction = 0.05,
-        prior_features: Literal["rates", "rates_and_totals"] = "rates",
     ):
         super().__init__()
         if mean_loss not in MEAN_LOSSES:
@@ -107,11 +99,6 @@ class FOLNet(nn.Module):
                 f"box inputs must be one of {[str(i) for i in BoxInputs]}, got {inputs!r}"
             )
         self.relative = inputs == BoxInputs.relative
-        if prior_features not in PRIOR_FEATURES:
-            raise ValueError(
-                f"box prior_features must be one of {PRIOR_FEATURES}, got {prior_features!r}"
-            )
-        self.prior_totals = bool(ego_dim) and prior_features == "rates_and_totals"
         bias = not self.relative
         self.t_pred, self.gaussian = t_pred, gaussian
         self.residual = head == "residual"
@@ -134,10 +121,10 @@ class FOLNet(nn.Module):
         out_embed = embedding(4, embed_dim, bias)
         decoder_in, ego_embed = embed_dim, None
         if ego_dim:
-            ego_embed = embedding(ego_dim * (2 if self.prior_totals else 1), embed_dim, bias)
+            ego_embed = embedding(ego_dim, embed_dim, bias)
             decoder_in += embed_dim
-        # The ego stream's normalised units + this = uncentred units (relative inputs, totals).
-        shift = torch.zeros(ego_dim) if ego_dim and (self.relative or self.prior_totals) else None
+        # The ego stream's normalised units + this = uncentred units (relative inputs only).
+        shift = torch.zeros(ego_dim) if ego_dim and self.relative else None
         self.register_buffer("prior_shift", shift)
         self.decoder = Decoder(
             out_embed,
@@ -186,15 +173,6 @@ class FOLNet(nn.Module):
         change = torch.cat([torch.zeros_like(boxes[:, :1]), boxes[:, 1:] - boxes[:, :-1]], 1)
         return torch.cat([boxes, change], -1)
 
-    def prior_inputs(self, ego_prior: torch.Tensor) -> torch.Tensor:
-        """The decoder's per-step ego features from the normalised prior (N, T, P): the rates
-        (uncentred for relative inputs), then their running sums over T (``prior_totals``)."""
-        uncentred = ego_prior if self.prior_shift is None else ego_prior + self.prior_shift
-        rates = uncentred if self.relative else ego_prior
-        if not self.prior_totals:
-            return rates
-        return torch.cat([rates, torch.cumsum(uncentred, 1) / ego_prior.shape[1]], -1)
-
     @property
     def sampler(self) -> str:
         return self.decoder.sampler
@@ -230,7 +208,7 @@ class FOLNet(nn.Module):
             self.flow_norm.fit(flow_past, center=center)
         if self.prior_shift is not None:
             if ego_norm is None:
-                raise ValueError("relative inputs or an ego prior's totals need the ego normaliser")
+                raise ValueError("relative inputs with an ego prior need the ego normaliser")
             self.prior_shift.copy_(ego_norm.mean / ego_norm.std)
 
     def forward(
@@ -266,7 +244,8 @@ class FOLNet(nn.Module):
                     "or per mode"
                 )
             one_prior = ego_prior.shape[0] == rows
-            ego_prior = self.prior_inputs(ego_prior)
+            if self.prior_shift is not None:
+                ego_prior = ego_prior + self.prior_shift
         if self.mixture is not None:
             if self.ego_dim and one_prior:
                 ego_prior = ego_prior.repeat_interleave(modes or self.mixture.components, 0)

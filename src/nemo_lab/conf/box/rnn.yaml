@@ -57,9 +57,6 @@ net:
                         # winner-takes-all + cross-entropy (models/mixture.py); not with an ego
                         # mixture. Not a default: experiments/README.md (validation)
   wta_relax: 0.05       # the mixture's loss weight shared by the components that did not win
-  prior_features: rates # what a decoder step sees of the ego prior: rates (that step's speed
-                        # and yaw rate) | rates_and_totals (also their running sums: distance
-                        # and heading change so far). Not a default: experiments/README.md
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true
