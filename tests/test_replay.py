@@ -94,6 +94,29 @@ def test_a_logged_curve_that_is_not_numbers_is_named_with_its_line(every_epoch, 
     assert f"metrics.csv:{row + 1}: val/ade_px_top1: 'twelve' (expected float values)" in err
 
 
+def test_runs_of_numbered_folds_and_of_the_development_split_are_replayed(every_epoch, tmp_path):
+    """A fold's index is a number or ``dev`` (``data.folds.index=dev``): both are read, and
+    listed numbered folds first, in order."""
+    import shutil
+
+    from omegaconf import OmegaConf
+
+    from nemo_lab.core.runfolder import CONFIG_FILE
+    from nemo_lab.run.replay import _order
+
+    for name, index in (("dev", "dev"), ("fold10", 10), ("fold2", 2)):
+        run = tmp_path / name
+        shutil.copytree(every_epoch.folder, run)
+        cfg = OmegaConf.load(run / CONFIG_FILE)
+        cfg.data.folds = {"count": 12, "index": index}
+        (run / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
+    curves = read_curves([str(tmp_path)], "box")
+    assert [c.fold for c in sorted(curves, key=_order)] == [2, 10, "dev"]
+    (line,) = replay_table(curves, [(1, 30)])
+    score = f"{every_epoch.values[min(every_epoch.values, key=every_epoch.values.get)]:.4g}"
+    assert line.endswith(" | " + " ".join([f"{score}@{every_epoch.max_epochs}"] * 3))
+
+
 def test_bad_settings_and_runs_without_the_stage_are_named(tmp_path):
     with pytest.raises(DataError, match="every"):
         replay_command([str(tmp_path)], [0], [8], "box")

@@ -45,7 +45,7 @@ class Curve:
 
     folder: Path
     experiment: str
-    fold: int | None
+    fold: int | str | None  # a fold's index, or ``dev`` (the development split)
     stage: str
     values: dict[int, float]
     last_epoch: int  # the last epoch the stage trained
@@ -125,7 +125,7 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
             values = {e: _number(w, r, key, float) for e, w, r in epochs if r.get(key)}
             try:
                 folds = cfg.data.get("folds")
-                fold = None if not folds else int(folds.index)
+                fold = None if not folds else folds.index
                 max_epochs = stage_epochs(cfg, stage_stream(name))
             except OmegaConfBaseException as err:
                 where, problem = str(record.folder / CONFIG_FILE), str(err).splitlines()[0]
@@ -176,8 +176,13 @@ def replay_table(curves: list[Curve], schedules: list[tuple[int, int]]) -> list[
     return lines
 
 
-def _order(curve: Curve) -> tuple[int, str]:
-    return (-1 if curve.fold is None else curve.fold, str(curve.folder))
+def _order(curve: Curve) -> tuple[int, int, str]:
+    """Runs without folds, then the numbered folds in order, then the named split (``dev``)."""
+    if curve.fold is None:
+        return (0, 0, str(curve.folder))
+    if isinstance(curve.fold, int):
+        return (1, curve.fold, str(curve.folder))
+    return (2, 0, f"{curve.fold}/{curve.folder}")
 
 
 def replay_command(runs: list[str], every: list[int], patience: list[int], stage: str) -> int:
