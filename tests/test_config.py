@@ -49,10 +49,11 @@ def test_groups_override_the_main_file_and_experiments_pick_rows():
 
 def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_path):
     """``box.batch_size`` / ``box.validate_every`` reach the box stage only; early stopping's
-    patience stays a number of epochs (8 epochs = 4 validations every 2nd epoch)."""
+    patience stays a number of epochs (8 epochs = 4 validations every 2nd epoch), a stream's
+    own ``patience`` its stage's alone."""
     from nemo_lab.run import build
 
-    cfg = compose_config(
+    cfg_overrides = (
         "experiment=rnn_ae",
         "debug=smoke",
         "callbacks=early_stopping",
@@ -62,6 +63,7 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
         "logger=none",
         f"paths.cache_dir={tmp_path}",
     )
+    cfg = compose_config(*cfg_overrides)
     assert build.data_module(cfg, "box").train_dataloader().batch_size == 8
     ego_dm = build.data_module(cfg, "ego")
     assert ego_dm.train_dataloader().batch_size == cfg.data.batch_size != 8
@@ -69,6 +71,10 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
     for stage, every, patience in (("ego", 1, 8), ("joint", 2, 4)):
         trainer, _ = build.trainer(cfg, tmp_path / stage, stage, 3, "val/ade_px")
         assert trainer.check_val_every_n_epoch == every
+        assert trainer.early_stopping_callback.patience == patience
+    own = compose_config(*cfg_overrides, "ego.patience=5", "box.patience=6")
+    for stage, patience in (("ego", 5), ("joint", 3)):
+        trainer, _ = build.trainer(own, tmp_path / f"own_{stage}", stage, 3, "val/ade_px")
         assert trainer.early_stopping_callback.patience == patience
     # A stage shorter than its interval validates once, at its end (smoke: 1 epoch).
     assert cfg.box.epochs == 1 and build.validation_interval(cfg, "box") == 1
@@ -78,6 +84,7 @@ def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_p
     assert (kitti.box.batch_size, kitti.box.validate_every) == (64, 4)
     assert kitti.box.optimizer.lr == 1.4e-3 and kitti.ego.optimizer.lr == 1e-3
     assert (kitti.ego.batch_size, kitti.ego.validate_every) == (None, None)
+    assert kitti.ego.patience == kitti.ego.epochs and kitti.box.patience is None
 
 
 def test_training_batches_of_whole_scenes_are_a_data_setting(tmp_path):

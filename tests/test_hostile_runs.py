@@ -234,6 +234,7 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "trainer.check_val_every_n_epoch=0",
         "box.batch_size=0",
         "ego.validate_every=-1",
+        "box.patience=0",
         "ego.net.dropout=1.0",
         "ego.optimizer.lr=-0.1",
         "data.t_obs=1",

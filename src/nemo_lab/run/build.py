@@ -205,10 +205,13 @@ def trainer(
 ) -> tuple[L.Trainer, Any]:
     """The Trainer of one stage; returns it and its checkpoint callback (or None). The stage's
     stream may validate every n-th epoch (``validate_every``); early stopping's ``patience``
-    counts epochs, so it becomes patience / n validations."""
+    (the stream's own, else the callback's) counts epochs, so it becomes patience / n
+    validations."""
     options = OmegaConf.to_container(cfg.trainer, resolve=True)
     options["max_epochs"] = options.pop("max_epochs") or epochs
-    every = validation_interval(cfg, stage_stream(stage), options["max_epochs"])
+    stream = stage_stream(stage)
+    every = validation_interval(cfg, stream, options["max_epochs"])
+    own_patience = cfg[stream].get("patience")
     options["check_val_every_n_epoch"] = every
     name = f"{stage}/attempt_{attempt}"  # each logger writes per stage and attempt
     loggers = []
@@ -227,7 +230,9 @@ def trainer(
         supplied = {
             "dirpath": str(output_dir / "checkpoints" / stage),
             "monitor": monitor,
-            "patience": patience_validations(int(node.get("patience", 1)), every),
+            "patience": patience_validations(
+                int(node.get("patience", 1) if own_patience is None else own_patience), every
+            ),
         }
         callback = partial(**{arg: supplied[arg] for arg in needs if arg in supplied})
         if "dirpath" in needs:

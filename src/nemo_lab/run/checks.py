@@ -78,7 +78,7 @@ def check_values(cfg: DictConfig) -> None:
     for stream in ("ego", "box"):
         if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
             _positive(cfg, f"{stream}.epochs")
-            for key in ("batch_size", "validate_every"):
+            for key in ("batch_size", "validate_every", "patience"):
                 if OmegaConf.select(cfg, f"{stream}.{key}") is not None:
                     _positive(cfg, f"{stream}.{key}")
             for size in ("embed_dim", "hidden_dim"):

@@ -58,6 +58,7 @@ class EgoConfig:
     epochs: int = 1  # the ego stage's epochs (Table I rows; stage 1 of Table II rows)
     batch_size: int | None = None  # the stage's training batch (None: data.batch_size)
     validate_every: int | None = None  # epochs (None: trainer.check_val_every_n_epoch)
+    patience: int | None = None  # early stopping's, in epochs (None: the callback's patience)
     size: Any = None  # embed_dim, hidden_dim of a learned stream: the one key of each size
     spread_gradient: float = 1.0  # a Gaussian head's spreads: the share of their gradient into
     spread_hidden: int = 0  # the decoder state, and their own MLP's width (models/decoder.py;
@@ -80,6 +81,7 @@ class BoxConfig:
     epochs: int = 1  # the box stage's epochs (joint with the ego stream when it has a prior)
     batch_size: int | None = None  # the stage's training batch (None: data.batch_size)
     validate_every: int | None = None  # epochs (None: trainer.check_val_every_n_epoch)
+    patience: int | None = None  # as EgoConfig's
     size: Any = None
     spread_gradient: float = 1.0  # as EgoConfig's
     spread_hidden: int = 0

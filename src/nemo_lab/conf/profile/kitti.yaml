@@ -21,6 +21,10 @@ data:
   batch_size: 32
 ego:
   epochs: 60
+  patience: 60          # its epochs: the ego stage never stops early. On the development split
+                        # its validation ADE waits up to 7 epochs for a new best in its first 15
+                        # (the patience's 8 stopped none of 4 runs by a margin of 1-2), then falls
+                        # 45 %, best at epochs 44-58 (experiments/README.md)
   lr_schedule: {every_epochs: 20, factor: 0.5}
   spread_gradient: 1.0  # development split (RNN-A, the rule: better top-1 box ADE and box NLL):
   spread_hidden: 0      # the synthetic world's spreads in both streams won 8 % top-1 but lost
