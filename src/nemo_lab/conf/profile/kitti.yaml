@@ -22,9 +22,9 @@ data:
 ego:
   epochs: 60
   patience: 60          # its epochs: the ego stage never stops early. On the development split
-                        # its validation ADE waits up to 7 epochs for a new best in its first 15
-                        # (the patience's 8 stopped none of 4 runs by a margin of 1-2), then falls
-                        # 45 %, best at epochs 44-58 (experiments/README.md)
+                        # (4 runs) its validation ADE stays at 0.57-0.62 m for 15 epochs in two
+                        # runs, goes up to 6 epochs without a new best, then falls by 45 %: best at
+                        # epochs 44-58 of 60 (experiments/README.md)
   lr_schedule: {every_epochs: 20, factor: 0.5}
   spread_gradient: 1.0  # development split (RNN-A, the rule: better top-1 box ADE and box NLL):
   spread_hidden: 0      # the synthetic world's spreads in both streams won 8 % top-1 but lost
