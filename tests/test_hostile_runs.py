@@ -22,6 +22,7 @@ from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.runfolder import RunFolder
 from nemo_lab.run.checkpoint import load_task, read_checkpoint
+from nemo_lab.run.checks import check_config
 from nemo_lab.run.train import run
 from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
@@ -255,6 +256,15 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
     with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):
         run(cfg, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_streams_patience_without_early_stopping_is_refused(tmp_path):
+    """``ego.patience`` is early stopping's: without that callback it would mean nothing."""
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, "ego.patience=5")
+    with pytest.raises(ConfigError, match=r"config: ego\.patience: set without an early-stop"):
+        run(cfg, tmp_path / "run")
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, "ego.patience=5", "callbacks=early_stopping")
+    check_config(cfg)
 
 
 @pytest.mark.parametrize(

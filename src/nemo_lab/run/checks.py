@@ -61,6 +61,21 @@ def _last_epoch_validated(cfg: DictConfig, stream: str) -> None:
         )
 
 
+def _patience_has_a_stopper(cfg: DictConfig, stream: str) -> None:
+    """A stream's own ``patience`` needs a callback that takes one (early stopping): without
+    it the stage would train every epoch and the setting would mean nothing."""
+    if OmegaConf.select(cfg, f"{stream}.patience") is None:
+        return
+    stoppers = [n for n in (cfg.callbacks or {}).values() if "patience" in (n.get("_stage_") or [])]
+    if not stoppers:
+        raise ConfigError(
+            f"{stream}.patience",
+            "set without an early-stopping callback",
+            "callbacks=early_stopping (a callback whose _stage_ takes a patience), or "
+            f"{stream}.patience=null",
+        )
+
+
 def check_values(cfg: DictConfig) -> None:
     """Refuse values that cannot run or would never end."""
     for key in ("k", "data.t_pred", "data.batch_size", "data.eval_batch_size"):
@@ -81,6 +96,7 @@ def check_values(cfg: DictConfig) -> None:
             for key in ("batch_size", "validate_every", "patience"):
                 if OmegaConf.select(cfg, f"{stream}.{key}") is not None:
                     _positive(cfg, f"{stream}.{key}")
+            _patience_has_a_stopper(cfg, stream)
             for size in ("embed_dim", "hidden_dim"):
                 _positive(cfg, f"{stream}.size.{size}")
                 if OmegaConf.select(cfg, f"{stream}.net.{size}") is not None:
