@@ -21,7 +21,7 @@ data:
   batch_size: 32
 ego:
   epochs: 60
-  patience: 60          # its epochs: the ego stage never stops early. On the development split
+  patience: ${ego.epochs}  # its epochs: the ego stage never stops early. On the development split
                         # (4 runs) its validation ADE stays at 0.57-0.62 m for 15 epochs in two
                         # runs, goes up to 6 epochs without a new best, then falls by 45 %: best at
                         # epochs 44-58 of 60 (experiments/README.md)
