@@ -66,8 +66,8 @@ def _patience_has_a_stopper(cfg: DictConfig, stream: str) -> None:
     it the stage would train every epoch and the setting would mean nothing."""
     if OmegaConf.select(cfg, f"{stream}.patience") is None:
         return
-    stoppers = [n for n in (cfg.callbacks or {}).values() if "patience" in (n.get("_stage_") or [])]
-    if not stoppers:
+    callbacks = (cfg.callbacks or {}).values()
+    if not any("patience" in (node.get("_stage_") or []) for node in callbacks):
         raise ConfigError(
             f"{stream}.patience",
             "set without an early-stopping callback",
