@@ -94,8 +94,7 @@ def check_values(cfg: DictConfig) -> None:
         if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
             _positive(cfg, f"{stream}.epochs")
             for key in ("batch_size", "validate_every", "patience"):
-                if OmegaConf.select(cfg, f"{stream}.{key}") is not None:
-                    _positive(cfg, f"{stream}.{key}")
+                _positive(cfg, f"{stream}.{key}")  # unset (None): the stage's default
             _patience_has_a_stopper(cfg, stream)
             for size in ("embed_dim", "hidden_dim"):
                 _positive(cfg, f"{stream}.size.{size}")
