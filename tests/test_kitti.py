@@ -129,6 +129,8 @@ def test_folds_never_put_a_sequence_in_two_roles_and_test_each_once():
         split_folds(weights[:2], 3, 0, "root")
     with pytest.raises(DataError, match=r"data\.folds\.index"):
         split_folds(weights, 3, 3, "root")
+    with pytest.raises(DataError, match=r"data\.folds\.dev: 2 left to deal .*expected at least 3"):
+        split_folds(weights, 3, 0, "root", dev=range(len(weights) - 2))
 
 
 def test_explicit_sequences_must_be_disjoint(tmp_path):

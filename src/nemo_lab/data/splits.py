@@ -133,6 +133,14 @@ def split_folds(
         train = [i for i in range(len(weights)) if i not in dev]
         return {"train": train, "val": list(dev), "test": list(dev)}
     dealt = [i for i in range(len(weights)) if i not in dev]
+    if len(dealt) < 3:
+        held = f" ({len(dev)} of {len(weights)} videos are development ones)" if dev else ""
+        raise DataError(
+            root,
+            "data.folds.dev" if dev else "data.folds.count",
+            f"{len(dealt)} left to deal into folds{held}",
+            "at least 3",
+        )
     if count < 3 or count > len(dealt):
         raise DataError(
             root, "data.folds.count", f"{count} for {len(dealt)} videos", f"3 .. {len(dealt)}"
