@@ -55,6 +55,23 @@ def test_eval_reproduces_the_run_and_takes_another_k_and_split(trained, tmp_path
     assert after == before  # evaluation never writes into the training run
 
 
+def test_eval_changes_the_checkpoints_own_data_by_key_and_refuses_an_unknown_one(trained, tmp_path):
+    other = run_nemo_lab(
+        "eval", f"ckpt={trained}", "data.synthetic.seed=1", f"hydra.run.dir={tmp_path / 'w'}"
+    )
+    assert other.returncode == 0, other.stderr[-3000:]
+    saved = yaml.safe_load((tmp_path / "w" / ".hydra" / "config.yaml").read_text())
+    assert saved["data_changes"] == {"synthetic": {"seed": 1}}
+    payload = json.loads((tmp_path / "w" / "metrics.json").read_text())
+    assert payload["data"]["generator"]["seed"] == 1 and payload["data"]["videos"] == 12
+    ran = json.loads((trained / "metrics.json").read_text())
+    assert payload["box"]["ade_px"] != ran["box"]["ade_px"]  # another world, same small size
+    bad = run_nemo_lab(
+        "eval", f"ckpt={trained}", "data.synthetic.sead=1", f"hydra.run.dir={tmp_path / 'b'}"
+    )
+    assert bad.returncode == 1 and "error: config: data:" in bad.stderr and "sead" in bad.stderr
+
+
 def test_eval_takes_the_mc_dropout_masks_and_draws_it_is_told_in_both_streams(trained, tmp_path):
     shared = run_nemo_lab("eval", f"ckpt={trained}", "masks=2", f"hydra.run.dir={tmp_path / 's'}")
     assert shared.returncode == 0, shared.stderr[-3000:]

@@ -146,12 +146,13 @@ def eval_help() -> str:
     hints = typing.get_type_hints(EvalConfig)
     lines = [*header, "", "settings (key=value; data=NAME picks a dataset config):"]
     for item in dataclasses.fields(EvalConfig):
-        if item.name in ("task_name", "trainer", "paths", "data"):
+        if item.name in ("task_name", "trainer", "paths", "data", "data_changes"):
             continue
         default = "required" if item.default == "???" else repr(item.default)
         lines.append(f"  {item.name}: {_field_type(hints[item.name])} = {default}")
     datasets = sorted(p.stem for p in (CONFIG_DIR / "data").glob("*.yaml"))
     lines.append(f"  data: {' | '.join(datasets)} = the data the checkpoint was trained on")
+    lines.append("  data.KEY=VALUE: changes that data (or, after data=NAME, the dataset's own)")
     lines.append("  trainer=cpu | gpu | ddp, paths.log_dir=DIR: as for train")
     return "\n".join(lines)
 

@@ -2,6 +2,8 @@
 #   nemo-lab eval ckpt=outputs/rnn_ae/RUN                  its own test split, its own K
 #   nemo-lab eval ckpt=RUN k=20 split=val                  another K, another split
 #   nemo-lab eval ckpt=RUN data=kitti                      another dataset (its test split)
+#   nemo-lab eval ckpt=RUN data.root=DIR                   the checkpoint's own data config,
+#                                                          so changed (any data.KEY=VALUE)
 #   nemo-lab eval ckpt=RUN prior=true                      a prior row's box stream on the true
 #                                                          future ego motion (or constant)
 #   nemo-lab eval ckpt=RUN masks=2                         an MC-dropout row's K modes from 2

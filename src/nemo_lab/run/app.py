@@ -208,6 +208,17 @@ def _eval_app(cfg: DictConfig) -> None:
     run_job(_eval_job, cfg)
 
 
+def checkpoint_data_changes(argv: list[str]) -> list[str]:
+    """Eval's ``data.KEY=VALUE`` without a ``data=NAME`` means "the checkpoint's own data, so
+    changed": moved to ``+data_changes.KEY=VALUE``, which ``run/eval.py`` applies to it."""
+    if any(a.lstrip("+").startswith("data=") for a in argv):
+        return argv
+    return [
+        f"+data_changes.{a.lstrip('+')[5:]}" if a.lstrip("+").startswith("data.") else a
+        for a in argv
+    ]
+
+
 def eval_main(argv: list[str]) -> int:
     """``nemo-lab eval ckpt=RUN_OR_FILE [k=20] [data=kitti] [split=test]``."""
-    return _call(_eval_app, argv)
+    return _call(_eval_app, checkpoint_data_changes(argv))

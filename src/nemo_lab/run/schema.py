@@ -175,6 +175,9 @@ class EvalConfig:
     seed: int | None = None  # the seed of the test draws; null: the training run's seed
     threads: int = 0
     data: DataConfig | None = None
+    # ``data.KEY=VALUE`` without ``data=NAME``: changes to the checkpoint's own data config
+    # (``nemo-lab eval`` moves them here; Hydra has no data node to change in that case)
+    data_changes: dict[str, Any] = field(default_factory=dict)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
 
