@@ -211,11 +211,12 @@ def _eval_app(cfg: DictConfig) -> None:
 def checkpoint_data_changes(argv: list[str]) -> list[str]:
     """Eval's ``data.KEY=VALUE`` without a ``data=NAME`` means "the checkpoint's own data, so
     changed": moved to ``+data_changes.KEY=VALUE``, which ``run/eval.py`` applies to it."""
-    if any(a.lstrip("+").startswith("data=") for a in argv):
+    bare = [a.lstrip("+") for a in argv]
+    if any(a.startswith("data=") for a in bare):
         return argv
     return [
-        f"+data_changes.{a.lstrip('+')[5:]}" if a.lstrip("+").startswith("data.") else a
-        for a in argv
+        f"+data_changes.{b[5:]}" if b.startswith("data.") else a
+        for a, b in zip(argv, bare, strict=True)
     ]
 
 

@@ -38,19 +38,19 @@ from nemo_lab.run.checks import check_accelerator
 
 def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConfig:
     """The data to score on: ``data=NAME``, else the data the checkpoint records (typed by
-    the data schema) with the user's ``data.KEY=VALUE`` changes, and this user's cache folder:
-    a checkpoint never says where we write."""
+    the data schema) with this user's cache folder (a checkpoint never says where we write),
+    then the user's ``data.KEY=VALUE`` changes (which may name another cache folder)."""
     if cfg.data is not None:
         return cfg.data
     data = stored_data_config(meta, source)
     if data is None:
         raise ConfigError("data", "not given and not recorded in the checkpoint", "data=NAME")
-    try:
-        data = OmegaConf.merge(data, cfg.data_changes)
-    except OmegaConfBaseException as err:
-        raise ConfigError("data", str(err).splitlines()[0], "keys of the data schema") from None
     data.cache_dir = cfg.paths.cache_dir
-    return data
+    try:
+        return OmegaConf.merge(data, cfg.data_changes)
+    except OmegaConfBaseException as err:
+        problem = str(err).splitlines()[0]
+        raise ConfigError("data", problem, "data.KEY=VALUE of the data schema") from None
 
 
 def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
