@@ -126,6 +126,19 @@ def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, ca
     assert not out.exists()
 
 
+def test_eval_of_a_checkpoint_whose_data_moved_names_the_folder_and_the_way_out(
+    trained, tmp_path, capsys
+):
+    content = read_checkpoint(trained / "checkpoints" / "final.ckpt")
+    content["hyper_parameters"]["meta"]["data"]["root"] = str(tmp_path / "gone")
+    moved = tmp_path / "moved.ckpt"
+    torch.save(content, moved)
+    assert cli(["eval", f"ckpt={moved}", f"hydra.run.dir={tmp_path / 'ev'}"]) == 1
+    err = capsys.readouterr().err
+    assert f"moved.ckpt: data.root: {tmp_path / 'gone'}: recorded there, no such folder" in err
+    assert "data.root=DIR where that data is now" in err and not (tmp_path / "ev").exists()
+
+
 def test_resume_loads_with_weights_only(trained, monkeypatch, tmp_path):
     """The resume path too: Lightning is asked for weights_only loading."""
     import lightning as L

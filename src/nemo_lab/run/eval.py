@@ -47,10 +47,18 @@ def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConf
         raise ConfigError("data", "not given and not recorded in the checkpoint", "data=NAME")
     data.cache_dir = cfg.paths.cache_dir
     try:
-        return OmegaConf.merge(data, cfg.data_changes)
+        data = OmegaConf.merge(data, cfg.data_changes)
     except OmegaConfBaseException as err:
         problem = str(err).splitlines()[0]
         raise ConfigError("data", problem, "data.KEY=VALUE of the data schema") from None
+    if data.root and "root" not in cfg.data_changes and not Path(data.root).exists():
+        raise DataError(
+            source,
+            "data.root",
+            f"{data.root}: recorded there, no such folder now",
+            "data.root=DIR where that data is now",
+        )
+    return data
 
 
 def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
