@@ -221,5 +221,5 @@ def checkpoint_data_changes(argv: list[str]) -> list[str]:
 
 
 def eval_main(argv: list[str]) -> int:
-    """``nemo-lab eval ckpt=RUN_OR_FILE [k=20] [data=kitti] [split=test]``."""
+    """``nemo-lab eval ckpt=RUN_OR_FILE [k=20] [data=kitti] [data.KEY=VALUE] [split=test]``."""
     return _call(_eval_app, checkpoint_data_changes(argv))
