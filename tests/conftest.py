@@ -19,8 +19,8 @@ from omegaconf import DictConfig, open_dict  # noqa: E402
 from nemo_lab.core.runfolder import CONFIG_DIR  # noqa: E402
 from nemo_lab.data.synthetic.config import WorldConfig  # noqa: E402
 from nemo_lab.data.synthetic.generate import generate_world  # noqa: E402
-from nemo_lab.run.app import normalise_overrides  # noqa: E402
-from nemo_lab.run.schema import register_configs  # noqa: E402
+from nemo_lab.run.overrides import normalise_overrides  # noqa: E402
+from nemo_lab.run.schema import EvalConfig, TrainConfig, register_configs  # noqa: E402
 
 register_configs()
 SHARED_KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti_tracking"
@@ -30,9 +30,9 @@ def compose_config(*overrides: str, config: str = "train") -> DictConfig:
     """The config as ``python -m nemo_lab OVERRIDES`` (or ``nemo-lab eval``) would see it: the
     run's Hydra config is set first (as the app does), so ``task_name`` is the experiment's."""
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            config, overrides=normalise_overrides(list(overrides)), return_hydra_config=True
-        )
+        schema = EvalConfig if config == "eval" else TrainConfig
+        argv = normalise_overrides(list(overrides), schema)
+        cfg = compose(config, overrides=argv, return_hydra_config=True)
     HydraConfig.instance().set_config(cfg)
     with open_dict(cfg):
         cfg.task_name = str(cfg.task_name)  # resolved now, while this config's Hydra config is set

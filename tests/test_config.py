@@ -5,6 +5,8 @@ from __future__ import annotations
 import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
+from nemo_lab.run.overrides import normalise_overrides
+from nemo_lab.run.schema import EvalConfig
 from tests.conftest import compose_config
 
 
@@ -174,3 +176,17 @@ def test_an_interpolation_a_row_cannot_resolve_is_refused_at_start_up_naming_its
         cfg.box.spread_hidden = "${box.size.hidden_dim}"
     with pytest.raises(ConfigError, match=r"box\.spread_hidden: .*box\.size"):
         check_config(cfg)
+
+
+def test_a_string_setting_keeps_the_text_hydra_would_read_as_a_bool_or_a_number():
+    """``prior=true`` had reached eval as ``"True"`` (Hydra reads a bare ``true`` as a bool)
+    and was refused; every string setting keeps the user's text, other settings their type."""
+    cfg = compose_config(
+        "ckpt=run", "prior=true", "paths.log_dir=1e3", "draws=true", "k=3", config="eval"
+    )
+    assert cfg.prior == "true" and cfg.paths.log_dir == "1e3"
+    assert cfg.draws is True and cfg.k == 3
+    train = compose_config("data.split.held_out=1.0", "seed=2")
+    assert train.data.split.held_out == "1.0" and train.seed == 2
+    sweep = normalise_overrides(["prior=model,true", "seed=1,2", "~prior"], EvalConfig)
+    assert sweep == ["prior=model,'true'", "seed=1,2", "~prior"]

@@ -10,8 +10,8 @@ from omegaconf import DictConfig
 
 from nemo_lab.core.runfolder import CONFIG_DIR
 from nemo_lab.run import build
-from nemo_lab.run.app import normalise_overrides
-from nemo_lab.run.schema import register_configs
+from nemo_lab.run.overrides import normalise_overrides
+from nemo_lab.run.schema import TrainConfig, register_configs
 
 
 def row_config(experiment: str, cache_dir: str, *overrides: str) -> DictConfig:
@@ -19,7 +19,7 @@ def row_config(experiment: str, cache_dir: str, *overrides: str) -> DictConfig:
     register_configs()
     args = [f"experiment={experiment}", f"paths.cache_dir={cache_dir}", *overrides]
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("train", overrides=normalise_overrides(args))
+        return compose("train", overrides=normalise_overrides(args, TrainConfig))
 
 
 def row_tasks(cfg: DictConfig) -> dict[str, Any]:

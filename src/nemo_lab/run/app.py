@@ -30,19 +30,14 @@ from nemo_lab.core.files import read_text
 from nemo_lab.core.runfolder import CONFIG_DIR, METRICS_FILE, RUN_RECORD, foreign_entries
 from nemo_lab.core.signals import interruptible
 from nemo_lab.core.tables import check_yaml_text
-from nemo_lab.run.schema import register_configs
+from nemo_lab.run.overrides import checkpoint_data_changes, normalise_overrides
+from nemo_lab.run.schema import EvalConfig, TrainConfig, register_configs
 from nemo_lab.run.sweep import interrupted_summary, record_failure
 
 log = logging.getLogger(__name__)
 SHARED_STAGES = "stages"
 MAX_CONFIG_FILES = 10_000
 MAX_CONFIG_BYTES = 1 << 20  # in a sweep's folder: the stages its jobs share (run/stage_cache.py)
-
-
-def normalise_overrides(argv: list[str]) -> list[str]:
-    """``+experiment=X`` (the README's long-standing form) means ``experiment=X``: the group
-    has a ``null`` default, so Hydra itself would refuse to append it."""
-    return [a[1:] if a.startswith("+experiment=") else a for a in argv]
 
 
 def _hydra_files() -> dict[str, str]:
@@ -167,7 +162,7 @@ def _call(app, argv: list[str]) -> int:
     except UserError as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
-    sys.argv = [sys.argv[0], *normalise_overrides(argv)]
+    sys.argv = [sys.argv[0], *argv]
     try:
         with interruptible():
             app()
@@ -187,7 +182,7 @@ def _call(app, argv: list[str]) -> int:
 
 def train_main(argv: list[str]) -> int:
     """``python -m nemo_lab OVERRIDES``: train and test one row (or a sweep with ``-m``)."""
-    return _call(_train_app, argv)
+    return _call(_train_app, normalise_overrides(argv, TrainConfig))
 
 
 def _eval_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> None:
@@ -208,18 +203,6 @@ def _eval_app(cfg: DictConfig) -> None:
     run_job(_eval_job, cfg)
 
 
-def checkpoint_data_changes(argv: list[str]) -> list[str]:
-    """Eval's ``data.KEY=VALUE`` without a ``data=NAME`` means "the checkpoint's own data, so
-    changed": moved to ``+data_changes.KEY=VALUE``, which ``run/eval.py`` applies to it."""
-    bare = [a.lstrip("+") for a in argv]
-    if any(a.startswith("data=") for a in bare):
-        return argv
-    return [
-        f"+data_changes.{b[5:]}" if b.startswith("data.") else a
-        for a, b in zip(argv, bare, strict=True)
-    ]
-
-
 def eval_main(argv: list[str]) -> int:
     """``nemo-lab eval ckpt=RUN_OR_FILE [k=20] [data=kitti] [data.KEY=VALUE] [split=test]``."""
-    return _call(_eval_app, checkpoint_data_changes(argv))
+    return _call(_eval_app, checkpoint_data_changes(normalise_overrides(argv, EvalConfig)))
