@@ -39,7 +39,8 @@ class BoxTask(ForecastTask):
     top-1 at test, and what validation uses). ``detach_prior``: no gradient of the box loss
     reaches the ego stream through its prior (it trains on its own loss).
     ``prior_source`` (not stored: ``nemo-lab eval prior=...``) picks what conditions the box
-    stream at test (``PriorSource``).
+    stream at test (``PriorSource``). A fitted ego stream (``ego=ridge``) does not train here:
+    its mean path is the prior of every mode (the true future by ``prior_schedule``).
     """
 
     stream = "box"
@@ -84,9 +85,11 @@ class BoxTask(ForecastTask):
         self.ego = ego
         self.box_aleatoric = bool(getattr(self.box, "gaussian", False))
         self.box_epistemic = bool(getattr(self.box, "mc_dropout", False))
-        self.ego_aleatoric = self.ego is not None and self.ego.gaussian
-        self.ego_epistemic = self.ego is not None and self.ego.mc_dropout
-        self.ego_multimodal = self.ego is not None and self.ego.multimodal
+        self.ego_fitted = ego is not None and ego.kind == "fitted"
+        learned_ego = ego is not None and not self.ego_fitted
+        self.ego_aleatoric = learned_ego and ego.gaussian
+        self.ego_epistemic = learned_ego and ego.mc_dropout
+        self.ego_multimodal = learned_ego and ego.multimodal
         self.box_multimodal = bool(getattr(self.box, "multimodal", False))
         if self.ego_multimodal and self.box_multimodal:
             raise ValueError(
@@ -130,9 +133,10 @@ class BoxTask(ForecastTask):
     def differs_without_draws(self) -> bool:
         """Its modes differ by masks or components, and so do its ego stream's (eval and the
         ego stage score that stream as a task of its own, under the same setting)."""
-        ego_masks = self.ego is not None and (self.ego_epistemic or self.ego_multimodal)
+        ego_masks = self.ego_epistemic or self.ego_multimodal
         own = self.box_epistemic or self.box_multimodal
-        return self.learned and (ego_masks if self.ego is not None else own)
+        learned_ego = self.ego is not None and not self.ego_fitted
+        return self.learned and (ego_masks if learned_ego else own)
 
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"box": self.box} if self.ego is None else {"box": self.box, "ego": self.ego}
@@ -243,7 +247,9 @@ class BoxTask(ForecastTask):
         training) or on its means, per scene, or on the true future (``prior_schedule``)."""
         prob = self.teacher_prob(validating)
         prior, ego_loss = None, None
-        if self.ego is not None:
+        if self.ego_fitted:
+            prior = self._fitted_training_prior(batch, validating)
+        elif self.ego is not None:
             prior, ego_loss = self._training_prior(batch, prob, validating)
         box_past, box_future = batch.box_past, batch.box_future
         if prob is None or not self.box_aleatoric:
@@ -287,6 +293,19 @@ class BoxTask(ForecastTask):
             prior = torch.where(use_true[:, None, None], self.ego.norm(future), prior)
         return scenes.spread(prior, 1), self.ego.loss(loss_out, future)
 
+    def _fitted_training_prior(self, batch: Batch, validating: bool) -> torch.Tensor:
+        """A fitted ego stream's forecast of every row (B, T, D), normalised, or, with the
+        probability ``prior_schedule`` gives this epoch, the true future (per scene)."""
+        prior = fixed_prior(self.ego, PriorSource.model, batch.ego_past, None)
+        true_prob = self.scheduled(self.prior_schedule, validating)
+        if true_prob:
+            scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
+            use_true = torch.rand(len(scenes), device=prior.device) < true_prob
+            prior = torch.where(
+                use_true[scenes.of_row][:, None, None], self.ego.norm(batch.ego_future), prior
+            )
+        return prior
+
     def prior_alternatives(self, batch: Batch) -> dict[str, Forecast]:
         """The batch forecast with the true and with a constant ego future as the prior (rows
         with an ego prior): what the prior can give, and what no ego forecast gives."""
@@ -298,6 +317,6 @@ class BoxTask(ForecastTask):
     def optimiser_groups(self) -> list[tuple[str, torch.nn.Module, Any, Any]]:
         hp = self.hparams
         groups = [("box", self.box, hp.box_optimizer, hp.box_lr_schedule)]
-        if self.ego is not None:
+        if self.ego is not None and not self.ego_fitted:
             groups.append(("ego", self.ego, hp.ego_optimizer, hp.ego_lr_schedule))
         return groups

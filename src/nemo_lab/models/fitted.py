@@ -24,6 +24,7 @@ from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import floor_size
 from nemo_lab.models.forecast import Forecast
+from nemo_lab.models.layers import Standardizer
 from nemo_lab.models.registry import Pixels, Steps, register_net
 
 if TYPE_CHECKING:
@@ -154,6 +155,14 @@ class RidgeEgo(nn.Module):
         residual = (y - x / scale @ weight).reshape(-1, self.t_pred, self.dim) * self.spread
         if self.dim == 2:
             self.residual_cov.copy_(_pair_covariances(residual))
+
+    @property
+    def norm(self) -> Standardizer:
+        """Odometry in units of its training spread (uncentred): what a box stream that takes
+        this forecast as its prior reads it, the true and a held ego future in."""
+        norm = Standardizer(self.dim).to(self.spread.device)
+        norm.std.copy_(self.spread)
+        return norm
 
     def forward(self, past: torch.Tensor) -> Forecast:
         features, last = self._features(past)

@@ -79,8 +79,13 @@ def ego_prior(
 def fixed_prior(
     ego: nn.Module, source: PriorSource, ego_past: torch.Tensor, ego_future: torch.Tensor | None
 ) -> torch.Tensor:
-    """One ego future per row (B, T, D), normalised: the true one or the last observed motion
-    held; every mode of a row is conditioned on it."""
+    """One ego future per row (B, T, D), normalised, that conditions every mode of the row: a
+    fitted ego stream's forecast (``model``: its mean path), the true one, or the last observed
+    motion held."""
+    if source == PriorSource.model:
+        if ego.kind != "fitted":
+            raise ValueError("a learned ego stream's prior is its K futures (ego_prior)")
+        return ego.norm(ego(ego_past).values[:, 0])
     if source == PriorSource.true:
         if ego_future is None:
             raise ValueError("the true ego prior needs the batch's future ego motion")
@@ -101,12 +106,15 @@ def forecast_boxes(
     scene: torch.Tensor | None = None,
     prior: torch.Tensor | None = None,
 ) -> Forecast:
-    """K modes of boxes (B, K, T, 4) px. With an ego stream, its K sampled futures (decoded
-    once per ``scene``) are the box decoder's priors, one per mode; ``prior``, when given,
-    conditions every mode instead (one future per row, ``fixed_prior``). Box mode k has the
+    """K modes of boxes (B, K, T, 4) px. With a learned ego stream, its K sampled futures
+    (decoded once per ``scene``) are the box decoder's priors, one per mode; a fitted one's mean
+    path or ``prior``, when given, conditions every mode instead (one future per row,
+    ``fixed_prior``). Box mode k has the
     probability of ego mode k where the ego stream gives its modes probabilities."""
     probabilities = None
-    if prior is None and ego is not None:
+    if prior is None and ego is not None and ego.kind == "fitted":
+        prior = fixed_prior(ego, PriorSource.model, ego_past, None)
+    elif prior is None and ego is not None:
         scenes = None if scene is None else Scenes.of(scene, box_past.shape[0], box_past.device)
         prior, probabilities = ego_prior(ego, ego_past, modes, sample, scenes)
     out = box(box_past, flow_past, prior, modes, sample=sample and box.gaussian)

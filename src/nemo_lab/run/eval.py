@@ -195,7 +195,7 @@ def ego_task_of(task: Any, odometry: str, dt: float) -> EgoTask:
         task.hparams.ego_net,
         k=task.k,
         masks=task.masks,
-        draws=task.draws,
+        draws=task.draws or task.ego_fitted,  # a fitted stream's forecast is never drawn
         predictive_first=task.predictive_first,
         dt=dt,
         odometry=odometry,

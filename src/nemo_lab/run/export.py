@@ -27,12 +27,18 @@ FORMATS = ("torchscript", "onnx")
 FLOW_SIZE = 2 * FLOW_GRID * FLOW_GRID  # ROI-pooled flow: x and y of each grid cell
 
 
+def _mean_of(ego: nn.Module) -> nn.Module:
+    """An ego stream in its deterministic mode: a network's mean path (MC dropout off); a fitted
+    one is deterministic already."""
+    return ego.eval_mean() if ego.kind == "network" else ego.eval()
+
+
 class MeanForecaster(nn.Module):
     """The deterministic forecast of a row: ego mean prior -> box mean forecast, xyxy px."""
 
     def __init__(self, box: nn.Module, ego: nn.Module | None):
         super().__init__()
-        self.box, self.ego = box.eval_mean(), None if ego is None else ego.eval_mean()
+        self.box, self.ego = box.eval_mean(), None if ego is None else _mean_of(ego)
         self.eval()
 
     def forward(

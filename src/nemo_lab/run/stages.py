@@ -161,6 +161,8 @@ def train(ctx: RunContext, stream: str) -> None:
         ctx.best_val = _fit_shared(ctx, task, dm, stage)
         if ego is not None:
             ego.model.load_state_dict(task.ego.state_dict())
+    else:
+        task.prepare(dm)  # a fitted stream fits now: a box stream may take it as its prior
 
 
 def calibrate(ctx: RunContext, stream: str) -> None:

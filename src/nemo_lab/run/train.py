@@ -52,8 +52,12 @@ def run(
     check_config(cfg)
     if cfg.ego.stream == Stream.none and cfg.box.stream == Stream.none:
         raise ConfigError("experiment", "none chosen", "experiment=NAME (see conf/experiment/)")
-    if build.has_prior(cfg) and cfg.ego.stream != Stream.rnn:
-        raise ConfigError("box.prior", "ego, but the ego stream is not learned", "ego=rnn")
+    if build.has_prior(cfg) and cfg.ego.stream not in (Stream.rnn, Stream.ridge):
+        raise ConfigError(
+            "box.prior",
+            f"ego, but the ego stream is {cfg.ego.stream} (no forecast of its own to learn from)",
+            "ego=rnn or ego=ridge",
+        )
     folder = RunFolder(output_dir)
     cfg = copy.deepcopy(cfg)
     cfg.paths.output_dir = str(folder.path)

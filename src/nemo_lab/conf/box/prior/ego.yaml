@@ -1,5 +1,6 @@
 # @package box
-# Ego prior: mode k of the ego stream conditions mode k of the boxes (needs ego=rnn).
+# Ego prior: mode k of the ego stream conditions mode k of the boxes (needs ego=rnn; with
+# ego=ridge the fitted forecast's mean path conditions every mode).
 prior: ego
 net:
   ego_dim: ${ego.odometry.dim}
