@@ -271,6 +271,13 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
     assert not (tmp_path / "run").exists()
 
 
+def test_an_ego_prior_from_a_stream_with_no_forecast_of_its_own_is_refused(tmp_path):
+    cfg = compose_config("experiment=rnn_p_imu", *SMOKE, "ego=const_vel")
+    with pytest.raises(ConfigError, match=r"box\.prior: ego, but the ego stream is const_vel"):
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_streams_patience_without_early_stopping_is_refused(tmp_path):
     """``ego.patience`` is early stopping's: without that callback it would mean nothing."""
     cfg = compose_config("experiment=rnn_ae", *SMOKE, "ego.patience=5")

@@ -80,6 +80,7 @@ TABLES = {
             Row("const_vel_scaled", "Const-Vel (w/ scaling)", (92.27, 203.84, 0.2999), "baseline"),
             Row("kalman", "Kalman CV (ours, not in the paper)", None, role="baseline"),
             Row("ridge", "Ridge (ours, not in the paper)", None, role="baseline"),
+            Row("rnn_ae_ridge", "RNN-AE on the ridge ego forecast (ours, not in the paper)", None),
             Row("rnn_np", "RNN-NP", (70.97, 146.23, 0.2703)),
             Row("rnn_p_orb", "RNN-P (ORB)", (59.06, 123.81, 0.2985)),
             Row("rnn_p_imu", "RNN-P (IMU)", (54.81, 113.35, 0.3544)),
