@@ -190,3 +190,26 @@ def test_a_string_setting_keeps_the_text_hydra_would_read_as_a_bool_or_a_number(
     assert train.data.split.held_out == "1.0" and train.seed == 2
     sweep = normalise_overrides(["prior=model,true", "seed=1,2", "~prior"], EvalConfig)
     assert sweep == ["prior=model,'true'", "seed=1,2", "~prior"]
+
+
+def test_a_commands_text_settings_take_the_value_as_written():
+    """YAML had read ``out=0014`` as 12 (an octal number), ``12:30`` as 750, ``on`` as true: a
+    path, a name or a list of them is taken as written; other settings keep their types."""
+    from nemo_lab.cli.main import parse_settings
+    from nemo_lab.cli.settings import PredictSettings, ReportSettings
+
+    got = parse_settings(
+        PredictSettings,
+        ["ckpt=0014", "video=12:30", "tracks=on", "imu='1e3'", "out=0x1F", "k=3", "fps=2.5"],
+    )
+    assert (got.ckpt, got.video, got.tracks, got.imu, got.out) == (
+        "0014",
+        "12:30",
+        "on",
+        "1e3",
+        "0x1F",
+    )
+    assert got.k == 3 and got.fps == 2.5
+    report = parse_settings(ReportSettings, ["runs=[0014, b]", "command=null", "table=2"])
+    assert report.runs == ["0014", "b"] and report.command is None and report.table == 2
+    assert parse_settings(ReportSettings, ["runs=0014"]).runs == ["0014"]

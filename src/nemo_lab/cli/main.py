@@ -17,6 +17,8 @@ import typing
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from nemo_lab.core.arguments import is_text_type
+
 # command -> (settings dataclass in nemo_lab.cli.settings, or None for the Hydra apps that parse
 # their own overrides; "module:function" run with the settings as keyword arguments; summary)
 COMMANDS: dict[str, tuple[str | None, str, str]] = {
@@ -71,13 +73,14 @@ def parse_settings(cls: type, argv: Sequence[str]) -> Any:
     loose = [a for a in argv if "=" not in a]
     if loose:
         raise ValueError(f"expected key=value, got {' '.join(loose)}")
+    hints = typing.get_type_hints(cls)
+    parsed, written = _text_as_written(hints, argv)
     try:
-        given = OmegaConf.to_container(OmegaConf.from_dotlist(list(argv)))
-        hints = typing.get_type_hints(cls)
+        given = OmegaConf.to_container(OmegaConf.from_dotlist(parsed))
         for key, value in given.items():  # a list setting given one value: a list of one
             if typing.get_origin(hints.get(key)) is list and not isinstance(value, list):
                 given[key] = [value]
-        given = {key: _home(value) for key, value in given.items()}
+        given = {key: _home(value) for key, value in {**given, **written}.items()}
         merged = OmegaConf.merge(OmegaConf.structured(cls), given)
         missing = [k for k in merged if OmegaConf.is_missing(merged, k)]
         if missing:
@@ -85,6 +88,33 @@ def parse_settings(cls: type, argv: Sequence[str]) -> Any:
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as err:
         raise ValueError(str(err).splitlines()[0]) from err
+
+
+def _text_as_written(hints: dict[str, Any], argv: Sequence[str]) -> tuple[list[str], dict]:
+    """The pairs for the YAML parser, and the values of text settings (a path, a name, a list
+    of them) as written: YAML reads ``out=0014`` as 12, ``12:30`` as 750, ``on`` as true.
+    ``null`` is None where the setting may be None; ``'x'`` and ``"x"`` are x."""
+    parsed: list[str] = []
+    written: dict[str, Any] = {}
+    for arg in argv:
+        key, _, value = arg.partition("=")
+        hint = hints.get(key)
+        if is_text_type(hint):
+            optional = not isinstance(hint, type)  # ``str | None``
+            written[key] = None if optional and value == "null" else _unquoted(value)
+        elif typing.get_origin(hint) is list and is_text_type(typing.get_args(hint)[0]):
+            inner = value[1:-1] if value.startswith("[") and value.endswith("]") else None
+            items = [value] if inner is None else [i for i in inner.split(",") if i.strip()]
+            written[key] = [_unquoted(i.strip()) for i in items]
+        else:
+            parsed.append(arg)
+    return parsed, written
+
+
+def _unquoted(text: str) -> str:
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+        return text[1:-1]
+    return text
 
 
 def _home(value: Any) -> Any:

@@ -36,6 +36,16 @@ class Bounds:
     high: float
 
 
+def is_text_type(hint: Any) -> bool:
+    """Whether a setting of type ``hint`` holds text: ``str``, a string enum, either or None
+    (not a union that also takes a number). Such a setting takes a value as written: a YAML or
+    Hydra parser would read ``true`` as a bool, ``1e3`` as 1000.0, ``0014`` as 12."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        kinds = [h for h in typing.get_args(hint) if h is not type(None)]
+        return len(kinds) == 1 and is_text_type(kinds[0])
+    return isinstance(hint, type) and issubclass(hint, str)
+
+
 def _describe(hint: Any) -> str:
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is Annotated:

@@ -18,6 +18,8 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import ChoiceSweep, Override, ValueType
 from hydra.errors import HydraException
 
+from nemo_lab.core.arguments import is_text_type
+
 LITERALS = (bool, int, float)  # what Hydra's grammar makes of a bare word other than a string
 
 
@@ -67,15 +69,6 @@ def _dataclass_of(hint: Any) -> type | None:
     return hint if isinstance(hint, type) and dataclasses.is_dataclass(hint) else None
 
 
-def _is_string(hint: Any) -> bool:
-    """A string setting: ``str``, a string enum, either or None (not a union that also takes
-    a number)."""
-    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
-        kinds = [h for h in typing.get_args(hint) if h is not type(None)]
-        return len(kinds) == 1 and _is_string(kinds[0])
-    return isinstance(hint, type) and issubclass(hint, str)
-
-
 def _quoted(text: str) -> str:
     return f"'{text}'"
 
@@ -112,7 +105,7 @@ def keep_string_text(argv: list[str], schema: type) -> list[str]:
         except HydraException:
             out.append(arg)
             continue
-        if override.is_delete() or not _is_string(setting_type(schema, override.key_or_group)):
+        if override.is_delete() or not is_text_type(setting_type(schema, override.key_or_group)):
             out.append(arg)
             continue
         out.append(_rewritten(arg, override))
