@@ -5,7 +5,7 @@ ARGS ?=
 
 SEEDS ?= 0,1,2,3,4
 # KITTI: every row on each sequence fold (test on the fold, validate on the next, train on the
-# rest); one seed a fold: `make table-kitti` took 48.2 min on 2 cores at ebab381, alone on the
+# rest); one seed a fold: `make table-kitti` took 50.3 min on 2 cores at 0984133, alone on the
 # machine (KITTI_FOLDS=0,1 halves it). `make tables` (5 seeds): 75.3 min at 972b4e2, alone.
 KITTI_FOLDS ?= 0,1,2,3
 KITTI_SEEDS ?= 0
