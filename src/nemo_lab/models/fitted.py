@@ -3,7 +3,8 @@
 - ``RidgeBox``: ridge regression from the past boxes, expressed relative to the last observed
   box (centre and size, over the image size), to the future offsets from it; closed form, the
   regularisation chosen on the validation split (lowest centre ADE). ``RidgeEgo``: the same
-  from the past speed and yaw rate (relative to the last) to the future ones.
+  from the past speed and yaw rate (relative to the last) to the future ones; its mean path can
+  be a box stream's ego prior (row ``rnn_ae_ridge``).
 - ``KalmanBox``: a constant-velocity Kalman filter per coordinate (centre x, y; width,
   height), white-noise acceleration; its process and measurement noise, one pair for the
   centre and one for the size, tuned on the training split (lowest mean squared error of the

@@ -109,8 +109,8 @@ def forecast_boxes(
     """K modes of boxes (B, K, T, 4) px. With a learned ego stream, its K sampled futures
     (decoded once per ``scene``) are the box decoder's priors, one per mode; a fitted one's mean
     path or ``prior``, when given, conditions every mode instead (one future per row,
-    ``fixed_prior``). Box mode k has the
-    probability of ego mode k where the ego stream gives its modes probabilities."""
+    ``fixed_prior``). Box mode k has the probability of ego mode k where the ego stream gives
+    its modes probabilities."""
     probabilities = None
     if prior is None and ego is not None and ego.kind == "fitted":
         prior = fixed_prior(ego, PriorSource.model, ego_past, None)
