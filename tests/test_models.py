@@ -427,6 +427,9 @@ def test_an_unknown_own_prior_is_refused():
     const_vel = {"_target_": "nemo_lab.models.baselines.ConstVelBox", "t_pred": 5}
     with pytest.raises(ValueError, match="own_prior must be one of"):
         BoxTask(const_vel, k=1, own_prior="mode")
+    held = {"_target_": "nemo_lab.models.baselines.ConstVelEgo", "t_pred": 5}
+    with pytest.raises(ValueError, match="ConstVelEgo: a fixed forecaster gives the box stream no"):
+        BoxTask({**const_vel, "scaling": False}, held, k=1)  # train refuses ego=const_vel
 
 
 def test_a_fitted_ego_forecast_is_the_prior_of_every_mode_and_does_not_train():

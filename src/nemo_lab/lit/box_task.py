@@ -85,11 +85,16 @@ class BoxTask(ForecastTask):
         self.ego = ego
         self.box_aleatoric = bool(getattr(self.box, "gaussian", False))
         self.box_epistemic = bool(getattr(self.box, "mc_dropout", False))
+        if ego is not None and ego.kind not in ("network", "fitted"):
+            raise ValueError(
+                f"ego_net {type(ego).__name__}: a {ego.kind} forecaster gives the box stream no "
+                "prior of its own (expected a network or a fitted one)"
+            )
         self.ego_fitted = ego is not None and ego.kind == "fitted"
-        learned_ego = ego is not None and not self.ego_fitted
-        self.ego_aleatoric = learned_ego and ego.gaussian
-        self.ego_epistemic = learned_ego and ego.mc_dropout
-        self.ego_multimodal = learned_ego and ego.multimodal
+        self.ego_learned = ego is not None and ego.kind == "network"
+        self.ego_aleatoric = self.ego_learned and ego.gaussian
+        self.ego_epistemic = self.ego_learned and ego.mc_dropout
+        self.ego_multimodal = self.ego_learned and ego.multimodal
         self.box_multimodal = bool(getattr(self.box, "multimodal", False))
         if self.ego_multimodal and self.box_multimodal:
             raise ValueError(
@@ -135,8 +140,7 @@ class BoxTask(ForecastTask):
         ego stage score that stream as a task of its own, under the same setting)."""
         ego_masks = self.ego_epistemic or self.ego_multimodal
         own = self.box_epistemic or self.box_multimodal
-        learned_ego = self.ego is not None and not self.ego_fitted
-        return self.learned and (ego_masks if learned_ego else own)
+        return self.learned and (ego_masks if self.ego_learned else own)
 
     def nets(self) -> dict[str, torch.nn.Module]:
         return {"box": self.box} if self.ego is None else {"box": self.box, "ego": self.ego}
@@ -317,6 +321,6 @@ class BoxTask(ForecastTask):
     def optimiser_groups(self) -> list[tuple[str, torch.nn.Module, Any, Any]]:
         hp = self.hparams
         groups = [("box", self.box, hp.box_optimizer, hp.box_lr_schedule)]
-        if self.ego is not None and not self.ego_fitted:
+        if self.ego_learned:
             groups.append(("ego", self.ego, hp.ego_optimizer, hp.ego_lr_schedule))
         return groups
