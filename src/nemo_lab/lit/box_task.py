@@ -291,24 +291,34 @@ class BoxTask(ForecastTask):
                 ego_out = replace(ego_out, values=ego_out.means)
         prior = self.ego.one_future(ego_out, draw=drawn)
         prior = prior.detach() if self.detach_prior else prior
-        true_prob = self.scheduled(self.prior_schedule, validating)
-        if true_prob:
-            use_true = torch.rand(len(scenes), device=prior.device) < true_prob
-            prior = torch.where(use_true[:, None, None], self.ego.norm(future), prior)
+        prior = self._truth_by_schedule(prior, future, scenes, validating)
         return scenes.spread(prior, 1), self.ego.loss(loss_out, future)
 
     def _fitted_training_prior(self, batch: Batch, validating: bool) -> torch.Tensor:
         """A fitted ego stream's forecast of every row (B, T, D), normalised, or, with the
         probability ``prior_schedule`` gives this epoch, the true future (per scene)."""
         prior = fixed_prior(self.ego, PriorSource.model, batch.ego_past, None)
+        scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
+        return self._truth_by_schedule(prior, batch.ego_future, scenes, validating, per_row=True)
+
+    def _truth_by_schedule(
+        self,
+        prior: torch.Tensor,
+        future: torch.Tensor,
+        scenes: Scenes,
+        validating: bool,
+        per_row: bool = False,
+    ) -> torch.Tensor:
+        """``prior`` (one per scene, or per row with ``per_row``), normalised, with the true
+        ``future`` in its place for each scene drawn with this epoch's ``prior_schedule``
+        probability (one draw per scene: the rows of a frame share their prior)."""
         true_prob = self.scheduled(self.prior_schedule, validating)
-        if true_prob:
-            scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
-            use_true = torch.rand(len(scenes), device=prior.device) < true_prob
-            prior = torch.where(
-                use_true[scenes.of_row][:, None, None], self.ego.norm(batch.ego_future), prior
-            )
-        return prior
+        if not true_prob:
+            return prior
+        use_true = torch.rand(len(scenes), device=prior.device) < true_prob
+        if per_row:
+            use_true = use_true[scenes.of_row]
+        return torch.where(use_true[:, None, None], self.ego.norm(future), prior)
 
     def prior_alternatives(self, batch: Batch) -> dict[str, Forecast]:
         """The batch forecast with the true and with a constant ego future as the prior (rows

@@ -112,11 +112,13 @@ def forecast_boxes(
     ``fixed_prior``). Box mode k has the probability of ego mode k where the ego stream gives
     its modes probabilities."""
     probabilities = None
-    if prior is None and ego is not None and ego.kind == "fitted":
-        prior = fixed_prior(ego, PriorSource.model, ego_past, None)
-    elif prior is None and ego is not None:
-        scenes = None if scene is None else Scenes.of(scene, box_past.shape[0], box_past.device)
-        prior, probabilities = ego_prior(ego, ego_past, modes, sample, scenes)
+    if prior is None and ego is not None:
+        if ego.kind == "fitted":
+            prior = fixed_prior(ego, PriorSource.model, ego_past, None)
+        else:
+            rows = box_past.shape[0]
+            scenes = None if scene is None else Scenes.of(scene, rows, box_past.device)
+            prior, probabilities = ego_prior(ego, ego_past, modes, sample, scenes)
     out = box(box_past, flow_past, prior, modes, sample=sample and box.gaussian)
     forecast = box.to_forecast(out, box_past, modes_differ)
     return forecast if probabilities is None else replace(forecast, probabilities=probabilities)
