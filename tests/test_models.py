@@ -477,3 +477,96 @@ def test_a_fitted_ego_forecast_is_the_prior_of_every_mode_and_does_not_train():
         torch.testing.assert_close(task._fitted_training_prior(batch, validating=True), expected)
     _, parts = task.decode_loss(batch, validating=True)
     assert parts["loss_ego"] is None and torch.isfinite(parts["loss_box"])
+
+
+def _fitted_ridge_task(**options):
+    """A small RNN-AE box stream on a ridge ego stream fitted to smooth odometry, and a batch of
+    two scenes (rows 0-1 and 2-3)."""
+    from nemo_lab.data.batch import Batch
+    from nemo_lab.lit.box_task import BoxTask
+
+    small_net = {"t_pred": 20, "embed_dim": 8, "hidden_dim": 16, "gaussian": True}
+    box_net = {"_target_": "nemo_lab.models.fol.FOLNet", "image_size": [1920, 1200], **small_net}
+    box_net |= {"dropout": 0.2, "mc_dropout": True, "flow_dim": 50, "ego_dim": 2}
+    ridge = {"_target_": "nemo_lab.models.fitted.RidgeEgo", "t_obs": 10, "t_pred": 20}
+    torch.manual_seed(0)
+    task = BoxTask(box_net, ridge, k=4, **options)
+    g = torch.Generator().manual_seed(4)
+    speed = 8 + torch.randn(60, 1, 1, generator=g) + 0.1 * torch.arange(30.0)[None, :, None]
+    odometry = torch.cat([speed, 0.05 * torch.randn(60, 30, 1, generator=g)], -1)
+    task.ego.fit(*(Batch(ego_past=odometry[:, :10], ego_future=odometry[:, 10:]),) * 2)
+    boxes = _boxes(4, 30, g)
+    rows = torch.tensor([0, 0, 1, 1])
+    batch = Batch(
+        ego_past=odometry[rows, :10],
+        ego_future=odometry[rows, 10:],
+        box_past=boxes[:, :10],
+        box_future=boxes[:, 10:],
+        flow_past=torch.randn(4, 10, 50, generator=g),
+        scene=rows,
+    )
+    return task, batch
+
+
+def test_ridge_ego_draws_are_its_mean_path_and_its_residual_gaussian():
+    """Draw 0 is the mean path; the others scatter around it with the training residuals'
+    second moment, one standard-normal pair per draw for all steps (coherent paths)."""
+    task, batch = _fitted_ridge_task()
+    ridge = task.ego
+    torch.manual_seed(3)
+    draws = ridge.residual_draws(batch.ego_past[:1].expand(4000, -1, -1), 8)
+    mean = ridge(batch.ego_past[:1]).values[:, 0]
+    torch.testing.assert_close(draws[:, 0], mean.expand(4000, -1, -1))
+    offsets = (draws[:, 1:] - mean[:, None]).double().flatten(0, 1)
+    second = torch.einsum("nti,ntj->tij", offsets, offsets) / offsets.shape[0]
+    torch.testing.assert_close(second, ridge.residual_cov[:, 0], rtol=0.1, atol=1e-6)
+    speed = torch.stack([offsets[:, 10, 0], offsets[:, -1, 0]])  # one pair for all steps
+    assert torch.corrcoef(speed)[0, 1] > 0.999
+
+
+def test_a_fitted_ego_forecast_drawn_conditions_box_mode_k_on_draw_k_per_scene():
+    """``fitted_prior=draws``: mode k of every agent of a scene is conditioned on the same
+    draw k of the ridge forecast (draw 0 its mean path); training reads one draw per scene,
+    validation the mean path; the mean path for every mode is the default."""
+    from nemo_lab.models.nemo import Scenes, fitted_prior, forecast_boxes
+
+    task, batch = _fitted_ridge_task(fitted_prior="draws")
+    assert task.fitted_draws and task.modes_differ
+    task.eval()
+    torch.manual_seed(1)
+    forecast = task.forecast(batch)
+    torch.manual_seed(1)
+    scenes = Scenes.of(batch.scene, 4, batch.box_past.device)
+    prior = fitted_prior(task.ego, batch.ego_past, 4, scenes)
+    given = forecast_boxes(
+        task.box, None, batch.box_past, batch.flow_past, None, 4, True, True, prior=prior
+    )
+    torch.testing.assert_close(forecast.values[:, 1:], given.values[:, 1:], rtol=0, atol=0)
+    priors = prior.reshape(4, 4, 20, 2)
+    assert torch.equal(priors[0], priors[1]) and not torch.equal(priors[1], priors[2])
+    mean = task.ego.norm(task.ego(batch.ego_past).values[:, 0])
+    torch.testing.assert_close(priors[:, 0], mean)
+    assert (priors[:, 1:] - mean[:, None]).abs().amax() > 1e-3
+    task.train()
+    drawn = task._fitted_training_prior(batch, validating=False)
+    assert torch.equal(drawn[0], drawn[1]) and (drawn - mean).abs().amax() > 1e-3
+    torch.testing.assert_close(task._fitted_training_prior(batch, validating=True), mean)
+    default, _ = _fitted_ridge_task()
+    assert not default.fitted_draws
+
+
+def test_fitted_prior_draws_is_refused_where_it_cannot_draw():
+    from nemo_lab.data.batch import Batch
+    from nemo_lab.lit.box_task import BoxTask
+
+    const_vel = {"_target_": "nemo_lab.models.baselines.ConstVelBox", "t_pred": 5}
+    with pytest.raises(ValueError, match="fitted_prior must be one of"):
+        BoxTask(const_vel, k=1, fitted_prior="sample")
+    g = torch.Generator().manual_seed(0)
+    box_net = {"_target_": "nemo_lab.models.fol.FOLNet", "image_size": [64, 48], "t_pred": 5}
+    box_net |= {"embed_dim": 4, "hidden_dim": 8, "ego_dim": 3, "gaussian": True}
+    box_net |= {"dropout": 0.0, "mc_dropout": False}
+    ridge = {"_target_": "nemo_lab.models.fitted.RidgeEgo", "t_obs": 4, "t_pred": 5, "dim": 3}
+    task = BoxTask(box_net, ridge, k=2, fitted_prior="draws")
+    with pytest.raises(ValueError, match="ridge ego draws need the residual covariance"):
+        task.forecast(Batch(box_past=_boxes(1, 4, g), ego_past=torch.ones(1, 4, 3)))

@@ -14,10 +14,11 @@ from nemo_lab.lit.common import own_training_settings
 from nemo_lab.lit.task import ForecastTask
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
-from nemo_lab.models.nemo import PriorSource, Scenes, fixed_prior, forecast_boxes
+from nemo_lab.models.nemo import PriorSource, Scenes, fitted_prior, fixed_prior, forecast_boxes
 from nemo_lab.models.registry import Fraction, LossWeight, Modes, net_from_config
 
 OwnPrior = Literal["draw", "mean"]  # what of the ego stream's forecast trains the box stream
+FittedPrior = Literal["mean", "draws"]  # what of a fitted ego forecast conditions the modes
 
 
 class BoxTask(ForecastTask):
@@ -40,7 +41,9 @@ class BoxTask(ForecastTask):
     reaches the ego stream through its prior (it trains on its own loss).
     ``prior_source`` (not stored: ``nemo-lab eval prior=...``) picks what conditions the box
     stream at test (``PriorSource``). A fitted ego stream (``ego=ridge``) does not train here:
-    its mean path is the prior of every mode (the true future by ``prior_schedule``).
+    its mean path is the prior of every mode (the true future by ``prior_schedule``), or, with
+    ``fitted_prior=draws``, mode k's is draw k of its residual Gaussian (draw 0 the mean path;
+    training: one draw per scene), the noisy prior a learned Gaussian ego stream gives.
     """
 
     stream = "box"
@@ -66,10 +69,15 @@ class BoxTask(ForecastTask):
         prior_schedule: list[Fraction] | None = None,
         own_prior: OwnPrior = "draw",
         detach_prior: bool = True,
+        fitted_prior: FittedPrior = "mean",
         meta: dict[str, Any] | None = None,
     ):
-        if own_prior not in get_args(OwnPrior):
-            raise ValueError(f"own_prior must be one of {get_args(OwnPrior)}, got {own_prior!r}")
+        for name, value, choices in (
+            ("own_prior", own_prior, OwnPrior),
+            ("fitted_prior", fitted_prior, FittedPrior),
+        ):
+            if value not in get_args(choices):
+                raise ValueError(f"{name} must be one of {get_args(choices)}, got {value!r}")
         box = net_from_config(box_net, "box.net")
         box_optimizer, box_lr_schedule = own_training_settings(box, box_optimizer, box_lr_schedule)
         ego = None
@@ -91,6 +99,7 @@ class BoxTask(ForecastTask):
                 "prior of its own (expected a network or a fitted one)"
             )
         self.ego_fitted = ego is not None and ego.kind == "fitted"
+        self.fitted_draws = self.ego_fitted and fitted_prior == "draws"
         self.ego_learned = ego is not None and ego.kind == "network"
         self.ego_aleatoric = self.ego_learned and ego.gaussian
         self.ego_epistemic = self.ego_learned and ego.mc_dropout
@@ -123,9 +132,9 @@ class BoxTask(ForecastTask):
     @property
     def modes_differ(self) -> bool:
         """Whether the K modes differ (sampled draws, dropout masks, a mixture's components,
-        or ego priors that differ: sampled, or a mixture's components)."""
+        or ego priors that differ: sampled, drawn, or a mixture's components)."""
         ego = self.ego is not None and (
-            self.ego_aleatoric or self.ego_epistemic or self.ego_multimodal
+            self.ego_aleatoric or self.ego_epistemic or self.ego_multimodal or self.fitted_draws
         )
         return self.learned and (ego or self.box_differs)
 
@@ -209,6 +218,7 @@ class BoxTask(ForecastTask):
             modes_differ=modes_differ,
             scene=batch.scene,
             prior=prior,
+            fitted_draws=self.fitted_draws,
         )
         return self.first_guess(forecast)
 
@@ -295,10 +305,14 @@ class BoxTask(ForecastTask):
         return scenes.spread(prior, 1), self.ego.loss(loss_out, future)
 
     def _fitted_training_prior(self, batch: Batch, validating: bool) -> torch.Tensor:
-        """A fitted ego stream's forecast of every row (B, T, D), normalised, or, with the
-        probability ``prior_schedule`` gives this epoch, the true future (per scene)."""
-        prior = fixed_prior(self.ego, PriorSource.model, batch.ego_past, None)
+        """A fitted ego stream's forecast of every row (B, T, D), normalised (with
+        ``fitted_prior=draws``, in training, one draw of its residual Gaussian per scene), or,
+        with the probability ``prior_schedule`` gives this epoch, the true future (per scene)."""
         scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
+        if self.fitted_draws and not validating:  # draw 1 of each scene's (0 is the mean)
+            prior = fitted_prior(self.ego, batch.ego_past, 2, scenes)[1::2]
+        else:
+            prior = fixed_prior(self.ego, PriorSource.model, batch.ego_past, None)
         return self._truth_by_schedule(prior, batch.ego_future, scenes, validating, per_row=True)
 
     def _truth_by_schedule(

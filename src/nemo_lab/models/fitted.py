@@ -3,8 +3,8 @@
 - ``RidgeBox``: ridge regression from the past boxes, expressed relative to the last observed
   box (centre and size, over the image size), to the future offsets from it; closed form, the
   regularisation chosen on the validation split (lowest centre ADE). ``RidgeEgo``: the same
-  from the past speed and yaw rate (relative to the last) to the future ones; its mean path can
-  be a box stream's ego prior (row ``rnn_ae_ridge``).
+  from the past speed and yaw rate (relative to the last) to the future ones; its mean path, or
+  draws of its residual Gaussian around it, can be a box stream's ego prior (``rnn_ae_ridge``).
 - ``KalmanBox``: a constant-velocity Kalman filter per coordinate (centre x, y; width,
   height), white-noise acceleration; its process and measurement noise, one pair for the
   centre and one for the size, tuned on the training split (lowest mean squared error of the
@@ -27,6 +27,7 @@ from nemo_lab.models.baselines import floor_size
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.layers import Standardizer
 from nemo_lab.models.registry import Pixels, Steps, register_net
+from nemo_lab.models.residuals import ResidualGaussian
 
 if TYPE_CHECKING:
     from nemo_lab.data.batch import Batch
@@ -173,6 +174,21 @@ class RidgeEgo(nn.Module):
         if self.dim == 2:
             covs = self.residual_cov.float().expand(values.shape[0], 1, -1, -1, -1, -1).contiguous()
         return Forecast(values, values, covs, modes_differ=False)
+
+    def residual_draws(self, past: torch.Tensor, modes: int) -> torch.Tensor:
+        """``modes`` futures (B, modes, T, 2) of each row: the mean path (draw 0) and coherent
+        draws of the training residuals' Gaussian around it, one standard-normal pair per draw
+        shared by all steps (the residual rows' guesses): noisy ego priors from a forecaster
+        with no sampler of its own."""
+        if self.dim != 2:
+            raise ValueError(
+                f"ridge ego draws need the residual covariance of speed and yaw rate (dim 2), "
+                f"got dim {self.dim}: use ego/odometry=imu or box.task.fitted_prior=mean"
+            )
+        gaussian = ResidualGaussian(self.t_pred, pairs=1, drawn=1).to(self.spread.device)
+        jitter = 1e-9 * torch.eye(2, dtype=self.residual_cov.dtype, device=self.spread.device)
+        gaussian.chol.copy_(torch.linalg.cholesky(self.residual_cov + jitter))
+        return gaussian.draws(self(past).values, modes, torch.ones(1, device=past.device))
 
 
 def _kalman_gains(q: float, r: float, observed: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -94,6 +94,17 @@ def fixed_prior(
     return last.expand(-1, ego.t_pred, -1)
 
 
+def fitted_prior(
+    ego: nn.Module, ego_past: torch.Tensor, modes: int, scenes: Scenes | None
+) -> torch.Tensor:
+    """A fitted ego stream's ``modes`` futures of each row (B * modes, T, D), normalised: its
+    mean path (mode 0) and draws of its residual Gaussian, drawn once per scene (None: once per
+    row), so that every agent of a frame reads the same noisy ego futures."""
+    past = ego_past if scenes is None else scenes.pasts(ego_past)
+    paths = ego.norm(ego.residual_draws(past, modes)).flatten(0, 1)
+    return paths if scenes is None else scenes.spread(paths, modes)
+
+
 def forecast_boxes(
     box: nn.Module,
     ego: nn.Module | None,
@@ -105,20 +116,24 @@ def forecast_boxes(
     modes_differ: bool,
     scene: torch.Tensor | None = None,
     prior: torch.Tensor | None = None,
+    fitted_draws: bool = False,
 ) -> Forecast:
     """K modes of boxes (B, K, T, 4) px. With a learned ego stream, its K sampled futures
     (decoded once per ``scene``) are the box decoder's priors, one per mode; a fitted one's mean
     path or ``prior``, when given, conditions every mode instead (one future per row,
-    ``fixed_prior``). Box mode k has the probability of ego mode k where the ego stream gives
-    its modes probabilities."""
+    ``fixed_prior``), or, with ``fitted_draws`` when sampling, the fitted stream's mean path and
+    K - 1 draws around it, one per mode (``fitted_prior``). Box mode k has the probability of
+    ego mode k where the ego stream gives its modes probabilities."""
     probabilities = None
     if prior is None and ego is not None:
-        if ego.kind == "fitted":
-            prior = fixed_prior(ego, PriorSource.model, ego_past, None)
-        else:
-            rows = box_past.shape[0]
-            scenes = None if scene is None else Scenes.of(scene, rows, box_past.device)
+        rows = box_past.shape[0]
+        scenes = None if scene is None else Scenes.of(scene, rows, box_past.device)
+        if ego.kind != "fitted":
             prior, probabilities = ego_prior(ego, ego_past, modes, sample, scenes)
+        elif fitted_draws and sample and modes > 1:
+            prior = fitted_prior(ego, ego_past, modes, scenes)
+        else:
+            prior = fixed_prior(ego, PriorSource.model, ego_past, None)
     out = box(box_past, flow_past, prior, modes, sample=sample and box.gaussian)
     forecast = box.to_forecast(out, box_past, modes_differ)
     return forecast if probabilities is None else replace(forecast, probabilities=probabilities)

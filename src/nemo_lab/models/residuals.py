@@ -46,7 +46,7 @@ class ResidualGaussian(nn.Module):
         pair's spread times its ``scales`` (pairs,) (the validation-fitted temperatures);
         guess 0 is ``means`` itself."""
         batch, _, steps, width = means.shape
-        eps = torch.randn(batch, modes, 1, self.pairs, 2, 1, dtype=means.dtype)
+        eps = torch.randn(batch, modes, 1, self.pairs, 2, 1, dtype=means.dtype, device=means.device)
         eps[:, 0] = 0.0
         eps[:, :, :, self.drawn :] = 0.0
         chol = self.chol.to(means) * scales.to(means)[None, :, None, None]

@@ -36,6 +36,8 @@ task:
   own_prior: draw       # the ego stream's own prior in training: one draw of its forecast (draw)
                         # or its mean path (mean: what conditions top-1 at test)
   detach_prior: true    # no box-loss gradient into the ego stream through its prior
+  fitted_prior: mean    # a fitted ego stream's prior (ego=ridge): its mean path for every mode
+                        # (mean) or mode k on draw k of its residual Gaussian (draws)
 net:
   _target_: nemo_lab.models.fol.FOLNet
   t_pred: ${data.t_pred}
