@@ -243,6 +243,29 @@ OUR_LAYOUT = {
         {"bbox": np.tile([700.0, 10.0, 760.0, 50.0], (35, 1))},
         "bbox",
     ),
+    # Finite, so past the finiteness check, but no camera's: 1e39 is inf in float32, 1e30
+    # overflows once a loss squares it.
+    "box reaching 1e39 px": (
+        "tracks/t0.npz",
+        {"bbox": np.tile([0, 0, 1e39, 9.0], (35, 1))},
+        "bbox",
+    ),
+    "box from -1e30 px": ("tracks/t0.npz", {"bbox": np.tile([-1e30, 0, 9, 9.0], (35, 1))}, "bbox"),
+    "flow of 1e30 px a frame": ("tracks/t0.npz", {"flow": np.full((35, 5, 5, 2), 1e30)}, "flow"),
+    "orb step of 1e30": (
+        "ego.npz",
+        {
+            "orb": np.column_stack(
+                [np.zeros(40), np.zeros(40), np.r_[np.zeros(20), np.full(20, 1e30)]]
+            )
+        },
+        "orb translation",
+    ),
+    "orb yaw change of 1e30 rad": (
+        "ego.npz",
+        {"orb": np.column_stack([np.full(40, 1e30), np.zeros((40, 2))])},
+        "orb yaw change",
+    ),
 }
 
 

@@ -11,7 +11,10 @@ Units and frames (see docs/DATA_LAYOUT.md):
   (T, 5, 5, 2) in pixels per frame, ``flow[t]`` being the motion from frame t-1 to t.
 
 Box policy: a box may reach beyond the image (detectors and truncated objects do), but a box
-that does not overlap the image at all is refused: nothing of it was seen.
+that does not overlap the image at all is refused: nothing of it was seen; so is a box corner or
+a flow vector more than ``MAX_SIDES_BEYOND`` image sides beyond it, and visual odometry no camera
+gives (a yaw change beyond half a turn, a step longer than ``max_orb_step``): finite values that
+are a broken file, and that would overflow float32 once a loss squares them.
 Frame ids are whole numbers in [0, 2^31 - 1]; video and track ids name files, so they are
 plain names (letters, digits, '.', '_', '-').
 """
@@ -35,6 +38,7 @@ TRACK_BYTES_PER_FRAME = 2 * 8 * (1 + 4 + FLOW_GRID * FLOW_GRID * 2 + 3)
 EGO_BYTES_PER_FRAME = 2 * 8 * (1 + 2 + 3 + 1)
 FILE_OVERHEAD_BYTES = 64 * 1024
 MAX_VIDEO_FRAMES = 10_000_000  # about 11 days at 10 Hz: the bound when nothing tighter is known
+MAX_SIDES_BEYOND = 10  # box corners and flow within this many image sides of the image
 
 
 @dataclass(frozen=True)
@@ -141,21 +145,23 @@ def check_track(
             "x2 > x1 and y2 > y1",
         )
     if image_size is not None:
-        width, height = image_size
-        b = track.boxes
-        outside = (b[:, 2] <= 0) | (b[:, 0] >= width) | (b[:, 3] <= 0) | (b[:, 1] >= height)
-        if np.any(outside):
-            at = int(np.argmax(outside))
-            raise DataError(
-                source,
-                "bbox",
-                f"box {b[at].tolist()} at frame {int(track.frame_ids[at])} lies wholly outside "
-                f"the {width} x {height} image",
-                "boxes that overlap the image",
-            )
+        _within_image(track, source, image_size)
     if track.flow is not None:
         _shape(source, "flow", track.flow, (n, FLOW_GRID, FLOW_GRID, 2))
         _finite(source, "flow", track.flow)
+        if image_size is not None:
+            sides = np.asarray(image_size, dtype=np.float64)
+            far = np.abs(track.flow) > MAX_SIDES_BEYOND * sides
+            if np.any(far):
+                at = int(np.argwhere(far)[0][0])
+                raise DataError(
+                    source,
+                    "flow",
+                    f"{np.abs(track.flow[at]).max():.4g} px a frame at frame "
+                    f"{int(track.frame_ids[at])}",
+                    f"flow within {MAX_SIDES_BEYOND} image sides ({image_size[0]} x "
+                    f"{image_size[1]} image)",
+                )
     missing = np.setdiff1d(track.frame_ids, video_frames)
     if missing.size:
         raise DataError(
@@ -166,10 +172,51 @@ def check_track(
         )
 
 
+def _within_image(track: Track, source: str, image_size: tuple[int, int]) -> None:
+    """Every box overlaps the image, its corners within ``MAX_SIDES_BEYOND`` sides of it."""
+    width, height = image_size
+    b = track.boxes
+    outside = (b[:, 2] <= 0) | (b[:, 0] >= width) | (b[:, 3] <= 0) | (b[:, 1] >= height)
+    sides = np.array([width, height, width, height], dtype=np.float64)
+    far = np.any((b < -MAX_SIDES_BEYOND * sides) | (b > (MAX_SIDES_BEYOND + 1) * sides), 1)
+    for wrong, what, expected in (
+        (outside, "lies wholly outside", "boxes that overlap the image"),
+        (far, "reaches beyond", f"box corners within {MAX_SIDES_BEYOND} image sides of it"),
+    ):
+        if np.any(wrong):
+            at = int(np.argmax(wrong))
+            raise DataError(
+                source,
+                "bbox",
+                f"box {b[at].tolist()} at frame {int(track.frame_ids[at])} {what} the "
+                f"{width} x {height} image",
+                expected,
+            )
+
+
 # Beyond these an ego "motion" is a broken pose or IMU file, not a car: 100 m/s is 360 km/h;
 # a yaw rate of 3 rad/s turns a car through half a circle in a second.
 MAX_EGO_SPEED_MPS = 100.0
 MAX_EGO_YAW_RATE_RPS = 3.0
+
+
+def _motion_within(
+    source: str, name: str, values: np.ndarray, limit: float, unit: str, valid: np.ndarray | None
+) -> None:
+    """Refuse the first measured frame (``valid``; None: all) whose |value| exceeds ``limit``."""
+    wrong = ~(np.abs(values) <= limit)
+    if valid is not None:
+        wrong &= valid
+    bad = np.flatnonzero(wrong)
+    if bad.size:
+        frame = int(bad[0])
+        raise DataError(
+            source,
+            name,
+            f"{values[frame]:.4g} {unit} at frame {frame}",
+            f"at most {limit:.4g} {unit}: the motion jumps between frames "
+            f"{max(frame - 1, 0)} and {frame}",
+        )
 
 
 def check_ego_motion(imu: np.ndarray, source: str, valid: np.ndarray | None = None) -> None:
@@ -177,19 +224,21 @@ def check_ego_motion(imu: np.ndarray, source: str, valid: np.ndarray | None = No
     ``source`` and the first frame (frames marked not measured are not checked)."""
     limits = (("speed", MAX_EGO_SPEED_MPS, "m/s"), ("yaw rate", MAX_EGO_YAW_RATE_RPS, "rad/s"))
     for column, (name, limit, unit) in enumerate(limits):
-        wrong = ~(np.abs(imu[:, column]) <= limit)
-        if valid is not None:
-            wrong &= valid
-        bad = np.flatnonzero(wrong)
-        if bad.size:
-            frame = int(bad[0])
-            raise DataError(
-                source,
-                name,
-                f"{imu[frame, column]:.4g} {unit} at frame {frame}",
-                f"at most {limit:g} {unit}: the motion jumps between frames "
-                f"{max(frame - 1, 0)} and {frame}",
-            )
+        _motion_within(source, name, imu[:, column], limit, unit, valid)
+
+
+def max_orb_step(dt: float) -> float:
+    """The longest visual-odometry step (x, z) a frame can hold: a unit step with its noise
+    (monocular, up to scale) or the metric step at ``MAX_EGO_SPEED_MPS``, whichever is longer."""
+    return max(2.0, MAX_EGO_SPEED_MPS * dt)
+
+
+def check_orb_motion(orb: np.ndarray, source: str, dt: float, valid: np.ndarray | None) -> None:
+    """Refuse a yaw change beyond half a turn or a step longer than ``max_orb_step`` (a pose
+    jump, a translation of 1e30), naming ``source`` and the first frame."""
+    _motion_within(source, "orb yaw change", orb[:, 0], np.pi, "rad", valid)
+    step = np.hypot(orb[:, 1], orb[:, 2])
+    _motion_within(source, "orb translation", step, max_orb_step(dt), "a frame", valid)
 
 
 def check_recording(rec: Recording, source: str | None = None) -> None:
@@ -203,14 +252,15 @@ def check_recording(rec: Recording, source: str | None = None) -> None:
     _shape(source, "imu", rec.ego_imu, (n, 2))
     _finite(source, "imu", rec.ego_imu)
     check_ego_motion(rec.ego_imu, source, rec.ego_valid)
-    if rec.ego_orb is not None:
-        _shape(source, "orb", rec.ego_orb, (n, 3))
-        _finite(source, "orb", rec.ego_orb)
     if rec.ego_valid is not None:
         _shape(source, "valid", rec.ego_valid, (n,))
         if rec.ego_valid.dtype != np.bool_:
             raise DataError(source, "valid", f"dtype {rec.ego_valid.dtype}", "booleans")
     check_geometry(source, rec.image_size, rec.dt)
+    if rec.ego_orb is not None:
+        _shape(source, "orb", rec.ego_orb, (n, 3))
+        _finite(source, "orb", rec.ego_orb)
+        check_orb_motion(rec.ego_orb, source, rec.dt, rec.ego_valid)
     for track in rec.tracks:
         check_track(track, rec.frame_ids, f"{source}/{track.track_id}", rec.image_size)
 
