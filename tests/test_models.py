@@ -432,53 +432,6 @@ def test_an_unknown_own_prior_is_refused():
         BoxTask({**const_vel, "scaling": False}, held, k=1)  # train refuses ego=const_vel
 
 
-def test_a_fitted_ego_forecast_is_the_prior_of_every_mode_and_does_not_train():
-    """``ego=ridge`` with an ego prior: the ridge forecast's mean path (in units of its spread)
-    conditions every box mode at test and in training (the true future by ``prior_schedule``);
-    the ego stream has no optimiser group and no loss."""
-    from nemo_lab.data.batch import Batch
-    from nemo_lab.lit.box_task import BoxTask
-    from nemo_lab.models.nemo import forecast_boxes
-
-    small_net = {"t_pred": 20, "embed_dim": 8, "hidden_dim": 16, "gaussian": True}
-    box_net = {"_target_": "nemo_lab.models.fol.FOLNet", "image_size": [1920, 1200], **small_net}
-    box_net |= {"dropout": 0.2, "mc_dropout": True, "flow_dim": 50, "ego_dim": 2}
-    ridge = {"_target_": "nemo_lab.models.fitted.RidgeEgo", "t_obs": 10, "t_pred": 20}
-    optimizer = {"_target_": "torch.optim.RMSprop", "_partial_": True, "lr": 1e-3}
-    torch.manual_seed(0)
-    task = BoxTask(box_net, ridge, k=4, box_optimizer=optimizer, ego_optimizer=optimizer)
-    g = torch.Generator().manual_seed(4)
-    speed = 8 + torch.randn(60, 1, 1, generator=g) + 0.1 * torch.arange(30.0)[None, :, None]
-    odometry = torch.cat([speed, 0.05 * torch.randn(60, 30, 1, generator=g)], -1)
-    fitted = Batch(ego_past=odometry[:, :10], ego_future=odometry[:, 10:])
-    task.ego.fit(fitted, fitted)
-    boxes = _boxes(4, 30, g)
-    batch = Batch(
-        ego_past=odometry[:4, :10],
-        ego_future=odometry[:4, 10:],
-        box_past=boxes[:, :10],
-        box_future=boxes[:, 10:],
-        flow_past=torch.randn(4, 10, 50, generator=g),
-    )
-    assert task.ego_fitted and [name for name, *_ in task.optimiser_groups()] == ["box"]
-    prior = task.ego.norm(task.ego(batch.ego_past).values[:, 0])
-    assert (prior - task.ego.norm(batch.ego_future)).abs().amax() > 1e-3
-    task.eval()
-    torch.manual_seed(1)
-    forecast = task.forecast(batch)
-    torch.manual_seed(1)
-    given = forecast_boxes(
-        task.box, None, batch.box_past, batch.flow_past, None, 4, True, True, prior=prior
-    )
-    assert forecast.values.shape[1] == 4 and forecast.modes_differ  # the box stream's masks
-    torch.testing.assert_close(forecast.values, given.values, rtol=0, atol=0)
-    for schedule, expected in (([1.0, 0.0], prior), ([0.0, 1.0], task.ego.norm(batch.ego_future))):
-        task.prior_schedule = schedule  # validation reads its end
-        torch.testing.assert_close(task._fitted_training_prior(batch, validating=True), expected)
-    _, parts = task.decode_loss(batch, validating=True)
-    assert parts["loss_ego"] is None and torch.isfinite(parts["loss_box"])
-
-
 def _fitted_ridge_task(**options):
     """A small RNN-AE box stream on a ridge ego stream fitted to smooth odometry, and a batch of
     two scenes (rows 0-1 and 2-3)."""
@@ -506,6 +459,33 @@ def _fitted_ridge_task(**options):
         scene=rows,
     )
     return task, batch
+
+
+def test_a_fitted_ego_forecast_is_the_prior_of_every_mode_and_does_not_train():
+    """``ego=ridge`` with an ego prior: the ridge forecast's mean path (in units of its spread)
+    conditions every box mode at test and in training (the true future by ``prior_schedule``);
+    the ego stream has no optimiser group and no loss."""
+    from nemo_lab.models.nemo import forecast_boxes
+
+    optimizer = {"_target_": "torch.optim.RMSprop", "_partial_": True, "lr": 1e-3}
+    task, batch = _fitted_ridge_task(box_optimizer=optimizer, ego_optimizer=optimizer)
+    assert task.ego_fitted and [name for name, *_ in task.optimiser_groups()] == ["box"]
+    prior = task.ego.norm(task.ego(batch.ego_past).values[:, 0])
+    assert (prior - task.ego.norm(batch.ego_future)).abs().amax() > 1e-3
+    task.eval()
+    torch.manual_seed(1)
+    forecast = task.forecast(batch)
+    torch.manual_seed(1)
+    given = forecast_boxes(
+        task.box, None, batch.box_past, batch.flow_past, None, 4, True, True, prior=prior
+    )
+    assert forecast.values.shape[1] == 4 and forecast.modes_differ  # the box stream's masks
+    torch.testing.assert_close(forecast.values, given.values, rtol=0, atol=0)
+    for schedule, expected in (([1.0, 0.0], prior), ([0.0, 1.0], task.ego.norm(batch.ego_future))):
+        task.prior_schedule = schedule  # validation reads its end
+        torch.testing.assert_close(task._fitted_training_prior(batch, validating=True), expected)
+    _, parts = task.decode_loss(batch, validating=True)
+    assert parts["loss_ego"] is None and torch.isfinite(parts["loss_box"])
 
 
 def test_ridge_ego_draws_are_its_mean_path_and_its_residual_gaussian():
