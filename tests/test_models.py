@@ -383,15 +383,17 @@ def test_a_spread_mlp_sets_the_spreads_and_leaves_the_means_to_the_head():
     assert dec.spread_head[0].weight.grad.abs().sum() > 0
 
 
-def small_joint_task(**options):
-    """A joint task of small Gaussian streams (an ego prior, 50 flow features), seed 0."""
+def small_joint_task(box_options=(), ego_options=(), **options):
+    """A joint task of small Gaussian streams (an ego prior, 50 flow features), seed 0; the
+    nets' arguments updated by ``box_options`` / ``ego_options``."""
     from nemo_lab.lit.box_task import BoxTask
 
     small_net = {"t_pred": 20, "embed_dim": 8, "hidden_dim": 16, "gaussian": True}
     small_net |= {"dropout": 0.0, "mc_dropout": False}
     box_net = {"_target_": "nemo_lab.models.fol.FOLNet", "image_size": [1920, 1200], **small_net}
-    box_net |= {"flow_dim": 50, "ego_dim": 2}
+    box_net |= {"flow_dim": 50, "ego_dim": 2, **dict(box_options)}
     ego_net = {"_target_": "nemo_lab.models.ego.EgoMotionNet", "dim": 2, **small_net}
+    ego_net |= dict(ego_options)
     torch.manual_seed(0)
     return BoxTask(box_net, ego_net, k=3, **options)
 

@@ -12,16 +12,17 @@ from nemo_lab.data.batch import Batch
 from nemo_lab.data.recording import FLOW_GRID
 from nemo_lab.lit.common import own_training_settings
 from nemo_lab.lit.task import ForecastTask
+from nemo_lab.lit.training_prior import TrainingPriors
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
-from nemo_lab.models.nemo import PriorSource, Scenes, fitted_prior, fixed_prior, forecast_boxes
+from nemo_lab.models.nemo import PriorSource, fixed_prior, forecast_boxes
 from nemo_lab.models.registry import Fraction, LossWeight, Modes, net_from_config
 
 OwnPrior = Literal["draw", "mean"]  # what of the ego stream's forecast trains the box stream
 FittedPrior = Literal["mean", "draws"]  # what of a fitted ego forecast conditions the modes
 
 
-class BoxTask(ForecastTask):
+class BoxTask(TrainingPriors, ForecastTask):
     """Trains the box stream jointly with a (pre-trained) ego stream:
     loss = ego_weight * ego loss + box_weight * box loss (paper: 0.2 and 1.0), each stream with
     its own learning-rate schedule. Ego mode k conditions box mode k at test.
@@ -43,7 +44,8 @@ class BoxTask(ForecastTask):
     stream at test (``PriorSource``). A fitted ego stream (``ego=ridge``) does not train here:
     its mean path is the prior of every mode (the true future by ``prior_schedule``), or, with
     ``fitted_prior=draws``, mode k's is draw k of its residual Gaussian (draw 0 the mean path;
-    training: one draw per scene), the noisy prior a learned Gaussian ego stream gives.
+    training: one draw per scene), the noisy prior a learned Gaussian ego stream gives. A box
+    net with ``prior_spread`` reads the ego forecast's spread beside it (zero for the truth).
     """
 
     stream = "box"
@@ -105,6 +107,12 @@ class BoxTask(ForecastTask):
         self.ego_epistemic = self.ego_learned and ego.mc_dropout
         self.ego_multimodal = self.ego_learned and ego.multimodal
         self.box_multimodal = bool(getattr(self.box, "multimodal", False))
+        self.prior_spread = bool(getattr(box, "prior_spread", False))
+        if self.prior_spread and not (self.ego_aleatoric and not self.ego_multimodal):
+            raise ValueError(
+                "box.net.prior_spread reads the ego forecast's spread: it needs a learned "
+                "Gaussian ego stream with one head (ego.net.gaussian, components 1)"
+            )
         if self.ego_multimodal and self.box_multimodal:
             raise ValueError(
                 "box.net.components > 1 with ego.net.components > 1: box mode k is conditioned "
@@ -206,7 +214,10 @@ class BoxTask(ForecastTask):
         else:
             modes_differ = self.modes_differ and not deterministic
         modes = (modes or self.k) if modes_differ else 1
-        prior = fixed_prior(self.ego, source, batch.ego_past, batch.ego_future) if fixed else None
+        prior = None
+        if fixed:
+            past, future = batch.ego_past, batch.ego_future
+            prior = fixed_prior(self.ego, source, past, future, self.prior_spread)
         forecast = forecast_boxes(
             self.box,
             self.ego,
@@ -278,61 +289,6 @@ class BoxTask(ForecastTask):
         if ego_loss is not None:
             loss = loss + self.ego_weight * ego_loss
         return loss, {"loss_box": box_loss.detach(), "loss_ego": ego_loss}
-
-    def _training_prior(
-        self, batch: Batch, prob: float | None, validating: bool
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The ego stream decoded once per scene of the batch: its loss (over scenes) and the
-        prior of every row (B, T, D), normalised."""
-        scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
-        past, future = scenes.pasts(batch.ego_past), batch.ego_future[scenes.first]
-        drawn = not validating and self.own_prior == "draw"
-        noisy = self.ego_aleatoric and drawn
-        if prob is None or not self.ego_aleatoric:
-            ego_out = loss_out = self.ego(past, sample=noisy)
-            if noisy and self.ego.decoder.sampler == "per_step":
-                # Its draws are fed back, so that rollout is not the one the ego stage
-                # trained on (the mean fed back): the ego loss stays on the mean rollout.
-                loss_out = self.ego(past)
-        else:
-            teacher = self.ego.norm(future)
-            ego_out = loss_out = self.ego(past, sample=True, teacher=teacher, teacher_prob=prob)
-            if self.own_prior == "mean":
-                ego_out = replace(ego_out, values=ego_out.means)
-        prior = self.ego.one_future(ego_out, draw=drawn)
-        prior = prior.detach() if self.detach_prior else prior
-        prior = self._truth_by_schedule(prior, future, scenes, validating)
-        return scenes.spread(prior, 1), self.ego.loss(loss_out, future)
-
-    def _fitted_training_prior(self, batch: Batch, validating: bool) -> torch.Tensor:
-        """A fitted ego stream's forecast of every row (B, T, D), normalised (with
-        ``fitted_prior=draws``, in training, one draw of its residual Gaussian per scene), or,
-        with the probability ``prior_schedule`` gives this epoch, the true future (per scene)."""
-        scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
-        if self.fitted_draws and not validating:  # draw 1 of each scene's (0 is the mean)
-            prior = fitted_prior(self.ego, batch.ego_past, 2, scenes)[1::2]
-        else:
-            prior = fixed_prior(self.ego, PriorSource.model, batch.ego_past, None)
-        return self._truth_by_schedule(prior, batch.ego_future, scenes, validating, per_row=True)
-
-    def _truth_by_schedule(
-        self,
-        prior: torch.Tensor,
-        future: torch.Tensor,
-        scenes: Scenes,
-        validating: bool,
-        per_row: bool = False,
-    ) -> torch.Tensor:
-        """``prior`` (one per scene, or per row with ``per_row``), normalised, with the true
-        ``future`` in its place for each scene drawn with this epoch's ``prior_schedule``
-        probability (one draw per scene: the rows of a frame share their prior)."""
-        true_prob = self.scheduled(self.prior_schedule, validating)
-        if not true_prob:
-            return prior
-        use_true = torch.rand(len(scenes), device=prior.device) < true_prob
-        if per_row:
-            use_true = use_true[scenes.of_row]
-        return torch.where(use_true[:, None, None], self.ego.norm(future), prior)
 
     def prior_alternatives(self, batch: Batch) -> dict[str, Forecast]:
         """The batch forecast with the true and with a constant ego future as the prior (rows

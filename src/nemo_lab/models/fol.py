@@ -50,6 +50,9 @@ class FOLNet(nn.Module):
     detached means (``Bivariate.decoupled_loss``); ``spread_gradient``: the share of the
     spread's gradient that reaches the network below the head (0: the means' loss alone);
     ``spread_hidden``: the spread's own MLP (``models.decoder``).
+    ``prior_spread``: each step of the prior carries the ego forecast's standard deviation
+    beside its value (normalised units; zero for a certain prior: the true future, a held
+    motion), so the decoder can learn how far to trust a noisy ego prior.
     ``inputs``: what the encoder sees of the past boxes.
     - ``"absolute"``: each frame's box over the image size and its change since the previous
       frame, standardised (the paper's FOL input);
@@ -87,6 +90,7 @@ class FOLNet(nn.Module):
         spread_hidden: Features = 0,
         components: Annotated[int, Bounds(1, MAX_COMPONENTS)] = 1,
         wta_relax: Fraction = 0.05,
+        prior_spread: bool = False,
     ):
         super().__init__()
         if mean_loss not in MEAN_LOSSES:
@@ -104,6 +108,10 @@ class FOLNet(nn.Module):
         self.residual = head == "residual"
         self.nll_beta = nll_beta
         self.flow_dim, self.ego_dim = flow_dim, ego_dim
+        if prior_spread and not ego_dim:
+            raise ValueError("box prior_spread needs an ego prior (ego_dim > 0)")
+        self.prior_spread = prior_spread
+        self.prior_width = ego_dim * (2 if self.prior_spread else 1)  # features a prior step has
         width, height = image_size
         self.register_buffer(
             "image_scale", torch.tensor([width, height, width, height], dtype=torch.float32)
@@ -121,10 +129,11 @@ class FOLNet(nn.Module):
         out_embed = embedding(4, embed_dim, bias)
         decoder_in, ego_embed = embed_dim, None
         if ego_dim:
-            ego_embed = embedding(ego_dim, embed_dim, bias)
+            ego_embed = embedding(self.prior_width, embed_dim, bias)
             decoder_in += embed_dim
-        # The ego stream's normalised units + this = uncentred units (relative inputs only).
-        shift = torch.zeros(ego_dim) if ego_dim and self.relative else None
+        # The ego stream's normalised units + this = uncentred units (relative inputs only; a
+        # spread is not shifted).
+        shift = torch.zeros(self.prior_width) if ego_dim and self.relative else None
         self.register_buffer("prior_shift", shift)
         self.decoder = Decoder(
             out_embed,
@@ -209,7 +218,7 @@ class FOLNet(nn.Module):
         if self.prior_shift is not None:
             if ego_norm is None:
                 raise ValueError("relative inputs with an ego prior need the ego normaliser")
-            self.prior_shift.copy_(ego_norm.mean / ego_norm.std)
+            self.prior_shift[: self.ego_dim].copy_(ego_norm.mean / ego_norm.std)
 
     def forward(
         self,
@@ -221,8 +230,9 @@ class FOLNet(nn.Module):
         teacher: torch.Tensor | None = None,
         teacher_prob: float = 1.0,
     ) -> StreamOutput:
-        """``ego_prior`` (B * modes, T_pred, ego_dim), the ego stream's normalised output, one
-        future per mode, or (B, T_pred, ego_dim), one for all modes of a row; ``teacher`` (B,
+        """``ego_prior`` (B * modes, T_pred, ``prior_width``), the ego stream's normalised
+        output (and spread), one future per mode, or (B, T_pred, ``prior_width``), one for all
+        modes of a row; ``teacher`` (B,
         T_pred, 4), the normalised true targets, is fed back instead of the own output with
         probability ``teacher_prob``. Modes that differ by their per-mode draws only (one prior
         for all, no dropout mask) are decoded once (``Decoder.can_share``). ``modes=None``
@@ -242,6 +252,11 @@ class FOLNet(nn.Module):
                 raise ValueError(
                     "this FOLNet is conditioned on the ego stream: pass one ego future per row "
                     "or per mode"
+                )
+            if ego_prior.shape[-1] != self.prior_width:
+                raise ValueError(
+                    f"this FOLNet's ego prior has {self.prior_width} features a step "
+                    f"(prior_spread={self.prior_spread}), got {ego_prior.shape[-1]}"
                 )
             one_prior = ego_prior.shape[0] == rows
             if self.prior_shift is not None:

@@ -12,7 +12,7 @@ from enum import StrEnum
 import torch
 from torch import nn
 
-from nemo_lab.models.forecast import Forecast
+from nemo_lab.models.forecast import Forecast, StreamOutput
 
 
 class PriorSource(StrEnum):
@@ -59,39 +59,61 @@ class Scenes:
         return past
 
 
+def with_spread(prior: torch.Tensor, out: StreamOutput | None) -> torch.Tensor:
+    """``prior`` (..., T, D) with each step's standard deviation of the ego forecast ``out``
+    appended (..., T, 2D), normalised units; zeros without one (a certain prior: the true
+    future, a held motion). What a box stream with ``prior_spread`` reads."""
+    if out is None:
+        return torch.cat([prior, torch.zeros_like(prior)], -1)
+    if out.dists is None or out.logits is not None:
+        raise ValueError("a prior's spread needs a Gaussian ego head without mixture components")
+    return torch.cat([prior, out.dists[0].sigma], -1)
+
+
 def ego_prior(
-    ego: nn.Module, ego_past: torch.Tensor, modes: int, sample: bool, scenes: Scenes | None
+    ego: nn.Module,
+    ego_past: torch.Tensor,
+    modes: int,
+    sample: bool,
+    scenes: Scenes | None,
+    spread: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """The ego stream's ``modes`` futures of each row (B * modes, T, D), normalised, decoded
-    once per scene (None: once per row; aleatoric rows draw, when ``sample``), and their
-    probabilities (B, modes) where the ego stream gives them (a mixture head), else None."""
+    once per scene (None: once per row; aleatoric rows draw, when ``sample``), with their
+    spread (``with_spread``) when ``spread``, and their probabilities (B, modes) where the ego
+    stream gives them (a mixture head), else None."""
     sample = sample and ego.gaussian
+    out = ego(ego_past if scenes is None else scenes.pasts(ego_past), modes, sample=sample)
+    values = with_spread(out.values, out) if spread else out.values
     if scenes is None:
-        out = ego(ego_past, modes, sample=sample)
-        return out.values, out.probabilities
-    out = ego(scenes.pasts(ego_past), modes, sample=sample)
+        return values, out.probabilities
     probabilities = out.probabilities
     if probabilities is not None:
         probabilities = scenes.spread(probabilities.reshape(-1), modes).reshape(-1, modes)
-    return scenes.spread(out.values, modes), probabilities
+    return scenes.spread(values, modes), probabilities
 
 
 def fixed_prior(
-    ego: nn.Module, source: PriorSource, ego_past: torch.Tensor, ego_future: torch.Tensor | None
+    ego: nn.Module,
+    source: PriorSource,
+    ego_past: torch.Tensor,
+    ego_future: torch.Tensor | None,
+    spread: bool = False,
 ) -> torch.Tensor:
     """One ego future per row (B, T, D), normalised, that conditions every mode of the row: a
     fitted ego stream's forecast (``model``: its mean path), the true one, or the last observed
-    motion held."""
+    motion held; with ``spread``, a zero spread beside it (a certain prior)."""
     if source == PriorSource.model:
         if ego.kind != "fitted":
             raise ValueError("a learned ego stream's prior is its K futures (ego_prior)")
-        return ego.norm(ego(ego_past).values[:, 0])
-    if source == PriorSource.true:
+        prior = ego.norm(ego(ego_past).values[:, 0])
+    elif source == PriorSource.true:
         if ego_future is None:
             raise ValueError("the true ego prior needs the batch's future ego motion")
-        return ego.norm(ego_future)
-    last = ego.norm(ego_past[:, -1:])
-    return last.expand(-1, ego.t_pred, -1)
+        prior = ego.norm(ego_future)
+    else:
+        prior = ego.norm(ego_past[:, -1:]).expand(-1, ego.t_pred, -1)
+    return with_spread(prior, None) if spread else prior
 
 
 def fitted_prior(
@@ -122,14 +144,16 @@ def forecast_boxes(
     (decoded once per ``scene``) are the box decoder's priors, one per mode; a fitted one's mean
     path or ``prior``, when given, conditions every mode instead (one future per row,
     ``fixed_prior``), or, with ``fitted_draws`` when sampling, the fitted stream's mean path and
-    K - 1 draws around it, one per mode (``fitted_prior``). Box mode k has the probability of
+    K - 1 draws around it, one per mode (``fitted_prior``); a box stream with ``prior_spread``
+    reads the learned ego stream's spread beside each future. Box mode k has the probability of
     ego mode k where the ego stream gives its modes probabilities."""
     probabilities = None
     if prior is None and ego is not None:
         rows = box_past.shape[0]
         scenes = None if scene is None else Scenes.of(scene, rows, box_past.device)
         if ego.kind != "fitted":
-            prior, probabilities = ego_prior(ego, ego_past, modes, sample, scenes)
+            spread = box.prior_spread
+            prior, probabilities = ego_prior(ego, ego_past, modes, sample, scenes, spread)
         elif fitted_draws and sample and modes > 1:
             prior = fitted_prior(ego, ego_past, modes, scenes)
         else:

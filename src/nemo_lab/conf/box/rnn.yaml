@@ -59,6 +59,10 @@ net:
                         # winner-takes-all + cross-entropy (models/mixture.py); not with an ego
                         # mixture. Not a default: experiments/README.md (validation)
   wta_relax: 0.05       # the mixture's loss weight shared by the components that did not win
+  prior_spread: false   # true: each prior step carries the ego forecast's standard deviation
+                        # beside it (zero for the true future or a held motion), so the box
+                        # stream can learn how far to trust it; Gaussian ego rows only. Not a
+                        # default: experiments/README.md (validation)
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true
