@@ -47,6 +47,10 @@ def test_groups_override_the_main_file_and_experiments_pick_rows():
     kitti = compose_config("experiment=rnn_a", "data=kitti", "profile=kitti")
     assert (kitti.ego.net.spread_gradient, kitti.ego.net.spread_hidden) == (1.0, 0)
     assert (kitti.box.net.spread_gradient, kitti.box.net.spread_hidden) == (0.3, 64)
+    # the ego forecast's spread beside the prior: RNN-AE on KITTI only (development split)
+    assert not kitti.box.net.prior_spread
+    assert compose_config("experiment=rnn_ae", "data=kitti", "profile=kitti").box.net.prior_spread
+    assert not compose_config("experiment=rnn_ae").box.net.prior_spread
 
 
 def test_a_stage_trains_at_its_own_batch_and_validates_at_its_own_interval(tmp_path):

@@ -85,6 +85,7 @@ class BoxConfig:
     size: Any = None
     spread_gradient: float = 1.0  # as EgoConfig's
     spread_hidden: int = 0
+    prior_spread: bool = False  # row rnn_ae: the ego forecast's spread beside its prior
     task: Any = None
 
 

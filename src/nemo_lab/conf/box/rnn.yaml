@@ -21,6 +21,10 @@ spread_gradient: 0.0     # Gaussian heads: the share of the spreads' NLL gradien
 spread_hidden: ${box.size.hidden_dim}  # the spreads' own MLP on that state, this wide (0: rows
                          # of the means' head; chosen on validation)
 epochs: 8
+prior_spread: false     # row rnn_ae: the ego forecast's spread beside its prior
+                        # (net.prior_spread); on the synthetic validation split it did not move
+                        # top-1, so off here; profile=kitti turns it on (development split; for
+                        # RNN-A it lost there, so rnn_a does not read it: experiments/README.md)
 validate_every: 2       # epochs between validations (the best checkpoint is kept); chosen by
                         # replaying the every-epoch validation curves (experiments/README.md)
 task:
@@ -61,8 +65,8 @@ net:
   wta_relax: 0.05       # the mixture's loss weight shared by the components that did not win
   prior_spread: false   # true: each prior step carries the ego forecast's standard deviation
                         # beside it (zero for the true future or a held motion), so the box
-                        # stream can learn how far to trust it; Gaussian ego rows only. Not a
-                        # default: experiments/README.md (validation)
+                        # stream can learn how far to trust it; Gaussian one-head ego streams
+                        # only (row rnn_ae sets it from box.prior_spread)
 optimizer:
   _target_: torch.optim.RMSprop
   _partial_: true

@@ -6,3 +6,6 @@ defaults:
   - override /box: rnn
   - override /box/uncertainty: both
   - override /box/prior: ego
+box:
+  net:
+    prior_spread: ${box.prior_spread}  # the ego forecast's spread beside the prior (a profile's)

@@ -33,6 +33,10 @@ box:                    # 0.41 NLL; the ego's as before and the box's MLP with s
                         # 17.95 px, NLL 12.43; experiments/README.md); spread_hidden stays
                         # conf/box/rnn.yaml's, the box hidden size (baselines have none)
   inputs: relative
+  prior_spread: true    # RNN-AE's box stream reads the ego forecast's spread beside its prior:
+                        # development split, 3 seeds, top-1 19.56 -> 18.73 px, equal K better on
+                        # all three, NLL 12.02 -> 11.94; RNN-A's top-1 19.42 -> 18.70 but NLL
+                        # 12.07 -> 12.76 (the rule: top-1 and NLL), so rnn_a does not read it
   epochs: 60
   batch_size: 64
   validate_every: 4
