@@ -12,7 +12,8 @@
 # box inputs (a still track seen from an ego at rest stays still), the box stage's batch 64 /
 # lr 1.4e-3 / validation every 4th epoch, the box means by the beta-NLL with no prior schedule,
 # the ego spreads as rows of the means' head with their full gradient into the decoder state,
-# the box spreads from their own MLP with 0.3 of their gradient into it.
+# the box spreads from their own MLP with 0.3 of their gradient into it, RNN-AE's box stream
+# reading the ego forecast's spread beside its prior.
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: early_stopping
