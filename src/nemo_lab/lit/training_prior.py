@@ -20,7 +20,8 @@ class TrainingPriors:
         self, batch: Batch, prob: float | None, validating: bool
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The ego stream decoded once per scene of the batch: its loss (over scenes) and the
-        prior of every row (B, T, D), normalised."""
+        prior of every row (B, T, D), normalised, with that decode's spread beside it (B, T, 2D)
+        for a box net with ``prior_spread`` (detached with it, by ``detach_prior``)."""
         scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
         past, future = scenes.pasts(batch.ego_past), batch.ego_future[scenes.first]
         drawn = not validating and self.own_prior == "draw"
