@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from nemo_lab.data.batch import Batch
-from nemo_lab.models.nemo import PriorSource, Scenes, ego_prior
+from nemo_lab.models.nemo import PriorSource, Scenes, ego_prior, fixed_prior
 from tests.test_models import _boxes, small_joint_task
 
 
@@ -40,6 +40,10 @@ def test_the_prior_carries_the_ego_forecasts_spread_and_the_truth_a_zero_one():
     torch.testing.assert_close(spread[..., 2:], sigma)
     assert (spread[..., 2:] > 0).all()
     for source in (PriorSource.true, PriorSource.constant):
+        certain = fixed_prior(task.ego, source, batch.ego_past, batch.ego_future, spread=True)
+        plain = fixed_prior(task.ego, source, batch.ego_past, batch.ego_future)
+        torch.testing.assert_close(certain[..., :2], plain)
+        assert certain.shape == (4, 20, 4) and not certain[..., 2:].any()
         forecast = task.forecast(batch, prior=source)
         assert forecast.values.shape[-1] == 4 and torch.isfinite(forecast.values).all()
     assert task.forecast(batch).values.shape == (4, 3, 20, 4)
