@@ -398,24 +398,31 @@ def small_joint_task(box_options=(), ego_options=(), **options):
     return BoxTask(box_net, ego_net, k=3, **options)
 
 
+def two_scene_batch():
+    """A batch for ``small_joint_task`` of two scenes (rows 0-1 and 2-3), each one ego past and
+    future, 50 flow features."""
+    from nemo_lab.data.batch import Batch
+
+    g = torch.Generator().manual_seed(3)
+    ego_past, ego_future = torch.randn(2, 10, 2, generator=g), torch.randn(2, 20, 2, generator=g)
+    boxes = _boxes(4, 30, g)
+    return Batch(
+        ego_past=ego_past[[0, 0, 1, 1]],
+        ego_future=ego_future[[0, 0, 1, 1]],
+        box_past=boxes[:, :10],
+        box_future=boxes[:, 10:],
+        flow_past=torch.randn(4, 10, 50, generator=g),
+        scene=torch.tensor([0, 0, 1, 1]),
+    )
+
+
 @pytest.mark.parametrize("own_prior", ["draw", "mean"])
 def test_the_box_stream_trains_on_a_draw_of_the_ego_forecast_or_its_mean(own_prior):
     """``own_prior=mean`` conditions training on the ego mean path (what top-1 is conditioned on
     at test), one per scene; ``draw`` on one draw of the Gaussian ego forecast."""
-    from nemo_lab.data.batch import Batch
-
-    task = small_joint_task(own_prior=own_prior)
-    g = torch.Generator().manual_seed(2)
-    ego_past = torch.randn(2, 10, 2, generator=g)
-    batch = Batch(
-        ego_past=ego_past[[0, 0, 1, 1]],
-        ego_future=torch.randn(4, 20, 2, generator=g),
-        box_past=_boxes(4, 10, g),
-        flow_past=torch.randn(4, 10, 50, generator=g),
-        scene=torch.tensor([0, 0, 1, 1]),
-    )
+    task, batch = small_joint_task(own_prior=own_prior), two_scene_batch()
     prior, _ = task._training_prior(batch, None, validating=False)
-    mean = task.ego(ego_past).values.repeat_interleave(2, 0)
+    mean = task.ego(batch.ego_past[[0, 2]]).values.repeat_interleave(2, 0)
     assert torch.equal(prior[0], prior[1])  # one ego future per scene
     if own_prior == "mean":
         torch.testing.assert_close(prior, mean)

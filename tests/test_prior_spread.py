@@ -3,33 +3,18 @@
 import pytest
 import torch
 
-from nemo_lab.data.batch import Batch
 from nemo_lab.models.nemo import PriorSource, Scenes, ego_prior, fixed_prior
-from tests.test_models import _boxes, small_joint_task
+from tests.test_models import small_joint_task, two_scene_batch
 
 
 def _task(**options):
     return small_joint_task(box_options={"prior_spread": True}, **options)
 
 
-def _two_scenes() -> Batch:
-    g = torch.Generator().manual_seed(3)
-    ego_past, ego_future = torch.randn(2, 10, 2, generator=g), torch.randn(2, 20, 2, generator=g)
-    boxes = _boxes(4, 30, g)
-    return Batch(
-        ego_past=ego_past[[0, 0, 1, 1]],
-        ego_future=ego_future[[0, 0, 1, 1]],
-        box_past=boxes[:, :10],
-        box_future=boxes[:, 10:],
-        flow_past=torch.randn(4, 10, 50, generator=g),
-        scene=torch.tensor([0, 0, 1, 1]),
-    )
-
-
 def test_the_prior_carries_the_ego_forecasts_spread_and_the_truth_a_zero_one():
     """Each of the K ego futures has its per-step standard deviation beside it (normalised, the
     ego head's own); the true future and a held motion, certain, have zeros."""
-    task, batch = _task(), _two_scenes()
+    task, batch = _task(), two_scene_batch()
     task.eval()
     scenes = Scenes.of(batch.scene, len(batch), batch.box_past.device)
     plain, _ = ego_prior(task.ego, batch.ego_past, 3, False, scenes)
@@ -50,7 +35,7 @@ def test_the_prior_carries_the_ego_forecasts_spread_and_the_truth_a_zero_one():
 
 
 def test_training_reads_the_spread_of_the_same_decode_and_zeros_with_the_truth():
-    task, batch = _task(), _two_scenes()
+    task, batch = _task(), two_scene_batch()
     prior, _ = task._training_prior(batch, None, validating=True)  # the mean path
     mean = task.ego(batch.ego_past[[0, 2]])
     expected = torch.cat([mean.values, mean.dists[0].sigma], -1).repeat_interleave(2, 0)
@@ -64,7 +49,7 @@ def test_training_reads_the_spread_of_the_same_decode_and_zeros_with_the_truth()
 def test_the_spread_changes_what_the_box_stream_forecasts():
     """The same ego futures with and without their spread give different box forecasts: the
     decoder reads it (an untrained net, so any difference is the input's)."""
-    task, batch = _task(), _two_scenes()
+    task, batch = _task(), two_scene_batch()
     task.eval()
     prior, _ = ego_prior(task.ego, batch.ego_past, 1, False, None, spread=True)
     certain = torch.cat([prior[..., :2], torch.zeros_like(prior[..., 2:])], -1)
@@ -82,7 +67,7 @@ def test_prior_spread_is_refused_where_there_is_no_spread_to_read():
         _task(ego_options={"components": 3})
     with pytest.raises(ValueError, match="prior_spread needs an ego prior"):
         FOLNet((640, 480), 5, 8, 8, True, 0.0, False, prior_spread=True)
-    task, batch = _task(), _two_scenes()
+    task, batch = _task(), two_scene_batch()
     values = task.ego.norm(batch.ego_future)  # the prior without its spread
     with pytest.raises(ValueError, match="ego prior has 4 features a step"):
         task.box(batch.box_past, batch.flow_past, values)
