@@ -98,7 +98,7 @@ def test_training_batches_of_whole_scenes_are_a_data_setting(tmp_path):
     pasts than windows a batch); a value that is not a choice is refused when composed."""
     from hydra.errors import ConfigCompositionException
 
-    from nemo_lab.data.datamodule import ShuffledSceneBatches
+    from nemo_lab.data.samplers import ShuffledSceneBatches
     from nemo_lab.run import build
 
     common = ("experiment=rnn_a", "debug=smoke", f"paths.cache_dir={tmp_path}")

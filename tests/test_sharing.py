@@ -10,12 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from nemo_lab.data.datamodule import (
-    EpochShuffle,
-    SceneBatches,
-    ShuffledSceneBatches,
-    box_batch,
-)
+from nemo_lab.data.datamodule import box_batch
+from nemo_lab.data.samplers import EpochShuffle, SceneBatches, ShuffledSceneBatches
 from nemo_lab.data.windows import WindowSpec, cut_box_windows
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.ego import EgoMotionNet
@@ -173,12 +169,12 @@ def test_training_batches_of_scenes_without_scene_ids_are_the_window_batches():
 
 
 def test_processes_take_disjoint_scene_batches_of_equal_count(monkeypatch):
-    import nemo_lab.data.datamodule as datamodule
+    import nemo_lab.data.samplers as samplers
 
     scene = torch.tensor([0, 0, 0, 1, 2, 2, 3, 3, 3, 3, 3, 4, 5, 5, 6])
     seen, counts = [], []
     for rank in (0, 1):
-        monkeypatch.setattr(datamodule, "_rank_and_world", lambda rank=rank: (rank, 2))
+        monkeypatch.setattr(samplers, "_rank_and_world", lambda rank=rank: (rank, 2))
         batches = list(ShuffledSceneBatches(len(scene), 4, scene, seed=0))
         counts.append(len(batches))
         seen.append({i for b in batches for i in b})
@@ -201,19 +197,19 @@ def test_box_windows_come_by_scene_with_one_grid_for_all_tracks(tiny_recordings)
 
 
 def test_processes_take_whole_scenes_and_every_window_once(monkeypatch):
-    import nemo_lab.data.datamodule as datamodule
+    import nemo_lab.data.samplers as samplers
 
     scene = torch.tensor([0, 0, 0, 1, 2, 2, 3, 3, 3, 3, 3, 4, 5, 5])
     seen = []
     for rank in (0, 1):
-        monkeypatch.setattr(datamodule, "_rank_and_world", lambda rank=rank: (rank, 2))
+        monkeypatch.setattr(samplers, "_rank_and_world", lambda rank=rank: (rank, 2))
         batches = list(SceneBatches(len(scene), 4, scene))
         assert len(SceneBatches(len(scene), 4, scene)) == len(batches) > 0
         seen.append({int(scene[i]) for b in batches for i in b})
         assert all(len(b) <= 4 for b in batches)
     assert not seen[0] & seen[1]  # a scene is one process's
     assert seen[0] | seen[1] == set(range(6))
-    monkeypatch.setattr(datamodule, "_rank_and_world", lambda: (1, 2))
+    monkeypatch.setattr(samplers, "_rank_and_world", lambda: (1, 2))
     assert [i for b in SceneBatches(5, 2) for i in b] == [1, 3]  # no scene ids: every other
 
 

@@ -83,6 +83,9 @@ class DataConfig:
     box_stride: int = 1
     batch_size: int = 32
     train_batches: TrainBatches = TrainBatches.windows
+    # The probability that a training window (each scene's alike) is seen left-right mirrored
+    # in an epoch (``data.mirror``: augmentation; 0: never).
+    mirror: float = 0.0
     eval_batch_size: int = 512
     # The most agent-modes one evaluation batch decodes at once: a larger K takes fewer agents
     # per batch (memory grows with agents x modes), a K beyond it is refused.

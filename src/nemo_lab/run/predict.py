@@ -23,7 +23,8 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write_text, name_from_path, writable_output
 from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.data.config import DataConfig
-from nemo_lab.data.datamodule import SceneBatches, agents_per_batch, box_batch
+from nemo_lab.data.datamodule import agents_per_batch, box_batch
+from nemo_lab.data.samplers import SceneBatches
 from nemo_lab.data.sources.tables import recording_from_tables
 from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
 from nemo_lab.data.windows import BoxWindows, WindowSpec, cut_box_windows

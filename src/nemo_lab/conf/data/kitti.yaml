@@ -9,6 +9,8 @@ cache_dir: ${paths.cache_dir}
 batch_size: 128
 train_batches: windows  # windows | scenes (whole scenes a batch: the joint stage decodes the
                         # ego stream once per frame; experiments/README.md)
+mirror: 0.0             # the probability that a training scene is seen left-right mirrored in
+                        # an epoch (augmentation: boxes, flow, turns reflected; data/mirror.py)
 box_stride: 1
 folds:
   count: 4
