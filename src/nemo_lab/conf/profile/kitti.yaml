@@ -13,13 +13,18 @@
 # lr 1.4e-3 / validation every 4th epoch, the box means by the beta-NLL with no prior schedule,
 # the ego spreads as rows of the means' head with their full gradient into the decoder state,
 # the box spreads from their own MLP with 0.3 of their gradient into it, RNN-AE's box stream
-# reading the ego forecast's spread beside its prior.
+# reading the ego forecast's spread beside its prior, training scenes seen mirrored half the time.
 #   python -m nemo_lab experiment=rnn_ae data=kitti profile=kitti
 defaults:
   - override /callbacks: early_stopping
 
 data:
   batch_size: 32
+  mirror: 0.5           # each training scene seen left-right mirrored with probability 0.5 an
+                        # epoch: development split, 3 seeds, RNN-A box top-1 19.42 -> 17.47 px
+                        # and NLL 12.07 -> 11.83 (all three seeds), RNN-AE 18.73 -> 18.51 px, NLL
+                        # 11.94 -> 11.85, equal K better on all six runs, both ego stages 6-12 %
+                        # better on all six (experiments/README.md "KITTI: mirrored training")
 ego:
   epochs: 60
   patience: ${ego.epochs}  # its epochs: the ego stage never stops early. On the development split
