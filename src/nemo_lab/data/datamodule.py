@@ -205,7 +205,7 @@ class WindowDataModule(L.LightningDataModule):
         """Shuffled training batches, some windows seen in a mirror (``data.mirror``)."""
         scene, mirror = data.windows.scene, None
         if self.cfg.mirror > 0:
-            source = self.ego_source or "imu" if self.task == "ego" else self.ego_source
+            source = (self.ego_source or "imu") if self.task == "ego" else self.ego_source
             spans = scene_spans(len(data), scene)
             mirror = MirrorDraw(spans, self.cfg.mirror, self.seed)
             data = MirroredWindows(data.windows, float(self.data.image_size[0]), source)
