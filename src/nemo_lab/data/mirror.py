@@ -70,14 +70,15 @@ class MirrorDraw:
     amount to add to each window's index, 0 or ``size`` (``MirroredWindows``'s indices)."""
 
     def __init__(self, spans: list[tuple[int, int]], probability: float, seed: int):
-        self.size = spans[-1][1] if spans else 0
         lengths = torch.tensor([end - start for start, end in spans], dtype=torch.long)
-        self.scene_of = torch.repeat_interleave(torch.arange(len(spans)), lengths)
+        self.scenes = len(spans)
+        self.scene_of = torch.repeat_interleave(torch.arange(self.scenes), lengths)
+        self.size = len(self.scene_of)
         self.probability, self.seed = probability, seed
 
     def offsets(self, epoch: int) -> torch.Tensor:
         generator = torch.Generator().manual_seed(seed_for(self.seed, "mirror", epoch))
-        scenes = torch.rand(int(self.scene_of.max()) + 1 if self.size else 0, generator=generator)
+        scenes = torch.rand(self.scenes, generator=generator)
         return (scenes < self.probability).long()[self.scene_of] * self.size
 
 
