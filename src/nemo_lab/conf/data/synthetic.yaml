@@ -7,7 +7,8 @@ batch_size: 128
 train_batches: windows  # windows | scenes (whole scenes a batch: the joint stage decodes the
                         # ego stream once per frame; experiments/README.md)
 mirror: 0.0             # the probability that a training scene is seen left-right mirrored in
-                        # an epoch (augmentation: boxes, flow, turns reflected; data/mirror.py)
+                        # an epoch (augmentation: boxes, flow, turns reflected; data/mirror.py);
+                        # off: on validation (RNN-A, RNN-AE) 0.5 moved nothing (experiments/README.md)
 box_stride: 4
 split:
   val_fraction: 0.15
