@@ -19,6 +19,7 @@ from torch.utils.data import Dataset
 
 from nemo_lab.core.seeding import seed_for
 from nemo_lab.data.batch import Batch
+from nemo_lab.data.recording import FLOW_GRID
 
 # Each odometry feature's sign in the mirror (recording.py: IMU speed, yaw rate; ORB yaw
 # change, x right, z forward).
@@ -41,10 +42,7 @@ def mirrored(batch: Batch, rows: torch.Tensor, image_width: float, source: str |
 
     def flow(f: torch.Tensor) -> torch.Tensor:
         n, t, features = f.shape
-        grid = round((features / 2) ** 0.5)
-        if 2 * grid * grid != features:
-            raise ValueError(f"flow of {features} numbers a frame is not 2 x grid x grid")
-        cells = f.reshape(n, t, grid, grid, 2).flip(3)  # [row, column, (x, y)]
+        cells = f.reshape(n, t, FLOW_GRID, FLOW_GRID, 2).flip(3)  # [row, column, (x, y)]
         return (cells * cells.new_tensor([-1.0, 1.0])).reshape(n, t, features)
 
     signs = None
