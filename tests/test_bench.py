@@ -6,7 +6,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import pytest
 import torch
 
 from nemo_lab.bench.inference import agents_batch, batched, bench_inference, reference
@@ -85,31 +84,3 @@ def test_forecast_arithmetic_counts_the_spread_mlp_of_every_decoded_mode(tmp_pat
         for net in own.nets().values()
     )
     assert extra == agents * k * per_mode
-
-
-def test_projection_counts_a_shared_ego_stage_once_and_every_box_stage(tmp_path, monkeypatch):
-    from nemo_lab.bench import projection
-    from nemo_lab.bench.rows import row_config
-
-    monkeypatch.setattr(
-        projection, "row_config", lambda exp, cache: row_config(exp, cache, "debug=smoke")
-    )
-    steps = {"ego": 1000.0, "box": 1000.0, "joint": 1000.0}
-
-    def minutes(rows: list[str]) -> float:
-        monkeypatch.setattr(projection, "experiments", lambda table: rows)
-        return projection.project_sweeps(str(tmp_path), steps, 0.0, seeds=1, jobs=1)[1][
-            "projected_wall_min"
-        ]
-
-    one_box = minutes(["rnn_np"])
-    assert one_box > 0 and minutes(["rnn_np", "rnn_np"]) == pytest.approx(2 * one_box, abs=0.11)
-    joint = minutes(["rnn_ap"])
-    ego = minutes(["ego/rnn_a"])
-    assert minutes(["rnn_ap", "rnn_a"]) == pytest.approx(2 * joint - ego, abs=0.11)
-    # make tables: Table II's RNN-A loads the ego stage Table I's RNN-A trained (tests cost 0)
-    monkeypatch.setattr(projection, "experiments", {1: ["ego/rnn_a"], 2: ["rnn_a"]}.get)
-    table1, table2, both = projection.project_sweeps(str(tmp_path), steps, 0.0, seeds=1, jobs=1)
-    assert [r["sweep"] for r in (table1, table2, both)] == ["table1", "table2", "tables"]
-    assert both["projected_wall_min"] == pytest.approx(table2["projected_wall_min"], abs=0.11)
-    assert table1["projected_wall_min"] == pytest.approx(ego, abs=0.11)

@@ -1,7 +1,8 @@
 """``nemo-lab bench [json=FILE] [quick=true] [compile=true]``: run every measurement, print it,
 save it. Eager and compiled are measured in the same run, each beside the matmul peak of this
 machine now; ``quick`` (under a minute) skips the compiled path, the bfloat16 autocast figures
-and the sweep projection. bfloat16 is measured, not used: the sweeps run in float32."""
+and the sweep projections (``make tables``; ``make table-kitti``, measured on KITTI's own data
+where it is there). bfloat16 is measured, not used: the sweeps run in float32."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ import torch
 
 from nemo_lab.bench.data import bench_data, bench_flow
 from nemo_lab.bench.inference import agents_batch, batched, bench_inference, bench_scene
-from nemo_lab.bench.projection import project_sweeps
 from nemo_lab.bench.rows import row_config, row_tasks
+from nemo_lab.bench.sweeps import kitti_projection, synthetic_projection
 from nemo_lab.bench.timing import matmul_peak_gflops, median_ms, peak_rss_mb
 from nemo_lab.bench.training import bench_training
 from nemo_lab.core.cpus import check_threads
@@ -121,7 +122,8 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
     }
     with tempfile.TemporaryDirectory() as cache:
         cfg = row_config("rnn_ae", cache, "data.synthetic.videos=40")
-        box_dm, box_task = row_tasks(cfg)["box"]
+        tasks = row_tasks(cfg)
+        box_dm, box_task = tasks["box"]
         twin = None
         if compiled:
             twin = row_tasks(
@@ -153,31 +155,18 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
             row.update(_against_peak(row["step_mflop"], row["step_ms"], own))
         if not quick:  # the sweeps' own path: eager (the Makefile's default)
             log.info("bench: the table sweeps projected")
-            report["sweep_projection"] = _projection(report, cache)
+            steps = {
+                r["task"]: r["step_ms"]
+                for r in report["training"]
+                if not (r["compiled"] or r["bf16"]) and r["task"] in STAGE_KINDS
+            }
+            report["sweep_projection"] = synthetic_projection(report, steps, tasks["ego"], cache, K)
+            report["kitti_projection"] = kitti_projection(report, cache, K)
     log.info("bench: data preparation, then optical flow")
     report["data"] = bench_data(quick)
     report["flow"] = bench_flow(1 if quick else 3)
     report["peak_rss_mb"] = peak_rss_mb()
     return report
-
-
-def _projection(report: dict[str, Any], cache: str) -> list[dict[str, Any]]:
-    """The sweeps projected from the eager steps measured, and at their arithmetic floors."""
-    eager = [
-        r
-        for r in report["training"]
-        if not (r["compiled"] or r["bf16"]) and r["task"] in STAGE_KINDS
-    ]
-    per_mode = next(r for r in report["inference"] if r["agents"] == 128)
-    rows = project_sweeps(
-        cache, {r["task"]: r["step_ms"] for r in eager}, per_mode["batched_ms"] / (128 * K)
-    )
-    floors = project_sweeps(
-        cache, {r["task"]: r["floor_ms"] for r in eager}, per_mode["floor_ms"] / (128 * K)
-    )
-    for row, floor in zip(rows, floors, strict=True):
-        row["floor_wall_min"] = floor["projected_wall_min"]
-    return rows
 
 
 def _gpu(task: Any, dm: Any, repeats: int) -> list[dict[str, Any]] | str:
@@ -221,8 +210,17 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
     print("Training steps, the default (CPU) sizing:")
     print(_table(report["training"]), "\n")
     if "sweep_projection" in report:
-        print("Table sweeps, projected from these figures:")
+        print("Table sweeps, projected from these figures (and at the arithmetic floor):")
         print(_table(report["sweep_projection"]), "\n")
+        kitti = report["kitti_projection"]
+        if isinstance(kitti, dict):
+            print("KITTI fold 0 at profile=kitti's sizes, training steps (eager):")
+            print(_table(kitti["steps"]))
+            print(f"one agent's one forecast mode (ms): {kitti['mode_ms']}\n")
+            print("make table-kitti, projected from these figures (and at the arithmetic floor):")
+            print(_table(kitti["sweeps"]), "\n")
+        else:
+            print(f"make table-kitti projection: {kitti}\n")
     print("Optical flow + ROI pooling of 10 boxes, rendered synthetic frames:")
     print(_table(report["flow"]), "\n")
     print("Data:")

@@ -44,12 +44,20 @@ def scene_batch(dm: Any, agents: int, device: str = "cpu") -> Batch:
 
 def batched(task: Any, batch: Batch, k: int, bf16: bool = False) -> torch.Tensor:
     task.k = k
-    autocast = torch.autocast(batch.box_past.device.type, torch.bfloat16) if bf16 else nullcontext()
+    device = (batch.box_past if batch.box_past is not None else batch.ego_past).device
+    autocast = torch.autocast(device.type, torch.bfloat16) if bf16 else nullcontext()
     with torch.inference_mode(), autocast:
         values = task.forecast(batch).values
     if values.is_cuda:
         torch.cuda.synchronize()
     return values
+
+
+def mode_ms(task: Any, dm: Any, agents: int, k: int, repeats: int) -> float:
+    """One agent's one mode (ms) of a forecast of ``agents`` windows with ``k`` modes, batched."""
+    task.eval()
+    batch = agents_batch(dm, agents)
+    return median_ms(lambda: batched(task, batch, k), repeats) / (agents * k)
 
 
 def reference(task: Any, batch: Batch, k: int) -> torch.Tensor:
@@ -76,13 +84,16 @@ def _linears(module: nn.Module | None) -> int:
 def forecast_flops(task: Any, agents: int, k: int, t_obs: int, scenes: int | None = None) -> int:
     """Multiply-adds x 2 of the GRUs and linear layers of one batched forecast, as it runs:
     a box task's ego stream once per scene (``scenes``; default: one per agent), a stream whose
-    K modes differ by their draws only decoding its mean once (``Decoder.can_share``)."""
+    K modes differ by their draws only decoding its mean once (``Decoder.can_share``); a
+    fitted stream (no decoder) counts nothing."""
     nets = task.nets()
     modes = k if task.modes_differ else 1
     ego = nets.get("ego")
     ego_modes_differ = ego is not None and (ego.gaussian or ego.mc_dropout)
     total = 0
     for name, stream in nets.items():
+        if not hasattr(stream, "decoder"):
+            continue  # a fitted map (ridge's ego prior): one small float64 product, no GRU
         rows = scenes if name == "ego" and "box" in nets and scenes is not None else agents
         per_agent, per_mode = _stream_flops(stream, t_obs)
         shared = stream.decoder.can_share(bool(getattr(stream, "gaussian", False)), None)

@@ -71,6 +71,27 @@ def patience_validations(patience_epochs: int, every: int) -> int:
     return math.ceil(patience_epochs / every)
 
 
+def stage_patience(cfg: DictConfig, stream: str, callback: Any) -> int:
+    """Early stopping's patience in epochs for ``stream``'s stage: the stream's own
+    ``patience``, else the ``callback`` config's."""
+    own = cfg[stream].get("patience")
+    return int(callback.get("patience", 1) if own is None else own)
+
+
+def earliest_epochs(cfg: DictConfig, stream: str) -> int:
+    """The fewest epochs ``stream``'s stage can train (its score never NaN): all of them, or,
+    where a callback stops on patience, a first validation never bettered and ``patience``
+    more validations (at least ``trainer.min_epochs``). ``stage_epochs`` is the most."""
+    epochs = stage_epochs(cfg, stream)
+    every = validation_interval(cfg, stream)
+    fewest = epochs
+    for node in (cfg.callbacks or {}).values():
+        if "patience" in (node.get("_stage_") or []):
+            waits = patience_validations(stage_patience(cfg, stream, node), every)
+            fewest = min(fewest, every * (1 + waits))
+    return max(fewest, min(epochs, int(cfg.trainer.get("min_epochs") or 0)))
+
+
 def eval_modes(k: int) -> int:
     """The most modes an evaluation decodes per agent: K, or the min-error curve's."""
     return max(int(k), CURVE_MAX_K)
@@ -211,7 +232,6 @@ def trainer(
     options["max_epochs"] = options.pop("max_epochs") or epochs
     stream = stage_stream(stage)
     every = validation_interval(cfg, stream, options["max_epochs"])
-    own_patience = cfg[stream].get("patience")
     options["check_val_every_n_epoch"] = every
     name = f"{stage}/attempt_{attempt}"  # each logger writes per stage and attempt
     loggers = []
@@ -230,9 +250,7 @@ def trainer(
         supplied = {
             "dirpath": str(output_dir / "checkpoints" / stage),
             "monitor": monitor,
-            "patience": patience_validations(
-                int(node.get("patience", 1) if own_patience is None else own_patience), every
-            ),
+            "patience": patience_validations(stage_patience(cfg, stream, node), every),
         }
         callback = partial(**{arg: supplied[arg] for arg in needs if arg in supplied})
         if "dirpath" in needs:

@@ -1,0 +1,82 @@
+"""The table sweeps projected from a bench run (``bench/projection.py``): ``make tables`` from
+the synthetic world's measured steps and forecasts, ``make table-kitti`` from steps and
+forecasts measured on KITTI's own data (fold 0) at ``profile=kitti``'s sizes; both also at the
+arithmetic floor (the same run's fp32 matmul peak) and at the issue's reference peak."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from nemo_lab.bench.inference import mode_ms
+from nemo_lab.bench.projection import KITTI, Prices, project_kitti, project_sweeps
+from nemo_lab.bench.rows import row_config, row_tasks
+from nemo_lab.bench.training import bench_training
+
+log = logging.getLogger(__name__)
+
+REFERENCE_PEAK_GFLOPS = 92.6  # the README bench's fp32 peak, which the speed targets are set at
+TABLE_SEEDS = 5  # what `make tables` runs (the Makefile's SEEDS, 0-4)
+KITTI_FOLDS = range(4)  # what `make table-kitti` runs: 4 folds x 1 seed
+# The rows whose steps and forecasts price each stage kind and stream
+KINDS = {"ego": "ego/rnn_ae", "box": "rnn_np", "joint": "rnn_ae"}
+
+
+def _merged(
+    measured: list[dict[str, Any]], floor: list[dict[str, Any]], reference: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """One row per sweep: its measured projection, at this run's floor and at the reference."""
+    rows = []
+    for m, f, r in zip(measured, floor, reference, strict=True):
+        row = {k: v for k, v in m.items() if k != "wall_min"}
+        row["projected_wall_min"] = m["wall_min"]
+        row["floor_wall_min"] = f["wall_min"]
+        row[f"floor_wall_min_at_{REFERENCE_PEAK_GFLOPS}"] = r["wall_min"]
+        rows.append(row)
+    return rows
+
+
+def _floors(peak: float) -> list[Prices]:
+    return [Prices(peak_gflops=peak), Prices(peak_gflops=REFERENCE_PEAK_GFLOPS)]
+
+
+def synthetic_projection(
+    report: dict[str, Any], step_ms: dict[str, float], ego: tuple[Any, Any], cache: str, k: int
+) -> list[dict[str, Any]]:
+    """``step_ms``: the eager steps of each kind; ``ego``: RNN-AE's ego (data module, task),
+    whose forecast prices the ego stream's modes (the 128-agent inference row the box's)."""
+    box = next(r for r in report["inference"] if r["agents"] == 128)
+    modes = {"box": box["batched_ms"] / (128 * k), "ego": mode_ms(ego[1], ego[0], 128, k, 9)}
+    measured = Prices(step_ms, modes)
+    prices = [measured, *_floors(report["matmul_peak_gflops"])]
+    return _merged(*project_sweeps(cache, prices, seeds=TABLE_SEEDS))
+
+
+def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, Any] | str:
+    """``make table-kitti`` projected (``sweeps``) with the prices measured on KITTI (``steps``:
+    a training step of each kind, its arithmetic and share of the peak; ``mode_ms`` of each
+    stream), or why not (no KITTI data where
+    ``data=kitti`` reads)."""
+    root = Path(row_config("rnn_ae", cache, *KITTI).data.root)
+    if not root.is_dir():
+        return f"skipped: no KITTI data at {root}"
+    log.info("bench: KITTI fold 0, training steps and forecasts at profile=kitti")
+    peak = report["matmul_peak_gflops"]
+    steps, modes = [], {}
+    for kind, experiment in KINDS.items():
+        cfg = row_config(experiment, cache, *KITTI, "data.folds.index=0")
+        tasks = row_tasks(cfg)
+        dm, task = tasks["ego" if kind == "ego" else "box"]
+        row = bench_training(kind, task, dm, 40)
+        share = row["step_mflop"] / row["step_ms"] / peak
+        steps.append({**row, "share_of_matmul_peak": round(share, 4)})
+        if kind == "joint":
+            modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks.items()}
+    log.info("bench: make table-kitti projected")
+    prices = [Prices({r["task"]: r["step_ms"] for r in steps}, modes), *_floors(peak)]
+    return {
+        "steps": steps,
+        "mode_ms": {stream: round(ms, 5) for stream, ms in modes.items()},
+        "sweeps": _merged(*project_kitti(cache, prices, KITTI_FOLDS)),
+    }
