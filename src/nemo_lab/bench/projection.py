@@ -2,8 +2,8 @@
 
 A job's time is modelled from its stages: each epoch trains its training windows (the measured
 step of that kind: ego, box alone, or joint, at the batch the row trains with) and every
-``validate_every``-th forecasts the validation windows with its modes (K for rows with
-uncertainty, 1 otherwise); then calibration forecasts the validation windows (a row without
+``validate_every``-th forecasts the validation windows with its modes (K where its task's
+modes differ, 1 otherwise); then calibration forecasts the validation windows (a row without
 modes of its own also the training windows) and the test the test windows with max(K, 20)
 modes (the min-error curve's), 1 for a point row. Const-Vel and other fitted rows cost nothing;
 an ego stage that an earlier job of the sweep trains is not trained again
@@ -67,7 +67,7 @@ class _Stage:
     batch: int
     every: int
     epochs: tuple[int, int]  # (earliest stop, all)
-    modes: int
+    modes: int  # decoded at validation and calibration: K where the task's modes differ, else 1
 
     def forecast_ms(self, prices: Prices, split: str, modes: int) -> float:
         """Every window of ``split`` forecast with ``modes`` modes."""
@@ -125,8 +125,6 @@ class _Jobs:
         self.tasks: dict[str, Any] = {}
 
     def job(self, cfg: DictConfig) -> _Job:
-        stochastic = any(_stochastic(cfg[s].net) for s in ("ego", "box"))
-        modes = int(cfg.k) if stochastic else 1
         stages, ego_key = [], None
         for stream in ("ego", "box"):
             if cfg[stream].stream != "rnn":
@@ -146,7 +144,7 @@ class _Jobs:
                     batch=batch,
                     every=build.validation_interval(cfg, stream),
                     epochs=(build.earliest_epochs(cfg, stream), build.stage_epochs(cfg, stream)),
-                    modes=modes,
+                    modes=int(cfg.k) if task.modes_differ else 1,
                 )
             )
             if stream == "ego":
@@ -164,10 +162,6 @@ class _Jobs:
         if key not in self.tasks:
             self.tasks[key] = build.task(cfg, stream, dm, build.meta(cfg, dm.data, None, "bench"))
         return self.tasks[key]
-
-
-def _stochastic(net: Any) -> bool:
-    return bool(net is not None and (net.get("gaussian") or net.get("mc_dropout")))
 
 
 def _ego_decodes(dm: Any, batch: int, train_batches: str) -> dict[str, int | None]:
