@@ -17,7 +17,7 @@ from nemo_lab.bench.data import bench_data, bench_flow
 from nemo_lab.bench.inference import agents_batch, batched, bench_inference, bench_scene
 from nemo_lab.bench.rows import row_config, row_tasks
 from nemo_lab.bench.sweeps import kitti_projection, synthetic_projection
-from nemo_lab.bench.timing import matmul_peak_gflops, median_ms, peak_rss_mb
+from nemo_lab.bench.timing import against_peak, matmul_peak_gflops, median_ms, peak_rss_mb
 from nemo_lab.bench.training import bench_training
 from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.files import atomic_write_json, writable_output
@@ -100,15 +100,6 @@ def _bf16_column(rows: list[dict[str, Any]], task: Any, dm: Any, repeats: int) -
         row["bf16_ms"] = round(median_ms(lambda b=batch: batched(task, b, K, True), repeats), 2)
 
 
-def _against_peak(mflop: float, ms: float, peak_gflops: float) -> dict[str, float]:
-    """The share of this run's matmul peak that ``mflop`` in ``ms`` reach, and ``floor_ms``:
-    the time of that arithmetic at the peak, below which no kernel can go on this machine."""
-    return {
-        "share_of_matmul_peak": round(mflop / ms / peak_gflops, 4),
-        "floor_ms": round(mflop / peak_gflops, 2),
-    }
-
-
 def measure(quick: bool, compiled: bool) -> dict[str, Any]:
     repeats = 3 if quick else 9
     compiled = compiled and not quick
@@ -140,19 +131,19 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
         peak = report["matmul_peak_gflops"]
         for row in report["inference"]:
             fastest = min(row["batched_ms"], row.get("compiled_ms", row["batched_ms"]))
-            row.update(_against_peak(row["forecast_mflop"], fastest, peak))
+            row.update(against_peak(row["forecast_mflop"], fastest, peak))
         scene_agents = [32] if quick else [8, 32, 128]
         log.info("bench: the agents of one scene at %s agents", scene_agents)
         report["scene"] = bench_scene(box_task, box_dm, scene_agents, K, repeats, twin)
         for row in report["scene"]:
             fastest = min(row["batched_ms"], row.get("compiled_ms", row["batched_ms"]))
-            row.update(_against_peak(row["scene_mflop"], fastest, peak))
+            row.update(against_peak(row["scene_mflop"], fastest, peak))
         report["gpu"] = _gpu(box_task, box_dm, repeats)
         log.info("bench: training steps of each stage kind")
         report["training"] = _training(quick, compiled, cache)
         for row in report["training"]:  # a bfloat16 step against the bfloat16 peak
             own = report["matmul_peak_bf16_gflops"] if row["bf16"] else peak
-            row.update(_against_peak(row["step_mflop"], row["step_ms"], own))
+            row.update(against_peak(row["step_mflop"], row["step_ms"], own))
         if not quick:  # the sweeps' own path: eager (the Makefile's default)
             log.info("bench: the table sweeps projected")
             steps = {

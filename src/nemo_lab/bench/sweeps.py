@@ -12,6 +12,7 @@ from typing import Any
 from nemo_lab.bench.inference import mode_ms
 from nemo_lab.bench.projection import KITTI, Prices, project_kitti, project_sweeps
 from nemo_lab.bench.rows import row_config, row_tasks
+from nemo_lab.bench.timing import against_peak
 from nemo_lab.bench.training import bench_training
 
 log = logging.getLogger(__name__)
@@ -69,8 +70,7 @@ def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, An
         tasks = row_tasks(cfg)
         dm, task = tasks["ego" if kind == "ego" else "box"]
         row = bench_training(kind, task, dm, 40)
-        share = row["step_mflop"] / row["step_ms"] / peak
-        steps.append({**row, "share_of_matmul_peak": round(share, 4)})
+        steps.append({**row, **against_peak(row["step_mflop"], row["step_ms"], peak)})
         if kind == "joint":
             modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks.items()}
     log.info("bench: make table-kitti projected")

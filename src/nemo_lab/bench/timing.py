@@ -1,4 +1,5 @@
-"""Timing helpers: warm-up then median of repeats; the same-run matmul peak; peak memory."""
+"""Timing helpers: warm-up then median of repeats; the same-run matmul peak and a figure's share
+of it; peak memory."""
 
 from __future__ import annotations
 
@@ -30,6 +31,15 @@ def matmul_peak_gflops(
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     ms = median_ms(lambda: a @ b, repeats)
     return 2 * n**3 / (ms / 1000) / 1e9
+
+
+def against_peak(mflop: float, ms: float, peak_gflops: float) -> dict[str, float]:
+    """The share of this run's matmul peak that ``mflop`` in ``ms`` reach, and ``floor_ms``:
+    the time of that arithmetic at the peak, below which no kernel can go on this machine."""
+    return {
+        "share_of_matmul_peak": round(mflop / ms / peak_gflops, 4),
+        "floor_ms": round(mflop / peak_gflops, 2),
+    }
 
 
 def peak_rss_mb() -> float:
