@@ -88,6 +88,26 @@ def test_projection_counts_a_shared_ego_stage_once_and_every_box_stage(tmp_path,
     assert table1["wall_min"] == pytest.approx(ego, abs=0.11)
 
 
+@pytest.mark.parametrize(("experiment", "stream"), [("rnn_np", "box"), ("ego/rnn_a", "ego")])
+def test_forecasts_are_priced_by_the_modes_each_pass_decodes(tmp_path, experiment, stream):
+    """At one ms an agent's mode and free steps: a point row decodes one mode at every
+    validation, the calibration (also on train, its residuals) and the test; a row whose modes
+    differ K at validation and calibration, max(K, 20) at the test."""
+    cfg = row_config(experiment, str(tmp_path), "debug=smoke")
+    job = projection._Jobs().job(cfg)
+    (stage,) = job.stages
+    n = stage.windows
+    validations = build.stage_epochs(cfg, stream) // build.validation_interval(cfg, stream)
+    if stage.task.modes_differ:
+        k = int(cfg.k)
+        expected = (validations + 1) * n["val"] * k + n["test"] * build.eval_modes(k)
+    else:
+        expected = (validations + 1) * n["val"] + n["test"] + n["train"]
+    prices = Prices({stage.kind: 0.0}, {stream: 1.0})
+    assert job.seconds(prices, set()) == pytest.approx(expected / 1000)
+    assert stage.task.modes_differ == (experiment == "ego/rnn_a")
+
+
 def _split_flops(task, dm, split: str, modes: int) -> int:
     """A split's windows forecast together, a box row's ego stream once per scene."""
     scene = dm.sets[split].windows.scene

@@ -201,8 +201,10 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
     print("Training steps, the default (CPU) sizing:")
     print(_table(report["training"]), "\n")
     if "sweep_projection" in report:
+        synthetic = report["sweep_projection"]
+        print(f"one agent's one forecast mode (ms): {synthetic['mode_ms']}")
         print("Table sweeps, projected from these figures (and at the arithmetic floor):")
-        print(_table(report["sweep_projection"]), "\n")
+        print(_table(synthetic["sweeps"]), "\n")
         kitti = report["kitti_projection"]
         if isinstance(kitti, dict):
             print("KITTI fold 0 at profile=kitti's sizes, training steps (eager):")

@@ -91,8 +91,11 @@ class _Stage:
         epochs = self.epochs[0 if earliest else 1]
         validate = self.forecast_ms(prices, "val", self.modes)
         train = epochs * self.epoch_ms(prices) + epochs // self.every * validate
-        test = validate + self.forecast_ms(prices, "test", build.eval_modes(self.modes))
-        if self.modes == 1:  # a point row's residuals are fitted on the training split
+        point = self.modes == 1  # one mode decoded (its guesses are draws of its residuals)
+        test = validate + self.forecast_ms(
+            prices, "test", 1 if point else build.eval_modes(self.modes)
+        )
+        if point:  # ... which are fitted on the training split
             test += self.forecast_ms(prices, "train", 1)
         return train / 1000, test / 1000
 

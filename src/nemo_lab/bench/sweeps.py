@@ -44,14 +44,17 @@ def _floors(peak: float) -> list[Prices]:
 
 def synthetic_projection(
     report: dict[str, Any], step_ms: dict[str, float], ego: tuple[Any, Any], cache: str, k: int
-) -> list[dict[str, Any]]:
-    """``step_ms``: the eager steps of each kind; ``ego``: RNN-AE's ego (data module, task),
-    whose forecast prices the ego stream's modes (the 128-agent inference row the box's)."""
+) -> dict[str, Any]:
+    """``make tables`` projected (``sweeps``) from ``step_ms``, the eager steps of each kind,
+    and ``mode_ms``: one agent's one mode of RNN-AE's ego stream (``ego``: its data module and
+    task, measured here) and of its box stream (the 128-agent inference row)."""
     box = next(r for r in report["inference"] if r["agents"] == 128)
-    modes = {"box": box["batched_ms"] / (128 * k), "ego": mode_ms(ego[1], ego[0], 128, k, 9)}
-    measured = Prices(step_ms, modes)
-    prices = [measured, *_floors(report["matmul_peak_gflops"])]
-    return _merged(*project_sweeps(cache, prices, seeds=TABLE_SEEDS))
+    modes = {"ego": mode_ms(ego[1], ego[0], 128, k, 9), "box": box["batched_ms"] / (128 * k)}
+    prices = [Prices(step_ms, modes), *_floors(report["matmul_peak_gflops"])]
+    return {
+        "mode_ms": {stream: round(ms, 5) for stream, ms in modes.items()},
+        "sweeps": _merged(*project_sweeps(cache, prices, seeds=TABLE_SEEDS)),
+    }
 
 
 def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, Any] | str:
