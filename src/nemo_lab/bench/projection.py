@@ -16,8 +16,9 @@ stage and evaluation decode it; in a training epoch of shuffled windows, the sce
 expected to hold). Jobs run ``jobs`` at a time with no idle worker. Under early stopping a stage
 trains between its earliest possible stop (``build.earliest_epochs``) and all its epochs, so a
 sweep with it (``make table-kitti``) is projected at both; at the floor and the earliest stops
-it is a lower bound on any float32 kernel's time on this machine for this algorithm. A model of
-the sweep, not a measurement of it: the make targets give the real wall time.
+it is the least time any float32 kernel could take on this machine for this algorithm (to the
+expectation of a shuffled batch's scenes). A model of the sweep, not a measurement of it: the
+make targets give the real wall time.
 """
 
 from __future__ import annotations
@@ -55,15 +56,15 @@ class Prices:
 
 @dataclass(frozen=True)
 class _Stage:
-    """One stream's stage of a job: its task (for the arithmetic), windows and scenes of each
-    split, and how it trains and is tested."""
+    """One stream's stage of a job: its task (for the arithmetic), the windows of each split
+    and its ego decodes, and how it trains and is tested."""
 
     stream: str
     kind: str
     task: Any
     t_obs: int
     windows: dict[str, int]
-    scenes: dict[str, int | None]  # the ego stream's decodes in each split's pass
+    ego_decodes: dict[str, int | None]  # a box row's ego stream's, in each split's pass
     batch: int
     every: int
     epochs: tuple[int, int]  # (earliest stop, all)
@@ -74,7 +75,7 @@ class _Stage:
         n = self.windows[split]
         if prices.peak_gflops is None:
             return n * modes * prices.mode_ms[self.stream]
-        flops = forecast_flops(self.task, n, modes, self.t_obs, scenes=self.scenes[split])
+        flops = forecast_flops(self.task, n, modes, self.t_obs, scenes=self.ego_decodes[split])
         return flops / prices.peak_gflops / 1e6
 
     def epoch_ms(self, prices: Prices) -> float:
@@ -82,8 +83,8 @@ class _Stage:
         n = self.windows["train"]
         if prices.peak_gflops is None:
             return n / self.batch * prices.step_ms[self.kind]
-        scenes = self.scenes["train"]
-        flops = BACKWARD_FACTOR * forecast_flops(self.task, n, 1, self.t_obs, scenes=scenes)
+        decodes = self.ego_decodes["train"]
+        flops = BACKWARD_FACTOR * forecast_flops(self.task, n, 1, self.t_obs, scenes=decodes)
         return flops / prices.peak_gflops / 1e6
 
     def seconds(self, prices: Prices, earliest: bool) -> tuple[float, float]:
@@ -143,7 +144,7 @@ class _Jobs:
                     task=task,
                     t_obs=int(dm.cfg.t_obs),
                     windows={s: len(dm.sets[s]) for s in SPLITS},
-                    scenes=_ego_decodes(dm, batch, str(cfg.data.train_batches)),
+                    ego_decodes=_ego_decodes(dm, batch, str(cfg.data.train_batches)),
                     batch=batch,
                     every=build.validation_interval(cfg, stream),
                     epochs=(build.earliest_epochs(cfg, stream), build.stage_epochs(cfg, stream)),
