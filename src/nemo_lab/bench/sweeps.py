@@ -20,8 +20,10 @@ log = logging.getLogger(__name__)
 REFERENCE_PEAK_GFLOPS = 92.6  # the README bench's fp32 peak, which the speed targets are set at
 TABLE_SEEDS = 5  # what `make tables` runs (the Makefile's SEEDS, 0-4)
 KITTI_FOLDS = range(4)  # what `make table-kitti` runs: 4 folds x 1 seed
-# The rows whose steps and forecasts price each stage kind and stream
-KINDS = {"ego": "ego/rnn_ae", "box": "rnn_np", "joint": "rnn_ae"}
+# The (row, stream) whose training step prices each stage kind: RNN-AE's ego stage (the one
+# Table I's RNN-AE trains too) and joint stage, RNN-NP's box stage alone; RNN-AE's forecasts
+# price each stream's modes
+KINDS = {"ego": ("rnn_ae", "ego"), "box": ("rnn_np", "box"), "joint": ("rnn_ae", "box")}
 
 
 def _merged(
@@ -49,7 +51,8 @@ def synthetic_projection(
     and ``mode_ms``: one agent's one mode of RNN-AE's ego stream (``ego``: its data module and
     task, measured here) and of its box stream (the 128-agent inference row)."""
     box = next(r for r in report["inference"] if r["agents"] == 128)
-    modes = {"ego": mode_ms(ego[1], ego[0], 128, k, 9), "box": box["batched_ms"] / (128 * k)}
+    ego_dm, ego_task = ego
+    modes = {"ego": mode_ms(ego_task, ego_dm, 128, k, 9), "box": box["batched_ms"] / (128 * k)}
     prices = [Prices(step_ms, modes), *_floors(report["matmul_peak_gflops"])]
     return {
         "mode_ms": {stream: round(ms, 5) for stream, ms in modes.items()},
@@ -60,22 +63,21 @@ def synthetic_projection(
 def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, Any] | str:
     """``make table-kitti`` projected (``sweeps``) with the prices measured on KITTI (``steps``:
     a training step of each kind, its arithmetic and share of the peak; ``mode_ms`` of each
-    stream), or why not (no KITTI data where
-    ``data=kitti`` reads)."""
-    root = Path(row_config("rnn_ae", cache, *KITTI).data.root)
+    stream), or why not (no KITTI data where ``data=kitti`` reads)."""
+    rows = {row for row, _ in KINDS.values()}
+    configs = {row: row_config(row, cache, *KITTI, "data.folds.index=0") for row in rows}
+    root = Path(configs["rnn_ae"].data.root)
     if not root.is_dir():
         return f"skipped: no KITTI data at {root}"
     log.info("bench: KITTI fold 0, training steps and forecasts at profile=kitti")
     peak = report["matmul_peak_gflops"]
-    steps, modes = [], {}
-    for kind, experiment in KINDS.items():
-        cfg = row_config(experiment, cache, *KITTI, "data.folds.index=0")
-        tasks = row_tasks(cfg)
-        dm, task = tasks["ego" if kind == "ego" else "box"]
-        row = bench_training(kind, task, dm, 40)
-        steps.append({**row, **against_peak(row["step_mflop"], row["step_ms"], peak)})
-        if kind == "joint":
-            modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks.items()}
+    tasks = {row: row_tasks(cfg) for row, cfg in configs.items()}
+    steps = []
+    for kind, (row, stream) in KINDS.items():
+        dm, task = tasks[row][stream]
+        step = bench_training(kind, task, dm, 40)
+        steps.append({**step, **against_peak(step["step_mflop"], step["step_ms"], peak)})
+    modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks["rnn_ae"].items()}
     log.info("bench: make table-kitti projected")
     prices = [Prices({r["task"]: r["step_ms"] for r in steps}, modes), *_floors(peak)]
     return {
