@@ -179,3 +179,41 @@ def test_kitti_projection_says_why_not_without_kitti_data(tmp_path, monkeypatch)
     monkeypatch.setenv("NEMO_LAB_KITTI", str(tmp_path / "no_kitti"))
     reason = kitti_projection({"matmul_peak_gflops": 1.0}, str(tmp_path), 10)
     assert reason == f"skipped: no KITTI data at {tmp_path / 'no_kitti'}"
+
+
+@pytest.mark.skipif(not SHARED_KITTI.is_dir(), reason="../shared/data/kitti_tracking absent")
+def test_kitti_batching_prices_a_stage_by_its_share_of_a_step_at_f_times_its_batch(
+    tmp_path, monkeypatch
+):
+    from nemo_lab.bench import sweeps
+
+    monkeypatch.setenv("NEMO_LAB_KITTI", str(SHARED_KITTI))
+    monkeypatch.setattr(projection, "experiments", {1: [], 2: ["rnn_np"]}.get)
+    monkeypatch.setattr(sweeps, "KITTI_FOLDS", [0])
+    monkeypatch.setattr(sweeps, "mode_ms", lambda *args: 0.0)
+    asked = []
+
+    def step(kind, task, dm, steps):  # 10 ms a step and 1 ms a window
+        asked.append((kind, dm.batch_size))
+        ms = 10.0 + dm.batch_size
+        return {"task": kind, "batch": dm.batch_size, "steps": 1, "step_ms": ms, "step_mflop": 1}
+
+    monkeypatch.setattr(sweeps, "bench_training", step)
+    monkeypatch.setattr(sweeps, "against_peak", lambda *args: {})
+    out = sweeps.kitti_projection({"matmul_peak_gflops": 1.0}, str(tmp_path), 10)
+    # profile=kitti: ego batch 32, box 64; each kind alone, then at 4 and 16 times its batch
+    batches = {"ego": 32, "box": 64, "joint": 64}
+    assert asked == [(kind, batches[kind]) for kind in sweeps.KINDS] + [
+        (kind, f * batches[kind]) for kind in sweeps.KINDS for f in sweeps.MEMBERS
+    ]
+    box16 = next(r for r in out["batching"] if (r["task"], r["members"]) == ("box", 16))
+    assert box16["member_ms"] == pytest.approx((10 + 16 * 64) / 16, abs=0.01)
+    assert box16["gain"] == pytest.approx((10 + 64) / box16["member_ms"], abs=0.01)
+    # the batched sweep: rnn_np's box stage at its share of the 16-fold step (no forecast cost)
+    cfg = row_config("rnn_np", str(tmp_path), *projection.KITTI, "data.folds.index=0")
+    steps = len(build.data_module(cfg, "box").sets["train"]) / 64
+    earliest, every_epoch = out["sweeps"]
+    assert earliest["projected_wall_min_16_batched"] == pytest.approx(
+        12 * steps * box16["member_ms"] / 120_000, abs=0.06
+    )
+    assert every_epoch["projected_wall_min"] == pytest.approx(60 * steps * 74 / 120_000, abs=0.06)

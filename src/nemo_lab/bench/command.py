@@ -210,6 +210,9 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
             print("KITTI fold 0 at profile=kitti's sizes, training steps (eager):")
             print(_table(kitti["steps"]))
             print(f"one agent's one forecast mode (ms): {kitti['mode_ms']}\n")
+            print("The same steps at F times the batch (F stages trained as one; member_ms: a")
+            print("stage's share of the step, gain: against the step alone):")
+            print(_table(kitti["batching"]), "\n")
             print("make table-kitti, projected from these figures (and at the arithmetic floor):")
             print(_table(kitti["sweeps"]), "\n")
         else:

@@ -1,7 +1,16 @@
 """The table sweeps projected from a bench run (``bench/projection.py``): ``make tables`` from
 the synthetic world's measured steps and forecasts, ``make table-kitti`` from steps and
 forecasts measured on KITTI's own data (fold 0) at ``profile=kitti``'s sizes; both also at the
-arithmetic floor (the same run's fp32 matmul peak) and at the issue's reference peak."""
+arithmetic floor (the same run's fp32 matmul peak) and at the issue's reference peak.
+
+KITTI's steps are also measured at ``MEMBERS`` times their batch: what one step of that many
+stages trained as one would cost (an ensemble of folds or rows, each kernel that many times
+larger). A true ensemble runs the same operators on tensors as large, its matrix products
+batched over its members' own weights, and updates that many times the weights, so it is not
+expected to be cheaper: a member's share of the step bounds what batching stages can gain, and
+``make table-kitti`` is projected at the largest's shares too. (A joint step's larger batch also
+holds more windows of each scene, whose ego stream it decodes once, so it flatters the joint
+stage's members further.)"""
 
 from __future__ import annotations
 
@@ -14,6 +23,7 @@ from nemo_lab.bench.projection import KITTI, Prices, project_kitti, project_swee
 from nemo_lab.bench.rows import row_config, row_tasks
 from nemo_lab.bench.timing import against_peak
 from nemo_lab.bench.training import bench_training
+from nemo_lab.run.build import train_batch_size
 
 log = logging.getLogger(__name__)
 
@@ -24,16 +34,24 @@ KITTI_FOLDS = range(4)  # what `make table-kitti` runs: 4 folds x 1 seed
 # Table I's RNN-AE trains too) and joint stage, RNN-NP's box stage alone; RNN-AE's forecasts
 # price each stream's modes
 KINDS = {"ego": ("rnn_ae", "ego"), "box": ("rnn_np", "box"), "joint": ("rnn_ae", "box")}
+MEMBERS = (4, 16)  # stages trained as one: each step at that many times the batch
+STEPS = 40  # training steps measured of each kind (fewer where an epoch is shorter)
 
 
 def _merged(
-    measured: list[dict[str, Any]], floor: list[dict[str, Any]], reference: list[dict[str, Any]]
+    measured: list[dict[str, Any]],
+    floor: list[dict[str, Any]],
+    reference: list[dict[str, Any]],
+    batched: list[dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """One row per sweep: its measured projection, at this run's floor and at the reference."""
+    """One row per sweep: its measured projection (and, given, with every training step at a
+    member's share of the largest batched step), at this run's floor and at the reference."""
     rows = []
-    for m, f, r in zip(measured, floor, reference, strict=True):
+    for i, (m, f, r) in enumerate(zip(measured, floor, reference, strict=True)):
         row = {k: v for k, v in m.items() if k != "wall_min"}
         row["projected_wall_min"] = m["wall_min"]
+        if batched is not None:
+            row[f"projected_wall_min_{MEMBERS[-1]}_batched"] = batched[i]["wall_min"]
         row["floor_wall_min"] = f["wall_min"]
         row[f"floor_wall_min_at_{REFERENCE_PEAK_GFLOPS}"] = r["wall_min"]
         rows.append(row)
@@ -75,13 +93,54 @@ def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, An
     steps = []
     for kind, (row, stream) in KINDS.items():
         dm, task = tasks[row][stream]
-        step = bench_training(kind, task, dm, 40)
+        step = bench_training(kind, task, dm, STEPS)
         steps.append({**step, **against_peak(step["step_mflop"], step["step_ms"], peak)})
     modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks["rnn_ae"].items()}
+    batching = _batching(configs, {r["task"]: r["step_ms"] for r in steps}, cache, peak)
     log.info("bench: make table-kitti projected")
-    prices = [Prices({r["task"]: r["step_ms"] for r in steps}, modes), *_floors(peak)]
+    largest = {r["task"]: r["member_ms"] for r in batching if r["members"] == MEMBERS[-1]}
+    prices = [
+        Prices({r["task"]: r["step_ms"] for r in steps}, modes),
+        *_floors(peak),
+        Prices(largest, modes),
+    ]
+    measured, floor, reference, batched = project_kitti(cache, prices, KITTI_FOLDS)
     return {
         "steps": steps,
         "mode_ms": {stream: round(ms, 5) for stream, ms in modes.items()},
-        "sweeps": _merged(*project_kitti(cache, prices, KITTI_FOLDS)),
+        "batching": batching,
+        "sweeps": _merged(measured, floor, reference, batched),
     }
+
+
+def _batching(
+    configs: dict[str, Any], alone_ms: dict[str, float], cache: str, peak: float
+) -> list[dict[str, Any]]:
+    """Each kind's step at ``MEMBERS`` times its batch: the whole step (``step_ms``), a member's
+    share (``member_ms``: one batch's worth of it), its gain over the step alone (``alone_ms``,
+    measured before in the same run) and the step's share of the peak."""
+    rows = []
+    for kind, (row, stream) in KINDS.items():
+        batch = train_batch_size(configs[row], stream)
+        for members in MEMBERS:
+            log.info("bench: KITTI %s step, %d stages as one", kind, members)
+            cfg = row_config(
+                row, cache, *KITTI, "data.folds.index=0", f"{stream}.batch_size={members * batch}"
+            )
+            dm, task = row_tasks(cfg)[stream]
+            step = bench_training(kind, task, dm, STEPS)
+            # a member's share: the epoch's last batch may be short (the mean batch, not F x B)
+            member_ms = step["step_ms"] * batch / step["batch"]
+            rows.append(
+                {
+                    "task": kind,
+                    "members": members,
+                    "batch": step["batch"],
+                    "steps": step["steps"],
+                    "step_ms": step["step_ms"],
+                    "member_ms": round(member_ms, 2),
+                    "gain": round(alone_ms[kind] / member_ms, 2),
+                    **against_peak(step["step_mflop"], step["step_ms"], peak),
+                }
+            )
+    return rows
