@@ -140,6 +140,7 @@ def _batching(
                     "step_ms": step["step_ms"],
                     "member_ms": round(member_ms, 2),
                     "gain": round(alone_ms[kind] / member_ms, 2),
+                    "step_mflop": step["step_mflop"],
                     **against_peak(step["step_mflop"], step["step_ms"], peak),
                 }
             )
