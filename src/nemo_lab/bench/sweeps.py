@@ -81,7 +81,8 @@ def synthetic_projection(
 def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, Any] | str:
     """``make table-kitti`` projected (``sweeps``) with the prices measured on KITTI (``steps``:
     a training step of each kind, its arithmetic and share of the peak; ``mode_ms`` of each
-    stream), or why not (no KITTI data where ``data=kitti`` reads)."""
+    stream; ``batching``: the steps at ``MEMBERS`` times their batch), or why not (no KITTI
+    data where ``data=kitti`` reads)."""
     rows = {row for row, _ in KINDS.values()}
     configs = {row: row_config(row, cache, *KITTI, "data.folds.index=0") for row in rows}
     root = Path(configs["rnn_ae"].data.root)
