@@ -206,14 +206,16 @@ def test_kitti_batching_prices_a_stage_by_its_share_of_a_step_at_f_times_its_bat
     assert asked == [(kind, batches[kind]) for kind in sweeps.KINDS] + [
         (kind, f * batches[kind]) for kind in sweeps.KINDS for f in sweeps.MEMBERS
     ]
-    box16 = next(r for r in out["batching"] if (r["task"], r["members"]) == ("box", 16))
-    assert box16["member_ms"] == pytest.approx((10 + 16 * 64) / 16, abs=0.01)
-    assert box16["gain"] == pytest.approx((10 + 64) / box16["member_ms"], abs=0.01)
-    # the batched sweep: rnn_np's box stage at its share of the 16-fold step (no forecast cost)
+    box = {r["members"]: r for r in out["batching"] if r["task"] == "box"}
+    assert box[16]["member_ms"] == pytest.approx((10 + 16 * 64) / 16, abs=0.01)
+    assert box[16]["gain"] == pytest.approx((10 + 64) / box[16]["member_ms"], abs=0.01)
+    # each batched sweep: rnn_np's box stage at its share of that step (no forecast cost)
     cfg = row_config("rnn_np", str(tmp_path), *projection.KITTI, "data.folds.index=0")
     steps = len(build.data_module(cfg, "box").sets["train"]) / 64
     earliest, every_epoch = out["sweeps"]
-    assert earliest["projected_wall_min_16_batched"] == pytest.approx(
-        12 * steps * box16["member_ms"] / 120_000, abs=0.06
-    )
+    for members in sweeps.MEMBERS:
+        assert earliest[f"projected_wall_min_{members}_batched"] == pytest.approx(
+            12 * steps * box[members]["member_ms"] / 120_000, abs=0.06
+        )
     assert every_epoch["projected_wall_min"] == pytest.approx(60 * steps * 74 / 120_000, abs=0.06)
+    assert earliest["forecasts_wall_min"] == every_epoch["forecasts_wall_min"] == 0.0

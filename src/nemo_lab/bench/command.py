@@ -213,7 +213,8 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
             print("The same steps at F times the batch (F stages trained as one; member_ms: a")
             print("stage's share of the step, gain: against the step alone):")
             print(_table(kitti["batching"]), "\n")
-            print("make table-kitti, projected from these figures (and at the arithmetic floor):")
+            print("make table-kitti, projected from these figures (F_batched: every training step")
+            print("at its F-fold share; forecasts: training free; and at the arithmetic floor):")
             print(_table(kitti["sweeps"]), "\n")
         else:
             print(f"make table-kitti projection: {kitti}\n")

@@ -8,9 +8,11 @@ stages trained as one would cost (an ensemble of folds or rows, each kernel that
 larger). A true ensemble runs the same operators on tensors as large, its matrix products
 batched over its members' own weights, and updates that many times the weights, so it is not
 expected to be cheaper: a member's share of the step bounds what batching stages can gain, and
-``make table-kitti`` is projected at the largest's shares too. (A joint step's larger batch also
-holds more windows of each scene, whose ego stream it decodes once, so it flatters the joint
-stage's members further.)"""
+``make table-kitti`` is projected at each ``MEMBERS``' shares too (4: the sweep's folds, the
+identical stages it trains, a fold ensemble), and with training free (``forecasts_wall_min``:
+its validation, calibration and test forecasts alone, which no batching of training saves).
+(A joint step's larger batch also holds more windows of each scene, whose ego stream it decodes
+once, so it flatters the joint stage's members further.)"""
 
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ KITTI_FOLDS = range(4)  # what `make table-kitti` runs: 4 folds x 1 seed
 # Table I's RNN-AE trains too) and joint stage, RNN-NP's box stage alone; RNN-AE's forecasts
 # price each stream's modes
 KINDS = {"ego": ("rnn_ae", "ego"), "box": ("rnn_np", "box"), "joint": ("rnn_ae", "box")}
-MEMBERS = (4, 16)  # stages trained as one: each step at that many times the batch
+MEMBERS = (4, 16)  # stages trained as one (4: the sweep's folds): each step at F x its batch
 STEPS = 40  # training steps measured of each kind (fewer where an epoch is shorter)
 
 
@@ -42,16 +44,20 @@ def _merged(
     measured: list[dict[str, Any]],
     floor: list[dict[str, Any]],
     reference: list[dict[str, Any]],
-    batched: list[dict[str, Any]] | None = None,
+    batched: dict[int, list[dict[str, Any]]] | None = None,
+    forecasts: list[dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """One row per sweep: its measured projection (and, given, with every training step at a
-    member's share of the largest batched step), at this run's floor and at the reference."""
+    member's share of each batched step, and with training free: its forecasts alone), at this
+    run's floor and at the reference."""
     rows = []
     for i, (m, f, r) in enumerate(zip(measured, floor, reference, strict=True)):
         row = {k: v for k, v in m.items() if k != "wall_min"}
         row["projected_wall_min"] = m["wall_min"]
-        if batched is not None:
-            row[f"projected_wall_min_{MEMBERS[-1]}_batched"] = batched[i]["wall_min"]
+        for members, projected in (batched or {}).items():
+            row[f"projected_wall_min_{members}_batched"] = projected[i]["wall_min"]
+        if forecasts is not None:
+            row["forecasts_wall_min"] = forecasts[i]["wall_min"]
         row["floor_wall_min"] = f["wall_min"]
         row[f"floor_wall_min_at_{REFERENCE_PEAK_GFLOPS}"] = r["wall_min"]
         rows.append(row)
@@ -99,18 +105,24 @@ def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, An
     modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks["rnn_ae"].items()}
     batching = _batching(configs, {r["task"]: r["step_ms"] for r in steps}, cache, peak)
     log.info("bench: make table-kitti projected")
-    largest = {r["task"]: r["member_ms"] for r in batching if r["members"] == MEMBERS[-1]}
+    shares = [
+        Prices({r["task"]: r["member_ms"] for r in batching if r["members"] == members}, modes)
+        for members in MEMBERS
+    ]
     prices = [
         Prices({r["task"]: r["step_ms"] for r in steps}, modes),
         *_floors(peak),
-        Prices(largest, modes),
+        *shares,
+        Prices({r["task"]: 0.0 for r in steps}, modes),  # training free: what it cannot save
     ]
-    measured, floor, reference, batched = project_kitti(cache, prices, KITTI_FOLDS)
+    measured, floor, reference, *batched, forecasts = project_kitti(cache, prices, KITTI_FOLDS)
     return {
         "steps": steps,
         "mode_ms": {stream: round(ms, 5) for stream, ms in modes.items()},
         "batching": batching,
-        "sweeps": _merged(measured, floor, reference, batched),
+        "sweeps": _merged(
+            measured, floor, reference, dict(zip(MEMBERS, batched, strict=True)), forecasts
+        ),
     }
 
 
