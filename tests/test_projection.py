@@ -192,23 +192,24 @@ def test_kitti_batching_prices_a_stage_by_its_share_of_a_step_at_f_times_its_bat
     monkeypatch.setattr(sweeps, "KITTI_FOLDS", [0])
     monkeypatch.setattr(sweeps, "mode_ms", lambda *args: 0.0)
     asked = []
+    drift = [1.0, 3.0, 2.0]  # the machine's speed in each pass: the median pass is the last
 
-    def step(kind, task, dm, steps):  # 10 ms a step and 1 ms a window
-        asked.append((kind, dm.batch_size))
-        ms = 10.0 + dm.batch_size
+    def step(kind, task, dm, steps, repeats):  # 10 ms a step and 1 ms a window, times the drift
+        asked.append((kind, dm.batch_size, repeats))
+        ms = (10.0 + dm.batch_size) * drift[(len(asked) - 1) // 9]  # 9 steps a pass
         return {"task": kind, "batch": dm.batch_size, "steps": 1, "step_ms": ms, "step_mflop": 1}
 
     monkeypatch.setattr(sweeps, "bench_training", step)
     monkeypatch.setattr(sweeps, "against_peak", lambda *args: {})
     out = sweeps.kitti_projection({"matmul_peak_gflops": 1.0}, str(tmp_path), 10)
-    # profile=kitti: ego batch 32, box 64; each kind alone, then at 4 and 16 times its batch
+    # profile=kitti: ego batch 32, box 64; each pass times each kind alone, then at 4 and 16
+    # times its batch, once each
     batches = {"ego": 32, "box": 64, "joint": 64}
-    assert asked == [(kind, batches[kind]) for kind in sweeps.KINDS] + [
-        (kind, f * batches[kind]) for kind in sweeps.KINDS for f in sweeps.MEMBERS
-    ]
+    one_pass = [(kind, f * batches[kind], 1) for kind in sweeps.KINDS for f in (1, *sweeps.MEMBERS)]
+    assert asked == one_pass * sweeps.ROUNDS
     box = {r["members"]: r for r in out["batching"] if r["task"] == "box"}
-    assert box[16]["member_ms"] == pytest.approx((10 + 16 * 64) / 16, abs=0.01)
-    assert box[16]["gain"] == pytest.approx((10 + 64) / box[16]["member_ms"], abs=0.01)
+    assert box[16]["member_ms"] == pytest.approx(2 * (10 + 16 * 64) / 16, abs=0.01)
+    assert box[16]["gain"] == pytest.approx(2 * (10 + 64) / box[16]["member_ms"], abs=0.01)
     # each batched sweep: rnn_np's box stage at its share of that step (no forecast cost)
     cfg = row_config("rnn_np", str(tmp_path), *projection.KITTI, "data.folds.index=0")
     steps = len(build.data_module(cfg, "box").sets["train"]) / 64
@@ -217,5 +218,7 @@ def test_kitti_batching_prices_a_stage_by_its_share_of_a_step_at_f_times_its_bat
         assert earliest[f"projected_wall_min_{members}_batched"] == pytest.approx(
             12 * steps * box[members]["member_ms"] / 120_000, abs=0.06
         )
-    assert every_epoch["projected_wall_min"] == pytest.approx(60 * steps * 74 / 120_000, abs=0.06)
+    assert every_epoch["projected_wall_min"] == pytest.approx(
+        60 * steps * 2 * 74 / 120_000, abs=0.06
+    )
     assert earliest["forecasts_wall_min"] == every_epoch["forecasts_wall_min"] == 0.0

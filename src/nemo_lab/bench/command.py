@@ -211,7 +211,7 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
             print(_table(kitti["steps"]))
             print(f"one agent's one forecast mode (ms): {kitti['mode_ms']}\n")
             print("The same steps at F times the batch (F stages trained as one; member_ms: a")
-            print("stage's share of the step, gain: against the step alone):")
+            print("stage's share of the step, gain: against the step alone, timed in turn):")
             print(_table(kitti["batching"]), "\n")
             print("make table-kitti, projected from these figures (F_batched: every training step")
             print("at its F-fold share; forecasts: training free; and at the arithmetic floor):")

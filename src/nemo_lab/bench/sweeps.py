@@ -3,9 +3,10 @@ the synthetic world's measured steps and forecasts, ``make table-kitti`` from st
 forecasts measured on KITTI's own data (fold 0) at ``profile=kitti``'s sizes; both also at the
 arithmetic floor (the same run's fp32 matmul peak) and at the issue's reference peak.
 
-KITTI's steps are also measured at ``MEMBERS`` times their batch: what one step of that many
-stages trained as one would cost (an ensemble of folds or rows, each kernel that many times
-larger). A true ensemble runs the same operators on tensors as large, its matrix products
+KITTI's steps are also measured at ``MEMBERS`` times their batch, in turn with the steps alone
+(``ROUNDS`` passes over all of them: this machine's speed drifts over minutes): what one step of
+that many stages trained as one would cost (an ensemble of folds or rows, each kernel that many
+times larger). A true ensemble runs the same operators on tensors as large, its matrix products
 batched over its members' own weights, and updates that many times the weights, so it is not
 expected to be cheaper: a member's share of the step bounds what batching stages can gain, and
 ``make table-kitti`` is projected at each ``MEMBERS``' shares too (4: the sweep's folds, the
@@ -38,6 +39,7 @@ KITTI_FOLDS = range(4)  # what `make table-kitti` runs: 4 folds x 1 seed
 KINDS = {"ego": ("rnn_ae", "ego"), "box": ("rnn_np", "box"), "joint": ("rnn_ae", "box")}
 MEMBERS = (4, 16)  # stages trained as one (4: the sweep's folds): each step at F x its batch
 STEPS = 40  # training steps measured of each kind (fewer where an epoch is shorter)
+ROUNDS = 3  # passes over every step measured (the median pass is kept)
 
 
 def _merged(
@@ -97,13 +99,14 @@ def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, An
     log.info("bench: KITTI fold 0, training steps and forecasts at profile=kitti")
     peak = report["matmul_peak_gflops"]
     tasks = {row: row_tasks(cfg) for row, cfg in configs.items()}
-    steps = []
-    for kind, (row, stream) in KINDS.items():
-        dm, task = tasks[row][stream]
-        step = bench_training(kind, task, dm, STEPS)
-        steps.append({**step, **against_peak(step["step_mflop"], step["step_ms"], peak)})
+    measured = _interleaved(configs, tasks, cache)
+    steps = [
+        {**step, **against_peak(step["step_mflop"], step["step_ms"], peak)}
+        for (_, members), step in measured.items()
+        if members == 1
+    ]
     modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks["rnn_ae"].items()}
-    batching = _batching(configs, {r["task"]: r["step_ms"] for r in steps}, cache, peak)
+    batching = _batching(measured, peak)
     log.info("bench: make table-kitti projected")
     shares = [
         Prices({r["task"]: r["member_ms"] for r in batching if r["members"] == members}, modes)
@@ -126,35 +129,53 @@ def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, An
     }
 
 
-def _batching(
-    configs: dict[str, Any], alone_ms: dict[str, float], cache: str, peak: float
-) -> list[dict[str, Any]]:
-    """Each kind's step at ``MEMBERS`` times its batch: the whole step (``step_ms``), a member's
-    share (``member_ms``: one batch's worth of it), its gain over the step alone (``alone_ms``,
-    measured before in the same run) and the step's share of the peak."""
-    rows = []
+def _interleaved(
+    configs: dict[str, Any], tasks: dict[str, Any], cache: str
+) -> dict[tuple[str, int], dict[str, Any]]:
+    """Each kind's training step alone (``tasks``: its row's streams) and at ``MEMBERS`` times
+    its batch, keyed (kind, members): ``ROUNDS`` passes, each measuring every step once in
+    turn, so the machine's drift over the minutes this takes hits the steps alike; each
+    step's median pass."""
+    built = {}
     for kind, (row, stream) in KINDS.items():
+        built[kind, 1] = tasks[row][stream]
         batch = train_batch_size(configs[row], stream)
         for members in MEMBERS:
-            log.info("bench: KITTI %s step, %d stages as one", kind, members)
-            cfg = row_config(
-                row, cache, *KITTI, "data.folds.index=0", f"{stream}.batch_size={members * batch}"
-            )
-            dm, task = row_tasks(cfg)[stream]
-            step = bench_training(kind, task, dm, STEPS)
-            # a member's share: the epoch's last batch may be short (the mean batch, not F x B)
-            member_ms = step["step_ms"] * batch / step["batch"]
-            rows.append(
-                {
-                    "task": kind,
-                    "members": members,
-                    "batch": step["batch"],
-                    "steps": step["steps"],
-                    "step_ms": step["step_ms"],
-                    "member_ms": round(member_ms, 2),
-                    "gain": round(alone_ms[kind] / member_ms, 2),
-                    "step_mflop": step["step_mflop"],
-                    **against_peak(step["step_mflop"], step["step_ms"], peak),
-                }
-            )
+            override = f"{stream}.batch_size={members * batch}"
+            cfg = row_config(row, cache, *KITTI, "data.folds.index=0", override)
+            built[kind, members] = row_tasks(cfg)[stream]
+    passes: dict[tuple[str, int], list[dict[str, Any]]] = {key: [] for key in built}
+    for i in range(ROUNDS):
+        log.info("bench: KITTI training steps alone and %s stages as one, pass %d", MEMBERS, i + 1)
+        for (kind, members), (dm, task) in built.items():
+            passes[kind, members].append(bench_training(kind, task, dm, STEPS, repeats=1))
+    return {
+        key: sorted(runs, key=lambda r: r["step_ms"])[ROUNDS // 2] for key, runs in passes.items()
+    }
+
+
+def _batching(measured: dict[tuple[str, int], dict[str, Any]], peak: float) -> list[dict[str, Any]]:
+    """Each kind's step at ``MEMBERS`` times its batch: the whole step (``step_ms``), a member's
+    share (``member_ms``: one batch's worth of it), its gain over the step alone (measured in
+    the same passes) and the step's share of the peak."""
+    rows = []
+    for (kind, members), step in measured.items():
+        if members == 1:
+            continue
+        alone = measured[kind, 1]
+        # a member's share: the epoch's last batch may be short (the mean batch, not F x B)
+        member_ms = step["step_ms"] * alone["batch"] / step["batch"]
+        rows.append(
+            {
+                "task": kind,
+                "members": members,
+                "batch": step["batch"],
+                "steps": step["steps"],
+                "step_ms": step["step_ms"],
+                "member_ms": round(member_ms, 2),
+                "gain": round(alone["step_ms"] / member_ms, 2),
+                "step_mflop": step["step_mflop"],
+                **against_peak(step["step_mflop"], step["step_ms"], peak),
+            }
+        )
     return rows

@@ -18,8 +18,11 @@ from nemo_lab.bench.timing import median_ms
 BACKWARD_FACTOR = 3
 
 
-def bench_training(name: str, task: Any, dm: Any, steps: int, bf16: bool = False) -> dict[str, Any]:
-    """``bf16``: the forward under bfloat16 autocast (the backward follows its dtypes)."""
+def bench_training(
+    name: str, task: Any, dm: Any, steps: int, bf16: bool = False, repeats: int = 3
+) -> dict[str, Any]:
+    """``bf16``: the forward under bfloat16 autocast (the backward follows its dtypes);
+    ``repeats``: the passes timed after one of warm-up (their median)."""
     task.train()
     optimizer = task.configure_optimizers()["optimizer"]
     task.log = lambda *args, **kwargs: None  # outside a Trainer: nothing to log to
@@ -40,8 +43,8 @@ def bench_training(name: str, task: Any, dm: Any, steps: int, bf16: bool = False
             if i + 1 >= steps:
                 break
 
-    fetch = median_ms(fetch_all, 3, warmup=1)
-    total = median_ms(train_all, 3, warmup=1)
+    fetch = median_ms(fetch_all, repeats, warmup=1)
+    total = median_ms(train_all, repeats, warmup=1)
     batches = list(itertools.islice(loader, steps))  # the same batches each pass: one epoch's
     sizes = [len(b) for b in batches]
     scenes = [_scenes(b) for b in batches]
