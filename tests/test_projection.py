@@ -193,10 +193,11 @@ def test_kitti_batching_prices_a_stage_by_its_share_of_a_step_at_f_times_its_bat
     monkeypatch.setattr(sweeps, "mode_ms", lambda *args: 0.0)
     asked = []
     drift = [1.0, 3.0, 2.0]  # the machine's speed in each pass: the median pass is the last
+    per_pass = len(sweeps.KINDS) * (1 + len(sweeps.MEMBERS))  # each kind alone and batched
 
     def step(kind, task, dm, steps, repeats):  # 10 ms a step and 1 ms a window, times the drift
         asked.append((kind, dm.batch_size, repeats))
-        ms = (10.0 + dm.batch_size) * drift[(len(asked) - 1) // 9]  # 9 steps a pass
+        ms = (10.0 + dm.batch_size) * drift[(len(asked) - 1) // per_pass]
         return {"task": kind, "batch": dm.batch_size, "steps": 1, "step_ms": ms, "step_mflop": 1}
 
     monkeypatch.setattr(sweeps, "bench_training", step)

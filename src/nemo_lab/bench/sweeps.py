@@ -99,14 +99,14 @@ def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, An
     log.info("bench: KITTI fold 0, training steps and forecasts at profile=kitti")
     peak = report["matmul_peak_gflops"]
     tasks = {row: row_tasks(cfg) for row, cfg in configs.items()}
-    measured = _interleaved(configs, tasks, cache)
+    timed = _interleaved(configs, tasks, cache)
     steps = [
         {**step, **against_peak(step["step_mflop"], step["step_ms"], peak)}
-        for (_, members), step in measured.items()
+        for (_, members), step in timed.items()
         if members == 1
     ]
     modes = {stream: mode_ms(t, d, 128, k, 9) for stream, (d, t) in tasks["rnn_ae"].items()}
-    batching = _batching(measured, peak)
+    batching = _batching(timed, peak)
     log.info("bench: make table-kitti projected")
     shares = [
         Prices({r["task"]: r["member_ms"] for r in batching if r["members"] == members}, modes)
@@ -154,15 +154,15 @@ def _interleaved(
     }
 
 
-def _batching(measured: dict[tuple[str, int], dict[str, Any]], peak: float) -> list[dict[str, Any]]:
+def _batching(timed: dict[tuple[str, int], dict[str, Any]], peak: float) -> list[dict[str, Any]]:
     """Each kind's step at ``MEMBERS`` times its batch: the whole step (``step_ms``), a member's
     share (``member_ms``: one batch's worth of it), its gain over the step alone (measured in
     the same passes) and the step's share of the peak."""
     rows = []
-    for (kind, members), step in measured.items():
+    for (kind, members), step in timed.items():
         if members == 1:
             continue
-        alone = measured[kind, 1]
+        alone = timed[kind, 1]
         # a member's share: the epoch's last batch may be short (the mean batch, not F x B)
         member_ms = step["step_ms"] * alone["batch"] / step["batch"]
         rows.append(
