@@ -21,6 +21,7 @@ from nemo_lab.bench.timing import against_peak, matmul_peak_gflops, median_ms, p
 from nemo_lab.bench.training import bench_training
 from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.files import atomic_write_json, writable_output
+from nemo_lab.core.runfolder import git_revision
 
 log = logging.getLogger(__name__)
 
@@ -108,6 +109,7 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
         "threads": torch.get_num_threads(),
         "cpu": _cpu(),
         "python": platform.python_version(),
+        "revision": git_revision(),  # None for an installed package, -dirty for changed sources
         "matmul_peak_gflops": round(matmul_peak_gflops(), 2),
         "matmul_peak_bf16_gflops": round(matmul_peak_gflops(dtype=torch.bfloat16), 2),
     }
@@ -157,6 +159,8 @@ def measure(quick: bool, compiled: bool) -> dict[str, Any]:
     report["data"] = bench_data(quick)
     report["flow"] = bench_flow(1 if quick else 3)
     report["peak_rss_mb"] = peak_rss_mb()
+    # read again at the end: the shares above use the start's; this machine's drifts over a run
+    report["matmul_peak_gflops_end"] = round(matmul_peak_gflops(), 2)
     return report
 
 
@@ -184,6 +188,7 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
         torch.set_num_threads(threads)
     report = measure(quick, compile)
     print(f"torch {report['torch']}, {report['threads']} threads, {report['cpu']}")
+    print(f"revision {report['revision']}")
     print(
         f"matmul peak (1024^3): fp32 {report['matmul_peak_gflops']} GFLOP/s, "
         f"bf16 {report['matmul_peak_bf16_gflops']} GFLOP/s\n"
@@ -224,6 +229,7 @@ def bench_command(json: str | None, quick: bool, compile: bool, threads: int) ->
     for row in report["data"]:
         print("  " + ", ".join(f"{k}={v}" for k, v in row.items()))
     print(f"\npeak memory (RSS): {report['peak_rss_mb']} MB")
+    print(f"fp32 matmul peak at the end: {report['matmul_peak_gflops_end']} GFLOP/s")
     if json:
         atomic_write_json(json, report)
     return 0
