@@ -5,7 +5,7 @@ ARGS ?=
 
 SEEDS ?= 0,1,2,3,4
 # KITTI: every row on each sequence fold (test on the fold, validate on the next, train on the
-# rest); one seed a fold: `make table-kitti` took 60.4 min on 2 cores at 2bb04dd, alone on the
+# rest); one seed a fold: `make table-kitti` took 55.6 min on 2 cores at 6bfa8f3, alone on the
 # machine (KITTI_FOLDS=0,1 halves it). `make tables` (5 seeds): 87.3 min at a9c8e54.
 KITTI_FOLDS ?= 0,1,2,3
 KITTI_SEEDS ?= 0
