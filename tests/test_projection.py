@@ -11,7 +11,7 @@ import lightning as L
 import pytest
 import torch
 
-from nemo_lab.bench import projection
+from nemo_lab.bench import projection, sweeps
 from nemo_lab.bench.inference import forecast_flops
 from nemo_lab.bench.projection import Prices, project_kitti, project_sweeps
 from nemo_lab.bench.rows import row_config
@@ -165,7 +165,7 @@ def test_kitti_projection_runs_box_stages_from_their_earliest_stop_to_all_epochs
     prices = [Prices({"box": 1000.0}, {"box": 0.0})]
     earliest, every_epoch = project_kitti(str(tmp_path), prices, folds=[0], jobs=1)[0]
     assert (earliest["epochs"], every_epoch["epochs"]) == ("earliest stops", "all")
-    cfg = row_config("rnn_np", str(tmp_path), *projection.KITTI, "data.folds.index=0")
+    cfg = row_config("rnn_np", str(tmp_path), *sweeps.FOLD_0)
     steps = len(build.data_module(cfg, "box").sets["train"]) / build.train_batch_size(cfg, "box")
     # profile=kitti: validated every 4th epoch, patience 8 epochs (2 validations): 12 of 60
     assert (build.earliest_epochs(cfg, "box"), build.stage_epochs(cfg, "box")) == (12, 60)
@@ -185,8 +185,6 @@ def test_kitti_projection_says_why_not_without_kitti_data(tmp_path, monkeypatch)
 def test_kitti_batching_prices_a_stage_by_its_share_of_a_step_at_f_times_its_batch(
     tmp_path, monkeypatch
 ):
-    from nemo_lab.bench import sweeps
-
     monkeypatch.setenv("NEMO_LAB_KITTI", str(SHARED_KITTI))
     monkeypatch.setattr(projection, "experiments", {1: [], 2: ["rnn_np"]}.get)
     monkeypatch.setattr(sweeps, "KITTI_FOLDS", [0])
@@ -212,7 +210,7 @@ def test_kitti_batching_prices_a_stage_by_its_share_of_a_step_at_f_times_its_bat
     assert box[16]["member_ms"] == pytest.approx(2 * (10 + 16 * 64) / 16, abs=0.01)
     assert box[16]["gain"] == pytest.approx(2 * (10 + 64) / box[16]["member_ms"], abs=0.01)
     # each batched sweep: rnn_np's box stage at its share of that step (no forecast cost)
-    cfg = row_config("rnn_np", str(tmp_path), *projection.KITTI, "data.folds.index=0")
+    cfg = row_config("rnn_np", str(tmp_path), *sweeps.FOLD_0)
     steps = len(build.data_module(cfg, "box").sets["train"]) / 64
     earliest, every_epoch = out["sweeps"]
     for members in sweeps.MEMBERS:

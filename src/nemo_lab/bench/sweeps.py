@@ -40,6 +40,7 @@ KINDS = {"ego": ("rnn_ae", "ego"), "box": ("rnn_np", "box"), "joint": ("rnn_ae",
 MEMBERS = (4, 16)  # stages trained as one (4: the sweep's folds): each step at F x its batch
 STEPS = 40  # training steps measured of each kind (fewer where an epoch is shorter)
 ROUNDS = 3  # passes over every step measured (the median pass is kept)
+FOLD_0 = (*KITTI, "data.folds.index=0")  # the fold whose steps and forecasts price the sweep
 
 
 def _merged(
@@ -92,7 +93,7 @@ def kitti_projection(report: dict[str, Any], cache: str, k: int) -> dict[str, An
     stream; ``batching``: the steps at ``MEMBERS`` times their batch), or why not (no KITTI
     data where ``data=kitti`` reads)."""
     rows = {row for row, _ in KINDS.values()}
-    configs = {row: row_config(row, cache, *KITTI, "data.folds.index=0") for row in rows}
+    configs = {row: row_config(row, cache, *FOLD_0) for row in rows}
     root = Path(configs["rnn_ae"].data.root)
     if not root.is_dir():
         return f"skipped: no KITTI data at {root}"
@@ -142,7 +143,7 @@ def _interleaved(
         batch = train_batch_size(configs[row], stream)
         for members in MEMBERS:
             override = f"{stream}.batch_size={members * batch}"
-            cfg = row_config(row, cache, *KITTI, "data.folds.index=0", override)
+            cfg = row_config(row, cache, *FOLD_0, override)
             built[kind, members] = row_tasks(cfg)[stream]
     passes: dict[tuple[str, int], list[dict[str, Any]]] = {key: [] for key in built}
     for i in range(ROUNDS):
