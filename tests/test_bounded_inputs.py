@@ -29,7 +29,7 @@ from nemo_lab.data.sources.store import read_dataset, write_dataset
 from nemo_lab.data.sources.tables import read_imu_csv, read_tracks_csv
 from nemo_lab.data.video import frame_files, read_frames
 from tests.cli import run_nemo_lab
-from tests.kitti_fixtures import write_official
+from tests.kitti_fixtures import write_derived, write_official
 
 ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
     f"{chr(98 + i)}: &{chr(98 + i)} [*{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, "
@@ -235,6 +235,31 @@ def test_a_gps_jump_is_refused_as_an_impossible_speed(tmp_path):
     rows[20][0] = repr(float(rows[20][0]) + 0.01)  # 1 km north in a tenth of a second
     path.write_text("\n".join(" ".join(r) for r in rows) + "\n")
     with pytest.raises(DataError, match=r"0000\.txt: speed: .* m/s at frame 20"):
+        read_kitti(root, KittiConfig(images=False))
+
+
+# A pose's R as a corrupted, scaled or mirrored file gives it: yaw from atan2 of such a matrix
+# is a number, and the ORB motion inverts it (a zero matrix: LinAlgError), so each is named.
+_NOT_ROTATIONS = {
+    "zero": lambda r: np.zeros((3, 3)),
+    "scaled": lambda r: 2.0 * r,
+    "mirrored": lambda r: r @ np.diag([1.0, -1.0, 1.0]),
+}
+
+
+@pytest.mark.parametrize("folder", ["poses_oxts", "poses_orbslam3"])
+@pytest.mark.parametrize("damage", sorted(_NOT_ROTATIONS))
+def test_a_pose_whose_matrix_is_no_rotation_is_named_by_line(tmp_path, folder, damage):
+    root = write_derived(tmp_path / "kitti", {0: 35})
+    path = root / folder / "0000.txt"
+    rows = [
+        np.array(line.split(), dtype=float).reshape(3, 4)
+        for line in path.read_text().split("\n")
+        if line
+    ]
+    rows[12][:, :3] = _NOT_ROTATIONS[damage](rows[12][:, :3])
+    path.write_text("".join(" ".join(f"{v:.9g}" for v in r.reshape(-1)) + "\n" for r in rows))
+    with pytest.raises(DataError, match=r"0000\.txt:13: poses: R = .* is not a rotation"):
         read_kitti(root, KittiConfig(images=False))
 
 

@@ -279,6 +279,16 @@ def test_our_layout_rejects_bad_values_naming_file_and_field(tmp_path, case):
     assert Path(file).name in str(err.value) and f": {field}:" in str(err.value), str(err.value)
 
 
+def test_a_track_without_the_flow_its_manifest_promises_is_refused_or_dropped(tmp_path):
+    """Else every row would train without flow, as if the dataset had none."""
+    root = write_dataset(tmp_path / "ds", [_recording(), _recording("v1")])
+    _rewrite(root / "v1" / "tracks" / "t0.npz", flow=None)
+    with pytest.raises(DataError, match=r"v1/tracks/t0\.npz: flow: missing"):
+        read_dataset(root)
+    kept = read_dataset(root, drop_bad_tracks=True)
+    assert kept.has_flow and len(kept.dropped) == 1
+
+
 MANIFESTS = {
     "image size of the wrong type": ({"image_size": "1920x1200"}, "image_size"),
     "image size of the wrong shape": ({"image_size": [1920]}, "image_size"),
@@ -290,6 +300,9 @@ MANIFESTS = {
         "counts.tracks",
     ),
     "not an object": ([1, 2], "file"),
+    # Read as x1 y1 x2 y2 whatever they say, such boxes would be wrong without a word.
+    "boxes of another format": ({"bbox_format": "xywh_px"}, "bbox_format"),
+    "a flow flag as text": ({"has_flow": "false"}, "has_flow"),
 }
 
 

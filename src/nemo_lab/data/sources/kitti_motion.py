@@ -31,6 +31,9 @@ from nemo_lab.core.geometry import wrap_angle
 EARTH_RADIUS_M = 6378137.0  # the devkit's Mercator radius
 OXTS_COLUMNS = 30
 STANDSTILL_M = 0.01
+# How far a pose's R may be from a rotation: |R^T R - I| per entry (the shipped files, printed
+# to 6 decimals, are within 1e-6; a corrupted or scaled matrix is off by far more).
+ROTATION_TOLERANCE = 1e-2
 
 
 def _table(path: Path, columns: int, what: str) -> np.ndarray:
@@ -55,11 +58,29 @@ def _table(path: Path, columns: int, what: str) -> np.ndarray:
 
 
 def read_pose_file(path: Path) -> np.ndarray:
-    """(N, 4, 4) homogeneous poses from a file of 12 numbers (3 x 4 ``[R | t]``) a line."""
+    """(N, 4, 4) homogeneous poses from a file of 12 numbers (3 x 4 ``[R | t]``) a line; an
+    ``R`` that is no rotation (a zero, scaled or mirrored matrix, whose yaw and inverse would
+    be silently wrong or fail) is named by line."""
     values = _table(path, 12, "poses")
     poses = np.tile(np.eye(4), (values.shape[0], 1, 1))
     poses[:, :3, :] = values.reshape(-1, 3, 4)
+    _check_rotations(path, poses[:, :3, :3])
     return poses
+
+
+def _check_rotations(path: Path, rotations: np.ndarray) -> None:
+    """Each (3, 3) matrix orthonormal within ``ROTATION_TOLERANCE`` with determinant +1."""
+    gram = np.einsum("nji,njk->nik", rotations, rotations)
+    error = np.abs(gram - np.eye(3)).max(axis=(1, 2))
+    bad = np.flatnonzero((error > ROTATION_TOLERANCE) | (np.linalg.det(rotations) <= 0))
+    if bad.size:
+        line = int(bad[0])
+        raise DataError(
+            f"{path}:{line + 1}",
+            "poses",
+            f"R = {np.round(rotations[line], 4).tolist()} is not a rotation",
+            f"R^T R = I within {ROTATION_TOLERANCE:g} and det R = +1 (row-major [R | t])",
+        )
 
 
 def _rotation(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:

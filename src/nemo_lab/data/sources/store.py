@@ -53,6 +53,7 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 EGO_FILE = "ego.npz"
 TRACK_DIR = "tracks"
+BBOX_FORMAT = "xyxy_px"  # the one box format of the layout: x1, y1, x2, y2 in pixels
 # Numbers per frame of each array a track file may hold (bounds what a file may declare).
 TRACK_WIDTHS = {"frame_id": 1, "bbox": 4, "flow": 50, "ego_motion": 3}
 
@@ -119,7 +120,7 @@ def write_dataset(
             "format_version": FORMAT_VERSION,
             "image_size": list(sizes.pop()),
             "dt": dts.pop(),
-            "bbox_format": "xyxy_px",
+            "bbox_format": BBOX_FORMAT,
             "has_flow": all_have_flow(recordings),
             "camera": camera or {},
             "generator": generator or {},
@@ -178,6 +179,13 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
             raise DataError(str(path), key, "missing")
     size = manifest["image_size"]
     check_geometry(str(path), tuple(size) if isinstance(size, list) else size, manifest["dt"])
+    # Boxes of another format, or a flow flag that is not a flag, would be read wrongly, silently.
+    if manifest.get("bbox_format", BBOX_FORMAT) != BBOX_FORMAT:
+        raise DataError(
+            str(path), "bbox_format", f"{manifest['bbox_format']!r}", f"{BBOX_FORMAT!r}"
+        )
+    if not isinstance(manifest.get("has_flow", False), bool):
+        raise DataError(str(path), "has_flow", f"{manifest['has_flow']!r}", "true or false")
     counts = manifest.get("counts", {})
     if not isinstance(counts, dict) or not all(
         isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in counts.values()
@@ -200,12 +208,15 @@ def read_recording(
     dt: float,
     drop_bad_tracks: bool = False,
     max_frames: int = MAX_VIDEO_FRAMES,
+    need_flow: bool = False,
 ) -> tuple[Recording, list[str]]:
     """Read one video folder (ego odometry and its tracks) into a validated ``Recording``.
 
     A bad track raises ``DataError``, or with ``drop_bad_tracks`` is left out and its problem
     returned in the list (the caller counts and logs them). ``max_frames`` bounds the odometry
-    file; every track file is then bounded by the frames the video has.
+    file; every track file is then bounded by the frames the video has. ``need_flow`` (the
+    manifest's ``has_flow``): a track without flow is a bad track, not a dataset that quietly
+    trains every row without flow.
     """
     ego_path = video_dir / EGO_FILE
     if not ego_path.exists():
@@ -242,7 +253,7 @@ def read_recording(
         )
     for path in paths:
         try:
-            tracks.append(_read_track(path, video.frame_ids, image_size))
+            tracks.append(_read_track(path, video.frame_ids, image_size, need_flow))
         except DataError as err:
             if not drop_bad_tracks:
                 raise
@@ -250,8 +261,14 @@ def read_recording(
     return replace(video, tracks=tuple(tracks)), dropped
 
 
-def _read_track(path: Path, video_frames: np.ndarray, image_size: tuple[int, int]) -> Track:
+def _read_track(
+    path: Path, video_frames: np.ndarray, image_size: tuple[int, int], need_flow: bool
+) -> Track:
     arrays = _load_arrays(path, video_frames.size, TRACK_WIDTHS)
+    if need_flow and "flow" not in arrays:
+        raise DataError(
+            str(path), "flow", "missing", "ROI-pooled flow in every track (manifest: has_flow)"
+        )
     frame_ids = _require(path, arrays, "frame_id", integer=True)
     flow = _require(path, arrays, "flow").astype(np.float32) if "flow" in arrays else None
     track = Track(path.stem, frame_ids, _require(path, arrays, "bbox"), flow)
@@ -280,7 +297,14 @@ def read_dataset(root: str | Path, drop_bad_tracks: bool = False) -> Dataset:
         raise DataError(str(root), "videos", "the folder holds no video folders")
     recordings, dropped = [], []
     for video_dir in video_dirs:
-        rec, bad = read_recording(video_dir, (width, height), dt, drop_bad_tracks, max_frames)
+        rec, bad = read_recording(
+            video_dir,
+            (width, height),
+            dt,
+            drop_bad_tracks,
+            max_frames,
+            manifest.get("has_flow", False),
+        )
         recordings.append(rec)
         dropped.extend(bad)
     _check_counts(
