@@ -271,6 +271,25 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize(
+    "override",
+    [
+        "callbacks.early_stopping.patience=-1",  # Lightning would stop at the first validation
+        "callbacks.early_stopping.patience=0",
+        "callbacks.early_stopping.mode=max",  # would stop on an improving ADE
+        "callbacks.model_checkpoint.mode=max",  # would keep the worst checkpoint
+    ],
+)
+def test_a_callback_watching_the_stage_score_minimises_it_and_waits_whole_epochs(
+    override, tmp_path
+):
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, "callbacks=early_stopping", override)
+    key = override.split("=")[0]
+    with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
 def test_an_ego_prior_from_a_stream_with_no_forecast_of_its_own_is_refused(tmp_path):
     cfg = compose_config("experiment=rnn_p_imu", *SMOKE, "ego=const_vel")
     with pytest.raises(ConfigError, match=r"box\.prior: ego, but the ego stream is const_vel"):

@@ -76,6 +76,23 @@ def _patience_has_a_stopper(cfg: DictConfig, stream: str) -> None:
         )
 
 
+def _stage_callbacks(cfg: DictConfig) -> None:
+    """A callback that watches the stage's score (``_stage_`` takes ``monitor``) minimises it,
+    a validation ADE (``mode: max`` would keep the worst checkpoint, or stop on improvement);
+    one that takes the stage's ``patience`` waits a whole number of epochs >= 1."""
+    for key, node in (cfg.callbacks or {}).items():
+        needs = list(node.get("_stage_") or [])
+        mode = node.get("mode")
+        if "monitor" in needs and mode is not None and mode != "min":
+            raise ConfigError(
+                f"callbacks.{key}.mode", f"{mode!r}", "'min' (the score watched is an ADE)"
+            )
+        patience = node.get("patience") if "patience" in needs else None
+        whole = isinstance(patience, int) and not isinstance(patience, bool)
+        if patience is not None and not (whole and patience >= 1):
+            raise ConfigError(f"callbacks.{key}.patience", f"{patience!r}", "whole epochs >= 1")
+
+
 def check_values(cfg: DictConfig) -> None:
     """Refuse values that cannot run or would never end."""
     for key in ("k", "data.t_pred", "data.batch_size", "data.eval_batch_size"):
@@ -88,6 +105,7 @@ def check_values(cfg: DictConfig) -> None:
         _positive(cfg, key)
     check_threads(OmegaConf.select(cfg, "threads"))
     check_seed(OmegaConf.select(cfg, "seed"))
+    _stage_callbacks(cfg)
     if OmegaConf.select(cfg, "data.t_obs") < 2:
         raise ConfigError("data.t_obs", f"{cfg.data.t_obs}", ">= 2 (a velocity needs two frames)")
     for stream in ("ego", "box"):
