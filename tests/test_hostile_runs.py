@@ -116,7 +116,14 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
 
 @pytest.mark.parametrize(
     ("args", "says"),
-    [(("k=20000",), "data.eval_rollouts: 16384 < the 20000 modes"), (("threads=4096",), "threads")],
+    [
+        (("k=20000",), "data.eval_rollouts: 16384 < the 20000 modes"),
+        (("threads=4096",), "threads"),
+        # another horizon failed in the decoder; another past or frame interval scored silently
+        (("data.t_pred=10",), "data.t_pred: 10 (expected 20, the model's"),
+        (("data.t_obs=5",), "data.t_obs: 5 (expected 10, the model's"),
+        (("data.synthetic.dt=0.2",), "dt: the data's frames are 0.2 s apart (expected 0.1 s"),
+    ],
 )
 def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):
     """The config copy it wrote first is no result: the folder goes, as after a train error."""

@@ -61,6 +61,25 @@ def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConf
     return data
 
 
+def _same_steps(meta: dict[str, Any], dm: WindowDataModule, source: str) -> None:
+    """The windows scored have the model's own past and horizon, at its own frame interval: a
+    net decodes the steps it was built for (another horizon failed deep in the decoder), and a
+    step of another length would score a 10 Hz model on 5 Hz data without a word."""
+    for key, value in (("t_obs", dm.spec.t_obs), ("t_pred", dm.spec.t_pred)):
+        if key in meta and int(meta[key]) != int(value):
+            raise ConfigError(
+                f"data.{key}", f"{value}", f"{meta[key]}, the model's (from {source})"
+            )
+    dt = meta.get("dt")
+    if dt is not None and abs(float(dm.data.dt) - float(dt)) > 0.01 * float(dt):
+        raise DataError(
+            source,
+            "dt",
+            f"the data's frames are {dm.data.dt:g} s apart",
+            f"{float(dt):g} s, the interval the model was trained at: resample the data",
+        )
+
+
 def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     """Score the checkpoint on ``cfg.split``; write and return the ``metrics.json`` payload."""
     started = time.perf_counter()
@@ -126,6 +145,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     )
     dm.prepare_data()
     dm.setup()
+    _same_steps(meta, dm, str(final_checkpoint(cfg.ckpt)))
     if kind == "box":
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
