@@ -47,6 +47,29 @@ def test_module_entry_point_takes_the_dashed_spelling():
     assert bad.returncode == 2 and b"jsn" in bad.stderr
 
 
+def test_the_report_file_replaces_only_an_earlier_report_and_is_refused_before_measuring(
+    tmp_path, monkeypatch
+):
+    """``json=`` pointed at a checkpoint or an input by mistake was overwritten after the run."""
+    import json
+
+    import pytest
+
+    from nemo_lab.bench import command
+    from nemo_lab.core.errors import DataError
+
+    monkeypatch.setattr(command, "measure", lambda quick, compiled: pytest.fail("measured"))
+    data = tmp_path / "imu.csv"
+    data.write_text("frame_id,speed_mps,yaw_rate_rps\n0,1.0,0.0\n")
+    with pytest.raises(DataError, match=r"imu\.csv: json: an existing file that is no bench"):
+        command.bench_command(str(data), quick=True, compile=False, threads=0)
+    assert data.read_text().startswith("frame_id")
+    earlier = tmp_path / "bench.json"
+    earlier.write_text(json.dumps({"matmul_peak_gflops": 1.0}))
+    with pytest.raises(pytest.fail.Exception, match="measured"):  # accepted: measuring starts
+        command.bench_command(str(earlier), quick=True, compile=False, threads=0)
+
+
 def test_training_benchmark_runs_every_stage_kind(tmp_path):
     from nemo_lab.bench.command import _training
 

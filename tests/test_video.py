@@ -153,6 +153,35 @@ def test_export_matches_eager_in_deterministic_mode(trained_run, tmp_path, fmt):
     assert expected.shape == (7, 20, 4) and torch.all(expected[..., 2] > expected[..., 0])
 
 
+def test_export_never_writes_over_a_trained_model_and_a_failed_one_leaves_nothing(
+    trained_run, tmp_path, monkeypatch
+):
+    """Given the run folder, the file it reads is its final checkpoint: an ``out`` naming that
+    file (or any other file but an earlier export) would have been replaced by the export."""
+    checkpoints = trained_run / "checkpoints"
+    final = checkpoints / "final.ckpt"
+    before = final.read_bytes()
+    with pytest.raises(DataError, match=r"final\.ckpt: out: is the checkpoint read"):
+        export(trained_run, final)
+    stage = next(checkpoints.glob("*/last.ckpt"))
+    with pytest.raises(DataError, match=r"last\.ckpt: out: an existing file that is no export"):
+        export(final, stage)
+    assert final.read_bytes() == before
+    for fmt in ("torchscript", "onnx"):  # an earlier export of either kind may be replaced
+        assert export(trained_run, tmp_path / "again", fmt) and export(
+            trained_run, tmp_path / "again"
+        )
+    (tmp_path / "again").unlink()
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(torch.jit, "save", fail)
+    with pytest.raises(RuntimeError, match="disk full"):
+        export(trained_run, tmp_path / "f.pt")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_predict_and_export_command_lines(tmp_path, capsys):
     assert cli(["predict", "video=v.mp4", "k=three"]) == 2
     assert "bad arguments" in capsys.readouterr().err

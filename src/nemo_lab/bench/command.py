@@ -20,7 +20,8 @@ from nemo_lab.bench.sweeps import kitti_projection, synthetic_projection
 from nemo_lab.bench.timing import against_peak, matmul_peak_gflops, median_ms, peak_rss_mb
 from nemo_lab.bench.training import bench_training
 from nemo_lab.core.cpus import check_threads
-from nemo_lab.core.files import atomic_write_json, writable_output
+from nemo_lab.core.errors import DataError
+from nemo_lab.core.files import atomic_write_json, read_json, replaceable_file
 from nemo_lab.core.runfolder import git_revision
 
 log = logging.getLogger(__name__)
@@ -179,11 +180,20 @@ def _gpu(task: Any, dm: Any, repeats: int) -> list[dict[str, Any]] | str:
     return rows
 
 
+def _is_report(path: Any) -> bool:
+    """An earlier bench report: a JSON object holding the fp32 peak it measured."""
+    try:
+        report = read_json(path)
+    except DataError:
+        return False
+    return isinstance(report, dict) and "matmul_peak_gflops" in report
+
+
 def bench_command(json: str | None, quick: bool, compile: bool, threads: int) -> int:
     check_threads(threads)
     logging.basicConfig(level=logging.INFO, format="%(message)s")  # progress, on stderr
     if json:  # refused now, not after minutes of measuring
-        json = str(writable_output(json, "json", folder=False))
+        json = str(replaceable_file(json, "json", _is_report, "bench report"))
     if threads:
         torch.set_num_threads(threads)
     report = measure(quick, compile)

@@ -277,6 +277,21 @@ def writable_output(out: str | Path, key: str, folder: bool) -> Path:
     return target
 
 
+def replaceable_file(out: str | Path, key: str, ours: Callable[[Path], bool], what: str) -> Path:
+    """``writable_output`` for one file that may replace only an earlier ``what`` of ours
+    (``ours`` tells one): never a checkpoint, an input or anybody else's file, which a
+    command's ``out=`` or ``json=`` pointed at by mistake would otherwise overwrite."""
+    target = writable_output(out, key, folder=False)
+    if target.exists() and not ours(target):
+        raise DataError(
+            str(out),
+            key,
+            f"an existing file that is no {what}",
+            f"a new file, or an earlier {what}",
+        )
+    return target
+
+
 def guard_output(
     out: str | Path,
     inputs: Iterable[str | Path] = (),

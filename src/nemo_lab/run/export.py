@@ -10,21 +10,24 @@ message; the ONNX graph declares its shapes (batch dynamic), which runtimes chec
 from __future__ import annotations
 
 import warnings
+import zipfile
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import writable_output
+from nemo_lab.core.files import atomic_write, replaceable_file
 from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.data.recording import FLOW_GRID
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.models.nemo import forecast_boxes
-from nemo_lab.run.checkpoint import load_task, local_path
+from nemo_lab.run.checkpoint import final_checkpoint, load_task
 
 FORMATS = ("torchscript", "onnx")
 FLOW_SIZE = 2 * FLOW_GRID * FLOW_GRID  # ROI-pooled flow: x and y of each grid cell
+EXPORT_CODE = "/code/__torch__/nemo_lab/run/export"  # in every TorchScript archive we write
 
 
 def _mean_of(ego: nn.Module) -> nn.Module:
@@ -93,12 +96,14 @@ def forecaster(ckpt: str | Path) -> tuple[MeanForecaster, int]:
 
 
 def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Path:
-    """Write the row's mean forecaster; returns the path."""
+    """Write the row's mean forecaster; returns the path. ``out`` appears whole or not at all,
+    and never replaces the checkpoint read (given as a file or as its run folder) or any other
+    trained model (a ``.ckpt``)."""
     if format not in FORMATS:
         raise DataError(str(out), "format", f"{format!r}", " | ".join(FORMATS))
-    out = writable_output(out, "out", folder=False)
-    if out.resolve() == local_path(ckpt).resolve():
-        raise DataError(str(out), "out", "is the checkpoint", "another file")
+    if Path(out).expanduser().resolve() == final_checkpoint(ckpt).resolve():
+        raise DataError(str(out), "out", "is the checkpoint read", "another file")
+    out = replaceable_file(out, "out", _is_export, "exported forecaster")
     model, t_obs = forecaster(ckpt)
     inputs = example_inputs(t_obs)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -108,20 +113,37 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
         warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size")
         if format == "torchscript":
             traced = torch.jit.trace(model, inputs, check_trace=True)
-            torch.jit.script(_ShapeChecked(traced, t_obs)).save(str(out))
+            scripted = torch.jit.script(_ShapeChecked(traced, t_obs))
+            atomic_write(out, lambda handle: torch.jit.save(scripted, handle))
         else:
-            torch.onnx.export(  # batch 1 traced, so the GRUs' batch stays dynamic
-                model,
-                example_inputs(t_obs, batch=1),
-                str(out),
-                input_names=["box_past", "flow_past", "ego_past"],
-                output_names=["box_future"],
-                dynamic_axes={
-                    n: {0: "batch"} for n in ("box_past", "flow_past", "ego_past", "box_future")
-                },
-                dynamo=False,
-            )
+            atomic_write(out, lambda handle: _onnx(model, t_obs, handle))
     return out
+
+
+def _is_export(path: Path) -> bool:
+    """An earlier export: our TorchScript archive (its code names this module) or an ONNX
+    model from torch (field 1, the IR version, then producer "pytorch")."""
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(16)
+        if head.startswith(b"\x08") and b"\x12\x07pytorch" in head:
+            return True
+        with zipfile.ZipFile(path) as archive:
+            return any(EXPORT_CODE in n for n in archive.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
+def _onnx(model: nn.Module, t_obs: int, handle: Any) -> None:
+    torch.onnx.export(  # batch 1 traced, so the GRUs' batch stays dynamic
+        model,
+        example_inputs(t_obs, batch=1),
+        handle,
+        input_names=["box_past", "flow_past", "ego_past"],
+        output_names=["box_future"],
+        dynamic_axes={n: {0: "batch"} for n in ("box_past", "flow_past", "ego_past", "box_future")},
+        dynamo=False,
+    )
 
 
 def interface(ckpt: str | Path) -> str:
