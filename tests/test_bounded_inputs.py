@@ -411,7 +411,7 @@ def test_report_names_a_metric_that_is_not_a_number_we_write(tmp_path, capsys, v
 def test_messages_say_what_is_true(tmp_path, capsys, monkeypatch):
     existing = tmp_path / "bench.json"
     existing.write_text("{}")
-    from nemo_lab.core.files import writable_output
+    from nemo_lab.core.outputs import writable_output
 
     assert writable_output(existing, "json", folder=False) == existing.resolve()
     empty = tmp_path / "empty.pkl"

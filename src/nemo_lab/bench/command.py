@@ -21,7 +21,8 @@ from nemo_lab.bench.timing import against_peak, matmul_peak_gflops, median_ms, p
 from nemo_lab.bench.training import bench_training
 from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write_json, read_json, replaceable_file
+from nemo_lab.core.files import atomic_write_json, read_json
+from nemo_lab.core.outputs import replaceable_file
 from nemo_lab.core.runfolder import git_revision
 
 log = logging.getLogger(__name__)

@@ -54,7 +54,7 @@ def kitti(
     smoothing_frames: int,
     metric_orb: bool,
 ) -> int:
-    from nemo_lab.core.files import guard_output
+    from nemo_lab.core.outputs import guard_output
     from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
     from nemo_lab.data.sources.store import is_dataset, write_dataset
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from nemo_lab.core.files import guard_output, name_from_path
+from nemo_lab.core.files import name_from_path
+from nemo_lab.core.outputs import guard_output
 from nemo_lab.data.sources.store import is_dataset, write_dataset
 from nemo_lab.data.sources.tables import recording_from_tables
 from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps

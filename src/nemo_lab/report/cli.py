@@ -7,7 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write_text, writable_output
+from nemo_lab.core.files import atomic_write_text
+from nemo_lab.core.outputs import writable_output
 from nemo_lab.core.runfolder import FIGURES
 from nemo_lab.report.aggregate import rows_of
 from nemo_lab.report.collect import find_runs

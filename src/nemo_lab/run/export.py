@@ -18,8 +18,9 @@ import torch
 from torch import nn
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write, replaceable_file
+from nemo_lab.core.files import atomic_write
 from nemo_lab.core.geometry import cxcywh_to_xyxy
+from nemo_lab.core.outputs import replaceable_file
 from nemo_lab.data.recording import FLOW_GRID
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.models.nemo import forecast_boxes

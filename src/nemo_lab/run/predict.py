@@ -20,8 +20,9 @@ import numpy as np
 import torch
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write_text, name_from_path, writable_output
+from nemo_lab.core.files import atomic_write_text, name_from_path
 from nemo_lab.core.geometry import cxcywh_to_xyxy
+from nemo_lab.core.outputs import writable_output
 from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import agents_per_batch, box_batch
 from nemo_lab.data.samplers import SceneBatches

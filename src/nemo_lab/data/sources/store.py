@@ -28,10 +28,10 @@ from nemo_lab.core.files import (
     atomic_directory,
     atomic_write,
     atomic_write_json,
-    guard_output,
     list_folder,
     read_json,
 )
+from nemo_lab.core.outputs import guard_output
 from nemo_lab.data.recording import (
     EGO_BYTES_PER_FRAME,
     FILE_OVERHEAD_BYTES,

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import cv2
 
-from nemo_lab.core.files import atomic_path, atomic_write_text, guard_output
+from nemo_lab.core.files import atomic_path, atomic_write_text
+from nemo_lab.core.outputs import guard_output
 from nemo_lab.data.synthetic.config import WorldConfig
 from nemo_lab.data.synthetic.generate import generate_with_scene
 from nemo_lab.data.synthetic.render import render_frames

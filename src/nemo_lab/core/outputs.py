@@ -1,0 +1,89 @@
+"""Where a command may write: checked before any work, so a mistaken ``out=`` or ``json=``
+fails at once and never destroys an input, a checkpoint or anybody else's files. An output
+folder is never one that is, holds or lies inside an input, nor a non-empty folder we did not
+write; an output file replaces only an earlier output of its own kind.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from nemo_lab.core.errors import DataError
+
+
+def writable_output(out: str | Path, key: str, folder: bool) -> Path:
+    """Refuse, before any work, an output that cannot be written: a ``folder`` to write into
+    that is a file, a file that is a folder, or a path whose nearest existing ancestor is a file
+    or a folder this user may not write in. Returns the resolved path."""
+    target = Path(out).expanduser().resolve()
+    if target.exists() and target.is_dir() != folder:
+        found, wanted = ("a folder", "a file path") if target.is_dir() else ("a file", "a folder")
+        raise DataError(str(out), key, f"is {found}", wanted)
+    if target.is_file() and not os.access(target, os.W_OK):
+        raise DataError(str(out), key, "an existing file you may not write", "a writable path")
+    ancestor = target if target.is_dir() else target.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise DataError(
+            str(out), key, f"{ancestor} is a file, not a folder", "a path whose folders can be made"
+        )
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise DataError(str(out), key, f"{ancestor} is not writable", "a folder you may write in")
+    return target
+
+
+def replaceable_file(out: str | Path, key: str, ours: Callable[[Path], bool], what: str) -> Path:
+    """``writable_output`` for one file that may replace only an earlier ``what`` of ours
+    (``ours`` tells one): never a checkpoint, an input or anybody else's file, which a
+    command's ``out=`` or ``json=`` pointed at by mistake would otherwise overwrite."""
+    target = writable_output(out, key, folder=False)
+    if target.exists() and not ours(target):
+        raise DataError(
+            str(out),
+            key,
+            f"an existing file that is no {what}",
+            f"a new file, or an earlier {what}",
+        )
+    return target
+
+
+def guard_output(
+    out: str | Path,
+    inputs: Iterable[str | Path] = (),
+    replaceable: Callable[[Path], bool] | None = None,
+) -> Path:
+    """Refuse an output that would destroy an input or somebody else's files.
+
+    ``out`` may not be, contain or lie inside any of ``inputs``; when it exists it must be a
+    folder that is empty or, with ``replaceable``, one that function accepts (our own earlier
+    output). Returns the resolved path.
+    """
+    target = Path(out).expanduser().resolve()
+    for given in inputs:
+        source = Path(given).expanduser().resolve()
+        relation = None
+        if target == source:
+            relation = "is"
+        elif source.is_relative_to(target):
+            relation = "contains"
+        elif target.is_relative_to(source):
+            relation = "lies inside"
+        if relation:
+            raise DataError(
+                str(out), "out", f"{relation} the input {given}", "a folder apart from every input"
+            )
+    if target.exists() or target.is_symlink():
+        if not target.is_dir():
+            raise DataError(str(out), "out", "exists and is not a folder", "a new or empty folder")
+        empty = not any(target.iterdir())
+        if not empty and not (replaceable is not None and replaceable(target)):
+            raise DataError(
+                str(out),
+                "out",
+                "is a non-empty folder nemo_lab did not write",
+                "a new or empty folder, or an earlier output of the same command",
+            )
+    return writable_output(out, "out", folder=True)
