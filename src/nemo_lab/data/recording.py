@@ -265,6 +265,11 @@ def check_recording(rec: Recording, source: str | None = None) -> None:
         check_track(track, rec.frame_ids, f"{source}/{track.track_id}", rec.image_size)
 
 
+def same_frame_interval(dt: float, trained: float) -> bool:
+    """Whether frames ``dt`` s apart are the model's steps of ``trained`` s (within 1 %)."""
+    return abs(float(dt) - float(trained)) <= 0.01 * float(trained)
+
+
 def check_geometry(source: str, image_size: object, dt: object) -> None:
     """Image size: two positive whole numbers of pixels; dt: a positive finite interval (s)."""
     ok = (

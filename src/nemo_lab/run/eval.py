@@ -29,6 +29,7 @@ from nemo_lab.core.runfolder import (
 )
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
+from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes
@@ -71,7 +72,7 @@ def _same_steps(meta: dict[str, Any], dm: WindowDataModule, source: str) -> None
                 f"data.{key}", f"{value}", f"{meta[key]}, the model's (from {source})"
             )
     dt = meta.get("dt")
-    if dt is not None and abs(float(dm.data.dt) - float(dt)) > 0.01 * float(dt):
+    if dt is not None and not same_frame_interval(dm.data.dt, dt):
         raise DataError(
             source,
             "dt",

@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_write
+from nemo_lab.core.files import atomic_write, read_bytes_prefix
 from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.core.outputs import replaceable_file
 from nemo_lab.data.recording import FLOW_GRID
@@ -125,13 +125,12 @@ def _is_export(path: Path) -> bool:
     """An earlier export: our TorchScript archive (its code names this module) or an ONNX
     model from torch (field 1, the IR version, then producer "pytorch")."""
     try:
-        with path.open("rb") as handle:
-            head = handle.read(16)
+        head = read_bytes_prefix(path, 16)  # a regular file only (a FIFO would block)
         if head.startswith(b"\x08") and b"\x12\x07pytorch" in head:
             return True
         with zipfile.ZipFile(path) as archive:
             return any(EXPORT_CODE in n for n in archive.namelist())
-    except (OSError, zipfile.BadZipFile):
+    except (DataError, OSError, zipfile.BadZipFile):
         return False
 
 

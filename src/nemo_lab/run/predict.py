@@ -25,6 +25,7 @@ from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.core.outputs import writable_output
 from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import agents_per_batch, box_batch
+from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.data.samplers import SceneBatches
 from nemo_lab.data.sources.tables import recording_from_tables
 from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
@@ -142,7 +143,7 @@ def predict(
     size = (first.shape[1], first.shape[0])
     dt = float(meta.get("dt", 0.1))
     rate = fps or video_fps(video) or 1.0 / dt
-    if abs(1.0 / rate - dt) > 0.01 * dt:
+    if not same_frame_interval(1.0 / rate, dt):
         raise DataError(
             video,
             "fps",
