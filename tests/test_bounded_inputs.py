@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from nemo_lab.cli.main import main as cli
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import read_json
 from nemo_lab.core.tables import check_yaml_text, csv_rows, read_yaml
 from nemo_lab.data.sources.arrays import load_npz
@@ -261,6 +261,14 @@ def test_a_pose_whose_matrix_is_no_rotation_is_named_by_line(tmp_path, folder, d
     path.write_text("".join(" ".join(f"{v:.9g}" for v in r.reshape(-1)) + "\n" for r in rows))
     with pytest.raises(DataError, match=r"0000\.txt:13: poses: R = .* is not a rotation"):
         read_kitti(root, KittiConfig(images=False))
+
+
+def test_odometry_smoothed_over_more_than_a_sequence_is_refused(tmp_path):
+    """Such a mean is one number for the whole drive: no motion left to forecast."""
+    root = write_derived(tmp_path / "kitti", {0: 35})
+    read_kitti(root, KittiConfig(images=False, smoothing_frames=35))
+    with pytest.raises(ConfigError, match=r"smoothing_frames: 36 frames, more than sequence 0000"):
+        read_kitti(root, KittiConfig(images=False, smoothing_frames=36))
 
 
 def _dataset(tmp_path: Path) -> Path:

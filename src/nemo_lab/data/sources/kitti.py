@@ -270,6 +270,12 @@ def read_sequence(layout: KittiLayout, sequence: int, cfg: Any) -> Recording:
     frames = vehicle.shape[0]
     if frames < 2:
         raise DataError(str(layout.vehicle / f"{name}.txt"), "poses", f"{frames} line(s)", ">= 2")
+    if int(cfg.smoothing_frames) > frames:  # a mean over more than the drive: its motion gone
+        raise ConfigError(
+            "data.kitti.smoothing_frames",
+            f"{cfg.smoothing_frames} frames, more than sequence {name}'s {frames}",
+            "a window within every sequence",
+        )
     dt = float(cfg.dt)
     valid = np.ones(frames, dtype=bool)
     valid[0] = False
