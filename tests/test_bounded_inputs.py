@@ -404,16 +404,36 @@ def test_torch_allocation_failures_are_one_line(tmp_path, capsys, monkeypatch):
     assert "out of memory" in err and "Traceback" not in err
 
 
-@pytest.mark.parametrize("value", ["NaN", "1e308", "-Infinity"])
-def test_report_names_a_metric_that_is_not_a_number_we_write(tmp_path, capsys, value):
+# A number a run cannot write: not finite, or outside what the metric can be (a negative
+# distance, an overlap or coverage above 1, a K below 1), so never a row to average.
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("box.ade_px", "NaN"),
+        ("box.ade_px", "1e308"),
+        ("box.ade_px", "-Infinity"),
+        ("box.ade_px", "-5.0"),
+        ("box.fiou_top1", "7.0"),
+        ("box.coverage_1sigma", "1.5"),
+        ("box.per_video.v0.miss_rate", "2.0"),
+        ("k", "0"),
+    ],
+)
+def test_report_names_a_metric_that_is_not_a_number_we_write(tmp_path, capsys, field, value):
     run = tmp_path / "runs" / "r"
     (run / ".hydra").mkdir(parents=True)
     (run / ".hydra" / "config.yaml").write_text("task_name: rnn_ae\nseed: 0\n")
-    metrics = {"experiment": "rnn_ae", "seed": 0, "k": 10, "data": {}, "box": {"ade_px": 1.0}}
-    text = json.dumps(metrics).replace('"ade_px": 1.0', f'"ade_px": {value}')
-    (run / "metrics.json").write_text(text)
+    box = {"ade_px": 1.0, "fiou_top1": 0.5, "coverage_1sigma": 0.4, "nll": -3.0}
+    box["per_video"] = {"v0": {"windows": 3, "miss_rate": 0.5}}
+    metrics = {"experiment": "rnn_ae", "seed": 0, "k": 10, "data": {}, "box": box}
+    *parents, key = field.split(".")
+    node = metrics
+    for part in parents:
+        node = node[part]
+    node[key] = "VALUE"
+    (run / "metrics.json").write_text(json.dumps(metrics).replace('"VALUE"', value))
     assert cli(["report", f"runs={tmp_path / 'runs'}", f"out={tmp_path / 'o'}"]) == 1
-    assert "box.ade_px" in capsys.readouterr().err
+    assert f"{field}: " in capsys.readouterr().err
 
 
 def test_messages_say_what_is_true(tmp_path, capsys, monkeypatch):

@@ -77,7 +77,9 @@ class MetricDef:
     best-of-K with K guesses for every row; ``paper``: the paper's protocol, its own columns;
     ``prior``: top-1 with other ego priors; ``more``); ``measure``: what it measures across
     protocols (``ade``, ``fde``, ``fiou``: the claims compare the same measure under each);
-    ``per_video``: also broken down per video.
+    ``per_video``: also broken down per video; ``low`` / ``high``: the values it can take
+    (None: unbounded; a length, overlap, coverage or rate is never negative, a fraction at most
+    1, an NLL either way), which a report holds a run's ``metrics.json`` to.
     """
 
     key: str
@@ -91,6 +93,8 @@ class MetricDef:
     table: str = "more"
     measure: str | None = None
     per_video: bool = True
+    low: float | None = 0.0
+    high: float | None = None
 
     @property
     def paper(self) -> bool:
@@ -159,15 +163,24 @@ def _length(key: str, label: str, source: str, value: str, table: str, measure: 
 
 
 def _overlap(key: str, label: str, source: str, value: str, table: str) -> MetricDef:
-    return MetricDef(key, label, source, value, True, ("box",), False, table=table, measure="fiou")
+    return MetricDef(
+        key, label, source, value, True, ("box",), False, table=table, measure="fiou", high=1.0
+    )
 
 
 def _score(
-    key: str, label: str, value: str, better: bool | None, decimals: int, table: str = "more"
+    key: str,
+    label: str,
+    value: str,
+    better: bool | None,
+    decimals: int,
+    table: str = "more",
+    **bounds: float | None,
 ) -> MetricDef:
+    """A distribution score; ``bounds``: its ``low`` / ``high`` where not [0, unbounded)."""
     source = "mixture" if key == "nll_mixture" else "calibration"
     return MetricDef(
-        key, label, source, value, better, length=False, decimals=decimals, table=table
+        key, label, source, value, better, length=False, decimals=decimals, table=table, **bounds
     )
 
 
@@ -177,11 +190,11 @@ METRICS: list[MetricDef] = [
     _length("fde_{unit}_top1", "FDE top-1", "best_of_k", "fde_top1", "top1", "fde"),
     _overlap("fiou_top1", "FIOU top-1", "best_of_k", "fiou_top1", "top1"),
     # the distribution: proper scores and calibration (one temperature per pair)
-    _score("nll", "NLL", "nll", False, 2, "distribution"),
-    _score("nll_mixture", "NLL mixture", "nll_mixture", False, 2, "distribution"),
-    _score("coverage_1sigma", "cov 1σ", "coverage_1sigma", None, 3, "distribution"),
-    _score("coverage_2sigma", "cov 2σ", "coverage_2sigma", None, 3, "distribution"),
-    _score("coverage_gap", "cov gap", "coverage_gap", False, 3, "distribution"),
+    _score("nll", "NLL", "nll", False, 2, "distribution", low=None),
+    _score("nll_mixture", "NLL mixture", "nll_mixture", False, 2, "distribution", low=None),
+    _score("coverage_1sigma", "cov 1σ", "coverage_1sigma", None, 3, "distribution", high=1.0),
+    _score("coverage_2sigma", "cov 2σ", "coverage_2sigma", None, 3, "distribution", high=1.0),
+    _score("coverage_gap", "cov gap", "coverage_gap", False, 3, "distribution", high=1.0),
     # K guesses for every row (a row without its own sampling: draws of its errors' Gaussian)
     _length("ade_{unit}_eqk", "ADE eq-K", "equal_k", "ade_eqk", "equal_k", "ade"),
     _length("fde_{unit}_eqk", "FDE eq-K", "equal_k", "fde_eqk", "equal_k", "fde"),
@@ -208,8 +221,10 @@ METRICS: list[MetricDef] = [
     MetricDef("fde_{unit}_scene", "FDE scene", "scene", "fde_scene", streams=("box",)),
     # more of the field's measures
     MetricDef("min_fde_{unit}", "minFDE", "best_of_k", "min_fde"),
-    MetricDef("max_fiou", "max FIOU", "best_of_k", "max_fiou", True, ("box",), False),
-    MetricDef("miss_rate", "miss rate", "best_of_k", "miss_rate", length=False, decimals=3),
+    MetricDef("max_fiou", "max FIOU", "best_of_k", "max_fiou", True, ("box",), False, high=1.0),
+    MetricDef(
+        "miss_rate", "miss rate", "best_of_k", "miss_rate", length=False, decimals=3, high=1.0
+    ),
     MetricDef("brier_min_fde_{unit}", "Brier-minFDE", "best_of_k", "brier_min_fde"),
     *(
         MetricDef(
@@ -217,9 +232,9 @@ METRICS: list[MetricDef] = [
         )
         for h in HORIZONS_S
     ),
-    _score("coverage_raw_1sigma", "raw cov 1σ", "coverage_raw_1sigma", None, 3),
-    _score("coverage_raw_2sigma", "raw cov 2σ", "coverage_raw_2sigma", None, 3),
-    _score("coverage_raw_gap", "raw cov gap", "coverage_raw_gap", False, 3),
+    _score("coverage_raw_1sigma", "raw cov 1σ", "coverage_raw_1sigma", None, 3, high=1.0),
+    _score("coverage_raw_2sigma", "raw cov 2σ", "coverage_raw_2sigma", None, 3, high=1.0),
+    _score("coverage_raw_gap", "raw cov gap", "coverage_raw_gap", False, 3, high=1.0),
 ]
 
 

@@ -28,6 +28,7 @@ from nemo_lab.core.runfolder import (
     drop_keys,
 )
 from nemo_lab.core.tables import read_yaml
+from nemo_lab.metrics.registry import metrics_of
 
 ROW_KEYS = ("ego", "box", "task_name")  # what makes a row a row (excluded from the protocol)
 RUN_KEYS = ("seed", "data.folds.index")  # what varies between the runs of one row
@@ -132,6 +133,22 @@ def _expect(path: Path, field: str, value: Any, types: tuple[type, ...], nullabl
         raise DataError(str(path), field, f"{value!r}", f"a finite number below {MAX_METRIC:g}")
 
 
+def _within(path: Path, field: str, value: Any, low: float | None, high: float | None) -> None:
+    """A number no run can write (a negative ADE, an FIOU of 7) is a damaged or forged file,
+    not a row to average."""
+    if value is None or ((low is None or value >= low) and (high is None or value <= high)):
+        return
+    span = f"[{'-inf' if low is None else f'{low:g}'}, {'inf' if high is None else f'{high:g}'}]"
+    raise DataError(str(path), field, f"{value!r}", f"a value in {span}")
+
+
+def _check_metrics(path: Path, prefix: str, stream: str, values: dict[str, Any]) -> None:
+    """Each registered metric of ``stream`` in ``values`` within the bounds it can take."""
+    for metric in metrics_of(stream):
+        name = metric.name(stream)
+        _within(path, f"{prefix}.{name}", values.get(name), metric.low, metric.high)
+
+
 def _mapping(path: Path, value: Any) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise DataError(str(path), "file", f"holds a {type(value).__name__}", "a mapping of fields")
@@ -146,13 +163,20 @@ def check_payload(path: Path, payload: Any) -> dict[str, Any]:
     for key, types in _TOP_LEVEL.items():
         if key in payload:
             _expect(path, key, payload[key], types, nullable=key not in ("k", "data"))
+    _within(path, "k", payload["k"], 1, None)
+    for key in ("seed", "runtime_s"):
+        _within(path, key, payload.get(key), 0, None)
     for stream in ("ego", "box"):
         for key, value in (payload.get(stream) or {}).items():
             _expect(path, f"{stream}.{key}", value, _STREAM_PARTS.get(key, _NUMBER), True)
+        _check_metrics(path, stream, stream, payload.get(stream) or {})
         for video, values in ((payload.get(stream) or {}).get("per_video") or {}).items():
-            _expect(path, f"{stream}.per_video.{video}", values, (dict,), False)
+            field = f"{stream}.per_video.{video}"
+            _expect(path, field, values, (dict,), False)
             for key, value in values.items():
-                _expect(path, f"{stream}.per_video.{video}.{key}", value, _NUMBER, key != "windows")
+                _expect(path, f"{field}.{key}", value, _NUMBER, key != "windows")
+            _within(path, f"{field}.windows", values.get("windows"), 0, None)
+            _check_metrics(path, field, stream, values)
         curve = (payload.get("min_error_vs_k") or {}).get(stream)
         _expect(path, f"min_error_vs_k.{stream}", curve, (dict,), True)
         for key, values in (curve or {}).items():
@@ -160,6 +184,7 @@ def check_payload(path: Path, payload: Any) -> dict[str, Any]:
             _expect(path, field, values, (list,), False)
             for value in values:
                 _expect(path, field, value, _NUMBER, False)
+                _within(path, field, value, 0, None)  # best-of-K distances
     return payload
 
 
