@@ -632,6 +632,25 @@ def test_from_video_refuses_to_write_over_its_inputs(tmp_path):
     assert _tree(demo) == before
 
 
+def test_a_frame_rate_is_given_or_declared_never_guessed(tmp_path, capsys):
+    """A folder of frames declares no rate: it used to be taken as 10 frames/s, which sets the
+    length of every step of the dataset; ``fps=0`` fell back to the file's own rate."""
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    world = WorldConfig(videos=3, min_frames=40, max_frames=40)
+    frames = write_video_inputs(world, 0, tmp_path / "frames", 0.1, as_frames=True)
+    video = write_video_inputs(world, 0, tmp_path / "video", 0.1)
+    for inputs, extra, says in (
+        (frames, [], "fps: the video does not say its frame rate (expected fps=RATE)"),
+        (video, ["fps=0"], "fps: 0.0 (expected a positive frame rate, or null)"),
+    ):
+        args = [f"{k}={inputs[k]}" for k in ("video", "tracks", "imu")]
+        assert cli(["data", "from-video", *args, f"out={tmp_path / 'out'}", *extra]) == 1
+        assert says in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_dataset_ids_come_from_resolved_names_and_permissions_are_normal(tmp_path, monkeypatch):
     from nemo_lab.data.synthetic.config import WorldConfig
     from nemo_lab.data.synthetic.demo import write_video_inputs
@@ -642,7 +661,7 @@ def test_dataset_ids_come_from_resolved_names_and_permissions_are_normal(tmp_pat
     )
     monkeypatch.chdir(inputs["video"])
     (inputs["video"] / "sub").mkdir()
-    csvs = [f"tracks={inputs['tracks']}", f"imu={inputs['imu']}"]
+    csvs = [f"tracks={inputs['tracks']}", f"imu={inputs['imu']}", "fps=10"]
     for spelling, out in ((".", tmp_path / "a"), (f"{inputs['video']}/sub/..", tmp_path / "b")):
         assert cli(["data", "from-video", f"video={spelling}", *csvs, f"out={out}"]) == 0
         assert [p.name for p in out.iterdir() if p.is_dir()] == ["frames"]

@@ -4,6 +4,7 @@ flow converter, ``nemo_lab.run.predict`` end to end and the TorchScript export."
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 import torch
 
 from nemo_lab.cli.main import main as cli
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import DataError, UserError
 from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.synthetic.config import WorldConfig
 from nemo_lab.data.synthetic.demo import write_video_inputs
@@ -118,6 +119,22 @@ def test_predict_end_to_end_on_a_rendered_video(trained_run, video_inputs, tmp_p
     tracks = {row.split(",")[1] for row in video_inputs["tracks"].read_text().splitlines()[1:]}
     assert {line["track"] for line in lines} <= tracks  # the input's own track ids
     assert paths["video"].stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("overrides", "says"),
+    [
+        ({"fps": 0.0}, "fps: 0.0 (expected a positive frame rate"),  # fell back to the file's
+        ({"flow_downscale": 0.0}, "flow_downscale: 0.0"),  # fell back to the automatic scale
+        ({"seed": -1}, "seed: -1"),
+    ],
+)
+def test_predict_refuses_zero_for_unset_and_a_seed_torch_cannot_take(
+    trained_run, video_inputs, tmp_path, overrides, says
+):
+    with pytest.raises(UserError, match=re.escape(says)):
+        _predict(trained_run, video_inputs, tmp_path / "pred", **overrides)
+    assert not (tmp_path / "pred").exists()
 
 
 def test_predict_names_mismatched_frames(trained_run, video_inputs, tmp_path):

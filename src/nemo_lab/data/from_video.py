@@ -9,7 +9,7 @@ from nemo_lab.core.files import name_from_path
 from nemo_lab.core.outputs import guard_output
 from nemo_lab.data.sources.store import is_dataset, write_dataset
 from nemo_lab.data.sources.tables import recording_from_tables
-from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
+from nemo_lab.data.video import DenseFlow, FlowConfig, frame_rate, read_frames, track_flow
 
 
 def dataset_from_video(
@@ -27,7 +27,7 @@ def dataset_from_video(
     out = str(guard_output(out, [video, tracks, imu], replaceable=is_dataset))
     first = next(read_frames(video))
     height, width = first.shape[:2]
-    rate = fps or video_fps(video) or 10.0
+    rate = frame_rate(video, fps)
     rec = recording_from_tables(
         name_from_path(video, "video"), tracks, imu, (width, height), 1.0 / rate, frame_offset
     )

@@ -258,6 +258,20 @@ def video_fps(source: str | Path) -> float | None:
     return float(fps) if fps and fps > 0 else None
 
 
+def frame_rate(video: str | Path, fps: float | None, assumed: float | None = None) -> float:
+    """The video's frames per second: ``fps`` as given (positive; 0 is no "unset"), else what
+    the file declares, else ``assumed`` (a caller that knows the rate it needs), else refused:
+    a folder of frames says no rate, and a guessed one would set every step's length."""
+    if fps is not None:
+        if not fps > 0:
+            raise DataError(str(video), "fps", f"{fps}", "a positive frame rate, or null")
+        return float(fps)
+    rate = video_fps(video) or assumed
+    if rate is None:
+        raise DataError(str(video), "fps", "the video does not say its frame rate", "fps=RATE")
+    return rate
+
+
 def track_flow(
     frames: Iterator[np.ndarray],
     tracks: list,

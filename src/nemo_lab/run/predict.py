@@ -23,12 +23,13 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write_text, name_from_path
 from nemo_lab.core.geometry import cxcywh_to_xyxy
 from nemo_lab.core.outputs import writable_output
+from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import agents_per_batch, box_batch
 from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.data.samplers import SceneBatches
 from nemo_lab.data.sources.tables import recording_from_tables
-from nemo_lab.data.video import DenseFlow, FlowConfig, read_frames, track_flow, video_fps
+from nemo_lab.data.video import DenseFlow, FlowConfig, frame_rate, read_frames, track_flow
 from nemo_lab.data.windows import BoxWindows, WindowSpec, cut_box_windows
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.run.checkpoint import load_task
@@ -119,6 +120,10 @@ def predict(
     """Forecast every track of the video; returns the paths written."""
     if k < 1 or top_modes < 1:
         raise DataError("arguments", "k / top_modes", f"{k} / {top_modes}", ">= 1")
+    # 0 is a value, not "unset": it used to fall back silently to the automatic scale
+    if flow_downscale is not None and not 0 < flow_downscale <= 1:
+        raise DataError("arguments", "flow_downscale", f"{flow_downscale}", "(0, 1], or null")
+    check_seed(seed)
     chunk = agents_per_batch(CHUNK, k, DataConfig.eval_rollouts)
     if chunk < 1:
         raise DataError("arguments", "k", f"{k}", f"<= {DataConfig.eval_rollouts} modes")
@@ -142,7 +147,7 @@ def predict(
     first = next(read_frames(video))
     size = (first.shape[1], first.shape[0])
     dt = float(meta.get("dt", 0.1))
-    rate = fps or video_fps(video) or 1.0 / dt
+    rate = frame_rate(video, fps, assumed=1.0 / dt)  # a folder of frames: the model's rate
     if not same_frame_interval(1.0 / rate, dt):
         raise DataError(
             video,
@@ -156,7 +161,7 @@ def predict(
     )
     use_flow = bool(getattr(task.box, "flow_dim", 0))
     if use_flow:
-        downscale = flow_downscale or flow_resolution(task, size[0])
+        downscale = flow_downscale if flow_downscale is not None else flow_resolution(task, size[0])
         dense = DenseFlow(FlowConfig("dis", flow_preset, downscale))
         flows = track_flow(read_frames(video), list(rec.tracks), dense, progress=True)
         rec = rec.with_flow(flows)
