@@ -267,6 +267,12 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "data.synthetic.min_frames=0",
         "data.synthetic.render_scale=0",
         "data.synthetic.flow=bogus",
+        # a negative noise failed deep in numpy; a negative speed or spike rate generated a world
+        "data.synthetic.imu_speed_noise_mps=-1",
+        "data.synthetic.max_speed_mps=-1",
+        "data.synthetic.orb_spike_probability=2",
+        "data.synthetic.camera.focal_px=0",
+        "data.synthetic.seed=-4",
         "sampler.teacher=[2.0,-1.0]",
     ],
 )

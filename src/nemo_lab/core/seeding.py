@@ -18,10 +18,10 @@ def seed_for(seed: int, *tags: object) -> int:
     return int.from_bytes(digest[:4], "little")
 
 
-def check_seed(seed: object) -> None:
-    """Refuse a run seed that numpy and torch cannot both take."""
+def check_seed(seed: object, key: str = "seed") -> None:
+    """Refuse a seed (the config's ``key``) that numpy and torch cannot both take."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-        raise ConfigError("seed", f"{seed!r}", "an integer from 0 to 2**32 - 1")
+        raise ConfigError(key, f"{seed!r}", "an integer from 0 to 2**32 - 1")
 
 
 def reseed(seed: int) -> None:

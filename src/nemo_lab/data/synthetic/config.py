@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from nemo_lab.core.errors import ConfigError
+from nemo_lab.core.seeding import check_seed
 
 WORLD_FLOWS = ("analytic", "rendered")  # the motion field itself, or OpenCV's on rendered frames
 MANOEUVRES = ("straight", "left", "right", "stop_and_go", "slow_down")
@@ -67,6 +68,38 @@ def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
     if world.flow not in WORLD_FLOWS:
         raise ConfigError(f"{where}flow", f"{world.flow!r}", " | ".join(WORLD_FLOWS))
     check_scale(world.render_scale, f"{where}render_scale")
+    check_seed(world.seed, f"{where}seed")
+    for key, (low, high, open_low) in _WORLD_RANGES.items():
+        value = world
+        for part in key.split("."):
+            value = getattr(value, part)
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not (ok and (value > low if open_low else value >= low) and value <= high):
+            span = f"{'(' if open_low else '['}{low:g}, {high:g}]"
+            raise ConfigError(f"{where}{key}", f"{value!r}", f"a number in {span}")
+
+
+# What the world's physics and sensors can be (low, high, whether low itself is refused): a
+# negative noise or speed used to fail deep in numpy (``scale < 0``) or, worse, generate.
+_WORLD_RANGES = {
+    "dt": (0.0, 10.0, True),
+    "agents_per_video": (0, 1000, False),
+    "max_speed_mps": (0.0, 100.0, True),
+    "imu_speed_noise_mps": (0.0, 100.0, False),
+    "imu_yaw_rate_noise_rps": (0.0, 10.0, False),
+    "orb_yaw_noise_rad": (0.0, 3.15, False),
+    "orb_translation_noise": (0.0, 10.0, False),
+    "orb_spike_probability": (0.0, 1.0, False),
+    "orb_spike_rad": (0.0, 3.15, False),
+    "flow_noise_px": (0.0, 1000.0, False),
+    "min_box_height_px": (0.0, 100_000.0, False),
+    "max_distance_m": (0.0, 10_000.0, True),
+    "min_track_frames": (1, 1_000_000, False),
+    "camera.width": (1, 100_000, False),
+    "camera.height": (1, 100_000, False),
+    "camera.focal_px": (0.0, 1e6, True),
+    "camera.mount_height_m": (0.0, 100.0, True),
+}
 
 
 def check_scale(scale: float, key: str) -> None:
