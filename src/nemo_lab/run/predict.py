@@ -120,9 +120,6 @@ def predict(
     """Forecast every track of the video; returns the paths written."""
     if k < 1 or top_modes < 1:
         raise DataError("arguments", "k / top_modes", f"{k} / {top_modes}", ">= 1")
-    # 0 is a value, not "unset": it used to fall back silently to the automatic scale
-    if flow_downscale is not None and not 0 < flow_downscale <= 1:
-        raise DataError("arguments", "flow_downscale", f"{flow_downscale}", "(0, 1], or null")
     check_seed(seed)
     chunk = agents_per_batch(CHUNK, k, DataConfig.eval_rollouts)
     if chunk < 1:
@@ -161,6 +158,7 @@ def predict(
     )
     use_flow = bool(getattr(task.box, "flow_dim", 0))
     if use_flow:
+        # 0 is a value (FlowConfig refuses it), not "unset": None is the automatic scale
         downscale = flow_downscale if flow_downscale is not None else flow_resolution(task, size[0])
         dense = DenseFlow(FlowConfig("dis", flow_preset, downscale))
         flows = track_flow(read_frames(video), list(rec.tracks), dense, progress=True)
