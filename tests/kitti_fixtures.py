@@ -58,7 +58,8 @@ def camera_poses(poses: np.ndarray) -> np.ndarray:
     return to_camera @ poses @ np.linalg.inv(to_camera)
 
 
-def _write_matrix_lines(path: Path, matrices: np.ndarray) -> None:
+def write_pose_lines(path: Path, matrices: np.ndarray) -> None:
+    """Each pose's 3 x 4 ``[R | t]`` as one line of 12 numbers, as the derived layout holds it."""
     lines = [" ".join(f"{v:.9g}" for v in m[:3, :].reshape(-1)) for m in matrices]
     path.write_text("\n".join(lines) + "\n")
 
@@ -89,8 +90,8 @@ def write_derived(root: Path, sequences: dict[int, int], seed: int = 0) -> Path:
     for seq, frames in sequences.items():
         name = f"{seq:04d}.txt"
         poses = integrate(*motion(frames, seed + seq))
-        _write_matrix_lines(root / "poses_oxts" / name, poses)
-        _write_matrix_lines(root / "poses_orbslam3" / name, camera_poses(poses))
+        write_pose_lines(root / "poses_oxts" / name, poses)
+        write_pose_lines(root / "poses_orbslam3" / name, camera_poses(poses))
         (root / "label_02" / name).write_text("\n".join(label_lines(frames, seed=seq)) + "\n")
     return root
 

@@ -24,12 +24,13 @@ from nemo_lab.core.files import read_json
 from nemo_lab.core.tables import check_yaml_text, csv_rows, read_yaml
 from nemo_lab.data.sources.arrays import load_npz
 from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
+from nemo_lab.data.sources.kitti_motion import read_pose_file
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.store import read_dataset, write_dataset
 from nemo_lab.data.sources.tables import read_imu_csv, read_tracks_csv
 from nemo_lab.data.video import frame_files, read_frames
 from tests.cli import run_nemo_lab
-from tests.kitti_fixtures import write_derived, write_official
+from tests.kitti_fixtures import write_derived, write_official, write_pose_lines
 
 ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
     f"{chr(98 + i)}: &{chr(98 + i)} [*{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, "
@@ -252,13 +253,9 @@ _NOT_ROTATIONS = {
 def test_a_pose_whose_matrix_is_no_rotation_is_named_by_line(tmp_path, folder, damage):
     root = write_derived(tmp_path / "kitti", {0: 35})
     path = root / folder / "0000.txt"
-    rows = [
-        np.array(line.split(), dtype=float).reshape(3, 4)
-        for line in path.read_text().split("\n")
-        if line
-    ]
-    rows[12][:, :3] = _NOT_ROTATIONS[damage](rows[12][:, :3])
-    path.write_text("".join(" ".join(f"{v:.9g}" for v in r.reshape(-1)) + "\n" for r in rows))
+    poses = read_pose_file(path)
+    poses[12, :3, :3] = _NOT_ROTATIONS[damage](poses[12, :3, :3])
+    write_pose_lines(path, poses)
     with pytest.raises(DataError, match=r"0000\.txt:13: poses: R = .* is not a rotation"):
         read_kitti(root, KittiConfig(images=False))
 

@@ -123,7 +123,8 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     import lightning as L
 
     task, meta = load_task(cfg.ckpt)
-    data_cfg = _data_config(cfg, meta, str(final_checkpoint(cfg.ckpt)))
+    source = str(final_checkpoint(cfg.ckpt))  # the file read: what every message names
+    data_cfg = _data_config(cfg, meta, source)
     if cfg.k is not None:
         task.k = int(cfg.k)
     if cfg.masks is not None:
@@ -146,7 +147,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     )
     dm.prepare_data()
     dm.setup()
-    _same_steps(meta, dm, str(final_checkpoint(cfg.ckpt)))
+    _same_steps(meta, dm, source)
     if kind == "box":
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
@@ -176,7 +177,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         "experiment": meta.get("experiment"),
         "seed": meta.get("seed"),
         "evaluated": {
-            "ckpt": str(final_checkpoint(cfg.ckpt)),
+            "ckpt": source,
             "split": cfg.split,
             "prior": cfg.prior if kind == "box" and task.ego is not None else None,
             "k": task.k,

@@ -98,8 +98,8 @@ def forecaster(ckpt: str | Path) -> tuple[MeanForecaster, int]:
 
 def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Path:
     """Write the row's mean forecaster; returns the path. ``out`` appears whole or not at all,
-    and never replaces the checkpoint read (given as a file or as its run folder) or any other
-    trained model (a ``.ckpt``)."""
+    and replaces only an earlier export: never the checkpoint read (given as a file or as its
+    run folder, named as such) nor any other file."""
     if format not in FORMATS:
         raise DataError(str(out), "format", f"{format!r}", " | ".join(FORMATS))
     if Path(out).expanduser().resolve() == final_checkpoint(ckpt).resolve():
