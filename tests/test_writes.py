@@ -50,6 +50,7 @@ def test_cli_user_error_keeps_a_users_folder_and_removes_only_a_new_one(tmp_path
     proc = run_nemo_lab("experiment=rnn_np", *SMOKE, f"hydra.run.dir={mine}")
     assert proc.returncode == 1 and "did not write" in proc.stderr
     assert (mine / "keep.txt").read_text() == "x"
+    assert [p.name for p in mine.iterdir()] == ["keep.txt"]  # not even Hydra's log
     new = tmp_path / "new"
     proc = run_nemo_lab(
         "experiment=rnn_np", *SMOKE, "data=folder", "data.root=/no/such", f"hydra.run.dir={new}"
@@ -58,12 +59,16 @@ def test_cli_user_error_keeps_a_users_folder_and_removes_only_a_new_one(tmp_path
     assert not new.exists()
 
 
-def test_eval_refuses_a_folder_that_is_not_new(tmp_path):
+@pytest.mark.parametrize(
+    "held", [{"metrics.json": '{"mine": 1}'}, {"run.json": "{}", "app.log": "a"}]
+)
+def test_eval_refuses_a_folder_that_is_not_new_and_leaves_it_as_it_was(tmp_path, held):
     folder = tmp_path / "ev"
     folder.mkdir()
-    (folder / "metrics.json").write_text('{"mine": 1}')
+    for name, text in held.items():
+        (folder / name).write_text(text)
     assert cli(["eval", f"ckpt={tmp_path / 'nothing'}", f"hydra.run.dir={folder}"]) == 1
-    assert json.loads((folder / "metrics.json").read_text()) == {"mine": 1}
+    assert {p.name: p.read_text() for p in folder.iterdir()} == held
 
 
 # ---- no write follows a symlink --------------------------------------------------------------

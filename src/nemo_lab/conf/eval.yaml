@@ -37,5 +37,7 @@ hydra:
   job:
     chdir: false
   callbacks:
-    folders:  # the run folder checked before the job: one line if it cannot be made
+    folders:  # the run folder checked before the job (and before Hydra's log): one line if it
+      # cannot be made or holds anything (an evaluation's folder is new)
       _target_: nemo_lab.run.sweep.FolderChecks
+      evaluation: true

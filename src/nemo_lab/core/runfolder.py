@@ -136,6 +136,29 @@ def foreign_entries(folder: Path) -> list[str]:
     return out
 
 
+def refuse_taken(folder: Path, evaluation: bool) -> None:
+    """Refuse a run folder that holds files no run of nemo_lab wrote (the user's own) or, for
+    an ``evaluation`` (whose folder is always new), one that holds a run. The job checks this
+    before it writes; the apps check it before Hydra opens its log there, so a refused folder
+    is left exactly as it was."""
+    foreign = foreign_entries(folder)
+    if not evaluation and foreign:
+        raise DataError(
+            str(folder),
+            "run folder",
+            f"holds files nemo_lab did not write ({', '.join(foreign[:3])})",
+            "a new or empty folder, or the folder of an earlier run (its run.json)",
+        )
+    foreign = foreign or ([RUN_RECORD] if (folder / RUN_RECORD).exists() else [])
+    if evaluation and foreign:
+        raise DataError(
+            str(folder),
+            "hydra.run.dir",
+            f"holds files this evaluation did not write ({', '.join(foreign[:3])})",
+            "a new or empty folder for the evaluation's results",
+        )
+
+
 class RunFolder:
     """One run folder: ``claim`` it (lock + run record), then the paths of what a run writes."""
 
@@ -232,14 +255,7 @@ class RunFolder:
         attempt number. Refuses, before writing anything, a folder that holds another run, a
         resume of a different config, and a resume of a folder that holds no run."""
         recorded = self.record()
-        foreign = foreign_entries(self.path)
-        if recorded is None and foreign:
-            raise DataError(
-                str(self.path),
-                "run folder",
-                f"holds files nemo_lab did not write ({', '.join(foreign[:3])})",
-                "a new or empty folder, or the folder of an earlier run (its run.json)",
-            )
+        refuse_taken(self.path, evaluation=False)
         if recorded is None and resume:
             raise DataError(
                 str(self.path),

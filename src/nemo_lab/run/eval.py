@@ -22,10 +22,9 @@ from nemo_lab.core.instantiate import plain
 from nemo_lab.core.runfolder import (
     CONFIG_FILE,
     METRICS_FILE,
-    RUN_RECORD,
     RunFolder,
-    foreign_entries,
     git_revision,
+    refuse_taken,
 )
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
@@ -99,16 +98,7 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     folder = RunFolder(output_dir)
     folder.lock()
     try:
-        foreign = foreign_entries(folder.path) or (
-            [RUN_RECORD] if folder.record_path.exists() else []
-        )
-        if foreign:
-            raise DataError(
-                str(folder.path),
-                "hydra.run.dir",
-                f"holds files this evaluation did not write ({', '.join(foreign[:3])})",
-                "a new or empty folder for the evaluation's results",
-            )
+        refuse_taken(folder.path, evaluation=True)
         try:
             return _evaluate(cfg, folder, started)
         except BaseException:

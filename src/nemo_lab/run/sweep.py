@@ -16,8 +16,15 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from nemo_lab.core.errors import DataError, describe_error
 from nemo_lab.core.files import atomic_write_json, read_json
-from nemo_lab.core.runfolder import ERROR_FILE, METRICS_FILE, RUN_RECORD, foreign_entries
+from nemo_lab.core.runfolder import (
+    ERROR_FILE,
+    METRICS_FILE,
+    RUN_RECORD,
+    foreign_entries,
+    refuse_taken,
+)
 
 log = logging.getLogger(__name__)
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
@@ -147,12 +154,21 @@ def _makeable(folder: Path, key: str) -> None:
 
 class FolderChecks(Callback):
     """The folders a Hydra app writes into, checked before any job: a run folder that cannot
-    be made is one line (not Hydra's traceback); a sweep folder holding an earlier sweep's runs
-    is refused and the plan noted; at a sweep's end the jobs that left an ``error.json`` are
-    listed and the command fails."""
+    be made, or that the job would refuse (``evaluation``: the eval app's rule), is one line
+    (not Hydra's traceback) and is left as it was, without Hydra's log; a sweep folder holding
+    an earlier sweep's runs is refused and the plan noted; at a sweep's end the jobs that left
+    an ``error.json`` are listed and the command fails."""
+
+    def __init__(self, evaluation: bool = False) -> None:
+        self.evaluation = evaluation
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        _makeable(Path(config.hydra.run.dir), "hydra.run.dir")
+        folder = Path(config.hydra.run.dir)
+        try:
+            refuse_taken(folder, self.evaluation)
+        except DataError as err:
+            raise SystemExit(f"error: {describe_error(err)}") from None
+        _makeable(folder, "hydra.run.dir")
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = Path(config.hydra.sweep.dir)
