@@ -8,11 +8,13 @@ import torch
 
 from nemo_lab.core.gaussian import Bivariate
 from nemo_lab.core.geometry import xyxy_to_cxcywh
+from nemo_lab.data.batch import Batch
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.decoder import Decoder
 from nemo_lab.models.ego import EgoMotionNet
+from nemo_lab.models.fitted import RidgeEgo
 from nemo_lab.models.fol import FOLNet
-from nemo_lab.models.layers import embedding
+from nemo_lab.models.layers import Standardizer, embedding
 
 
 def _boxes(batch: int, steps: int, generator: torch.Generator) -> torch.Tensor:
@@ -401,7 +403,6 @@ def small_joint_task(box_options=(), ego_options=(), **options):
 def two_scene_batch():
     """A batch for ``small_joint_task`` of two scenes (rows 0-1 and 2-3), each one ego past and
     future, 50 flow features."""
-    from nemo_lab.data.batch import Batch
 
     g = torch.Generator().manual_seed(3)
     ego_past, ego_future = torch.randn(2, 10, 2, generator=g), torch.randn(2, 20, 2, generator=g)
@@ -444,7 +445,6 @@ def test_an_unknown_own_prior_is_refused():
 def _fitted_ridge_task(**options):
     """A small RNN-AE box stream on a ridge ego stream fitted to smooth odometry, and a batch of
     two scenes (rows 0-1 and 2-3)."""
-    from nemo_lab.data.batch import Batch
     from nemo_lab.lit.box_task import BoxTask
 
     small_net = {"t_pred": 20, "embed_dim": 8, "hidden_dim": 16, "gaussian": True}
@@ -513,6 +513,27 @@ def test_ridge_ego_draws_are_its_mean_path_and_its_residual_gaussian():
     assert torch.corrcoef(speed)[0, 1] > 0.999
 
 
+def test_a_feature_constant_in_training_is_left_in_its_own_units(caplog):
+    """A yaw rate that is 0 in every training window (a straight road) made the ridge row's
+    forecasts NaN and the networks' normaliser turn a test yaw rate of 0.01 into 1e4."""
+    g = torch.Generator().manual_seed(0)
+
+    def windows(n: int, yaw: float) -> Batch:
+        past, future = torch.randn(n, 10, 2, generator=g), torch.randn(n, 20, 2, generator=g)
+        past[..., 1], future[..., 1] = yaw, yaw
+        return Batch(ego_past=past, ego_future=future)
+
+    train, test = windows(200, 0.0), windows(5, 0.01)
+    ridge = RidgeEgo(10, 20)
+    with caplog.at_level("WARNING", logger="nemo_lab.models.layers"):
+        ridge.fit(train, windows(50, 0.0))
+        norm = Standardizer(2, "ego odometry").fit(torch.cat([train.ego_past, train.ego_future], 1))
+    assert ridge.spread[1] == 1.0 and norm.std[1] == 1.0 and norm.std[0] > 0.9
+    assert torch.isfinite(ridge(test.ego_past).values).all()
+    assert norm(test.ego_past)[..., 1].abs().max() < 0.02
+    assert "ego odometry: feature(s) [1] constant over the training split" in caplog.text
+
+
 def test_a_fitted_ego_forecast_drawn_conditions_box_mode_k_on_draw_k_per_scene():
     """``fitted_prior=draws``: mode k of every agent of a scene is conditioned on the same
     draw k of the ridge forecast (draw 0 its mean path); training reads one draw per scene,
@@ -545,7 +566,6 @@ def test_a_fitted_ego_forecast_drawn_conditions_box_mode_k_on_draw_k_per_scene()
 
 
 def test_fitted_prior_draws_is_refused_where_it_cannot_draw():
-    from nemo_lab.data.batch import Batch
     from nemo_lab.lit.box_task import BoxTask
 
     const_vel = {"_target_": "nemo_lab.models.baselines.ConstVelBox", "t_pred": 5}

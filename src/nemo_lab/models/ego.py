@@ -69,7 +69,7 @@ class EgoMotionNet(nn.Module):
         self.residual = head == "residual"
         self.nll_beta = nll_beta  # the beta-NLL weight of the Gaussian loss (0: the NLL)
         self.mean_loss = mean_loss  # what fits a Gaussian head's means (``Bivariate.loss``)
-        self.norm = Standardizer(dim)
+        self.norm = Standardizer(dim, "ego odometry")
         self.embed = embedding(dim, embed_dim)
         self.encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True)
         pairs = 1 if gaussian else 0

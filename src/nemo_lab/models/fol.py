@@ -116,13 +116,13 @@ class FOLNet(nn.Module):
         self.register_buffer(
             "image_scale", torch.tensor([width, height, width, height], dtype=torch.float32)
         )
-        self.box_norm = Standardizer(BOX_FEATURES)
-        self.offset_norm = Standardizer(4)
+        self.box_norm = Standardizer(BOX_FEATURES, "box features")
+        self.offset_norm = Standardizer(4, "box offsets")
         self.box_embed = embedding(BOX_FEATURES, embed_dim, bias)
         self.box_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True, bias=bias)
         decoder_hidden = hidden_dim
         if flow_dim:
-            self.flow_norm = Standardizer(flow_dim)
+            self.flow_norm = Standardizer(flow_dim, "flow features")
             self.flow_embed = embedding(flow_dim, embed_dim, bias)
             self.flow_encoder = nn.GRU(embed_dim, hidden_dim, batch_first=True, bias=bias)
             decoder_hidden += hidden_dim

@@ -2,18 +2,39 @@
 
 from __future__ import annotations
 
+import logging
+
 import torch
 from torch import nn
+
+log = logging.getLogger(__name__)
+NO_SPREAD = 1e-6  # a feature's training spread below this is none: the feature was constant
+
+
+def spread_or_unit(spread: torch.Tensor, what: str) -> torch.Tensor:
+    """A feature's spread over the training split, or 1 where it has none. Dividing by that
+    spread gave NaN, or (clamped) multiplied a test value that does vary by 1e6: a feature
+    constant in training is left in its own units instead, and the fit says so."""
+    constant = spread < NO_SPREAD
+    if constant.any():
+        log.warning(
+            "%s: feature(s) %s constant over the training split: left in their own units",
+            what,
+            constant.nonzero().flatten().tolist(),
+        )
+    return torch.where(constant, torch.ones_like(spread), spread)
 
 
 class Standardizer(nn.Module):
     """Per-feature ``(x - mean) / std`` with statistics fitted on the training split.
 
-    The statistics are buffers, so they travel with the checkpoint.
+    The statistics are buffers, so they travel with the checkpoint. ``what`` names the
+    features in the fit's warning about a constant one.
     """
 
-    def __init__(self, dim: int):
+    def __init__(self, dim: int, what: str = "features"):
         super().__init__()
+        self.what = what
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("std", torch.ones(dim))
 
@@ -21,7 +42,7 @@ class Standardizer(nn.Module):
         flat = samples.reshape(-1, samples.shape[-1]).double()
         self.mean.copy_(flat.mean(0).float() if center else torch.zeros_like(self.mean))
         std = flat.std(0).float() if center else flat.pow(2).mean(0).sqrt().float()
-        self.std.copy_(std.clamp_min(1e-6))
+        self.std.copy_(spread_or_unit(std, self.what))
         return self
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
