@@ -156,6 +156,20 @@ def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
+    ("setting", "says"),
+    [("table=3", "table: 3"), *[(f"wall_time_s={v}", v) for v in ("-5", "nan", "inf")]],
+)
+def test_report_settings_no_sweep_can_have_are_refused_before_writing(
+    tmp_path, capsys, setting, says
+):
+    """A negative, NaN or infinite wall clock went into the provenance as "-0.1 min"."""
+    _run(tmp_path / "runs" / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5))
+    out = tmp_path / "out"
+    assert cli(["report", f"runs={tmp_path / 'runs'}", f"out={out}", setting]) == 1
+    assert says in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize(
     ("damage", "says"),
     [
         (lambda m: [m], r"metrics\.json: file: holds a list"),

@@ -4,6 +4,7 @@ both tables are written) and ``figures/`` into ``out``."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from nemo_lab.core.errors import DataError
@@ -41,12 +42,14 @@ def report(
     allow_debug: bool = False,
 ) -> list[Path]:
     """Write the report of every requested table (default: each that has runs); the files."""
-    folder = writable_output(out, "out", folder=True)
-    records = find_runs(runs)
-    _refuse_inputs_as_output(folder, records)
     tables = [table] if table is not None else [1, 2]
     if any(t not in (1, 2) for t in tables):
         raise DataError("report", "table", f"{table}", "1 or 2")
+    if wall_time_s is not None and not 0.0 <= wall_time_s < math.inf:
+        raise DataError("report", "wall_time_s", f"{wall_time_s}", "the sweep's seconds, >= 0")
+    folder = writable_output(out, "out", folder=True)
+    records = find_runs(runs)
+    _refuse_inputs_as_output(folder, records)
     written = []
     for number in tables:
         results, left_out = rows_of(number, records, allow_debug)
