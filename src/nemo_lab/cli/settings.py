@@ -69,8 +69,9 @@ class ReplaySettings:
     would have stopped at, its checkpoint's validation score, without training again.
 
     example: nemo-lab replay runs=multirun/kitti every=[2,4] patience=[8] stage=box
-    every: validate every n-th epoch; patience: early stopping's, in epochs (each pair of the
-    two lists is one schedule); stage: box (the box or joint stage) or ego.
+    every: validate every n-th epoch; patience: early stopping's, in epochs (each value of
+    one list with each of the other is one schedule); stage: box (the box or joint stage) or
+    ego.
     """
 
     runs: list[str] = MISSING
