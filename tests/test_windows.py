@@ -89,6 +89,26 @@ def test_the_synthetic_world_holds_out_a_manoeuvre():
     assert not any(v.endswith("_left") for v in splits["train"] + splits["val"])
 
 
+@pytest.mark.parametrize(
+    ("setting", "says"),
+    [
+        ("data.split.val_fraction=0", r"data\.split\.val_fraction: 0\.0 .*each split holds"),
+        ("data.split.test_fraction=0", r"data\.split\.test_fraction: 0\.0"),
+        ("data.split.test_fraction=1", r"data\.split\.test_fraction: 1\.0"),
+        ("data.split.seed=-1", r"data\.split\.seed: -1"),
+    ],
+)
+def test_split_settings_no_split_can_honour_are_refused_where_data_is_read(setting, says):
+    """A fraction of 0 gave the split a video anyway (training on what was asked to be left
+    out); a negative seed failed in numpy. The check is where data is read: eval's too."""
+    from nemo_lab.data.loading import load_data
+    from tests.conftest import compose_config
+
+    cfg = compose_config(setting, "data.synthetic.videos=12", "data.synthetic.seed=5")
+    with pytest.raises(ConfigError, match=says):
+        load_data(cfg.data)
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     st.lists(st.integers(0, 3000), min_size=8, max_size=24),

@@ -39,7 +39,8 @@ class TrainBatches(StrEnum):
 
 @dataclass
 class SplitConfig:
-    """Split by video (never by window), seeded: fractions of videos for validation and test.
+    """Split by video (never by window), seeded: fractions of videos for validation and test,
+    each in (0, 1) (every split holds at least one video; ``data/splits.check_split``).
     ``held_out``: a text of video ids (the synthetic world's manoeuvre, ``left``); the videos
     whose id holds it are the whole test split, out of distribution (nothing like them trains
     or validates), the others are split into train and validation by ``val_fraction``."""

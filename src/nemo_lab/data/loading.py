@@ -22,7 +22,13 @@ from nemo_lab.data import synthetic
 from nemo_lab.data.config import DataConfig, FoldsConfig, SequencesConfig
 from nemo_lab.data.recording import Recording, all_have_flow
 from nemo_lab.data.sources.store import read_dataset
-from nemo_lab.data.splits import split_by_numbers, split_folds, split_held_out, split_videos
+from nemo_lab.data.splits import (
+    check_split,
+    split_by_numbers,
+    split_folds,
+    split_held_out,
+    split_videos,
+)
 from nemo_lab.data.synthetic.generate import write_world
 from nemo_lab.data.windows import WindowSpec, cut_box_windows
 
@@ -165,6 +171,7 @@ def _splits(recordings: tuple[Recording, ...], cfg: DataConfig, root: str) -> di
             )
         dev = [numbers.index(n) for n in folds.dev]
         return split_folds(weights, folds.count, folds.index, root, dev)
+    check_split(cfg.split.val_fraction, cfg.split.test_fraction, cfg.split.seed)
     if cfg.split.held_out is not None:
         ids = [r.video_id for r in recordings]
         return split_held_out(ids, cfg.split.held_out, cfg.split.val_fraction, cfg.split.seed)

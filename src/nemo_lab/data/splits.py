@@ -18,6 +18,18 @@ from collections.abc import Sequence
 import numpy as np
 
 from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.core.seeding import check_seed
+
+
+def check_split(val_fraction: float, test_fraction: float, seed: int) -> None:
+    """Refuse split settings no split can honour: each split holds at least one video, so a
+    fraction of 0 (or 1 or more) cannot be what it says; the seed is a seed numpy takes."""
+    for key, value in (("val_fraction", val_fraction), ("test_fraction", test_fraction)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < 1:
+            raise ConfigError(
+                f"data.split.{key}", f"{value!r}", "a fraction in (0, 1): each split holds a video"
+            )
+    check_seed(seed, "data.split.seed")
 
 
 def split_videos(

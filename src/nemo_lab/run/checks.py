@@ -21,6 +21,7 @@ from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.instantiate import plain
 from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import eval_batch_size
+from nemo_lab.data.splits import check_split
 from nemo_lab.data.synthetic.config import check_world
 from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
 
@@ -151,8 +152,9 @@ def check_values(cfg: DictConfig) -> None:
     world = OmegaConf.select(cfg, "data.synthetic")
     if cfg.data.source == "synthetic" and world is not None:
         check_world(world, "data.synthetic", min_videos=3)  # train, val and test a video each
-    for key in ("data.split.val_fraction", "data.split.test_fraction"):
-        _fraction(cfg, key)
+    split = OmegaConf.select(cfg, "data.split")
+    if split is not None:  # before the data is read; loading checks it for eval too
+        check_split(split.val_fraction, split.test_fraction, split.seed)
 
 
 def _targets(node: Any, path: str) -> Iterator[tuple[str, DictConfig]]:
