@@ -601,6 +601,23 @@ def test_kitti_settings_that_would_read_nothing_are_refused(tmp_path, capsys, se
 
 @pytest.mark.parametrize(
     ("setting", "says"),
+    [({"dt": 0.0}, "dt: 0.0"), ({"dt": float("nan")}, "dt: nan"), ({"dt": -0.1}, "dt: -0.1")],
+)
+def test_a_frame_interval_or_image_size_that_is_none_is_named_as_the_setting(
+    tmp_path, setting, says
+):
+    """Before: KITTI's dt=0 was refused as a speed of inf m/s in the first pose file, and
+    HEV-I's named a video folder, not the setting."""
+    with pytest.raises(DataError, match=f"data.kitti: {says}"):
+        read_kitti(_kitti(tmp_path), KittiConfig(**setting))
+    with pytest.raises(DataError, match=f"data.hevi: {says}"):
+        read_hevi(tmp_path / "no_such_folder", HeviConfig(**setting))
+    with pytest.raises(DataError, match=r"data.kitti: image_size: \[0, 375\]"):
+        read_kitti(_kitti(tmp_path), KittiConfig(image_size=[0, 375]))
+
+
+@pytest.mark.parametrize(
+    ("setting", "says"),
     [
         ("preset=bogus", "flow.dis_preset: 'bogus'"),
         ("method=bogus", "flow.method: 'bogus'"),

@@ -31,6 +31,7 @@ from nemo_lab.data.recording import (
     TRACK_BYTES_PER_FRAME,
     Recording,
     Track,
+    check_geometry,
     check_recording,
     check_track,
 )
@@ -136,6 +137,7 @@ def read_hevi_video(
 
 def read_hevi(root: str | Path, cfg: Any, drop_bad_tracks: bool = False) -> tuple[Recording, ...]:
     """Every video folder under ``root``; ``cfg`` holds image_width, image_height, dt."""
+    check_geometry("data.hevi", (cfg.image_width, cfg.image_height), cfg.dt)
     root = Path(root)
     if not root.is_dir():
         raise DataError(str(root), "data.root", "no such folder", "an HEV-I folder")

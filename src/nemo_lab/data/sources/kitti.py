@@ -36,6 +36,7 @@ from nemo_lab.data.recording import (
     Recording,
     Track,
     check_ego_motion,
+    check_geometry,
     check_recording,
 )
 from nemo_lab.data.sources.kitti_motion import (
@@ -297,7 +298,8 @@ def read_sequence(layout: KittiLayout, sequence: int, cfg: Any) -> Recording:
 
 def check_kitti(cfg: Any) -> None:
     """Refuse ``data.kitti`` settings that would read nothing or nonsense, silently: no class, a
-    class KITTI labels never hold, a smoothing window under one frame, a bad flow setting."""
+    class KITTI labels never hold, a smoothing window under one frame, an image size or frame
+    interval that is none, a bad flow setting."""
     classes = list(cfg.classes)
     unknown = [c for c in classes if c not in KITTI_CLASSES]
     if not classes or unknown:
@@ -307,6 +309,7 @@ def check_kitti(cfg: Any) -> None:
         raise ConfigError(
             "data.kitti.smoothing_frames", f"{cfg.smoothing_frames}", ">= 1 frame (1: no smoothing)"
         )
+    check_geometry("data.kitti", list(cfg.image_size), cfg.dt)
     check_flow(cfg.flow, "data.kitti.flow")
 
 
