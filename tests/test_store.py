@@ -180,6 +180,25 @@ def test_validate_prints_summary(tmp_path, tiny_recordings, capsys):
     assert "videos        6" in out and "box_windows" in out
 
 
+@pytest.mark.parametrize(
+    ("setting", "says"),
+    [
+        ("t_obs=0", "t_obs: 0 (expected >= 2"),
+        ("t_pred=-1", "t_pred: -1"),
+        ("stride=0", "stride: 0"),
+    ],
+)
+def test_validate_refuses_windows_no_dataset_can_have(
+    tmp_path, tiny_recordings, capsys, setting, says
+):
+    """Before: t_obs=0 or t_pred=-1 counted windows of a meaningless length, and stride=0 divided
+    by zero (a numpy warning), each printed as a valid dataset's summary."""
+    root = write_dataset(tmp_path / "ds", tiny_recordings)
+    assert cli(["data", "validate", f"root={root}", setting]) == 1
+    captured = capsys.readouterr()
+    assert says in captured.err and "valid dataset" not in captured.out
+
+
 def test_dataset_without_any_window_is_a_clear_error(tmp_path):
     """Every track shorter than t_obs + t_pred = 30 frames: nothing to train on."""
     from nemo_lab.run.train import run

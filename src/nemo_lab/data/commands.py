@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from nemo_lab.data.recording import Recording
-from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
+from nemo_lab.data.windows import WindowSpec, check_horizons, cut_box_windows, cut_ego_windows
 
 
 def _logging() -> None:
@@ -131,8 +131,12 @@ def summarise(recordings: tuple[Recording, ...], spec: WindowSpec) -> dict[str, 
 
 def validate(root: str, t_obs: int, t_pred: int, stride: int) -> int:
     """Exit 0 with a summary when every file is valid; a DataError names the first problem."""
+    from nemo_lab.core.errors import ConfigError
     from nemo_lab.data.sources.store import read_dataset
 
+    check_horizons(t_obs, t_pred)
+    if isinstance(stride, bool) or stride < 1:
+        raise ConfigError("stride", f"{stride!r}", ">= 1 frame")
     dataset = read_dataset(root)
     print(f"valid dataset {root}")
     for key, value in summarise(dataset.recordings, WindowSpec(t_obs, t_pred, stride)).items():

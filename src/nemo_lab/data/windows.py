@@ -11,7 +11,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nemo_lab.core.errors import ConfigError
 from nemo_lab.data.recording import Recording
+
+MIN_OBSERVED = 2  # frames a window observes at least: a velocity needs two
+
+
+def check_horizons(t_obs: object, t_pred: object, prefix: str = "") -> None:
+    """Refuse horizons no window can have (the keys named ``prefix`` + ``t_obs`` / ``t_pred``):
+    fewer than two observed frames, or no frame to predict."""
+    for key, value, low, why in (
+        ("t_obs", t_obs, MIN_OBSERVED, " (a velocity needs two frames)"),
+        ("t_pred", t_pred, 1, ""),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+            raise ConfigError(f"{prefix}{key}", f"{value!r}", f">= {low}{why}")
 
 
 @dataclass(frozen=True)

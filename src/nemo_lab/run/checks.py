@@ -23,6 +23,7 @@ from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import eval_batch_size
 from nemo_lab.data.splits import check_split
 from nemo_lab.data.synthetic.config import check_world
+from nemo_lab.data.windows import check_horizons
 from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
 
 
@@ -96,7 +97,7 @@ def _stage_callbacks(cfg: DictConfig) -> None:
 
 def check_values(cfg: DictConfig) -> None:
     """Refuse values that cannot run or would never end."""
-    for key in ("k", "data.t_pred", "data.batch_size", "data.eval_batch_size"):
+    for key in ("k", "data.batch_size", "data.eval_batch_size"):
         _positive(cfg, key)
     _positive(cfg, "data.eval_rollouts")
     eval_batch_size(cfg.data, eval_modes(cfg.k))  # refuses a K no evaluation batch can hold
@@ -107,8 +108,7 @@ def check_values(cfg: DictConfig) -> None:
     check_threads(OmegaConf.select(cfg, "threads"))
     check_seed(OmegaConf.select(cfg, "seed"))
     _stage_callbacks(cfg)
-    if OmegaConf.select(cfg, "data.t_obs") < 2:
-        raise ConfigError("data.t_obs", f"{cfg.data.t_obs}", ">= 2 (a velocity needs two frames)")
+    check_horizons(cfg.data.t_obs, cfg.data.t_pred, "data.")
     for stream in ("ego", "box"):
         if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
             _positive(cfg, f"{stream}.epochs")
