@@ -599,6 +599,22 @@ def test_kitti_settings_that_would_read_nothing_are_refused(tmp_path, capsys, se
     assert not (tmp_path / "out").exists()
 
 
+def test_kitti_text_files_saved_with_a_byte_order_mark_read_as_without(tmp_path):
+    """Before: a label file saved by a Windows editor was refused ('\ufeff0' is not a number)."""
+    plain = read_kitti(_kitti(tmp_path / "plain"), KittiConfig())
+    root = _kitti(tmp_path / "bom")
+    for name in ("label_02/0000.txt", "poses_oxts/0000.txt", "poses_orbslam3/0001.txt"):
+        path = root / name
+        path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes().replace(b"\n", b"\r\n"))
+    marked = read_kitti(root, KittiConfig())
+    for a, b in zip(plain, marked, strict=True):
+        np.testing.assert_array_equal(a.ego_imu, b.ego_imu)
+        np.testing.assert_array_equal(a.ego_orb, b.ego_orb)
+        assert [t.track_id for t in a.tracks] == [t.track_id for t in b.tracks]
+        for ta, tb in zip(a.tracks, b.tracks, strict=True):
+            np.testing.assert_array_equal(ta.boxes, tb.boxes)
+
+
 @pytest.mark.parametrize(
     ("setting", "says"),
     [({"dt": 0.0}, "dt: 0.0"), ({"dt": float("nan")}, "dt: nan"), ({"dt": -0.1}, "dt: -0.1")],

@@ -99,10 +99,11 @@ def read_bytes_prefix(path: str | Path, count: int, what: str = "file") -> bytes
 
 
 def read_text(path: str | Path, limit: int = MAX_INPUT_BYTES, what: str = "file") -> str:
-    """A regular UTF-8 text file of at most ``limit`` bytes; bad bytes are named by line."""
+    """A regular UTF-8 text file of at most ``limit`` bytes; bad bytes are named by line. A
+    leading byte-order mark (editors on Windows write one) is not part of the text."""
     data = read_bytes(path, limit, what)
     try:
-        return data.decode("utf-8")
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         line = data.count(b"\n", 0, err.start) + 1
         raise DataError(

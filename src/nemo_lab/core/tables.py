@@ -26,10 +26,6 @@ MAX_FIELD_CHARS = 4096  # a field of ours is a number, an id or a metric name
 MAX_YAML_NODES = 1_000_000  # nodes a YAML document may expand to (a run's config: ~1000)
 
 
-def _text(path: Path, limit: int, what: str) -> str:
-    return read_text(path, limit, what).removeprefix("\ufeff")
-
-
 def csv_rows(
     path: str | Path,
     what: str,
@@ -40,7 +36,7 @@ def csv_rows(
     field stripped, blank rows skipped, every row as wide as the header. With ``header`` the
     file's must equal it. Errors name ``file:line``."""
     path = Path(path)
-    text = _text(path, limit, what)
+    text = read_text(path, limit, what)
     reader = csv.reader(io.StringIO(text), strict=True)
     try:
         first = next(reader, None)
@@ -119,7 +115,7 @@ def read_yaml(path: str | Path, what: str, limit: int = 16 << 20) -> Any:
     """A YAML document of a regular file of at most ``limit`` bytes, checked by
     ``check_yaml_text`` before it is loaded (plain Python values, no tags)."""
     path = Path(path)
-    text = _text(path, limit, what)
+    text = read_text(path, limit, what)
     check_yaml_text(text, str(path), what)
     try:
         return yaml.safe_load(text)
