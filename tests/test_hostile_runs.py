@@ -123,6 +123,11 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
         (("data.t_pred=10",), "data.t_pred: 10 (expected 20, the model's"),
         (("data.t_obs=5",), "data.t_obs: 5 (expected 10, the model's"),
         (("data.synthetic.dt=0.2",), "dt: the data's frames are 0.2 s apart (expected 0.1 s"),
+        # data settings only training checked: a stride of 0 scored windows cut by a division
+        # by zero; a batch of 0 was named as an eval_rollouts problem
+        (("data.box_stride=0",), "data.box_stride: 0 (expected a whole number >= 1)"),
+        (("data.eval_batch_size=0",), "data.eval_batch_size: 0 (expected a whole number"),
+        (("data.mirror=2",), "data.mirror: 2.0"),
     ],
 )
 def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):
@@ -130,6 +135,16 @@ def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, ca
     out = tmp_path / "ev"
     assert cli(["eval", f"ckpt={trained}", *args, f"hydra.run.dir={out}"]) == 1
     assert says in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("prior", ["true", "constant"])
+def test_an_eval_prior_for_a_row_without_one_is_refused(tmp_path, capsys, prior):
+    """Before: Const-Vel evaluated "with the true ego prior" scored as it always does."""
+    run(compose_config("experiment=const_vel", *SMOKE), tmp_path / "run")
+    out = tmp_path / "ev"
+    assert cli(["eval", f"ckpt={tmp_path / 'run'}", f"prior={prior}", f"hydra.run.dir={out}"]) == 1
+    assert f"prior: {prior} for a row without an ego prior" in capsys.readouterr().err
     assert not out.exists()
 
 

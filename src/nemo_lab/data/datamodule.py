@@ -21,6 +21,7 @@ from nemo_lab.data.windows import (
     BoxWindows,
     EgoWindows,
     WindowSpec,
+    check_horizons,
     cut_box_windows,
     cut_ego_windows,
 )
@@ -33,6 +34,18 @@ def agents_per_batch(agents: int, modes: int, rollouts: int) -> int:
     """At most ``agents`` per batch, fewer where their ``modes`` each would decode more than
     ``rollouts`` agent-modes at once (memory grows with both); 0 where not one agent fits."""
     return min(agents, rollouts // modes)
+
+
+def check_data_values(cfg: DataConfig | DictConfig) -> None:
+    """Refuse data settings no window cutter or batch can take, wherever windows are cut
+    (training checks them before any data is read; ``eval``'s ``data.KEY=VALUE`` reach here)."""
+    for key in ("batch_size", "eval_batch_size", "eval_rollouts", "ego_stride", "box_stride"):
+        value = getattr(cfg, key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"data.{key}", f"{value!r}", "a whole number >= 1")
+    check_horizons(cfg.t_obs, cfg.t_pred, "data.")
+    if not 0.0 <= cfg.mirror <= 1.0:
+        raise ConfigError("data.mirror", f"{cfg.mirror!r}", "a probability in [0, 1]")
 
 
 def eval_batch_size(cfg: DataConfig | DictConfig, modes: int) -> int:
@@ -143,6 +156,7 @@ class WindowDataModule(L.LightningDataModule):
         if task not in ("ego", "box"):
             raise ValueError(f"task must be 'ego' or 'box', got {task!r}")
         cfg = data_config(cfg)
+        check_data_values(cfg)
         self.cfg = cfg
         self.task = task
         self.ego_source = ego_source
@@ -153,8 +167,6 @@ class WindowDataModule(L.LightningDataModule):
         self.spec = WindowSpec(
             cfg.t_obs, cfg.t_pred, cfg.ego_stride if task == "ego" else cfg.box_stride
         )
-        if not 0.0 <= cfg.mirror <= 1.0:
-            raise ConfigError("data.mirror", f"{cfg.mirror!r}", "a probability in [0, 1]")
         self.test_split = test_split
         self.data: LoadedData | None = None
         self.sets: dict[str, WindowSet] = {}

@@ -20,10 +20,9 @@ from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.instantiate import plain
 from nemo_lab.core.seeding import check_seed
-from nemo_lab.data.datamodule import eval_batch_size
+from nemo_lab.data.datamodule import check_data_values, eval_batch_size
 from nemo_lab.data.splits import check_split
 from nemo_lab.data.synthetic.config import check_world
-from nemo_lab.data.windows import check_horizons
 from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
 
 
@@ -97,18 +96,15 @@ def _stage_callbacks(cfg: DictConfig) -> None:
 
 def check_values(cfg: DictConfig) -> None:
     """Refuse values that cannot run or would never end."""
-    for key in ("k", "data.batch_size", "data.eval_batch_size"):
-        _positive(cfg, key)
-    _positive(cfg, "data.eval_rollouts")
+    _positive(cfg, "k")
+    check_data_values(cfg.data)
     eval_batch_size(cfg.data, eval_modes(cfg.k))  # refuses a K no evaluation batch can hold
-    for key in ("data.ego_stride", "data.box_stride", "trainer.log_every_n_steps"):
-        _positive(cfg, key)
+    _positive(cfg, "trainer.log_every_n_steps")
     for key in ("trainer.check_val_every_n_epoch", "trainer.accumulate_grad_batches"):
         _positive(cfg, key)
     check_threads(OmegaConf.select(cfg, "threads"))
     check_seed(OmegaConf.select(cfg, "seed"))
     _stage_callbacks(cfg)
-    check_horizons(cfg.data.t_obs, cfg.data.t_pred, "data.")
     for stream in ("ego", "box"):
         if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
             _positive(cfg, f"{stream}.epochs")

@@ -142,6 +142,10 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
         task.use_image_size(dm.data.image_size)
+        if task.ego is None and cfg.prior != PriorSource.model:
+            raise ConfigError(
+                "prior", f"{cfg.prior} for a row without an ego prior", "a row with one (RNN-AE)"
+            )
         task.prior_source = PriorSource(cfg.prior)
     elif cfg.prior != PriorSource.model:
         raise ConfigError("prior", f"{cfg.prior} for a Table I row", "a Table II row's checkpoint")
