@@ -374,3 +374,33 @@ def test_cli_user_errors_are_one_line_and_leave_no_run_folder(tmp_path, args, sa
     assert len(errors) == 1 and says in errors[0], proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "overrides", [("experiment=rnn_ae_ridge",), ("experiment=rnn_ae", "profile=kitti")]
+)
+def test_a_world_where_nothing_moves_is_forecast_as_still(tmp_path, overrides):
+    """Every speed, yaw rate, box and flow constant over the training split: the ridge ego
+    row's spread of 0 made the joint loss NaN at its first step; reading such a feature at
+    unit scale but forecasting it at that scale too let an untrained offset through (hundreds
+    of px). A constant is read unscaled and forecast as the constant."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from nemo_lab.data.sources.store import write_dataset
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.generate import generate_world
+
+    still = []
+    for rec in generate_world(WorldConfig(videos=8, min_frames=50, max_frames=60, seed=1)):
+        imu = np.stack([np.full(len(rec.frame_ids), 8.0), np.zeros(len(rec.frame_ids))], 1)
+        tracks = tuple(
+            replace(t, boxes=np.repeat(t.boxes[:1], len(t), 0), flow=np.zeros_like(t.flow))
+            for t in rec.tracks
+        )
+        still.append(replace(rec, ego_imu=imu, ego_orb=np.zeros_like(rec.ego_orb), tracks=tracks))
+    root = write_dataset(tmp_path / "still", still)
+    run(compose_config(*overrides, "data=folder", f"data.root={root}", *SMOKE), tmp_path / "run")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["box"]["ade_px_top1"] < 0.1 and metrics["ego"]["ade_m_top1"] < 0.01

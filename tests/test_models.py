@@ -513,9 +513,10 @@ def test_ridge_ego_draws_are_its_mean_path_and_its_residual_gaussian():
     assert torch.corrcoef(speed)[0, 1] > 0.999
 
 
-def test_a_feature_constant_in_training_is_left_in_its_own_units(caplog):
+def test_a_feature_constant_in_training_is_read_unscaled_and_forecast_as_constant(caplog):
     """A yaw rate that is 0 in every training window (a straight road) made the ridge row's
-    forecasts NaN and the networks' normaliser turn a test yaw rate of 0.01 into 1e4."""
+    forecasts NaN and the networks' normaliser turn a test yaw rate of 0.01 into 1e4; its
+    forecast stays the training constant (an untrained offset is not let through at scale 1)."""
     g = torch.Generator().manual_seed(0)
 
     def windows(n: int, yaw: float) -> Batch:
@@ -528,9 +529,11 @@ def test_a_feature_constant_in_training_is_left_in_its_own_units(caplog):
     with caplog.at_level("WARNING", logger="nemo_lab.models.layers"):
         ridge.fit(train, windows(50, 0.0))
         norm = Standardizer(2, "ego odometry").fit(torch.cat([train.ego_past, train.ego_future], 1))
-    assert ridge.spread[1] == 1.0 and norm.std[1] == 1.0 and norm.std[0] > 0.9
+    assert ridge.spread[1] == 1.0 and norm.input_scale[1] == 1.0 and norm.std[0] > 0.9
     assert torch.isfinite(ridge(test.ego_past).values).all()
     assert norm(test.ego_past)[..., 1].abs().max() < 0.02
+    assert norm.inverse(torch.full((3, 2), 0.5))[:, 1].abs().max() < 1e-5
+    torch.testing.assert_close(norm.inverse(norm(test.ego_past))[..., 0], test.ego_past[..., 0])
     assert "ego odometry: feature(s) [1] constant over the training split" in caplog.text
 
 

@@ -25,7 +25,7 @@ from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.geometry import xyxy_to_cxcywh
 from nemo_lab.models.baselines import floor_size
 from nemo_lab.models.forecast import Forecast
-from nemo_lab.models.layers import Standardizer, spread_or_unit
+from nemo_lab.models.layers import Standardizer, constant_features
 from nemo_lab.models.registry import Pixels, Steps, register_net
 from nemo_lab.models.residuals import ResidualGaussian
 
@@ -140,7 +140,8 @@ class RidgeEgo(nn.Module):
         train_past, train_future = train.ego_past, train.ego_future
         val_past, val_future = val.ego_past, val.ego_future
         spread = torch.cat([train_past, train_future], 1).double().flatten(0, 1).std(0)
-        self.spread.copy_(spread_or_unit(spread, "ridge ego odometry"))
+        constant = constant_features(spread, "ridge ego odometry")  # its target change is 0
+        self.spread.copy_(torch.where(constant, torch.ones_like(spread), spread))
         x, last = self._features(train_past)
         y = (train_future.double() / self.spread - last).flatten(1)
         xv, lastv = self._features(val_past)

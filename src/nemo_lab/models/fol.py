@@ -218,7 +218,7 @@ class FOLNet(nn.Module):
         if self.prior_shift is not None:
             if ego_norm is None:
                 raise ValueError("relative inputs with an ego prior need the ego normaliser")
-            self.prior_shift[: self.ego_dim].copy_(ego_norm.mean / ego_norm.std)
+            self.prior_shift[: self.ego_dim].copy_(ego_norm.mean / ego_norm.input_scale)
 
     def forward(
         self,

@@ -8,28 +8,29 @@ import torch
 from torch import nn
 
 log = logging.getLogger(__name__)
-NO_SPREAD = 1e-6  # a feature's training spread below this is none: the feature was constant
+NO_SPREAD = 1e-6  # a feature's training spread at most this is none: the feature was constant
 
 
-def spread_or_unit(spread: torch.Tensor, what: str) -> torch.Tensor:
-    """A feature's spread over the training split, or 1 where it has none. Dividing by that
-    spread gave NaN, or (clamped) multiplied a test value that does vary by 1e6: a feature
-    constant in training is left in its own units instead, and the fit says so."""
-    constant = spread < NO_SPREAD
+def constant_features(spread: torch.Tensor, what: str) -> torch.Tensor:
+    """Which features (``spread``: each one's over the training split) were constant there;
+    the fit says so, naming ``what`` and their indices."""
+    constant = spread <= NO_SPREAD
     if constant.any():
         log.warning(
-            "%s: feature(s) %s constant over the training split: left in their own units",
+            "%s: feature(s) %s constant over the training split",
             what,
             constant.nonzero().flatten().tolist(),
         )
-    return torch.where(constant, torch.ones_like(spread), spread)
+    return constant
 
 
 class Standardizer(nn.Module):
     """Per-feature ``(x - mean) / std`` with statistics fitted on the training split.
 
-    The statistics are buffers, so they travel with the checkpoint. ``what`` names the
-    features in the fit's warning about a constant one.
+    The statistics are buffers, so they travel with the checkpoint. A feature constant over
+    the training split (``std`` clamped to ``NO_SPREAD``, the fit warns, naming ``what``) is
+    read unscaled (``input_scale`` 1: a test value that does vary is not multiplied by 1e6),
+    while ``inverse`` keeps the clamped spread, so a forecast of it stays the training constant.
     """
 
     def __init__(self, dim: int, what: str = "features"):
@@ -42,11 +43,17 @@ class Standardizer(nn.Module):
         flat = samples.reshape(-1, samples.shape[-1]).double()
         self.mean.copy_(flat.mean(0).float() if center else torch.zeros_like(self.mean))
         std = flat.std(0).float() if center else flat.pow(2).mean(0).sqrt().float()
-        self.std.copy_(spread_or_unit(std, self.what))
+        constant_features(std, self.what)
+        self.std.copy_(std.clamp_min(NO_SPREAD))
         return self
 
+    @property
+    def input_scale(self) -> torch.Tensor:
+        """What ``forward`` divides by: ``std``, or 1 for a feature constant in training."""
+        return torch.where(self.std > NO_SPREAD, self.std, torch.ones_like(self.std))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.mean) / self.std
+        return (x - self.mean) / self.input_scale
 
     def inverse(self, z: torch.Tensor) -> torch.Tensor:
         return z * self.std + self.mean
