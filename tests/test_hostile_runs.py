@@ -300,6 +300,29 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
 
 
 @pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        # a task's own arguments went unchecked until its checkpoint was read back (eval)
+        ("box.task.ego_weight=-1", "box.task.ego_weight"),  # the ego stream trained uphill
+        ("box.task.prior_schedule=[2,0]", "box.task.prior_schedule"),  # a probability of 2
+        ("ego.task.teacher_schedule=[1.5,0]", "ego.task.teacher_schedule"),
+        # torch refused them at the first training step, with a traceback
+        ("+ego.optimizer.weight_decay=-1", "ego.optimizer"),
+        ("+box.optimizer.momentum=-1", "box.optimizer"),
+        ("box.lr_schedule.factor=3", "box.lr_schedule"),  # the lr tripled every 3 epochs
+        ("trainer.gradient_clip_val=-1", "trainer.gradient_clip_val"),  # reversed every step
+    ],
+)
+def test_training_settings_are_checked_before_any_data(override, key, tmp_path):
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, override)
+    with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):
+        check_config(cfg)
+    with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(
     "override",
     [
         "callbacks.early_stopping.patience=-1",  # Lightning would stop at the first validation

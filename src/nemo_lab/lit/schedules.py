@@ -8,9 +8,10 @@ class StepDecay:
     """lr factor ``factor ** (epoch // every_epochs)``: the paper's step schedule."""
 
     def __init__(self, every_epochs: int, factor: float):
-        if every_epochs < 1 or factor <= 0:
+        if every_epochs < 1 or not 0 < factor <= 1:  # a factor over 1 grows the lr without end
             raise ValueError(
-                f"StepDecay needs every_epochs >= 1 and factor > 0, got {every_epochs}, {factor}"
+                f"StepDecay needs every_epochs >= 1 and a factor in (0, 1], got {every_epochs}, "
+                f"{factor}"
             )
         self.every_epochs, self.factor = every_epochs, factor
 

@@ -16,9 +16,10 @@ from hydra.utils import get_object
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
+from nemo_lab.core.arguments import checked_arguments
 from nemo_lab.core.cpus import check_threads
-from nemo_lab.core.errors import ConfigError
-from nemo_lab.core.instantiate import plain
+from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.core.instantiate import build, plain
 from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import check_data_values, eval_batch_size
 from nemo_lab.data.splits import check_split
@@ -136,6 +137,9 @@ def check_values(cfg: DictConfig) -> None:
     for stream in ("ego", "box"):
         if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
             _last_epoch_validated(cfg, stream)
+    clip = OmegaConf.select(cfg, "trainer.gradient_clip_val")
+    if clip is not None and (isinstance(clip, bool) or not clip >= 0):  # -1 reversed the steps
+        raise ConfigError("trainer.gradient_clip_val", f"{clip!r}", ">= 0 (0 or null: no clipping)")
     max_steps = OmegaConf.select(cfg, "trainer.max_steps")
     if max_steps != -1:
         _positive(cfg, "trainer.max_steps")
@@ -237,8 +241,36 @@ def check_resolves(cfg: DictConfig) -> None:
         raise ConfigError(key, reason, "a value, or an interpolation this row can resolve") from err
 
 
+def check_training_settings(cfg: DictConfig) -> None:
+    """Before any data is read: each stream's task arguments against their annotations (a
+    loss weight, a schedule of probabilities; training had taken any, and only the checkpoint
+    reader refused them), and a learned stream's optimiser tried on one parameter (torch's own
+    checks, such as a negative weight decay) and its schedule built."""
+    import torch
+
+    for stream in ("ego", "box"):
+        node = OmegaConf.select(cfg, f"{stream}.task")
+        if node is not None and "_target_" in node:
+            given = {k: v for k, v in plain(node).items() if not str(k).startswith("_")}
+            target = get_object(str(node._target_))
+            skip = tuple(p for p in inspect.signature(target).parameters if p not in given)
+            try:
+                checked_arguments(target, given, "config", f"{stream}.task", skip=skip)
+            except DataError as err:
+                raise ConfigError(err.field, err.problem, err.expected) from None
+        if OmegaConf.select(cfg, f"{stream}.stream") != "rnn":
+            continue
+        optimizer = build(cfg[stream].optimizer, f"{stream}.optimizer")
+        try:
+            optimizer([torch.nn.Parameter(torch.zeros(1))])
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{stream}.optimizer", f"torch refuses it ({err})") from None
+        build(cfg[stream].lr_schedule, f"{stream}.lr_schedule")
+
+
 def check_config(cfg: DictConfig) -> None:
     check_resolves(cfg)
     check_values(cfg)
     check_accelerator(cfg.trainer)
     check_targets(cfg)
+    check_training_settings(cfg)
