@@ -120,6 +120,8 @@ def predict(
     """Forecast every track of the video; returns the paths written."""
     if k < 1 or top_modes < 1:
         raise DataError("arguments", "k / top_modes", f"{k} / {top_modes}", ">= 1")
+    if top_modes > k:  # more futures drawn than forecast: the video would show fewer
+        raise DataError("arguments", "top_modes", f"{top_modes}", f"at most k = {k}")
     check_seed(seed)
     chunk = agents_per_batch(CHUNK, k, DataConfig.eval_rollouts)
     if chunk < 1:
