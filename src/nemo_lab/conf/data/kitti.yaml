@@ -21,7 +21,8 @@ folds:
 kitti:
   layout: auto
   classes: [Car, Van, Truck]
-  smoothing_frames: 1         # centred moving average of speed and yaw rate over N frames (1 = off)
+  smoothing_frames: 1         # centred moving average of speed and yaw rate over N frames (1 = off;
+                              # N > 1 lets a window's past average N // 2 frames of its future)
   orb_unit_translation: true  # monocular-style ORB prior (HEV-I's ORB-SLAM2 was up to scale)
   image_size: [1242, 375]
   dt: 0.1
