@@ -142,20 +142,21 @@ def refuse_taken(folder: Path, evaluation: bool) -> None:
     before it writes; the apps check it before Hydra opens its log there, so a refused folder
     is left exactly as it was."""
     foreign = foreign_entries(folder)
-    if not evaluation and foreign:
+    if evaluation:
+        held = foreign or ([RUN_RECORD] if (folder / RUN_RECORD).exists() else [])
+        if held:
+            raise DataError(
+                str(folder),
+                "hydra.run.dir",
+                f"holds files this evaluation did not write ({', '.join(held[:3])})",
+                "a new or empty folder for the evaluation's results",
+            )
+    elif foreign:
         raise DataError(
             str(folder),
             "run folder",
             f"holds files nemo_lab did not write ({', '.join(foreign[:3])})",
             "a new or empty folder, or the folder of an earlier run (its run.json)",
-        )
-    foreign = foreign or ([RUN_RECORD] if (folder / RUN_RECORD).exists() else [])
-    if evaluation and foreign:
-        raise DataError(
-            str(folder),
-            "hydra.run.dir",
-            f"holds files this evaluation did not write ({', '.join(foreign[:3])})",
-            "a new or empty folder for the evaluation's results",
         )
 
 
