@@ -50,6 +50,7 @@ def test_eval_reproduces_the_run_and_takes_another_k_and_split(trained, tmp_path
     assert other.returncode == 0, other.stderr[-3000:]
     payload = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert payload["evaluated"]["split"] == "val" and payload["k"] == 7
+    assert payload["evaluated"]["ckpt"] == str(trained / "checkpoints" / "final.ckpt")
     assert payload["box"]["ade_px"] != ran["ade_px"]
     after = {p: p.stat().st_mtime_ns for p in trained.rglob("*") if p.is_file()}
     assert after == before  # evaluation never writes into the training run

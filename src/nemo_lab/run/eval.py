@@ -113,8 +113,8 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     import lightning as L
 
     task, meta = load_task(cfg.ckpt)
-    source = str(final_checkpoint(cfg.ckpt))  # the file read: what every message names
-    data_cfg = _data_config(cfg, meta, source)
+    checkpoint_file = str(final_checkpoint(cfg.ckpt))  # the file read: every message names it
+    data_cfg = _data_config(cfg, meta, checkpoint_file)
     if cfg.k is not None:
         task.k = int(cfg.k)
     if cfg.masks is not None:
@@ -130,14 +130,14 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     kind = task.stream
-    source = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
+    odometry = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
     use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
     dm = WindowDataModule(
-        data_cfg, kind, source, use_flow, modes=eval_modes(task.k), test_split=cfg.split
+        data_cfg, kind, odometry, use_flow, modes=eval_modes(task.k), test_split=cfg.split
     )
     dm.prepare_data()
     dm.setup()
-    _same_steps(meta, dm, source)
+    _same_steps(meta, dm, checkpoint_file)
     if kind == "box":
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
@@ -159,11 +159,11 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     scored = {kind: _score(trainer, task, dm, seed)}
     if kind == "box" and task.ego is not None:  # the row's ego stream too, as training scored it
         ego_dm = WindowDataModule(
-            data_cfg, "ego", source, modes=eval_modes(task.k), test_split=cfg.split
+            data_cfg, "ego", odometry, modes=eval_modes(task.k), test_split=cfg.split
         )
         ego_dm.prepare_data()
         ego_dm.setup()
-        ego_task = ego_task_of(task, source, float(ego_dm.data.dt))
+        ego_task = ego_task_of(task, odometry, float(ego_dm.data.dt))
         torch.manual_seed(seed_for(seed, "calibrate", "ego"))
         ego_task.calibrate(ego_dm)
         scored["ego"] = _score(trainer, ego_task, ego_dm, seed)
@@ -171,7 +171,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         "experiment": meta.get("experiment"),
         "seed": meta.get("seed"),
         "evaluated": {
-            "ckpt": source,
+            "ckpt": checkpoint_file,
             "split": cfg.split,
             "prior": cfg.prior if kind == "box" and task.ego is not None else None,
             "k": task.k,
