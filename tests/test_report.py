@@ -152,7 +152,14 @@ def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):
     only_debug = tmp_path / "debug"
     _run(only_debug / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5), debug="smoke")
     assert cli(["report", f"runs={only_debug}", "table=2", f"out={tmp_path / 'o2'}"]) == 1
-    assert "only debug runs" in capsys.readouterr().err
+    assert "1 left out (" in (err := capsys.readouterr().err) and "smoke run (allow_debug" in err
+    evaluated = tmp_path / "evaluated"
+    _run(evaluated / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5))
+    payload = json.loads((evaluated / "0" / "metrics.json").read_text())
+    payload["evaluated"] = {"ckpt": "RUN/checkpoints/final.ckpt", "split": "test"}
+    (evaluated / "0" / "metrics.json").write_text(json.dumps(payload))
+    assert cli(["report", f"runs={evaluated}", "allow_debug=true", f"out={tmp_path / 'o3'}"]) == 1
+    assert "an evaluation (nemo-lab eval), not a training run" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

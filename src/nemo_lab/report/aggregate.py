@@ -98,19 +98,20 @@ class RowResult:
 def rows_of(
     table: int, runs: list[RunRecord], allow_debug: bool
 ) -> tuple[list[RowResult], list[str]]:
-    """The table's rows in the paper's order, and the runs left out (debug runs, when not
-    allowed). Runs of other tables are ignored."""
+    """The table's rows in the paper's order, and the runs of the table left out, each with
+    why (an evaluation, a debug run when not allowed, a copy of another run). Runs of other
+    tables are ignored."""
     stream, metrics, rows = TABLES[table].stream, TABLES[table].metrics, TABLES[table].rows
     by_task = {row.task_name: RowResult(row, stream) for row in rows}
     by_experiment = {row.experiment: by_task[row.task_name] for row in rows}
     left_out = []
     seen: dict[tuple, RunRecord] = {}
     for run in runs:
-        if run.payload is not None and "evaluated" in run.payload:
-            left_out.append(f"{run.folder}: an evaluation (nemo-lab eval), not a training run")
-            continue
         result = by_task.get(run.task_name) or by_experiment.get(run.experiment)
         if result is None:
+            continue
+        if run.payload is not None and "evaluated" in run.payload:
+            left_out.append(f"{run.folder}: an evaluation (nemo-lab eval), not a training run")
             continue
         if run.error is not None:
             result.failed.append(f"{run.folder} (seed {run.config.get('seed')}): {run.error}")
@@ -120,7 +121,7 @@ def rows_of(
             result.failed.append(f"{run.folder}: metrics.json lacks {stream} metrics")
             continue
         if run.debug and not allow_debug:
-            left_out.append(f"{run.folder}: {run.debug} run")
+            left_out.append(f"{run.folder}: a {run.debug} run (allow_debug=true includes it)")
             continue
         key = group_key(run)
         identity = (key, run.config.get("seed"), _fold(run))

@@ -55,8 +55,11 @@ def report(
         results, left_out = rows_of(number, records, allow_debug)
         if not any(r.groups or r.failed for r in results):
             if table is not None or left_out:
-                why = "only debug runs (allow_debug=true to include them)" if left_out else "no run"
-                raise DataError(", ".join(runs), "runs", f"{why} of Table {number}")
+                why = f"no run of Table {number}"
+                if left_out:
+                    more = f"; {len(left_out) - 1} more" if len(left_out) > 1 else ""
+                    why += f" to show, {len(left_out)} left out ({left_out[0]}{more})"
+                raise DataError(", ".join(runs), "runs", why)
             continue
         figures = report_figures(number, results, folder)
         doc, table_csv = render(number, results, left_out, command, wall_time_s, figures)
