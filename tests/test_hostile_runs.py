@@ -134,7 +134,10 @@ def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, ca
     """The config copy it wrote first is no result: the folder goes, as after a train error."""
     out = tmp_path / "ev"
     assert cli(["eval", f"ckpt={trained}", *args, f"hydra.run.dir={out}"]) == 1
-    assert says in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert says in err
+    if "model's" in says or "the data's" in says:  # the model's value named with its file
+        assert str(trained / "checkpoints" / "final.ckpt") in err
     assert not out.exists()
 
 
