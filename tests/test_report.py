@@ -176,6 +176,22 @@ def test_report_settings_no_sweep_can_have_are_refused_before_writing(
     assert says in capsys.readouterr().err and not out.exists()
 
 
+def test_a_table_whose_runs_cannot_be_shown_is_named_beside_the_table_written(tmp_path, caplog):
+    """Before: a Table I debug run beside a Table II run failed the whole report."""
+    _run(tmp_path / "runs" / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5))
+    _run(
+        tmp_path / "runs" / "1",
+        "ego_rnn_ae",
+        0,
+        {"ego": {"ade_m": 0.2, "fde_m": 0.5}},
+        debug="smoke",
+    )
+    with caplog.at_level("WARNING", logger="nemo_lab.report.cli"):
+        written = report([str(tmp_path / "runs")], None, str(tmp_path / "out"))
+    assert [p.name for p in written] == [f"results_table2.{s}" for s in ("md", "csv", "html")]
+    assert "no run of Table 1 to show, 1 left out" in caplog.text and "smoke run" in caplog.text
+
+
 @pytest.mark.parametrize(
     ("damage", "says"),
     [

@@ -4,6 +4,7 @@ both tables are written) and ``figures/`` into ``out``."""
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from nemo_lab.report.aggregate import rows_of
 from nemo_lab.report.collect import find_runs
 from nemo_lab.report.figures import report_figures
 from nemo_lab.report.render import render
+
+log = logging.getLogger(__name__)
 
 
 def _refuse_inputs_as_output(out: Path, records: list) -> None:
@@ -50,16 +53,19 @@ def report(
     folder = writable_output(out, "out", folder=True)
     records = find_runs(runs)
     _refuse_inputs_as_output(folder, records)
-    written = []
+    written, unshown = [], []
     for number in tables:
         results, left_out = rows_of(number, records, allow_debug)
         if not any(r.groups or r.failed for r in results):
-            if table is not None or left_out:
-                why = f"no run of Table {number}"
-                if left_out:
-                    more = f"; {len(left_out) - 1} more" if len(left_out) > 1 else ""
-                    why += f" to show, {len(left_out)} left out ({left_out[0]}{more})"
+            why = f"no run of Table {number}"
+            if left_out:
+                more = f"; {len(left_out) - 1} more" if len(left_out) > 1 else ""
+                why += f" to show, {len(left_out)} left out ({left_out[0]}{more})"
+            if table is not None:
                 raise DataError(", ".join(runs), "runs", why)
+            if left_out:  # runs of this table that cannot be shown: said, not dropped silently
+                log.warning("%s", why)
+                unshown.append(why)
             continue
         figures = report_figures(number, results, folder)
         doc, table_csv = render(number, results, left_out, command, wall_time_s, figures)
@@ -71,7 +77,7 @@ def report(
         ):
             written.append(atomic_write_text(folder / f"{stem}{suffix}", text))
     if not written:
-        raise DataError(", ".join(runs), "runs", "no run of Table I or II")
+        raise DataError(", ".join(runs), "runs", "; ".join(unshown) or "no run of Table I or II")
     return written
 
 
