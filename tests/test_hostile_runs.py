@@ -128,6 +128,8 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
         (("data.box_stride=0",), "data.box_stride: 0 (expected a whole number >= 1)"),
         (("data.eval_batch_size=0",), "data.eval_batch_size: 0 (expected a whole number"),
         (("data.mirror=2",), "data.mirror: 2.0"),
+        # Lightning's refusal once it sees the data: a traceback
+        (("trainer.limit_test_batches=0.3",), "trainer: You requested to check 0.3"),
     ],
 )
 def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):

@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import inspect
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 from hydra.utils import get_object
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.errors import ConfigError
@@ -195,6 +198,17 @@ def _box_task(cfg: DictConfig, dm: WindowDataModule, meta_info: dict) -> Forecas
         ego_lr_schedule=plain(cfg.ego.lr_schedule) if prior else None,
         meta=meta_info,
     )
+
+
+@contextmanager
+def lightning_settings() -> Iterator[None]:
+    """Lightning's refusal of a trainer setting, which it can only judge once it sees the data
+    (a fraction of the test batches that is under one batch), as one line naming ``trainer``
+    instead of a traceback."""
+    try:
+        yield
+    except MisconfigurationException as err:
+        raise ConfigError("trainer", str(err).splitlines()[0]) from None
 
 
 def train_windows(dm: WindowDataModule) -> Batch:

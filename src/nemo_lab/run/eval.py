@@ -31,7 +31,7 @@ from nemo_lab.data.datamodule import SPLITS, WindowDataModule
 from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
-from nemo_lab.run.build import eval_modes
+from nemo_lab.run.build import eval_modes, lightning_settings
 from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
 from nemo_lab.run.checks import check_accelerator
 
@@ -196,7 +196,8 @@ def _score(trainer: Any, task: Any, dm: WindowDataModule, seed: int) -> tuple[di
     """The task's test results on the data module's test split (seeded as the training run's
     test of that stream) and its min-error-vs-K curve."""
     torch.manual_seed(seed_for(seed, f"test_{task.stream}"))
-    trainer.test(task, datamodule=dm, verbose=False)
+    with lightning_settings():
+        trainer.test(task, datamodule=dm, verbose=False)
     results = task.test_results()
     results["per_video"] = task.per_video()
     if task.stream == "box":

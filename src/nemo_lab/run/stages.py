@@ -181,7 +181,8 @@ def test(ctx: RunContext, stream: str) -> None:
     stage = f"test_{stream}"
     trainer, _ = build.trainer(ctx.cfg, ctx.folder.path, stage, 1, None, ctx.attempt)
     torch.manual_seed(seed_for(ctx.seed, stage))
-    trainer.test(task, datamodule=dm, verbose=False)
+    with build.lightning_settings():
+        trainer.test(task, datamodule=dm, verbose=False)
     results = task.test_results()
     if stream == "box":
         results["flow"] = dm.use_flow
@@ -214,7 +215,8 @@ def _fit(ctx: RunContext, task: ForecastTask, dm: Any, stage: str) -> dict[str, 
         ctx.cfg, folder.path, stage, epochs, task.monitor, ctx.attempt
     )
     resume_from = ctx.resume.path(folder, stage)
-    trainer.fit(task, datamodule=dm, ckpt_path=resume_from, weights_only=True)
+    with build.lightning_settings():
+        trainer.fit(task, datamodule=dm, ckpt_path=resume_from, weights_only=True)
     best = {"stage": stage, "monitor": task.monitor, "value": None}
     kept = Path(checkpoint.best_model_path) if checkpoint and checkpoint.best_model_path else None
     # Only a checkpoint this stage keeps in this folder (a resumed checkpoint's record of its
