@@ -8,7 +8,13 @@ import time
 from pathlib import Path
 
 from nemo_lab.data.recording import Recording
-from nemo_lab.data.windows import WindowSpec, check_horizons, cut_box_windows, cut_ego_windows
+from nemo_lab.data.windows import (
+    WindowSpec,
+    check_horizons,
+    cut_box_windows,
+    cut_ego_windows,
+    is_whole_at_least,
+)
 
 
 def _logging() -> None:
@@ -135,7 +141,7 @@ def validate(root: str, t_obs: int, t_pred: int, stride: int) -> int:
     from nemo_lab.data.sources.store import read_dataset
 
     check_horizons(t_obs, t_pred)
-    if isinstance(stride, bool) or stride < 1:
+    if not is_whole_at_least(stride, 1):
         raise ConfigError("stride", f"{stride!r}", ">= 1 frame")
     dataset = read_dataset(root)
     print(f"valid dataset {root}")

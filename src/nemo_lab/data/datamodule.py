@@ -24,6 +24,7 @@ from nemo_lab.data.windows import (
     check_horizons,
     cut_box_windows,
     cut_ego_windows,
+    is_whole_at_least,
 )
 
 log = logging.getLogger(__name__)
@@ -41,7 +42,7 @@ def check_data_values(cfg: DataConfig | DictConfig) -> None:
     (training checks them before any data is read; ``eval``'s ``data.KEY=VALUE`` reach here)."""
     for key in ("batch_size", "eval_batch_size", "eval_rollouts", "ego_stride", "box_stride"):
         value = getattr(cfg, key)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if not is_whole_at_least(value, 1):
             raise ConfigError(f"data.{key}", f"{value!r}", "a whole number >= 1")
     check_horizons(cfg.t_obs, cfg.t_pred, "data.")
     if not 0.0 <= cfg.mirror <= 1.0:

@@ -17,6 +17,12 @@ from nemo_lab.data.recording import Recording
 MIN_OBSERVED = 2  # frames a window observes at least: a velocity needs two
 
 
+def is_whole_at_least(value: object, low: int) -> bool:
+    """Whether a setting is a whole number (not a bool) of at least ``low``: the one rule for
+    horizons, strides and batch sizes."""
+    return not isinstance(value, bool) and isinstance(value, int | np.integer) and value >= low
+
+
 def check_horizons(t_obs: object, t_pred: object, prefix: str = "") -> None:
     """Refuse horizons no window can have (the keys named ``prefix`` + ``t_obs`` / ``t_pred``):
     fewer than two observed frames, or no frame to predict."""
@@ -24,7 +30,7 @@ def check_horizons(t_obs: object, t_pred: object, prefix: str = "") -> None:
         ("t_obs", t_obs, MIN_OBSERVED, " (a velocity needs two frames)"),
         ("t_pred", t_pred, 1, ""),
     ):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        if not is_whole_at_least(value, low):
             raise ConfigError(f"{prefix}{key}", f"{value!r}", f">= {low}{why}")
 
 
