@@ -180,6 +180,28 @@ def test_npz_that_would_inflate_beyond_the_recording_is_refused_before_inflating
         read_dataset(root)
 
 
+def test_npz_whose_members_together_would_inflate_beyond_the_recording_is_refused(tmp_path):
+    """Each member within its bound, but many of them: the file as a whole is bounded too."""
+    root = _dataset(tmp_path)
+    path = root / "v0" / "tracks" / "t0.npz"
+    pads = {f"pad{i}": np.zeros((40, 5, 5, 2)) for i in range(200)}
+    np.savez_compressed(path, frame_id=np.arange(35), bbox=np.zeros((35, 4)), **pads)
+    with pytest.raises(DataError, match=r"t0\.npz: pad\d+: takes the file past \d+ elements"):
+        read_dataset(root)
+
+
+def test_npz_with_a_member_name_stored_twice_is_refused(tmp_path):
+    root = _dataset(tmp_path)
+    path = root / "v0" / "tracks" / "t0.npz"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("frame_id.npy", _npy(np.arange(35)))
+        archive.writestr("bbox.npy", _npy(np.full((35, 4), 10.0)))
+        with pytest.warns(UserWarning, match="Duplicate name"):
+            archive.writestr("bbox.npy", _npy(np.full((35, 4), 20.0)))
+    with pytest.raises(DataError, match=r"t0\.npz: bbox: stored twice"):
+        read_dataset(root)
+
+
 def test_npz_member_whose_header_lies_about_its_size_is_refused(tmp_path):
     root = _dataset(tmp_path)
     path = root / "v0" / "tracks" / "t0.npz"
@@ -215,6 +237,23 @@ def test_oversized_manifest_is_refused(tmp_path):
     root = _dataset(tmp_path)
     (root / "manifest.json").write_text('{"pad": "' + "x" * 2_000_000 + '"}')
     with pytest.raises(DataError, match=r"manifest\.json: file: \d+ bytes"):
+        read_dataset(root)
+
+
+@pytest.mark.parametrize("nested", [False, True], ids=["top level", "nested object"])
+def test_a_manifest_naming_a_key_twice_is_refused(tmp_path, nested):
+    """json keeps the last of two values without a word; which one was meant is not ours."""
+    root = _dataset(tmp_path)
+    path = root / "manifest.json"
+    text = path.read_text()
+    if nested:
+        text = text.replace('"counts": {', '"counts": {"videos": 3, ', 1)
+    else:
+        text = text.replace('"dt": 0.1', '"dt": 0.1, "dt": 0.2', 1)
+    assert text != path.read_text()
+    path.write_text(text)
+    key = "videos" if nested else "dt"
+    with pytest.raises(DataError, match=rf"manifest\.json: {key}: given twice in one object"):
         read_dataset(root)
 
 

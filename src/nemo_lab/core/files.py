@@ -111,10 +111,27 @@ def read_text(path: str | Path, limit: int = MAX_INPUT_BYTES, what: str = "file"
         ) from err
 
 
+class _DuplicateKeyError(ValueError):
+    """A JSON object naming one key twice (``json`` would keep the last without a word)."""
+
+
+def _object_without_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    found: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in found:
+            raise _DuplicateKeyError(key)
+        found[key] = value
+    return found
+
+
 def read_json(path: str | Path, limit: int = MiB, what: str = "file") -> Any:
-    """A JSON document from a regular file of at most ``limit`` bytes."""
+    """A JSON document from a regular file of at most ``limit`` bytes. A key given twice in one
+    object is refused: which of the two values was meant is not ours to guess."""
     try:
-        return json.loads(read_text(path, limit, what))
+        text = read_text(path, limit, what)
+        return json.loads(text, object_pairs_hook=_object_without_duplicates)
+    except _DuplicateKeyError as err:
+        raise DataError(str(path), str(err), "given twice in one object", "each key once") from err
     except json.JSONDecodeError as err:
         raise DataError(f"{path}:{err.lineno}", what, f"not valid JSON ({err.msg})") from err
     except RecursionError:

@@ -4,9 +4,12 @@ uses, each naming file and field when something is off.
 ``load_npz`` reads a regular file of bounded size and checks every member's ``.npy`` header
 (numeric dtype, shape, the byte count it declares against the zip entry) *before* any data is
 inflated, so a small file that would inflate to gigabytes, or claims more elements than the
-recording can hold, is refused without allocating them. ``numeric`` turns a loaded value into
-an int64 or float64 array: ragged lists, strings, complex numbers and fractional frame ids are
-errors, never silently truncated.
+recording can hold, is refused without allocating them. The bound holds for the file as a
+whole too: its members together hold no more numbers than its known fields may, so many
+members each within bounds are no way around it, and a member name given twice is refused
+(a zip keeps both, and which one a reader takes is not the file's to leave open).
+``numeric`` turns a loaded value into an int64 or float64 array: ragged lists, strings, complex
+numbers and fractional frame ids are errors, never silently truncated.
 """
 
 from __future__ import annotations
@@ -36,9 +39,12 @@ def _npy_header(member) -> tuple[tuple[int, ...], bool, np.dtype]:
 
 def load_npz(path: Path, max_elements: Mapping[str, int], file_limit: int) -> dict[str, np.ndarray]:
     """Arrays of ``path`` (a regular ``.npz`` of at most ``file_limit`` bytes); key ``k`` may hold
-    at most ``max_elements[k]`` numbers (unknown keys: the largest bound given)."""
+    at most ``max_elements[k]`` numbers (unknown keys: the largest bound given), and all keys
+    together at most the sum of the bounds."""
     payload = read_bytes(path, file_limit)
     largest = max(max_elements.values())
+    budget = sum(max_elements.values())
+    total = 0
     arrays: dict[str, np.ndarray] = {}
     try:
         with zipfile.ZipFile(io.BytesIO(payload)) as archive:
@@ -46,6 +52,8 @@ def load_npz(path: Path, max_elements: Mapping[str, int], file_limit: int) -> di
                 if not info.filename.endswith(".npy"):
                     raise DataError(str(path), info.filename, "not an .npy member", "numpy arrays")
                 key = info.filename[: -len(".npy")]
+                if key in arrays:
+                    raise DataError(str(path), key, "stored twice", "one array per name")
                 with archive.open(info) as member:
                     shape, fortran, dtype = _npy_header(member)
                     header = member.tell()
@@ -56,6 +64,14 @@ def load_npz(path: Path, max_elements: Mapping[str, int], file_limit: int) -> di
                     if count > bound:
                         raise DataError(
                             str(path), key, f"{count} elements", f"at most {bound} for this data"
+                        )
+                    total += count
+                    if total > budget:
+                        raise DataError(
+                            str(path),
+                            key,
+                            f"takes the file past {budget} elements in all",
+                            f"at most {budget} for this data, all arrays together",
                         )
                     if info.file_size != header + count * dtype.itemsize:
                         raise DataError(
