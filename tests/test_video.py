@@ -18,7 +18,7 @@ from nemo_lab.data.synthetic.config import WorldConfig
 from nemo_lab.data.synthetic.demo import write_video_inputs
 from nemo_lab.data.synthetic.generate import generate_with_scene
 from nemo_lab.data.synthetic.render import rendered_track_flow
-from nemo_lab.data.video import roi_pool
+from nemo_lab.data.video import DenseFlow, FlowConfig, roi_pool
 from nemo_lab.run.export import example_inputs, export, forecaster
 from nemo_lab.run.predict import predict
 from nemo_lab.run.train import run
@@ -46,6 +46,40 @@ def test_roi_pool_matches_a_plain_loop():
                 )
                 expected = flow[r0 : min(r1, 60), c0 : min(c1, 80)].reshape(-1, 2).mean(0)
                 np.testing.assert_allclose(pooled[b, i, j], expected, rtol=1e-5, atol=1e-5)
+
+
+class _UniformFlow:
+    """Stands in for OpenCV's DIS: one pixel per frame right and down, at any size."""
+
+    def calc(self, previous, current, _):
+        return np.ones((*current.shape[:2], 2), np.float32)
+
+
+def test_downscaled_flow_is_mapped_back_by_the_factor_each_side_really_shrank_by():
+    """201 x 65 px at 0.5 is 100 x 32 px (sizes are whole pixels): a pixel of the small flow is
+    201 / 100 px across and 65 / 32 px down, not 2 and 2."""
+    dense = DenseFlow(FlowConfig("dis", "fast", 0.5))
+    dense._dis = _UniformFlow()
+    frame = np.zeros((65, 201), np.uint8)
+    pooled = dense.pooled(frame, frame, np.array([[10.0, 10.0, 190.0, 60.0]]))
+    np.testing.assert_allclose(pooled[0], np.broadcast_to([201 / 100, 65 / 32], (5, 5, 2)))
+    field = dense(frame, frame)
+    assert field.shape == (65, 201, 2)
+    np.testing.assert_allclose(field, np.broadcast_to([201 / 100, 65 / 32], (65, 201, 2)))
+
+
+@pytest.mark.parametrize(
+    ("size", "downscale"),
+    [((200, 20), 1.0), ((480, 300), 1e-6), ((480, 300), 0.1)],
+    ids=["short wide frames", "downscaled to nothing", "downscaled below the minimum"],
+)
+def test_frames_too_small_for_flow_are_refused_before_opencv_sees_them(size, downscale):
+    """OpenCV's DIS raised on some of these and crashed the process on others (200 x 20)."""
+    width, height = size
+    frame = np.random.default_rng(0).integers(0, 255, (height, width)).astype(np.uint8)
+    dense = DenseFlow(FlowConfig("dis", "fast", downscale))
+    with pytest.raises(DataError, match=rf"frames: {width} x {height} px, .* at least 32 px"):
+        dense.pooled(frame, np.roll(frame, 1, 0), np.array([[1.0, 1.0, 10.0, 10.0]]))
 
 
 def test_opencv_flow_on_rendered_frames_agrees_with_the_analytic_field():

@@ -27,6 +27,9 @@ DIS_PRESETS = {
     "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
 }
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+# OpenCV 5.1's DIS refuses small frames and crashes the process (a segfault) on short wide ones
+# (fast preset: any height under 32 px once the width is 100 px); 32 a side ran every shape tried.
+MIN_FLOW_SIDE = 32
 
 
 @dataclass
@@ -51,7 +54,12 @@ def check_flow(cfg: Any, prefix: str) -> None:
 
 
 class DenseFlow:
-    """Dense flow between consecutive grey frames, in full-resolution pixels per frame."""
+    """Dense flow between consecutive grey frames, in full-resolution pixels per frame.
+
+    Frames are resized to a whole number of pixels, so the factor a side really shrinks by is
+    that side's own (375 px at 0.5 is 188, a factor of 0.5013); boxes and flow are mapped with
+    it. Frames that end up smaller than OpenCV's flow takes are refused, naming the setting.
+    """
 
     def __init__(self, cfg: FlowConfig):
         check_flow(cfg, "flow")
@@ -59,37 +67,51 @@ class DenseFlow:
             self._dis = cv2.DISOpticalFlow_create(DIS_PRESETS[cfg.dis_preset])
         self.cfg = cfg
 
-    def _prepare(self, frame: np.ndarray) -> np.ndarray:
-        grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        if self.cfg.downscale < 1:
-            grey = cv2.resize(
-                grey,
-                None,
-                fx=self.cfg.downscale,
-                fy=self.cfg.downscale,
-                interpolation=cv2.INTER_AREA,
+    def _scale(self, frame: np.ndarray) -> tuple[float, float]:
+        """(x, y) factors from ``frame``'s size to the size its flow is computed at."""
+        height, width = frame.shape[:2]
+        small_width = round(width * self.cfg.downscale)
+        small_height = round(height * self.cfg.downscale)
+        if min(small_width, small_height) < MIN_FLOW_SIDE:
+            raise DataError(
+                "video",
+                "frames",
+                f"{width} x {height} px, {small_width} x {small_height} px at flow.downscale "
+                f"{self.cfg.downscale}",
+                f"at least {MIN_FLOW_SIDE} px a side to compute flow on (a larger downscale "
+                "factor, or a larger video)",
             )
+        return small_width / width, small_height / height
+
+    def _prepare(self, frame: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
+        grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if scale != (1.0, 1.0):
+            size = (round(grey.shape[1] * scale[0]), round(grey.shape[0] * scale[1]))
+            grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
         return np.ascontiguousarray(grey)
 
-    def _flow(self, previous: np.ndarray, current: np.ndarray) -> np.ndarray:
-        a, b = self._prepare(previous), self._prepare(current)
+    def _flow(self, previous: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The flow at the computed size and its (x, y) factors from the frames' size."""
+        scale = self._scale(current)
+        a, b = self._prepare(previous, scale), self._prepare(current, scale)
         if self.cfg.method == "dis":
-            return self._dis.calc(a, b, None)
-        return cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+            flow = self._dis.calc(a, b, None)
+        else:
+            flow = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+        return flow, np.asarray(scale, np.float32)
 
     def pooled(self, previous: np.ndarray, current: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         """ROI-pooled flow (N, 5, 5, 2) of ``boxes`` (N, 4) xyxy px of the full frame, in
         full-resolution pixels; pooled on the downscaled flow, so no full-size field is built."""
-        scale = self.cfg.downscale
-        return roi_pool(self._flow(previous, current), boxes * scale) / scale
+        flow, scale = self._flow(previous, current)
+        return roi_pool(flow, boxes * np.tile(scale, 2)) / scale
 
     def __call__(self, previous: np.ndarray, current: np.ndarray) -> np.ndarray:
         """(H, W, 2) flow of each pixel of ``current``'s size, from ``previous`` to ``current``."""
-        flow = self._flow(previous, current)
+        flow, scale = self._flow(previous, current)
         height, width = current.shape[:2]
         if flow.shape[:2] != (height, width):
-            flow = cv2.resize(flow, (width, height), interpolation=cv2.INTER_LINEAR)
-            flow /= self.cfg.downscale
+            flow = cv2.resize(flow, (width, height), interpolation=cv2.INTER_LINEAR) / scale
         return flow
 
 
