@@ -219,11 +219,12 @@ def test_export_never_writes_over_a_trained_model_and_a_failed_one_leaves_nothin
     with pytest.raises(DataError, match=r"last\.ckpt: out: an existing file that is no export"):
         export(final, stage)
     assert final.read_bytes() == before
-    for fmt in ("torchscript", "onnx"):  # an earlier export of either kind may be replaced
-        assert export(trained_run, tmp_path / "again", fmt) and export(
-            trained_run, tmp_path / "again"
+    for fmt, name in (("torchscript", "again.pt"), ("onnx", "again.onnx")):
+        # an earlier export of either kind may be replaced
+        assert export(trained_run, tmp_path / name, fmt) and export(
+            trained_run, tmp_path / name, fmt
         )
-    (tmp_path / "again").unlink()
+        (tmp_path / name).unlink()
 
     def fail(*args, **kwargs):
         raise RuntimeError("disk full")
@@ -231,6 +232,23 @@ def test_export_never_writes_over_a_trained_model_and_a_failed_one_leaves_nothin
     monkeypatch.setattr(torch.jit, "save", fail)
     with pytest.raises(RuntimeError, match="disk full"):
         export(trained_run, tmp_path / "f.pt")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("fmt", "out", "says"),
+    [
+        ("onnx", "forecaster.pt", r"forecaster\.pt: out: does not end in \.onnx"),
+        ("torchscript", "f.onnx", r"f\.onnx: out: ends in \.onnx"),
+        ("torchscript", "exports/", r"exports/: out: ends in a slash"),  # had made a file
+    ],
+    ids=["onnx into .pt", "torchscript into .onnx", "a folder's path"],
+)
+def test_export_refuses_an_out_that_names_another_kind_of_file(
+    trained_run, tmp_path, fmt, out, says
+):
+    with pytest.raises(DataError, match=says):
+        export(trained_run, f"{tmp_path}/{out}", fmt)
     assert list(tmp_path.iterdir()) == []
 
 

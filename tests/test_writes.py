@@ -17,7 +17,7 @@ import torch
 
 from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.files import atomic_directory, atomic_path
+from nemo_lab.core.files import atomic_directory, atomic_path, atomic_write_text
 from nemo_lab.core.runfolder import RunFolder
 from nemo_lab.run.checkpoint import AtomicCheckpointIO
 from nemo_lab.run.train import run
@@ -98,6 +98,13 @@ def test_files_written_by_name_replace_a_planted_symlink_not_its_target(tmp_path
     with pytest.raises(OSError, match="wrote nothing"), atomic_path(tmp_path / "empty.mp4"):
         pass  # a writer that failed silently (OpenCV does) leaves nothing, not an empty file
     assert not (tmp_path / "empty.mp4").exists()
+
+
+def test_a_file_that_cannot_be_written_is_named_as_asked_not_by_its_temporary_name():
+    """The error had named ``/proc/.x.json.g4erqjx2.tmp.json``, a file the user never gave."""
+    with pytest.raises(DataError, match=r"^/proc/nemo_lab_x\.json: file: cannot be written") as err:
+        atomic_write_text("/proc/nemo_lab_x.json", "{}")
+    assert ".tmp" not in str(err.value)
 
 
 def test_replacing_a_folder_never_deletes_a_sibling_named_like_its_backup(tmp_path):

@@ -217,10 +217,13 @@ def _fix_mode(path: Path, directory: bool) -> None:
 def _temporary_beside(path: Path) -> tuple[int, Path]:
     """A new file (O_EXCL) in ``path``'s folder, with its suffix (writers choose a format by
     it): what every write goes to before it is renamed into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent
-    )
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent
+        )
+    except OSError as err:  # named by the file asked for, not by a temporary name
+        raise DataError(str(path), "file", f"cannot be written ({err.strerror})") from err
     return fd, Path(tmp)
 
 

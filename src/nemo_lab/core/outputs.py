@@ -16,7 +16,10 @@ from nemo_lab.core.errors import DataError
 def writable_output(out: str | Path, key: str, folder: bool) -> Path:
     """Refuse, before any work, an output that cannot be written: a ``folder`` to write into
     that is a file, a file that is a folder, or a path whose nearest existing ancestor is a file
-    or a folder this user may not write in. Returns the resolved path."""
+    or a folder this user may not write in, and a file path written as a folder's
+    (``out=exports/`` would otherwise make a file named ``exports``). Returns the resolved path."""
+    if not folder and str(out).endswith(("/", os.sep)):
+        raise DataError(str(out), key, "ends in a slash, as a folder does", "a file path")
     target = Path(out).expanduser().resolve()
     if target.exists() and target.is_dir() != folder:
         found, wanted = ("a folder", "a file path") if target.is_dir() else ("a file", "a folder")

@@ -102,6 +102,13 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
     run folder, named as such) nor any other file."""
     if format not in FORMATS:
         raise DataError(str(out), "format", f"{format!r}", " | ".join(FORMATS))
+    if (format == "onnx") != (Path(out).suffix.lower() == ".onnx"):
+        found, wanted = (
+            ("does not end in .onnx", "an ONNX model's name, ending in .onnx")
+            if format == "onnx"
+            else ("ends in .onnx", "a TorchScript file's name, not .onnx (or format=onnx)")
+        )
+        raise DataError(str(out), "out", found, wanted)
     if Path(out).expanduser().resolve() == final_checkpoint(ckpt).resolve():
         raise DataError(str(out), "out", "is the checkpoint read", "another file")
     out = replaceable_file(out, "out", _is_export, "exported forecaster")
