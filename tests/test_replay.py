@@ -117,6 +117,22 @@ def test_runs_of_numbered_folds_and_of_the_development_split_are_replayed(every_
     assert line.endswith(" | " + " ".join([f"{score}@{every_epoch.max_epochs}"] * 3))
 
 
+def test_a_copied_run_folder_and_a_schedule_given_twice_are_each_counted_once(
+    every_epoch, tmp_path, capsys, caplog
+):
+    """The report's rule: a copy is the same run (config, seed, fold), not a second seed."""
+    import shutil
+
+    shutil.copytree(every_epoch.folder, tmp_path / "copy")
+    runs = [str(every_epoch.folder), str(tmp_path / "copy")]
+    assert len(read_curves(runs, "box")) == 1
+    assert "the same run as" in caplog.text and "counted once" in caplog.text
+    capsys.readouterr()
+    assert cli(["replay", f"runs=[{','.join(runs)}]", "every=[1,1]", "patience=[30,30]"]) == 0
+    (line,) = [line for line in capsys.readouterr().out.splitlines() if "every 1" in line]
+    assert line.count("@") == 1
+
+
 def test_bad_settings_and_runs_without_the_stage_are_named(tmp_path):
     with pytest.raises(DataError, match="every"):
         replay_command([str(tmp_path)], [0], [8], "box")

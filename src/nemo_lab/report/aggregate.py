@@ -7,7 +7,7 @@ import statistics
 from dataclasses import dataclass, field
 from typing import Any
 
-from nemo_lab.report.collect import RunRecord, group_key, protocol_key
+from nemo_lab.report.collect import RunRecord, group_key, protocol_key, run_identity
 from nemo_lab.report.paper import TABLES, Row
 from nemo_lab.report.statistics import Estimate, estimate
 
@@ -124,7 +124,7 @@ def rows_of(
             left_out.append(f"{run.folder}: a {run.debug} run (allow_debug=true includes it)")
             continue
         key = group_key(run)
-        identity = (key, run.config.get("seed"), _fold(run))
+        identity = run_identity(run)
         if identity in seen:  # a copied run folder is the same run, not another seed
             left_out.append(
                 f"{run.folder}: the same run as {seen[identity].folder} (config, seed and fold), "
@@ -138,10 +138,6 @@ def rows_of(
             result.groups.append(group)
         group.runs.append(run)
     return [by_task[row.task_name] for row in rows], left_out
-
-
-def _fold(run: RunRecord) -> int | None:
-    return ((run.config.get("data") or {}).get("folds") or {}).get("index")
 
 
 def per_video(results: list[RowResult], keys: tuple[str, ...]) -> dict[str, dict[str, Any]]:

@@ -85,6 +85,12 @@ def group_key(run: RunRecord) -> str:
     return _digest([config, data_fingerprint(run)])
 
 
+def run_identity(run: RunRecord) -> tuple[str, Any, Any]:
+    """Runs with the same identity are one run (a copied run folder), not two seeds or folds."""
+    fold = ((run.config.get("data") or {}).get("folds") or {}).get("index")
+    return group_key(run), run.config.get("seed"), fold
+
+
 def protocol_key(run: RunRecord) -> str:
     """Rows with the same key were run under one protocol (data, sizes, K, trainer...)."""
     return _digest(

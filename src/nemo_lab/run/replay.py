@@ -15,6 +15,7 @@ is replayed as the trainer runs it (at most the stage's epochs), and one the tra
 
 from __future__ import annotations
 
+import logging
 import math
 import statistics
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ from nemo_lab.core.runfolder import CONFIG_FILE, MAX_LOG_BYTES
 from nemo_lab.core.tables import csv_rows
 from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.lit.task import stream_monitor
-from nemo_lab.report.collect import find_runs
+from nemo_lab.report.collect import find_runs, run_identity
 from nemo_lab.run.build import (
     clipped_interval,
     interval_divides,
@@ -37,6 +38,8 @@ from nemo_lab.run.build import (
     stage_epochs,
     stage_stream,
 )
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -103,13 +106,20 @@ def _number(where: str, row: dict[str, str], key: str, cast: type) -> Any:
 def read_curves(runs: list[str], stage: str) -> list[Curve]:
     """Every run's curve of ``stage`` (``ego``; ``box`` means the box or joint stage), all
     attempts of a resumed run merged; a stage loaded from another run (``reused_stages``) is
-    that run's, not this one's, and is skipped."""
+    that run's, not this one's, and is skipped; so is a copy of a run already read (same
+    config, seed and fold: the report's rule), which would count one run twice."""
     if stage not in ("ego", "box"):
         raise DataError("replay", "stage", repr(stage), "ego or box")
     curves = []
+    seen: dict[tuple, Path] = {}
     for record in find_runs(runs):
         if record.payload is None or (record.payload.get("reused_stages") or {}).get(stage):
             continue
+        identity = run_identity(record)
+        if identity in seen:
+            log.warning("%s: the same run as %s, counted once", record.folder, seen[identity])
+            continue
+        seen[identity] = record.folder
         cfg = OmegaConf.create(record.config)
         for name in ("ego",) if stage == "ego" else ("box", "joint"):
             logs = sorted((record.folder / "csv" / name).glob("attempt_*/metrics.csv"))
@@ -192,6 +202,7 @@ def replay_command(runs: list[str], every: list[int], patience: list[int], stage
     curves = read_curves(runs, stage)
     if not curves:
         raise DataError(", ".join(runs), "runs", f"no run trained a {stage} stage")
+    every, patience = list(dict.fromkeys(every)), list(dict.fromkeys(patience))  # each once
     for line in replay_table(curves, [(e, p) for e in every for p in patience]):
         print(line)
     return 0
