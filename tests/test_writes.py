@@ -18,6 +18,7 @@ import torch
 from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_directory, atomic_path, atomic_write_text
+from nemo_lab.core.outputs import writable_output
 from nemo_lab.core.runfolder import RunFolder
 from nemo_lab.run.checkpoint import AtomicCheckpointIO
 from nemo_lab.run.train import run
@@ -105,6 +106,15 @@ def test_a_file_that_cannot_be_written_is_named_as_asked_not_by_its_temporary_na
     with pytest.raises(DataError, match=r"^/proc/nemo_lab_x\.json: file: cannot be written") as err:
         atomic_write_text("/proc/nemo_lab_x.json", "{}")
     assert ".tmp" not in str(err.value)
+
+
+@pytest.mark.parametrize("folder", [False, True], ids=["a file", "a folder"])
+def test_an_output_no_file_can_be_made_in_is_refused_before_any_work(folder):
+    """Permission bits say root may write in /proc; a file made there is what tells."""
+    with pytest.raises(
+        DataError, match=r"^/proc/nemo_lab_x: out: /proc (takes no new file|is not)"
+    ):
+        writable_output("/proc/nemo_lab_x", "out", folder=folder)
 
 
 def test_replacing_a_folder_never_deletes_a_sibling_named_like_its_backup(tmp_path):

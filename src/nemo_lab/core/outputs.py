@@ -7,6 +7,7 @@ write; an output file replaces only an earlier output of its own kind.
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -35,6 +36,17 @@ def writable_output(out: str | Path, key: str, folder: bool) -> Path:
         )
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise DataError(str(out), key, f"{ancestor} is not writable", "a folder you may write in")
+    try:  # the permission bits do not tell all (root under /proc, some network mounts)
+        probe, name = tempfile.mkstemp(prefix=".nemo_lab-probe.", dir=ancestor)
+        os.close(probe)
+        os.unlink(name)
+    except OSError as err:
+        raise DataError(
+            str(out),
+            key,
+            f"{ancestor} takes no new file ({err.strerror})",
+            "a folder you may write in",
+        ) from err
     return target
 
 
