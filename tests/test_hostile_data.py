@@ -628,6 +628,7 @@ def test_a_failed_write_names_the_file_instead_of_a_traceback(tmp_path, capsys, 
         ("classes=[Bogus]", "['Bogus']: no KITTI label holds them"),
         ("smoothing_frames=0", "data.kitti.smoothing_frames: 0"),
         ("sequences=[]", "sequences: none given"),
+        ("sequences=[1,1]", "sequences: [1] given twice"),  # was "File exists", a temp folder
     ],
 )
 def test_kitti_settings_that_would_read_nothing_are_refused(tmp_path, capsys, setting, says):

@@ -133,16 +133,26 @@ def test_folds_never_put_a_sequence_in_two_roles_and_test_each_once():
         split_folds(weights, 3, 0, "root", dev=range(len(weights) - 2))
 
 
-def test_explicit_sequences_must_be_disjoint(tmp_path):
+@pytest.mark.parametrize(
+    ("sequences", "says"),
+    [
+        ("{train:[0,1],val:[2],test:[2]}", r"data\.sequences\.test: \[2\] also in val"),
+        # a sequence listed twice had its windows counted twice in the test's mean
+        ("{train:[0,1],val:[2],test:[3,3]}", r"data\.sequences\.test: \[3\] given twice"),
+        ("{train:[0,0,1],val:[2],test:[3]}", r"data\.sequences\.train: \[0\] given twice"),
+    ],
+    ids=["in two splits", "twice in test", "twice in train"],
+)
+def test_explicit_sequences_must_be_disjoint_and_each_given_once(tmp_path, sequences, says):
     root = write_derived(tmp_path / "k", {i: 40 for i in range(4)})
     cfg = compose_config(
         "experiment=const_vel",
         "data=kitti",
         f"data.root={root}",
         "data.folds=null",
-        "data.sequences={train:[0,1],val:[2],test:[2]}",
+        f"data.sequences={sequences}",
     )
-    with pytest.raises(DataError, match=r"data\.sequences\.test: \[2\] also in val"):
+    with pytest.raises(DataError, match=says):
         run(cfg, tmp_path / "run")
 
 

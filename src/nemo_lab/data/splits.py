@@ -83,6 +83,14 @@ def split_held_out(
     }
 
 
+def refuse_repeats(values: Sequence[int], source: str, field: str) -> None:
+    """A sequence listed twice would be read twice: its windows counted twice in training or in
+    a test's mean, or (converting) written twice."""
+    twice = sorted({v for v in values if list(values).count(v) > 1})
+    if twice:
+        raise DataError(source, field, f"{twice} given twice", "each sequence once")
+
+
 def split_by_numbers(
     numbers: Sequence[int | None],
     train: Sequence[int],
@@ -94,6 +102,7 @@ def split_by_numbers(
     by_number = {n: i for i, n in enumerate(numbers) if n is not None}
     chosen = {"train": list(train), "val": list(val), "test": list(test)}
     for name, listed in chosen.items():
+        refuse_repeats(listed, root, f"data.sequences.{name}")
         missing = [n for n in listed if n not in by_number]
         if missing:
             raise DataError(

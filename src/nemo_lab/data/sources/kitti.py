@@ -45,6 +45,7 @@ from nemo_lab.data.sources.kitti_motion import (
     read_oxts_file,
     read_pose_file,
 )
+from nemo_lab.data.splits import refuse_repeats
 from nemo_lab.data.video import FlowConfig, check_flow, frame_files, image_header_size
 
 log = logging.getLogger(__name__)
@@ -325,6 +326,7 @@ def read_kitti(
     layout = find_layout(root, str(cfg.layout))
     present = available_sequences(layout)
     wanted = present if sequences is None else list(sequences)
+    refuse_repeats(wanted, str(root), "sequences")
     missing = sorted(set(wanted) - set(present))
     if missing or not wanted:
         problem = f"{missing} not found" if missing else "none given"
