@@ -586,6 +586,8 @@ def test_bench_refuses_a_folder_as_its_json_and_negative_threads(tmp_path, capsy
     ("command", "says"),
     [
         (["data", "synthetic", "videos=0"], "config: videos: 0"),
+        # simulated at once: Linux granted the arrays, then killed the process without a word
+        (["data", "synthetic", "videos=1000000000"], "videos: 1000000000 x 18 agents x 160"),
         (["data", "render", "videos=3", "video=99"], "config: video: 99"),
         (["data", "render", "scale=0"], "config: scale: 0.0"),
     ],

@@ -3,6 +3,7 @@ generated from these and nothing else, so a config is a dataset's identity)."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,6 +70,7 @@ def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
         raise ConfigError(f"{where}flow", f"{world.flow!r}", " | ".join(WORLD_FLOWS))
     check_scale(world.render_scale, f"{where}render_scale")
     check_seed(world.seed, f"{where}seed")
+    _check_world_fits_memory(world, where)
     for key, (low, high, open_low) in _WORLD_RANGES.items():
         value = world
         for part in key.split("."):
@@ -100,6 +102,29 @@ _WORLD_RANGES = {
     "camera.focal_px": (0.0, 1e6, True),
     "camera.mount_height_m": (0.0, 100.0, True),
 }
+
+
+# The simulation holds every video x agent x frame at once (vectorised): its peak was 0.78 KB a
+# cell beyond a 280 MB base (230 and 920 videos of the default world); 1 KB keeps a margin.
+WORLD_BYTES_PER_CELL = 1024
+
+
+def _check_world_fits_memory(world: Any, where: str) -> None:
+    """A world larger than this machine's memory is refused before it is simulated: Linux would
+    grant the arrays and then kill the process without a word."""
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # no such figure on this platform
+        return
+    cells = int(world.videos) * int(world.agents_per_video) * int(world.max_frames)
+    if cells * WORLD_BYTES_PER_CELL > memory:
+        raise ConfigError(
+            f"{where}videos",
+            f"{world.videos} x {world.agents_per_video} agents x {world.max_frames} frames needs "
+            f"about {cells * WORLD_BYTES_PER_CELL / 2**30:.0f} GiB, this machine has "
+            f"{memory / 2**30:.0f}",
+            "fewer videos, agents_per_video or max_frames",
+        )
 
 
 def check_scale(scale: float, key: str) -> None:
