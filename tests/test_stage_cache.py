@@ -6,11 +6,14 @@ from __future__ import annotations
 import json
 import subprocess
 
+import pytest
+import torch
 from omegaconf import OmegaConf
 
+from nemo_lab.core.errors import DataError
 from nemo_lab.core.runfolder import PACKAGE_DIR, git_revision, source_digest
 from nemo_lab.report.cli import report
-from nemo_lab.run.stage_cache import stage_key
+from nemo_lab.run.stage_cache import RECORD_FILE, Entry, StageCache, stage_key
 from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
 
@@ -120,3 +123,15 @@ def test_a_later_sweep_loads_the_stages_of_an_earlier_one(tmp_path):
     assert table1["reused_stages"] == {}
     assert table2["reused_stages"]["ego"] == str(tmp_path / "t1" / "0")
     assert not (tmp_path / "t1" / "stages").exists() and list(stages.glob("ego-*/stage.ckpt"))
+
+
+def test_a_damaged_shared_stage_is_named_with_how_to_train_it_again(tmp_path):
+    """A record that is not ours had been a TypeError, weights of another model a RuntimeError."""
+    entry = tmp_path / "ego-abc"
+    entry.mkdir()
+    (entry / RECORD_FILE).write_text("[]")
+    with pytest.raises(DataError, match=r"stage\.json: stage record: not the record .*\(remove"):
+        StageCache(tmp_path).load("ego", "abc")
+    other = Entry({"weight": torch.zeros(3)}, {}, "run", entry / "csv", entry)
+    with pytest.raises(DataError, match=r"stage\.ckpt: state_dict: Error.*\(remove"):
+        other.load_into(torch.nn.Linear(2, 2))

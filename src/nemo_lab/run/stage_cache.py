@@ -26,6 +26,7 @@ from typing import Any
 
 import torch
 
+from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_directory, atomic_write_json, held_lock, read_json
 from nemo_lab.core.runfolder import config_hash, source_digest
 from nemo_lab.run.checkpoint import read_checkpoint
@@ -63,6 +64,19 @@ class Entry:
     best: dict[str, Any]
     source: str
     logs: Path
+    folder: Path
+
+    def load_into(self, task: Any) -> None:
+        """The stage's weights into ``task``; weights of another model are named, not raised."""
+        try:
+            task.load_state_dict(self.state_dict)
+        except RuntimeError as err:
+            raise DataError(
+                str(self.folder / STAGE_FILE),
+                "state_dict",
+                str(err).splitlines()[0],
+                f"this row's weights (remove {self.folder} to train the stage again)",
+            ) from err
 
     def copy_logs(self, run_folder: Path, stage: str) -> None:
         """The training log of the stage, into the run folder that reuses it (its curves)."""
@@ -94,8 +108,19 @@ class StageCache:
         if not (entry / RECORD_FILE).is_file():
             return None
         record = read_json(entry / RECORD_FILE, what="stage record")
+        if not (
+            isinstance(record, dict)
+            and isinstance(record.get("best"), dict)
+            and isinstance(record.get("source"), str)
+        ):
+            raise DataError(
+                str(entry / RECORD_FILE),
+                "stage record",
+                "not the record a trained stage leaves",
+                f"{{best: {{...}}, source: RUN}} (remove {entry} to train the stage again)",
+            )
         state = read_checkpoint(entry / STAGE_FILE)["state_dict"]
-        return Entry(state, record["best"], record["source"], entry / LOG_DIR)
+        return Entry(state, record["best"], record["source"], entry / LOG_DIR, entry)
 
     def store(
         self, stage: str, key: str, task: Any, best: dict[str, Any], run_folder: Path

@@ -245,7 +245,7 @@ def _fit_shared(ctx: RunContext, task: ForecastTask, dm: Any, stage: str) -> dic
             best = _fit(ctx, task, dm, stage)
             ctx.shared.store(stage, key, task, best, ctx.folder.path)
             return best
-    task.load_state_dict(entry.state_dict)
+    entry.load_into(task)
     task.prepared = True
     entry.copy_logs(ctx.folder.path, stage)
     ctx.reused[stage] = entry.source
