@@ -262,7 +262,7 @@ def check_recording(rec: Recording, source: str | None = None) -> None:
         _finite(source, "orb", rec.ego_orb)
         check_orb_motion(rec.ego_orb, source, rec.dt, rec.ego_valid)
     for track in rec.tracks:
-        check_track(track, rec.frame_ids, f"{source}/{track.track_id}", rec.image_size)
+        check_track(track, rec.frame_ids, f"{source}, track {track.track_id}", rec.image_size)
 
 
 def same_frame_interval(dt: float, trained: float) -> bool:
