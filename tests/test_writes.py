@@ -60,6 +60,28 @@ def test_cli_user_error_keeps_a_users_folder_and_removes_only_a_new_one(tmp_path
     assert not new.exists()
 
 
+@pytest.mark.parametrize("multirun", [False, True], ids=["a run", "a sweep"])
+def test_changing_into_the_run_folder_is_refused_before_any_folder(tmp_path, multirun):
+    """With ``hydra.job.chdir=true`` a relative ``data.root`` had been looked for inside the
+    run folder: 'no such folder' for a dataset that is there."""
+    data = tmp_path / "world"
+    assert cli(["data", "synthetic", f"out={data}", "videos=3"]) == 0
+    folder = tmp_path / "run"
+    where = f"hydra.sweep.dir={folder}" if multirun else f"hydra.run.dir={folder}"
+    proc = run_nemo_lab(
+        *(["-m"] if multirun else []),
+        "experiment=rnn_np",
+        *SMOKE,
+        "data=folder",
+        "data.root=world",
+        "hydra.job.chdir=true",
+        where,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 1 and "config: hydra.job.chdir: true (expected false" in proc.stderr
+    assert not folder.exists()
+
+
 @pytest.mark.parametrize(
     "held", [{"metrics.json": '{"mine": 1}'}, {"run.json": "{}", "app.log": "a"}]
 )

@@ -152,6 +152,17 @@ def _makeable(folder: Path, key: str) -> None:
         raise SystemExit(f"error: {folder}: {key}: cannot be written ({err.strerror})") from None
 
 
+def _refuse_chdir(config: DictConfig) -> None:
+    """Every path a user gives (``data.root``, ``ckpt``, ``paths.*``) is read from where the
+    command starts; a job that changed into its run folder would look for them there."""
+    if OmegaConf.select(config, "hydra.job.chdir") is True:
+        raise SystemExit(
+            "error: config: hydra.job.chdir: true (expected false: relative paths such as "
+            "data.root and ckpt are read from where nemo-lab starts, and every run writes into "
+            "hydra.run.dir without changing into it)"
+        )
+
+
 class FolderChecks(Callback):
     """The folders a Hydra app writes into, checked before any job: a run folder that cannot
     be made, or that the job would refuse (``evaluation``: the eval app's rule), is one line
@@ -163,6 +174,7 @@ class FolderChecks(Callback):
         self.evaluation = evaluation
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        _refuse_chdir(config)
         folder = Path(config.hydra.run.dir)
         try:
             refuse_taken(folder, self.evaluation)
@@ -171,6 +183,7 @@ class FolderChecks(Callback):
         _makeable(folder, "hydra.run.dir")
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        _refuse_chdir(config)
         sweep_dir = Path(config.hydra.sweep.dir)
         earlier = _earlier_runs(sweep_dir)
         if earlier and OmegaConf.select(config, "ckpt_path") != "last":
