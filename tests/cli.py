@@ -1,5 +1,5 @@
-"""The one way the tests run the command line as a user does: ``python -m nemo_lab ARGS`` in a
-subprocess (its own interpreter, environment and working directory)."""
+"""The one way the tests run the command line as a user does: ``python -m nemo_lab ARGS`` (or the
+``nemo-lab`` script) in a subprocess (its own interpreter, environment and working directory)."""
 
 from __future__ import annotations
 
@@ -15,10 +15,13 @@ def run_nemo_lab(
     cwd: Path | None = None,
     env: dict[str, str] | None = None,
     python: str = sys.executable,
+    console: bool = False,
 ) -> subprocess.CompletedProcess:
-    """``env``: variables added to this process's environment."""
+    """``env``: variables added to this process's environment; ``console``: through the
+    installed ``nemo-lab`` script (``args`` then start with the command)."""
+    command = [str(Path(python).parent / "nemo-lab")] if console else [python, "-m", "nemo_lab"]
     return subprocess.run(
-        [python, "-m", "nemo_lab", *args],
+        [*command, *args],
         capture_output=True,
         text=True,
         timeout=timeout,

@@ -10,22 +10,50 @@ import pytest
 from tests.cli import run_nemo_lab
 
 
+def _same_but_draws(two: dict, one: dict) -> None:
+    """Every number of ``one`` in ``two``, but the equal-K guesses (``*_eqk``): each process
+    draws its own, so two processes give another Monte Carlo sample of them."""
+    for key, value in one.items():
+        if key.endswith("_eqk"):
+            continue
+        if key == "per_video":
+            assert value.keys() == two[key].keys()
+            for video, cells in value.items():
+                _same_but_draws(two[key][video], cells)
+        elif isinstance(value, float):
+            assert two[key] == pytest.approx(value, rel=1e-12, abs=1e-12), key
+        else:
+            assert two[key] == value, key
+
+
 def test_ddp_two_cpu_processes_match_single_process(tmp_path):
+    """Through the ``nemo-lab`` command, training and eval. Lightning starts the second process
+    from ``sys.argv``, which had lost its command word ("unknown command"); an eval worker had
+    refused the folder its parent made and Lightning our batch sampler; and the per-video
+    results and the reliability had been one process's share of the windows."""
     common = ["+experiment=const_vel_scaled", "debug=smoke", "logger=csv"]
+    two_cpus = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2"]
     single = run_nemo_lab(*common, f"hydra.run.dir={tmp_path / 'single'}")
     assert single.returncode == 0, single.stderr[-2000:]
     ddp = run_nemo_lab(
-        *common,
-        "trainer=ddp",
-        "trainer.accelerator=cpu",
-        "trainer.devices=2",
-        f"hydra.run.dir={tmp_path / 'ddp'}",
+        "train", *common, *two_cpus, f"hydra.run.dir={tmp_path / 'ddp'}", console=True
     )
     assert ddp.returncode == 0, ddp.stderr[-3000:]
-    one = json.loads((tmp_path / "single" / "metrics.json").read_text())["box"]
-    two = json.loads((tmp_path / "ddp" / "metrics.json").read_text())["box"]
-    for key in ("ade_px", "fde_px", "fiou"):
-        assert two[key] == pytest.approx(one[key], rel=1e-12, abs=1e-12), key
+    for name, processes in (("eval_single", []), ("eval_ddp", two_cpus)):
+        evaluated = run_nemo_lab(
+            "eval",
+            f"ckpt={tmp_path / 'single'}",
+            *processes,
+            f"hydra.run.dir={tmp_path / name}",
+            console=True,
+        )
+        assert evaluated.returncode == 0, evaluated.stderr[-3000:]
+    box = {
+        f: json.loads((tmp_path / f / "metrics.json").read_text())["box"]
+        for f in ("single", "ddp", "eval_single", "eval_ddp")
+    }
+    _same_but_draws(box["ddp"], box["single"])
+    _same_but_draws(box["eval_ddp"], box["eval_single"])
 
 
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])

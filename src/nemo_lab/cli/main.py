@@ -147,6 +147,19 @@ def dashed_to_settings(argv: Sequence[str]) -> list[str]:
     return out
 
 
+# Lightning starts each further DDP process with this process's ``sys.argv``, which a Hydra app
+# has set to its overrides alone: the command word is passed on here instead (worker_command).
+COMMAND_ENV = "NEMO_LAB_COMMAND"
+
+
+def worker_command() -> str | None:
+    """The Hydra command (train or eval) this process is a DDP worker of, or None."""
+    name = os.environ.get(COMMAND_ENV)
+    if os.environ.get("LOCAL_RANK") is None or name not in COMMANDS:
+        return None
+    return name
+
+
 def _resolve(argv: list[str]) -> tuple[str, list[str]]:
     if len(argv) >= 2 and f"{argv[0]} {argv[1]}" in COMMANDS:
         return f"{argv[0]} {argv[1]}", argv[2:]
@@ -193,6 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(_usage())
         return 0 if argv else USAGE_ERROR
     name, rest = _resolve(argv)
+    if name not in COMMANDS and (worker := worker_command()) is not None:
+        name, rest = worker, argv
     if name not in COMMANDS and (group := _group_usage(name)) is not None:
         print(group, file=sys.stdout if any(a in ("-h", "--help") for a in rest) else sys.stderr)
         return 0 if any(a in ("-h", "--help") for a in rest) else USAGE_ERROR
@@ -204,6 +219,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return USAGE_ERROR
     settings_name, target, _ = COMMANDS[name]
     if settings_name is None:  # a Hydra app: it parses its own overrides
+        os.environ[COMMAND_ENV] = name  # for its DDP workers
         return _load(target)(rest)
     from nemo_lab.cli import settings as all_settings
 

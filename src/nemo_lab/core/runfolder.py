@@ -136,6 +136,12 @@ def foreign_entries(folder: Path) -> list[str]:
     return out
 
 
+def is_ddp_worker() -> bool:
+    """Whether this process is a non-zero rank that Lightning's DDP launcher started: the rank-0
+    process owns the run folder (its checks, lock, record and results)."""
+    return int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", "0"))) != 0
+
+
 def refuse_taken(folder: Path, evaluation: bool) -> None:
     """Refuse a run folder that holds files no run of nemo_lab wrote (the user's own) or, for
     an ``evaluation`` (whose folder is always new), one that holds a run. The job checks this

@@ -126,8 +126,14 @@ class SummedMetric(Metric):
         return self.derived(self._means("sum"))
 
     def by_group(self) -> dict[str, torch.Tensor]:
-        """Per group (G,): ``count`` (samples) and the mean of every value ``compute`` gives."""
-        return {"count": self.samples_by_group, **self.derived(self._means("by_group"))}
+        """Per group (G,): ``count`` (samples) and the mean of every value ``compute`` gives,
+        over every process (``compute`` syncs its states itself; this reads them in the same
+        synchronised context, or a DDP run would give one process's share)."""
+        with self.sync_context():
+            return {
+                "count": self.samples_by_group.clone(),
+                **self.derived(self._means("by_group")),
+            }
 
 
 class BestOfK(SummedMetric):

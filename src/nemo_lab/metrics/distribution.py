@@ -87,8 +87,10 @@ class GaussianCalibration(SummedMetric):
 
     def reliability(self) -> dict[str, list]:
         """Per ``COVERAGE_LEVELS`` level, the share of true points inside its ellipse at each
-        step (calibrated): the reliability of the distribution over the horizon."""
-        coverage = self.step_inside / self.step_count.clamp_min(1)
+        step (calibrated): the reliability of the distribution over the horizon, over every
+        process (as ``by_group``)."""
+        with self.sync_context():
+            coverage = self.step_inside / self.step_count.clamp_min(1)
         return {
             "levels": [round(level, 4) for level in COVERAGE_LEVELS],
             "coverage": [[round(float(v), 4) for v in row] for row in coverage],

@@ -24,6 +24,7 @@ from nemo_lab.core.runfolder import (
     METRICS_FILE,
     RunFolder,
     git_revision,
+    is_ddp_worker,
     refuse_taken,
 )
 from nemo_lab.core.seeding import check_seed, seed_for
@@ -96,6 +97,8 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     check_threads(cfg.threads)
     check_accelerator(cfg.trainer)
     folder = RunFolder(output_dir)
+    if is_ddp_worker():  # the rank-0 process owns the folder and writes the results
+        return _evaluate(cfg, folder, started)
     folder.lock()
     try:
         refuse_taken(folder.path, evaluation=True)
@@ -126,7 +129,8 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
             raise ConfigError("draws", f"{cfg.draws}: {err}", "an MC-dropout row") from None
     if cfg.predictive_first is not None:
         task.predictive_first = bool(cfg.predictive_first)
-    atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
+    if not is_ddp_worker():
+        atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     kind = task.stream
@@ -154,6 +158,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         logger=False,
         enable_checkpointing=False,
         enable_model_summary=False,
+        use_distributed_sampler=False,  # as in training: our samplers shard by rank
     )
     seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
     scored = {kind: _score(trainer, task, dm, seed)}
@@ -188,7 +193,8 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
         **{stream: results for stream, (results, _) in scored.items()},
         "min_error_vs_k": {s: curve for s, (_, curve) in scored.items() if curve},
     }
-    atomic_write_json(folder.path / METRICS_FILE, payload)
+    if not is_ddp_worker():  # every process has the synchronised numbers
+        atomic_write_json(folder.path / METRICS_FILE, payload)
     return payload
 
 

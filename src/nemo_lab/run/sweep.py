@@ -23,6 +23,7 @@ from nemo_lab.core.runfolder import (
     METRICS_FILE,
     RUN_RECORD,
     foreign_entries,
+    is_ddp_worker,
     refuse_taken,
 )
 
@@ -174,6 +175,8 @@ class FolderChecks(Callback):
         self.evaluation = evaluation
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        if is_ddp_worker():  # the rank-0 process checked the folder it made
+            return
         _refuse_chdir(config)
         folder = Path(config.hydra.run.dir)
         try:

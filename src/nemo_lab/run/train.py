@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,14 @@ from omegaconf import DictConfig, OmegaConf
 from nemo_lab.core.errors import ConfigError, Interrupted, UserError
 from nemo_lab.core.files import atomic_write_json, atomic_write_text, read_json
 from nemo_lab.core.instantiate import plain
-from nemo_lab.core.runfolder import CONFIG_FILE, METRICS_FILE, RunFolder, config_hash, git_revision
+from nemo_lab.core.runfolder import (
+    CONFIG_FILE,
+    METRICS_FILE,
+    RunFolder,
+    config_hash,
+    git_revision,
+    is_ddp_worker,
+)
 from nemo_lab.run import build
 from nemo_lab.run.checks import check_config
 from nemo_lab.run.figures import write_figures
@@ -71,7 +77,7 @@ def run(
     def context(attempt: int) -> RunContext:
         return RunContext(cfg, folder, name, digest, resume, attempt, shared, stages)
 
-    if _worker_process():  # a DDP worker: the rank-0 process owns and records the folder
+    if is_ddp_worker():  # the rank-0 process owns and records the folder
         return _run_stages(context(1), started)
     folder.lock()
     try:
@@ -111,11 +117,6 @@ def _finished_payload(folder: RunFolder, digest: str) -> dict[str, Any] | None:
     last = (record.get("attempts") or [{}])[-1]
     metrics = folder.path / METRICS_FILE
     return read_json(metrics) if "finished" in last and metrics.is_file() else None
-
-
-def _worker_process() -> bool:
-    """Whether this process is a non-zero rank that Lightning's DDP launcher started."""
-    return int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", "0"))) != 0
 
 
 def _run_stages(ctx: RunContext, started: float) -> dict[str, Any]:
