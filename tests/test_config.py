@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf import OmegaConf
 
 from nemo_lab.run.overrides import normalise_overrides
 from nemo_lab.run.schema import EvalConfig
@@ -217,3 +220,39 @@ def test_a_commands_text_settings_take_the_value_as_written():
     report = parse_settings(ReportSettings, ["runs=[0014, b]", "command=null", "table=2"])
     assert report.runs == ["0014", "b"] and report.command is None and report.table == 2
     assert parse_settings(ReportSettings, ["runs=0014"]).runs == ["0014"]
+
+
+@pytest.mark.parametrize("variable", ["NEMO_LAB_CACHE", "NEMO_LAB_KITTI", "NEMO_LAB_ROOT"])
+def test_a_path_variable_set_to_nothing_is_read_as_unset(monkeypatch, variable):
+    """As XDG's are: ``NEMO_LAB_CACHE=`` had put the generated world into the cwd."""
+    monkeypatch.delenv(variable, raising=False)
+    unset = compose_config("data=kitti")
+    monkeypatch.setenv(variable, "")
+    empty = compose_config("data=kitti")
+    for key in ("paths.cache_dir", "paths.root_dir", "data.root"):
+        assert OmegaConf.select(empty, key) == OmegaConf.select(unset, key) != ""
+
+
+@pytest.mark.parametrize(
+    ("override", "says"),
+    [
+        ("paths.cache_dir=FILE", "data.cache_dir (paths.cache_dir): is a file"),
+        ("paths.cache_dir=", "data.cache_dir: empty"),
+        ("data.root=", "data.root: empty"),
+    ],
+)
+def test_a_cache_or_data_folder_no_run_can_use_is_refused_before_any_data(tmp_path, override, says):
+    from nemo_lab.core.errors import UserError
+    from nemo_lab.run.train import run
+
+    (tmp_path / "FILE").write_text("mine")
+    extra = ["data=folder"] if override.startswith("data.root") else []
+    cfg = compose_config(
+        "experiment=const_vel",
+        "debug=smoke",
+        *extra,
+        override.replace("FILE", str(tmp_path / "FILE")),
+    )
+    with pytest.raises(UserError, match=re.escape(says)):
+        run(cfg, tmp_path / "run")
+    assert (tmp_path / "FILE").read_text() == "mine" and not (tmp_path / "run").exists()

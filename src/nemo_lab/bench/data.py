@@ -20,9 +20,8 @@ from nemo_lab.data.windows import WindowSpec, cut_box_windows, cut_ego_windows
 def _kitti_root() -> Path | None:
     from nemo_lab.run.schema import project_root
 
-    root = Path(
-        os.environ.get("NEMO_LAB_KITTI", Path(project_root()).parent / "shared/data/kitti_tracking")
-    )
+    default = Path(project_root()).parent / "shared/data/kitti_tracking"
+    root = Path(os.environ.get("NEMO_LAB_KITTI") or default)
     return root if root.is_dir() else None
 
 

@@ -8,10 +8,11 @@ import logging
 
 import lightning as L
 import torch
-from omegaconf import DictConfig
+from omegaconf import MISSING, DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Dataset
 
 from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.core.outputs import writable_output
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.config import DataConfig, TrainBatches
 from nemo_lab.data.loading import LoadedData, data_config, data_key, load_data, prepare_source
@@ -47,6 +48,21 @@ def check_data_values(cfg: DataConfig | DictConfig) -> None:
     check_horizons(cfg.t_obs, cfg.t_pred, "data.")
     if not 0.0 <= cfg.mirror <= 1.0:
         raise ConfigError("data.mirror", f"{cfg.mirror!r}", "a probability in [0, 1]")
+    for key in ("root", "cache_dir"):  # "" is the current folder, which nobody means
+        value = _folder_setting(cfg, key)
+        if value is not None and not value.strip():
+            raise ConfigError(f"data.{key}", "empty", "a folder (or leave it to the default)")
+    cache = _folder_setting(cfg, "cache_dir")
+    if cache is not None:  # before a world is generated into, or a flow cached in, a file
+        writable_output(cache, "data.cache_dir (paths.cache_dir)", folder=True)
+
+
+def _folder_setting(cfg: DataConfig | DictConfig, key: str) -> str | None:
+    """``data.KEY`` as given; None where it is unset (null, or ``???`` still to be given)."""
+    if isinstance(cfg, DictConfig) and OmegaConf.is_missing(cfg, key):
+        return None
+    value = cfg[key] if isinstance(cfg, DictConfig) else getattr(cfg, key)
+    return None if value is None or value == MISSING else str(value)
 
 
 def eval_batch_size(cfg: DataConfig | DictConfig, modes: int) -> int:

@@ -201,12 +201,20 @@ def experiment_name() -> str:
     return str(choice).replace("/", "_") if choice else "train"
 
 
+def environment(name: str, default: Any) -> Any:
+    """``${nemo_lab.env:NAME,DEFAULT}``: the variable, or ``default`` when it is unset or set to
+    nothing (as XDG's variables are read: ``NEMO_LAB_CACHE=`` had put caches in the cwd)."""
+    return os.environ.get(name) or default
+
+
 def register_configs() -> None:
-    """The schema and the ``${nemo_lab.root:}`` and ``${nemo_lab.experiment:}`` resolvers,
-    before Hydra composes anything."""
+    """The schema and the ``${nemo_lab.root:}``, ``${nemo_lab.experiment:}`` and
+    ``${nemo_lab.env:NAME,DEFAULT}`` resolvers, before Hydra composes anything."""
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
     if not OmegaConf.has_resolver("nemo_lab.root"):
         OmegaConf.register_new_resolver("nemo_lab.root", project_root)
     if not OmegaConf.has_resolver("nemo_lab.experiment"):
         OmegaConf.register_new_resolver("nemo_lab.experiment", experiment_name)
+    if not OmegaConf.has_resolver("nemo_lab.env"):
+        OmegaConf.register_new_resolver("nemo_lab.env", environment)

@@ -4,7 +4,7 @@
 # shared/data/kitti_tracking beside the checkout. Split: sequence-level folds over the sequences
 # that are not development ones (see data.folds), or give data.sequences.{train,val,test}.
 source: kitti
-root: ${oc.env:NEMO_LAB_KITTI,${paths.root_dir}/../shared/data/kitti_tracking}
+root: ${nemo_lab.env:NEMO_LAB_KITTI,${paths.root_dir}/../shared/data/kitti_tracking}
 cache_dir: ${paths.cache_dir}
 batch_size: 128
 train_batches: windows  # windows | scenes (whole scenes a batch: the joint stage decodes the
