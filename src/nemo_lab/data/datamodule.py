@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 
 import lightning as L
 import torch
@@ -12,7 +13,6 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from torch.utils.data import DataLoader, Dataset
 
 from nemo_lab.core.errors import ConfigError, DataError
-from nemo_lab.core.outputs import writable_output
 from nemo_lab.data.batch import Batch
 from nemo_lab.data.config import DataConfig, TrainBatches
 from nemo_lab.data.loading import LoadedData, data_config, data_key, load_data, prepare_source
@@ -52,9 +52,9 @@ def check_data_values(cfg: DataConfig | DictConfig) -> None:
         value = _folder_setting(cfg, key)
         if value is not None and not value.strip():
             raise ConfigError(f"data.{key}", "empty", "a folder (or leave it to the default)")
-    cache = _folder_setting(cfg, "cache_dir")
-    if cache is not None:  # before a world is generated into, or a flow cached in, a file
-        writable_output(cache, "data.cache_dir (paths.cache_dir)", folder=True)
+    cache = Path(_folder_setting(cfg, "cache_dir") or ".").expanduser()
+    if cache.exists() and not cache.is_dir():  # a read-only cache that holds a world is fine
+        raise DataError(str(cache), "data.cache_dir (paths.cache_dir)", "is a file", "a folder")
 
 
 def _folder_setting(cfg: DataConfig | DictConfig, key: str) -> str | None:
