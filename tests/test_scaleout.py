@@ -87,3 +87,24 @@ def test_optuna_search_runs_trials_and_reports_the_best(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     best = (tmp_path / "optimization_results.yaml").read_text()
     assert "best_params" in best and "box.size.hidden_dim" in best
+
+
+@pytest.mark.parametrize(
+    "setting",
+    ["hydra.sweeper.n_trials=0", "hydra.sweeper.n_jobs=0", "hydra.sweeper.direction=maximize"],
+)
+def test_a_search_no_trial_can_serve_is_refused_before_any(tmp_path, setting):
+    """n_trials=0 had ended in Optuna's traceback, n_jobs=0 launched no job forever, maximize
+    would have searched for the worst validation score."""
+    proc = run_nemo_lab(
+        "-m",
+        "hparams_search=optuna",
+        "+experiment=rnn_np",
+        "debug=smoke",
+        setting,
+        f"hydra.sweep.dir={tmp_path / 'search'}",
+        timeout=120,
+    )
+    key = setting.split("=")[0]
+    assert proc.returncode == 1 and f"error: config: {key}:" in proc.stderr, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr and not (tmp_path / "search").exists()

@@ -164,6 +164,23 @@ def _refuse_chdir(config: DictConfig) -> None:
         )
 
 
+def _check_search(config: DictConfig) -> None:
+    """The Optuna sweeper's counts and direction, before any trial: ``n_trials=0`` had ended in
+    Optuna's traceback ("no trials are completed yet"), ``n_jobs=0`` launched 0 jobs forever."""
+    sweeper = OmegaConf.select(config, "hydra.sweeper") or {}
+    if "optuna" not in str(sweeper.get("_target_", "")):
+        return
+    for key in ("n_trials", "n_jobs"):
+        value = sweeper.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise SystemExit(f"error: config: hydra.sweeper.{key}: {value!r} (expected >= 1)")
+    if sweeper.get("direction") != "minimize":  # maximize would look for the worst row
+        raise SystemExit(
+            f"error: config: hydra.sweeper.direction: {sweeper.get('direction')!r} (expected "
+            "minimize: the search minimises the best validation score)"
+        )
+
+
 class FolderChecks(Callback):
     """The folders a Hydra app writes into, checked before any job: a run folder that cannot
     be made, or that the job would refuse (``evaluation``: the eval app's rule), is one line
@@ -187,6 +204,7 @@ class FolderChecks(Callback):
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         _refuse_chdir(config)
+        _check_search(config)
         sweep_dir = Path(config.hydra.sweep.dir)
         earlier = _earlier_runs(sweep_dir)
         if earlier and OmegaConf.select(config, "ckpt_path") != "last":
