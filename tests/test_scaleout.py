@@ -90,15 +90,21 @@ def test_optuna_search_runs_trials_and_reports_the_best(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "setting",
-    ["hydra.sweeper.n_trials=0", "hydra.sweeper.n_jobs=0", "hydra.sweeper.direction=maximize"],
+    "settings",
+    [
+        ("hparams_search=optuna", "hydra.sweeper.n_trials=0"),  # Optuna's traceback
+        ("hparams_search=optuna", "hydra.sweeper.n_jobs=0"),  # launched no job, forever
+        ("hparams_search=optuna", "hydra.sweeper.direction=maximize"),  # the worst score
+        ("hydra/launcher=joblib", "hydra.launcher.n_jobs=0"),  # joblib's traceback
+        ("hydra/launcher=submitit_local", "hydra.launcher.timeout_min=0"),
+    ],
+    ids=lambda settings: settings[1],
 )
-def test_a_search_no_trial_can_serve_is_refused_before_any(tmp_path, setting):
-    """n_trials=0 had ended in Optuna's traceback, n_jobs=0 launched no job forever, maximize
-    would have searched for the worst validation score."""
+def test_a_sweep_no_job_can_serve_is_refused_before_any(tmp_path, settings):
+    group, setting = settings
     proc = run_nemo_lab(
         "-m",
-        "hparams_search=optuna",
+        group,
         "+experiment=rnn_np",
         "debug=smoke",
         setting,

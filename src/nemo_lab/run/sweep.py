@@ -164,15 +164,32 @@ def _refuse_chdir(config: DictConfig) -> None:
         )
 
 
-def _check_search(config: DictConfig) -> None:
-    """The Optuna sweeper's counts and direction, before any trial: ``n_trials=0`` had ended in
-    Optuna's traceback ("no trials are completed yet"), ``n_jobs=0`` launched 0 jobs forever."""
+def _whole(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _check_sweep_settings(config: DictConfig) -> None:
+    """The launcher's and the Optuna sweeper's settings, before any job: Optuna's
+    ``n_trials=0`` had ended in its traceback ("no trials are completed yet"), its
+    ``n_jobs=0`` launched 0 jobs forever, joblib's ``n_jobs=0`` was joblib's traceback."""
+    launcher = OmegaConf.select(config, "hydra.launcher") or {}
+    target = str(launcher.get("_target_", ""))
+    if "joblib" in target and (not _whole(launcher.get("n_jobs")) or launcher.get("n_jobs") == 0):
+        raise SystemExit(
+            f"error: config: hydra.launcher.n_jobs: {launcher.get('n_jobs')!r} (expected a "
+            "number of jobs at once, or -1 for one a CPU)"
+        )
+    if "submitit" in target:
+        value = launcher.get("timeout_min")
+        if not _whole(value) or value < 1:
+            message = f"hydra.launcher.timeout_min: {value!r} (expected >= 1 minute)"
+            raise SystemExit(f"error: config: {message}")
     sweeper = OmegaConf.select(config, "hydra.sweeper") or {}
     if "optuna" not in str(sweeper.get("_target_", "")):
         return
     for key in ("n_trials", "n_jobs"):
         value = sweeper.get(key)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if not _whole(value) or value < 1:
             raise SystemExit(f"error: config: hydra.sweeper.{key}: {value!r} (expected >= 1)")
     if sweeper.get("direction") != "minimize":  # maximize would look for the worst row
         raise SystemExit(
@@ -204,7 +221,7 @@ class FolderChecks(Callback):
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         _refuse_chdir(config)
-        _check_search(config)
+        _check_sweep_settings(config)
         sweep_dir = Path(config.hydra.sweep.dir)
         earlier = _earlier_runs(sweep_dir)
         if earlier and OmegaConf.select(config, "ckpt_path") != "last":
