@@ -165,3 +165,22 @@ def test_a_learned_row_keeps_its_training_settings(final):
     stored = content["hyper_parameters"]
     assert stored["box_optimizer"]["_target_"].startswith("torch.optim.")
     assert stored["ego_optimizer"]["_target_"].startswith("torch.optim.")
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")], ids=["nan", "inf"])
+@pytest.mark.parametrize("which", ["weight", "bias or buffer"])
+def test_a_checkpoint_holding_values_that_are_not_finite_is_refused(final, tmp_path, value, which):
+    """Before: evaluated to NaN metrics (written into metrics.json) without a word."""
+    _, content = final
+    hostile = copy.deepcopy(content)
+    tensors = hostile["state_dict"]
+    key = next(
+        k
+        for k, v in tensors.items()
+        if v.is_floating_point() and (k.endswith("weight") == (which == "weight"))
+    )
+    tensors[key].view(-1)[0] = value
+    path = tmp_path / "bad.ckpt"
+    torch.save(hostile, path)
+    with pytest.raises(DataError, match=rf"state_dict\.{re.escape(key)}: holds NaN or infinite"):
+        load_task(path)

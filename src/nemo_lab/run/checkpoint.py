@@ -75,6 +75,14 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         {"net"} <= set(hparams) or {"box_net"} <= set(hparams)
     ):
         raise DataError(str(path), "hyper_parameters", "not a nemo_lab task", "an EgoTask/BoxTask")
+    weights = content["state_dict"]
+    if not isinstance(weights, dict):
+        raise DataError(str(path), "state_dict", f"a {type(weights).__name__}", "a dict of tensors")
+    for key, value in weights.items():  # training stops at a loss that is not finite
+        if torch.is_tensor(value) and value.is_floating_point() and not torch.isfinite(value).all():
+            raise DataError(
+                str(path), f"state_dict.{key}", "holds NaN or infinite values", "finite weights"
+            )
     return content
 
 
