@@ -143,13 +143,21 @@ def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, ca
     assert not out.exists()
 
 
-@pytest.mark.parametrize("prior", ["true", "constant"])
-def test_an_eval_prior_for_a_row_without_one_is_refused(tmp_path, capsys, prior):
-    """Before: Const-Vel evaluated "with the true ego prior" scored as it always does."""
+@pytest.mark.parametrize(
+    ("setting", "says"),
+    [
+        ("prior=true", "prior: true for a row without an ego prior"),
+        ("prior=constant", "prior: constant for a row without an ego prior"),
+        ("masks=2", "masks: 2 for a row without MC dropout"),
+    ],
+)
+def test_an_eval_setting_a_row_has_nothing_for_is_refused(tmp_path, capsys, setting, says):
+    """Before: Const-Vel evaluated "with the true ego prior" (or with 2 dropout masks, so
+    recorded in its metrics.json) scored as it always does."""
     run(compose_config("experiment=const_vel", *SMOKE), tmp_path / "run")
     out = tmp_path / "ev"
-    assert cli(["eval", f"ckpt={tmp_path / 'run'}", f"prior={prior}", f"hydra.run.dir={out}"]) == 1
-    assert f"prior: {prior} for a row without an ego prior" in capsys.readouterr().err
+    assert cli(["eval", f"ckpt={tmp_path / 'run'}", setting, f"hydra.run.dir={out}"]) == 1
+    assert says in capsys.readouterr().err
     assert not out.exists()
 
 

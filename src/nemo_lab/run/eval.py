@@ -121,6 +121,15 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     if cfg.k is not None:
         task.k = int(cfg.k)
     if cfg.masks is not None:
+        mc_dropout = (
+            task.epistemic if task.stream == "ego" else (task.box_epistemic or task.ego_epistemic)
+        )
+        if not mc_dropout:  # it would be recorded in metrics.json and change nothing
+            raise ConfigError(
+                "masks",
+                f"{cfg.masks} for a row without MC dropout",
+                "an MC-dropout row (RNN-E, RNN-AE)",
+            )
         task.masks = int(cfg.masks)
     if cfg.draws is not None:
         try:
