@@ -590,6 +590,9 @@ def test_bench_refuses_a_folder_as_its_json_and_negative_threads(tmp_path, capsy
         (["data", "synthetic", "videos=1000000000"], "videos: 1000000000 x 18 agents x 160"),
         (["data", "render", "videos=3", "video=99"], "config: video: 99"),
         (["data", "render", "scale=0"], "config: scale: 0.0"),
+        # a 2 x 1 px video: "the writer wrote nothing"; 38 x 24 px: no flow can be computed
+        (["data", "render", "scale=0.001"], "config: scale: 0.001 renders 2 x 1 px frames"),
+        (["data", "render", "scale=0.02"], "config: scale: 0.02 renders 38 x 24 px frames"),
     ],
 )
 def test_a_world_that_cannot_be_made_is_refused(tmp_path, capsys, command, says):

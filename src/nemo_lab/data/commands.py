@@ -45,7 +45,7 @@ def render(out: str, seed: int, videos: int, video: int, scale: float, frames: b
     check_world(world, "")
     if not 0 <= video < videos:
         raise ConfigError("video", f"{video}", f"an index of the world's {videos} videos")
-    check_scale(scale, "scale")
+    check_scale(scale, "scale", world.camera)
     paths = write_video_inputs(world, video, out, scale, frames)
     print("wrote " + ", ".join(f"{k}: {v}" for k, v in paths.items()))
     return 0

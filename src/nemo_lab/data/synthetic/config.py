@@ -68,7 +68,7 @@ def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
         )
     if world.flow not in WORLD_FLOWS:
         raise ConfigError(f"{where}flow", f"{world.flow!r}", " | ".join(WORLD_FLOWS))
-    check_scale(world.render_scale, f"{where}render_scale")
+    check_scale(world.render_scale, f"{where}render_scale", world.camera)
     check_seed(world.seed, f"{where}seed")
     _check_world_fits_memory(world, where)
     for key, (low, high, open_low) in _WORLD_RANGES.items():
@@ -127,7 +127,18 @@ def _check_world_fits_memory(world: Any, where: str) -> None:
         )
 
 
-def check_scale(scale: float, key: str) -> None:
-    """A rendering scale is a fraction of the camera's resolution."""
+def check_scale(scale: float, key: str, camera: CameraConfig) -> None:
+    """A rendering scale is a fraction of the camera's resolution that leaves frames optical
+    flow can be computed on (a 2 x 1 px video had been "the writer wrote nothing")."""
+    from nemo_lab.data.video import MIN_FLOW_SIDE
+
     if not 0 < scale <= 1:
         raise ConfigError(key, f"{scale}", "a fraction of the camera resolution in (0, 1]")
+    width, height = round(camera.width * scale), round(camera.height * scale)
+    if min(width, height) < MIN_FLOW_SIDE:
+        least = MIN_FLOW_SIDE / min(camera.width, camera.height)
+        raise ConfigError(
+            key,
+            f"{scale} renders {width} x {height} px frames",
+            f"at least {MIN_FLOW_SIDE} px a side: a scale >= {least:.3g} of this camera",
+        )
