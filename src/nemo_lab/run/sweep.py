@@ -177,7 +177,7 @@ def _check_sweep_settings(config: DictConfig) -> None:
     if "joblib" in target and (not _whole(launcher.get("n_jobs")) or launcher.get("n_jobs") == 0):
         raise SystemExit(
             f"error: config: hydra.launcher.n_jobs: {launcher.get('n_jobs')!r} (expected a "
-            "number of jobs at once, or -1 for one a CPU)"
+            "number of jobs at once, or -1 for as many as there are CPUs)"
         )
     if "submitit" in target:
         value = launcher.get("timeout_min")

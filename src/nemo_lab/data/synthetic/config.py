@@ -68,9 +68,7 @@ def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
         )
     if world.flow not in WORLD_FLOWS:
         raise ConfigError(f"{where}flow", f"{world.flow!r}", " | ".join(WORLD_FLOWS))
-    check_scale(world.render_scale, f"{where}render_scale", world.camera)
     check_seed(world.seed, f"{where}seed")
-    _check_world_fits_memory(world, where)
     for key, (low, high, open_low) in _WORLD_RANGES.items():
         value = world
         for part in key.split("."):
@@ -79,6 +77,9 @@ def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
         if not (ok and (value > low if open_low else value >= low) and value <= high):
             span = f"{'(' if open_low else '['}{low:g}, {high:g}]"
             raise ConfigError(f"{where}{key}", f"{value!r}", f"a number in {span}")
+    # once its sizes are known to be numbers:
+    check_scale(world.render_scale, f"{where}render_scale", world.camera)
+    _check_world_fits_memory(world, where)
 
 
 # What the world's physics and sensors can be (low, high, whether low itself is refused): a
