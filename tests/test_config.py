@@ -239,6 +239,7 @@ def test_a_path_variable_set_to_nothing_is_read_as_unset(monkeypatch, variable):
         ("paths.cache_dir=FILE", "data.cache_dir (paths.cache_dir): is a file"),
         ("paths.cache_dir=", "data.cache_dir: empty"),
         ("data.root=", "data.root: empty"),
+        ("data=folder", "data.root: not given"),  # a TypeError traceback, and a folder left
     ],
 )
 def test_a_cache_or_data_folder_no_run_can_use_is_refused_before_any_data(tmp_path, override, says):

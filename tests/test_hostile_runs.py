@@ -143,6 +143,16 @@ def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, ca
     assert not out.exists()
 
 
+@pytest.mark.parametrize("given", [[], ["ckpt="]], ids=["no ckpt", "an empty ckpt"])
+def test_an_eval_without_a_checkpoint_is_one_line_and_leaves_no_folder(tmp_path, capsys, given):
+    """Without ``ckpt`` it had been omegaconf's MissingMandatoryValue traceback."""
+    out = tmp_path / "ev"
+    assert cli(["eval", *given, f"hydra.run.dir={out}"]) == 1
+    err = capsys.readouterr().err
+    assert "config: ckpt: not given" in err and "Traceback" not in err
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("setting", "says"),
     [

@@ -52,6 +52,8 @@ def check_data_values(cfg: DataConfig | DictConfig) -> None:
         value = _folder_setting(cfg, key)
         if value is not None and not value.strip():
             raise ConfigError(f"data.{key}", "empty", "a folder (or leave it to the default)")
+    if str(cfg.source) != "synthetic" and _folder_setting(cfg, "root") is None:
+        raise ConfigError("data.root", "not given", f"data.root=DIR: the {cfg.source} data")
     cache = Path(_folder_setting(cfg, "cache_dir") or ".").expanduser()
     if cache.exists() and not cache.is_dir():  # a read-only cache that holds a world is fine
         raise DataError(str(cache), "data.cache_dir (paths.cache_dir)", "is a file", "a folder")

@@ -84,6 +84,8 @@ def _same_steps(meta: dict[str, Any], dm: WindowDataModule, source: str) -> None
 def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     """Score the checkpoint on ``cfg.split``; write and return the ``metrics.json`` payload."""
     started = time.perf_counter()
+    if OmegaConf.is_missing(cfg, "ckpt") or not str(cfg.ckpt).strip():
+        raise ConfigError("ckpt", "not given", "ckpt=RUN_FOLDER or ckpt=FILE.ckpt")
     if cfg.split not in SPLITS:
         raise ConfigError("split", f"{cfg.split!r}", " | ".join(SPLITS))
     if cfg.prior not in tuple(PriorSource):
