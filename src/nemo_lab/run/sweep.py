@@ -26,6 +26,7 @@ from nemo_lab.core.runfolder import (
     is_ddp_worker,
     refuse_taken,
 )
+from nemo_lab.data.windows import is_whole_at_least
 
 log = logging.getLogger(__name__)
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
@@ -164,24 +165,21 @@ def _refuse_chdir(config: DictConfig) -> None:
         )
 
 
-def _whole(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
 def _check_sweep_settings(config: DictConfig) -> None:
     """The launcher's and the Optuna sweeper's settings, before any job: Optuna's
     ``n_trials=0`` had ended in its traceback ("no trials are completed yet"), its
     ``n_jobs=0`` launched 0 jobs forever, joblib's ``n_jobs=0`` was joblib's traceback."""
     launcher = OmegaConf.select(config, "hydra.launcher") or {}
     target = str(launcher.get("_target_", ""))
-    if "joblib" in target and (not _whole(launcher.get("n_jobs")) or launcher.get("n_jobs") == 0):
+    n_jobs = launcher.get("n_jobs")  # joblib's: negative counts back from every CPU
+    if "joblib" in target and (n_jobs == 0 or not is_whole_at_least(n_jobs, -(2**31))):
         raise SystemExit(
-            f"error: config: hydra.launcher.n_jobs: {launcher.get('n_jobs')!r} (expected a "
+            f"error: config: hydra.launcher.n_jobs: {n_jobs!r} (expected a "
             "number of jobs at once, or -1 for as many as there are CPUs)"
         )
     if "submitit" in target:
         value = launcher.get("timeout_min")
-        if not _whole(value) or value < 1:
+        if not is_whole_at_least(value, 1):
             message = f"hydra.launcher.timeout_min: {value!r} (expected >= 1 minute)"
             raise SystemExit(f"error: config: {message}")
     sweeper = OmegaConf.select(config, "hydra.sweeper") or {}
@@ -189,7 +187,7 @@ def _check_sweep_settings(config: DictConfig) -> None:
         return
     for key in ("n_trials", "n_jobs"):
         value = sweeper.get(key)
-        if not _whole(value) or value < 1:
+        if not is_whole_at_least(value, 1):
             raise SystemExit(f"error: config: hydra.sweeper.{key}: {value!r} (expected >= 1)")
     if sweeper.get("direction") != "minimize":  # maximize would look for the worst row
         raise SystemExit(
