@@ -132,6 +132,6 @@ def test_a_damaged_shared_stage_is_named_with_how_to_train_it_again(tmp_path):
     (entry / RECORD_FILE).write_text("[]")
     with pytest.raises(DataError, match=r"stage\.json: stage record: not the record .*\(remove"):
         StageCache(tmp_path).load("ego", "abc")
-    other = Entry({"weight": torch.zeros(3)}, {}, "run", entry / "csv", entry)
+    other = Entry({"weight": torch.zeros(3)}, {}, "run", entry)
     with pytest.raises(DataError, match=r"stage\.ckpt: state_dict: Error.*\(remove"):
         other.load_into(torch.nn.Linear(2, 2))

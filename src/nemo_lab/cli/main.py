@@ -154,10 +154,10 @@ COMMAND_ENV = "NEMO_LAB_COMMAND"
 
 def worker_command() -> str | None:
     """The Hydra command (train or eval) this process is a DDP worker of, or None."""
+    from nemo_lab.core.runfolder import is_ddp_worker
+
     name = os.environ.get(COMMAND_ENV)
-    if os.environ.get("LOCAL_RANK") is None or name not in COMMANDS:
-        return None
-    return name
+    return name if is_ddp_worker() and name in COMMANDS else None
 
 
 def _resolve(argv: list[str]) -> tuple[str, list[str]]:

@@ -54,9 +54,9 @@ def check_data_values(cfg: DataConfig | DictConfig) -> None:
             raise ConfigError(f"data.{key}", "empty", "a folder (or leave it to the default)")
     if str(cfg.source) != "synthetic" and _folder_setting(cfg, "root") is None:
         raise ConfigError("data.root", "not given", f"data.root=DIR: the {cfg.source} data")
-    cache = Path(_folder_setting(cfg, "cache_dir") or ".").expanduser()
-    if cache.exists() and not cache.is_dir():  # a read-only cache that holds a world is fine
-        raise DataError(str(cache), "data.cache_dir (paths.cache_dir)", "is a file", "a folder")
+    cache = _folder_setting(cfg, "cache_dir")
+    if cache is not None and Path(cache).expanduser().is_file():  # read-only caches serve
+        raise DataError(cache, "data.cache_dir (paths.cache_dir)", "is a file", "a folder")
 
 
 def _folder_setting(cfg: DataConfig | DictConfig, key: str) -> str | None:

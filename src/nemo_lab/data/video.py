@@ -67,38 +67,38 @@ class DenseFlow:
             self._dis = cv2.DISOpticalFlow_create(DIS_PRESETS[cfg.dis_preset])
         self.cfg = cfg
 
-    def _scale(self, frame: np.ndarray) -> tuple[float, float]:
-        """(x, y) factors from ``frame``'s size to the size its flow is computed at."""
+    def _flow_size(self, frame: np.ndarray) -> tuple[int, int]:
+        """(width, height) in whole pixels that ``frame``'s flow is computed at."""
         height, width = frame.shape[:2]
-        small_width = round(width * self.cfg.downscale)
-        small_height = round(height * self.cfg.downscale)
-        if min(small_width, small_height) < MIN_FLOW_SIDE:
+        size = (round(width * self.cfg.downscale), round(height * self.cfg.downscale))
+        if min(size) < MIN_FLOW_SIDE:
             raise DataError(
                 "video",
                 "frames",
-                f"{width} x {height} px, {small_width} x {small_height} px at flow.downscale "
+                f"{width} x {height} px, {size[0]} x {size[1]} px at flow.downscale "
                 f"{self.cfg.downscale}",
                 f"at least {MIN_FLOW_SIDE} px a side to compute flow on (a larger downscale "
                 "factor, or a larger video)",
             )
-        return small_width / width, small_height / height
-
-    def _prepare(self, frame: np.ndarray, scale: tuple[float, float]) -> np.ndarray:
-        grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        if scale != (1.0, 1.0):
-            size = (round(grey.shape[1] * scale[0]), round(grey.shape[0] * scale[1]))
-            grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
-        return np.ascontiguousarray(grey)
+        return size
 
     def _flow(self, previous: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The flow at the computed size and its (x, y) factors from the frames' size."""
-        scale = self._scale(current)
-        a, b = self._prepare(previous, scale), self._prepare(current, scale)
+        size = self._flow_size(current)
+        a, b = (self._grey(frame, size) for frame in (previous, current))
         if self.cfg.method == "dis":
             flow = self._dis.calc(a, b, None)
         else:
             flow = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
-        return flow, np.asarray(scale, np.float32)
+        height, width = current.shape[:2]
+        return flow, np.array([size[0] / width, size[1] / height], np.float32)
+
+    @staticmethod
+    def _grey(frame: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if size != (grey.shape[1], grey.shape[0]):
+            grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+        return np.ascontiguousarray(grey)
 
     def pooled(self, previous: np.ndarray, current: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         """ROI-pooled flow (N, 5, 5, 2) of ``boxes`` (N, 4) xyxy px of the full frame, in

@@ -7,7 +7,7 @@ import statistics
 from dataclasses import dataclass, field
 from typing import Any
 
-from nemo_lab.report.collect import RunRecord, group_key, protocol_key, run_identity
+from nemo_lab.report.collect import RunRecord, protocol_key, run_identity
 from nemo_lab.report.paper import TABLES, Row
 from nemo_lab.report.statistics import Estimate, estimate
 
@@ -123,8 +123,8 @@ def rows_of(
         if run.debug and not allow_debug:
             left_out.append(f"{run.folder}: a {run.debug} run (allow_debug=true includes it)")
             continue
-        key = group_key(run)
         identity = run_identity(run)
+        key = identity[0]  # the group: runs of one experiment under one config
         if identity in seen:  # a copied run folder is the same run, not another seed
             left_out.append(
                 f"{run.folder}: the same run as {seen[identity].folder} (config, seed and fold), "

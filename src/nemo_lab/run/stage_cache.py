@@ -63,8 +63,11 @@ class Entry:
     state_dict: dict[str, torch.Tensor]
     best: dict[str, Any]
     source: str
-    logs: Path
     folder: Path
+
+    @property
+    def logs(self) -> Path:
+        return self.folder / LOG_DIR
 
     def load_into(self, task: Any) -> None:
         """The stage's weights into ``task``; weights of another model are named, not raised."""
@@ -120,7 +123,7 @@ class StageCache:
                 f"{{best: {{...}}, source: RUN}} (remove {entry} to train the stage again)",
             )
         state = read_checkpoint(entry / STAGE_FILE)["state_dict"]
-        return Entry(state, record["best"], record["source"], entry / LOG_DIR, entry)
+        return Entry(state, record["best"], record["source"], entry)
 
     def store(
         self, stage: str, key: str, task: Any, best: dict[str, Any], run_folder: Path
