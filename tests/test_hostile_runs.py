@@ -327,6 +327,7 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
     [
         # a task's own arguments went unchecked until its checkpoint was read back (eval)
         ("box.task.ego_weight=-1", "box.task.ego_weight"),  # the ego stream trained uphill
+        ("box.task.box_weight=0", "box.task.box_weight"),  # the box stage trained nothing
         ("box.task.prior_schedule=[2,0]", "box.task.prior_schedule"),  # a probability of 2
         ("ego.task.teacher_schedule=[1.5,0]", "ego.task.teacher_schedule"),
         # torch refused them at the first training step, with a traceback

@@ -7,7 +7,11 @@ import json
 
 import pytest
 
+from nemo_lab.core.errors import ConfigError
+from nemo_lab.data import datamodule, samplers
+from nemo_lab.run import build
 from tests.cli import run_nemo_lab
+from tests.conftest import compose_config
 
 
 def _same_but_draws(two: dict, one: dict) -> None:
@@ -54,6 +58,29 @@ def test_ddp_two_cpu_processes_match_single_process(tmp_path):
     }
     _same_but_draws(box["ddp"], box["single"])
     _same_but_draws(box["eval_ddp"], box["eval_single"])
+
+
+def _windows(loader) -> list[int]:
+    return [i for rows in loader.batch_sampler for i in rows]
+
+
+def test_under_ddp_only_lightnings_loops_take_a_share_and_each_process_gets_one(monkeypatch):
+    """Calibration, a pass outside Lightning's loops, had read this process's share of the
+    validation split under DDP: each process fitted its own temperature (ego/rnn_a smoke: 0.2661
+    on rank 0's half against 0.2985), and rank 0's went into ``final.ckpt``. And a split with
+    fewer scenes than processes had given one process no batch: Lightning refused it in that
+    process alone, and the other failed on a closed connection (two tracebacks)."""
+    dm = build.data_module(compose_config("experiment=ego/rnn_a", "debug=smoke"), "ego")
+    every = list(range(len(dm.sets["val"])))
+    monkeypatch.setattr(samplers, "rank_and_world", lambda: (1, 2))
+    assert _windows(dm.loader("val")) == every
+    share = _windows(dm.val_dataloader())
+    assert share and len(share) < len(every) and set(share) < set(every)
+    scenes = len(samplers.scene_spans(len(every), dm.sets["val"].windows.scene))
+    monkeypatch.setattr(datamodule, "rank_and_world", lambda: (0, scenes + 1))
+    with pytest.raises(ConfigError, match=rf"{scenes + 1} processes, but the val split has"):
+        dm.setup("fit")
+    dm.setup("test")  # the test split alone: enough scenes for this many processes
 
 
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])

@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from nemo_lab.cli.main import main as cli
+from nemo_lab.core.cpus import available_cpus
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_directory, atomic_path, atomic_write_text
 from nemo_lab.core.outputs import writable_output
@@ -282,4 +283,37 @@ def test_a_gpu_trainer_without_cuda_is_one_line_and_leaves_no_folder(tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("error: config: trainer.accelerator: gpu, but this machine has no")
     assert len([line for line in err if "Traceback" in line]) == 0
+    assert not folder.exists()
+
+
+TRAINER_SETTINGS = {
+    "devices=0": (["trainer.devices=0"], "trainer: Lightning refuses it: `Trainer(devices=0)`"),
+    "a strategy Lightning lacks": (["trainer.strategy=foo"], "invalid strategy name"),
+    "a precision Lightning lacks": (["trainer.precision=7"], "Precision '7' is invalid"),
+    "a key Lightning lacks": (["+trainer.foo=1"], "unexpected keyword argument 'foo'"),
+    "more CPU processes than CPUs": (
+        ["trainer=ddp", "trainer.accelerator=cpu", f"trainer.devices={available_cpus() + 1}"],
+        f"trainer.devices: {available_cpus() + 1} CPU processes, but this process may use",
+    ),
+    "nodes nothing starts": (["trainer.num_nodes=2"], "trainer.num_nodes: 2, but nothing says"),
+}
+
+
+@pytest.mark.parametrize("command", ["train", "eval"])
+@pytest.mark.parametrize("case", list(TRAINER_SETTINGS))
+def test_trainer_settings_lightning_refuses_or_cannot_serve_are_one_line_before_any_folder(
+    tmp_path, capsys, monkeypatch, command, case
+):
+    """Lightning's own refusals had come as tracebacks after the data was read, with a folder
+    left behind; ``devices=99`` on 2 cores had started 99 processes, and ``num_nodes=2`` on one
+    machine waited for the second node until killed."""
+    for name in ("MASTER_ADDR", "NODE_RANK", "GROUP_RANK"):
+        monkeypatch.delenv(name, raising=False)
+    settings, says = TRAINER_SETTINGS[case]
+    folder = tmp_path / "run"
+    args = ["+experiment=ego/rnn", "debug=smoke"] if command == "train" else ["ckpt=x"]
+    assert cli([command, *args, *settings, f"hydra.run.dir={folder}"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: config: trainer") and says in err[-1], err[-3:]
+    assert not [line for line in err if "Traceback" in line]
     assert not folder.exists()

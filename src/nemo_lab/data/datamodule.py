@@ -17,7 +17,13 @@ from nemo_lab.data.batch import Batch
 from nemo_lab.data.config import DataConfig, TrainBatches
 from nemo_lab.data.loading import LoadedData, data_config, data_key, load_data, prepare_source
 from nemo_lab.data.mirror import MirrorDraw, MirroredWindows
-from nemo_lab.data.samplers import EpochShuffle, SceneBatches, ShuffledSceneBatches, scene_spans
+from nemo_lab.data.samplers import (
+    EpochShuffle,
+    SceneBatches,
+    ShuffledSceneBatches,
+    rank_and_world,
+    scene_spans,
+)
 from nemo_lab.data.windows import (
     BoxWindows,
     EgoWindows,
@@ -199,8 +205,14 @@ class WindowDataModule(L.LightningDataModule):
         prepare_source(self.cfg)
 
     def setup(self, stage: str | None = None) -> None:
-        if self.sets:
-            return
+        """Cut every split's windows (once); under DDP (Lightning calls this in each process
+        once the processes are joined) check that each process has work in the stage."""
+        if not self.sets:
+            self._cut_windows()
+        reads = {"fit": ("train", "val"), "validate": ("val",), "test": (self.test_split,)}
+        self._check_processes(reads.get(stage or "", ()))
+
+    def _cut_windows(self) -> None:
         self.data = load_data_cached(self.cfg)
         for split in SPLITS:
             videos = self.data.splits[split]
@@ -223,13 +235,38 @@ class WindowDataModule(L.LightningDataModule):
             self.sets[split] = WindowSet(windows)
         log.info("%s windows: %s", self.task, {k: len(v) for k, v in self.sets.items()})
 
-    def loader(self, split: str, train: bool = False) -> DataLoader:
+    def _check_processes(self, splits: tuple[str, ...]) -> None:
+        """Each DDP process needs at least one batch of every split its stage reads (they
+        share the windows out without padding): Lightning refuses an empty loader in that
+        process alone, and the other processes then fail on a closed connection."""
+        world = rank_and_world()[1]
+        if world < 2:
+            return
+        for split in splits:
+            data = self.sets[split]
+            if split == "train":
+                shares, what = len(data), "windows"
+                if self.cfg.train_batches == TrainBatches.scenes:
+                    shares, what = -(-len(data) // self.batch_size), "batches of whole scenes"
+            else:
+                shares, what = len(scene_spans(len(data), data.windows.scene)), "scenes"
+            if shares < world:
+                raise ConfigError(
+                    "trainer.devices",
+                    f"{world} processes, but the {split} split has {shares} {self.task} "
+                    f"{what}: a process would have none",
+                    f"at most {shares} processes (trainer.devices x trainer.num_nodes)",
+                )
+
+    def loader(self, split: str, train: bool = False, sharded: bool = False) -> DataLoader:
         """The windows of ``split``: shuffled batches to train (of windows, or of whole scenes:
-        ``data.train_batches``), or every window once in order, by scene."""
+        ``data.train_batches``; under DDP this process's share), or every window once in order,
+        by scene: all of them, or with ``sharded`` (Lightning's validation and test loops,
+        whose metrics sync over the processes) this process's share."""
         data = self.sets[split]
         if train:
             return self._train_loader(data)
-        batches = SceneBatches(len(data), self.eval_batch_size, data.windows.scene)
+        batches = SceneBatches(len(data), self.eval_batch_size, data.windows.scene, sharded)
         return DataLoader(data, batch_sampler=batches, collate_fn=_whole_batch)
 
     def _train_loader(self, data: WindowSet) -> DataLoader:
@@ -256,7 +293,7 @@ class WindowDataModule(L.LightningDataModule):
         return self.loader("train", True)
 
     def val_dataloader(self) -> DataLoader:
-        return self.loader("val")
+        return self.loader("val", sharded=True)
 
     def test_dataloader(self) -> DataLoader:
-        return self.loader(self.test_split)
+        return self.loader(self.test_split, sharded=True)

@@ -13,7 +13,8 @@ from nemo_lab.core.seeding import seed_for
 from nemo_lab.data.mirror import MirrorDraw
 
 
-def _rank_and_world() -> tuple[int, int]:
+def rank_and_world() -> tuple[int, int]:
+    """This process's rank and the number of processes (0, 1 outside DDP)."""
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         return torch.distributed.get_rank(), torch.distributed.get_world_size()
     return 0, 1
@@ -41,10 +42,10 @@ class EpochShuffle(Sampler[int]):
         return torch.randperm(self.size, generator=generator)
 
     def __len__(self) -> int:
-        return self.size // _rank_and_world()[1]
+        return self.size // rank_and_world()[1]
 
     def __iter__(self):
-        rank, world = _rank_and_world()
+        rank, world = rank_and_world()
         order = self.order()[rank::world][: len(self)]
         if self.mirror is not None:
             order = order + self.mirror.offsets(self.epoch)[order]
@@ -80,20 +81,25 @@ def pack_scenes(spans: list[tuple[int, int]], batch_size: int) -> list[list[int]
 
 
 class SceneBatches(Sampler[list[int]]):
-    """Evaluation batches of whole scenes: every window exactly once over all processes (no
-    padding, so summed metric states equal the single-process result), each process taking
-    every world-th scene (``scene_spans``), in order, batches of up to ``batch_size``
-    windows that end at a scene's end where one fits: the agents of one frame are forecast
-    together, conditioned on one set of ego futures."""
+    """Evaluation batches of whole scenes, in order, batches of up to ``batch_size`` windows
+    that end at a scene's end where one fits: the agents of one frame are forecast together,
+    conditioned on one set of ego futures. ``sharded`` (Lightning's loops, whose metrics sync
+    over the processes): under DDP each process takes every world-th scene (``scene_spans``),
+    so every window is seen exactly once over all processes (no padding: summed metric states
+    equal the single-process result); not sharded, every process sees every window (a pass
+    outside Lightning, such as calibration, then fits the same on each)."""
 
-    def __init__(self, size: int, batch_size: int, scene: torch.Tensor | None = None):
+    def __init__(
+        self, size: int, batch_size: int, scene: torch.Tensor | None = None, sharded: bool = True
+    ):
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         self.batch_size = batch_size  # the most windows of a batch
         self.spans = scene_spans(size, scene)
+        self.sharded = sharded
 
     def _batches(self) -> list[list[int]]:
-        rank, world = _rank_and_world()
+        rank, world = rank_and_world() if self.sharded else (0, 1)
         return pack_scenes(self.spans[rank::world], self.batch_size)
 
     def __len__(self) -> int:
@@ -124,7 +130,7 @@ class ShuffledSceneBatches(SceneBatches):
         self.mirror = mirror
 
     def _batches(self) -> list[list[int]]:
-        rank, world = _rank_and_world()
+        rank, world = rank_and_world()
         spans = [self.spans[i] for i in self.sampler.order().tolist()]
         batches = pack_scenes(spans, self.batch_size)
         batches = batches[rank::world][: len(batches) // world]

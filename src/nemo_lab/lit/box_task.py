@@ -16,7 +16,13 @@ from nemo_lab.lit.training_prior import TrainingPriors
 from nemo_lab.metrics.classes import Pair, Scored
 from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import PriorSource, fixed_prior, forecast_boxes
-from nemo_lab.models.registry import Fraction, LossWeight, Modes, net_from_config
+from nemo_lab.models.registry import (
+    Fraction,
+    LossWeight,
+    Modes,
+    OwnLossWeight,
+    net_from_config,
+)
 
 OwnPrior = Literal["draw", "mean"]  # what of the ego stream's forecast trains the box stream
 FittedPrior = Literal["mean", "draws"]  # what of a fitted ego forecast conditions the modes
@@ -66,7 +72,7 @@ class BoxTask(TrainingPriors, ForecastTask):
         ego_optimizer: dict[str, Any] | None = None,
         ego_lr_schedule: dict[str, Any] | None = None,
         ego_weight: LossWeight = 0.2,
-        box_weight: LossWeight = 1.0,
+        box_weight: OwnLossWeight = 1.0,
         teacher_schedule: list[Fraction] | None = None,
         prior_schedule: list[Fraction] | None = None,
         own_prior: OwnPrior = "draw",

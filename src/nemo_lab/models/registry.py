@@ -28,6 +28,7 @@ Pixels = Annotated[int, Bounds(1, 100_000)]  # an image side
 Fraction = Annotated[float, Bounds(0.0, 1.0)]
 Modes = Annotated[int, Bounds(1, 1 << 16)]  # K (an evaluation refuses more than it can hold)
 LossWeight = Annotated[float, Bounds(0.0, 1000.0)]
+OwnLossWeight = Annotated[float, Bounds(1e-6, 1000.0)]  # a stage's own stream: 0 trains nothing
 
 _NETS: dict[str, type[nn.Module]] = {}
 # The modules that hold our own nets: imported when a checkpoint is read, so the list is full.

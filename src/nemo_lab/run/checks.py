@@ -9,6 +9,7 @@ signature, so ``ego.net.hiden_dim: 8`` in an experiment file fails now, naming t
 from __future__ import annotations
 
 import inspect
+import os
 from collections.abc import Iterator
 from typing import Any
 
@@ -17,7 +18,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
 from nemo_lab.core.arguments import checked_arguments
-from nemo_lab.core.cpus import check_threads
+from nemo_lab.core.cpus import available_cpus, check_threads
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.instantiate import build, plain
 from nemo_lab.core.seeding import check_seed
@@ -208,10 +209,18 @@ def _check_requirement(path: str, target: Any) -> None:
         raise ConfigError(path, f"needs a package that is not installed: {available}")
 
 
-def check_accelerator(trainer: DictConfig) -> None:
-    """A GPU trainer on a machine without one is refused now, in one line, not by Lightning
-    after the data is read; so is asking for more GPUs than there are."""
+def check_trainer(trainer: DictConfig) -> None:
+    """The trainer settings, before any data is read or folder made. A GPU trainer on a machine
+    without one, or more GPUs than there are, are named; then Lightning checks every setting
+    itself (its errors had come as tracebacks after the data was read), and two it accepts are
+    refused: more CPU processes than the cores this process may use (each holds a model and the
+    data: ``devices=99`` on 2 cores ran out of memory), and nodes no cluster environment starts
+    (Lightning's rendezvous waits for them until killed)."""
+    import lightning as L
     import torch
+    from lightning.fabric.plugins.environments import LightningEnvironment
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+    from lightning.pytorch.accelerators import CPUAccelerator
 
     accelerator = str(trainer.get("accelerator", "cpu"))
     if accelerator in ("gpu", "cuda"):
@@ -227,6 +236,29 @@ def check_accelerator(trainer: DictConfig) -> None:
             raise ConfigError("trainer.devices", f"{devices}, this machine has {count} GPU(s)")
     elif accelerator == "mps" and not torch.backends.mps.is_available():
         raise ConfigError("trainer.accelerator", "mps, but this machine has no MPS device")
+    options = OmegaConf.to_container(trainer, resolve=True)
+    try:
+        probe = L.Trainer(**options, logger=False, enable_checkpointing=False)
+    except (MisconfigurationException, ImportError, TypeError, ValueError) as err:
+        reason = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
+        raise ConfigError("trainer", f"Lightning refuses it: {reason}") from None
+    cpus = available_cpus()
+    if isinstance(probe.accelerator, CPUAccelerator) and probe.num_devices > cpus:
+        raise ConfigError(
+            "trainer.devices",
+            f"{probe.num_devices} CPU processes, but this process may use {cpus} CPUs",
+            f"at most {cpus}",
+        )
+    told = "MASTER_ADDR" in os.environ and ({"NODE_RANK", "GROUP_RANK"} & os.environ.keys())
+    environment = getattr(probe.strategy, "cluster_environment", None)
+    if probe.num_nodes > 1 and isinstance(environment, LightningEnvironment) and not told:
+        raise ConfigError(
+            "trainer.num_nodes",
+            f"{probe.num_nodes}, but nothing says where the other nodes are (Lightning would "
+            "wait for them until killed)",
+            "1, or every node started with MASTER_ADDR, MASTER_PORT and NODE_RANK set (or "
+            "under SLURM or torchrun)",
+        )
 
 
 def check_resolves(cfg: DictConfig) -> None:
@@ -271,6 +303,6 @@ def check_training_settings(cfg: DictConfig) -> None:
 def check_config(cfg: DictConfig) -> None:
     check_resolves(cfg)
     check_values(cfg)
-    check_accelerator(cfg.trainer)
+    check_trainer(cfg.trainer)
     check_targets(cfg)
     check_training_settings(cfg)

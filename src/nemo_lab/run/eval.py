@@ -34,7 +34,7 @@ from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes, lightning_settings
 from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
-from nemo_lab.run.checks import check_accelerator
+from nemo_lab.run.checks import check_trainer
 
 
 def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConfig:
@@ -97,7 +97,7 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     if cfg.seed is not None:
         check_seed(cfg.seed)
     check_threads(cfg.threads)
-    check_accelerator(cfg.trainer)
+    check_trainer(cfg.trainer)
     folder = RunFolder(output_dir)
     if is_ddp_worker():  # the rank-0 process owns the folder and writes the results
         return _evaluate(cfg, folder, started)
