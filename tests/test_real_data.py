@@ -130,6 +130,50 @@ def test_hevi_folder_reads_and_trains_one_smoke_epoch(tmp_path):
     assert np.isfinite(payload["box"]["ade_px"]) and np.isfinite(payload["ego"]["ade_m"])
 
 
+def _hevi_video_with_tracks(root, poses: dict[str, np.ndarray], spans: dict[str, range]):
+    vdir = root / "video00"
+    (vdir / "tracks").mkdir(parents=True, exist_ok=True)
+    frames = max(span.stop for span in spans.values())
+    rows = [f"{f},8.0,0.01" for f in range(frames)]
+    (vdir / "imu.csv").write_text("frame_id,speed_mps,yaw_rate_rps\n" + "\n".join(rows) + "\n")
+    for name, span in spans.items():
+        ids = np.arange(span.start, span.stop)
+        bbox = np.tile([0.5, 0.55, 0.1, 0.08], (ids.size, 1))
+        payload = {"frame_id": ids, "bbox": bbox, "ego_motion": poses[name]}
+        (vdir / "tracks" / f"{name}.pkl").write_bytes(pickle.dumps(payload))
+
+
+def test_hevi_orb_steps_do_not_depend_on_where_each_tracks_poses_start(tmp_path, caplog):
+    """The reader had put every track's poses into one array (the last track read winning at a
+    shared frame) and differenced that: where one track's poses gave way to another's whose
+    poses start elsewhere, the step was the jump between their origins. Each track is now
+    differenced over its own frames (as the FOL code does); tracks that disagree are logged."""
+    yaw = np.cumsum(np.full(60, 0.02))
+    pose = np.column_stack([yaw, np.cumsum(-np.sin(yaw)), np.cumsum(np.cos(yaw))])
+    spans = {"a": range(0, 40), "b": range(30, 60)}
+    cfg = SimpleNamespace(image_width=1280, image_height=640, dt=0.1)
+    shared = {name: pose[span.start : span.stop] for name, span in spans.items()}
+    _hevi_video_with_tracks(tmp_path / "shared", shared, spans)
+    expected = read_hevi(tmp_path / "shared", cfg)[0].ego_orb
+    yaw0, origin = pose[30, 0], pose[30, 1:]
+    turn = np.array([[np.cos(yaw0), -np.sin(yaw0)], [np.sin(yaw0), np.cos(yaw0)]])
+    own = pose[30:60].copy()  # track b's poses relative to its first frame
+    own[:, 0] -= yaw0
+    own[:, 1:] = (pose[30:60, 1:] - origin) @ turn.T
+    _hevi_video_with_tracks(tmp_path / "own", {"a": shared["a"], "b": own}, spans)
+    with caplog.at_level("WARNING"):
+        orb = read_hevi(tmp_path / "own", cfg)[0].ego_orb
+    np.testing.assert_allclose(orb, expected, atol=1e-9)
+    np.testing.assert_allclose(orb[1:, 0], 0.02, atol=1e-9)  # every frame but the first
+    assert "disagree" not in caplog.text
+    wrong = {"a": shared["a"], "b": shared["b"] * [2.0, 1.0, 1.0]}  # b turns twice as fast
+    _hevi_video_with_tracks(tmp_path / "wrong", wrong, spans)
+    with caplog.at_level("WARNING"):
+        orb = read_hevi(tmp_path / "wrong", cfg)[0].ego_orb
+    assert "tracks a and b disagree on the ORB step at frame" in caplog.text
+    np.testing.assert_allclose(orb[31:40, 0], 0.02, atol=1e-9)  # a's, the first in name order
+
+
 def test_hevi_bad_imu_csv_names_file_and_line(tmp_path):
     _write_hevi(tmp_path / "hevi", videos=1)
     csv = tmp_path / "hevi" / "video00" / "imu.csv"

@@ -9,9 +9,12 @@
 
 Pickles are read through the restricted unpickler (no code runs). The image size is not in the
 files: it comes from config (1280 x 640 in the public FOL code, 1920 x 1200 in the paper).
-ORB odometry becomes per-step (yaw change, unit translation in the previous camera frame) from
-the absolute poses; video frames that no track covers have no ORB pose and hold zeros there
-(a video whose tracks carry no ``ego_motion`` has no ORB odometry at all).
+ORB odometry becomes per-step (yaw change, unit translation in the previous camera frame),
+differenced within each track as the FOL code does: a step between two frames one track holds
+does not depend on where that track's poses start, so tracks whose poses have different origins
+give the same steps. A frame no track holds together with its previous one has no step and holds
+zeros (a video whose tracks carry no ``ego_motion`` has no ORB odometry at all). Tracks that
+disagree on a step are logged and the first in name order is kept.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.tables import read_imu_csv
 
 log = logging.getLogger(__name__)
+ORB_AGREEMENT = 1e-6  # two tracks' steps at one frame differing more: their poses disagree
 
 
 @dataclass
@@ -97,15 +101,46 @@ def _read_track(
     return track, motion
 
 
+def _video_orb(
+    frame_ids: np.ndarray, motions: list[tuple[Track, np.ndarray]], source: str
+) -> np.ndarray:
+    """The video's per-step ORB odometry (F, 3) from its tracks' poses, each track differenced
+    over the frames it holds with their previous frame; the first track holding a step gives it."""
+    orb = np.zeros((frame_ids.size, 3))
+    given = np.full(frame_ids.size, -1)
+    worst = (0.0, "", "", 0)
+    for number, (track, poses) in enumerate(motions):
+        steps = _orb_steps(poses)[1:]
+        follows = np.diff(track.frame_ids) == 1  # a gap in the track: no step across it
+        rows = np.searchsorted(frame_ids, track.frame_ids[1:][follows])
+        steps = steps[follows]
+        new = given[rows] < 0
+        orb[rows[new]], given[rows[new]] = steps[new], number
+        if (~new).any():
+            gap = np.abs(orb[rows[~new]] - steps[~new]).max(1)
+            if gap.max() > worst[0]:
+                first = motions[given[rows[~new]][gap.argmax()]][0].track_id
+                frame = int(frame_ids[rows[~new]][gap.argmax()])
+                worst = (float(gap.max()), first, track.track_id, frame)
+    if worst[0] > ORB_AGREEMENT:
+        log.warning(
+            "%s: tracks %s and %s disagree on the ORB step at frame %d by %.3g (%s's is kept)",
+            source,
+            worst[1],
+            worst[2],
+            worst[3],
+            worst[0],
+            worst[1],
+        )
+    return orb
+
+
 def read_hevi_video(
     video_dir: Path, image_size: tuple[int, int], dt: float, drop_bad_tracks: bool = False
 ) -> Recording:
     frame_ids, imu = read_imu_csv(video_dir / "imu.csv")
-    orb_pose = np.full((frame_ids.size, 3), np.nan)
-    tracks, dropped = [], []
-    paths = list_folder(video_dir / "tracks", "tracks", (".pkl",))
-    any_motion = False
-    for path in paths:
+    tracks, motions, dropped = [], [], []
+    for path in list_folder(video_dir / "tracks", "tracks", (".pkl",)):
         try:
             track, motion = _read_track(path, frame_ids, image_size)
         except DataError as err:
@@ -113,23 +148,14 @@ def read_hevi_video(
                 raise
             dropped.append(str(err))
             continue
-        if motion is not None:
-            orb_pose[np.searchsorted(frame_ids, track.frame_ids)] = motion
-            any_motion = True
         tracks.append(track)
+        if motion is not None:
+            motions.append((track, motion))
     if dropped:
         log.warning(
             "dropped %d bad track file(s) of %s; first: %s", len(dropped), video_dir, dropped[0]
         )
-    orb = None
-    if any_motion:
-        covered = ~np.isnan(orb_pose[:, 0])
-        orb = np.zeros_like(orb_pose)
-        # Per-step odometry on the covered frames; a gap restarts the differencing.
-        idx = np.flatnonzero(covered)
-        orb[idx] = _orb_steps(orb_pose[idx])
-        restart = idx[1:][np.diff(idx) > 1]
-        orb[restart] = 0.0
+    orb = _video_orb(frame_ids, motions, str(video_dir)) if motions else None
     rec = Recording(video_dir.name, frame_ids, imu, orb, image_size, dt, tuple(tracks))
     check_recording(rec, source=str(video_dir))
     return rec
