@@ -300,6 +300,12 @@ OUR_LAYOUT = {
         },
         "orb translation",
     ),
+    # The FOL key, not what is read: a track saying other than ego.npz had gone unnoticed.
+    "a track's ego_motion other than the video's orb": (
+        "tracks/t0.npz",
+        {"ego_motion": np.full((35, 3), 0.1)},
+        "ego_motion",
+    ),
     "orb yaw change of 1e30 rad": (
         "ego.npz",
         {"orb": np.column_stack([np.full(40, 1e30), np.zeros((40, 2))])},

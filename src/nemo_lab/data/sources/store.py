@@ -253,7 +253,7 @@ def read_recording(
         )
     for path in paths:
         try:
-            tracks.append(_read_track(path, video.frame_ids, image_size, need_flow))
+            tracks.append(_read_track(path, video, need_flow))
         except DataError as err:
             if not drop_bad_tracks:
                 raise
@@ -261,9 +261,11 @@ def read_recording(
     return replace(video, tracks=tuple(tracks)), dropped
 
 
-def _read_track(
-    path: Path, video_frames: np.ndarray, image_size: tuple[int, int], need_flow: bool
-) -> Track:
+def _read_track(path: Path, video: Recording, need_flow: bool) -> Track:
+    """One track file; its ``ego_motion`` (the FOL key, not read) must be the video's ``orb``
+    rows at its frames where ``ego.npz`` has them: a track saying otherwise contradicts the
+    odometry that is used."""
+    video_frames, image_size = video.frame_ids, video.image_size
     arrays = _load_arrays(path, video_frames.size, TRACK_WIDTHS)
     if need_flow and "flow" not in arrays:
         raise DataError(
@@ -277,6 +279,17 @@ def _read_track(
         motion = _require(path, arrays, "ego_motion")
         if motion.shape != (len(track), 3):
             raise DataError(str(path), "ego_motion", f"shape {motion.shape}", f"({len(track)}, 3)")
+        if video.ego_orb is not None:
+            orb = video.ego_orb[np.searchsorted(video_frames, frame_ids)]
+            differs = ~np.isclose(motion, orb, rtol=1e-6, atol=1e-9).all(1)
+            if differs.any():
+                frame = int(frame_ids[differs.argmax()])
+                raise DataError(
+                    str(path),
+                    "ego_motion",
+                    f"differs from ego.npz's orb at frame {frame}",
+                    "the video's orb rows at the track's frames",
+                )
     return track
 
 
