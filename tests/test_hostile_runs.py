@@ -171,6 +171,17 @@ def test_an_eval_setting_a_row_has_nothing_for_is_refused(tmp_path, capsys, sett
     assert not out.exists()
 
 
+@pytest.mark.parametrize("row", ["rnn_a", "ego/rnn_a", "const_vel"])
+def test_training_with_dropout_masks_for_a_row_without_mc_dropout_is_refused(tmp_path, row):
+    """``sampler.masks`` had been accepted and recorded in the run's config, changing nothing
+    (``eval masks=`` was already refused on such a row)."""
+    cfg = compose_config(f"experiment={row}", *SMOKE, "sampler.masks=2")
+    with pytest.raises(ConfigError, match="sampler.masks: 2 for a row without MC dropout"):
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    check_config(compose_config("experiment=rnn_ep", *SMOKE, "sampler.masks=2"))  # its ego's
+
+
 def test_eval_of_a_checkpoint_whose_data_moved_names_the_folder_and_the_way_out(
     trained, tmp_path, capsys
 ):

@@ -126,6 +126,12 @@ def check_values(cfg: DictConfig) -> None:
             lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
             if lr is not None and not lr > 0:
                 raise ConfigError(f"{stream}.optimizer.lr", f"{lr!r}", "a positive learning rate")
+    streams = [s for s in ("ego", "box") if OmegaConf.select(cfg, f"{s}.stream") == "rnn"]
+    masks = OmegaConf.select(cfg, "sampler.masks")
+    if masks is not None and not any(OmegaConf.select(cfg, f"{s}.net.mc_dropout") for s in streams):
+        raise ConfigError(  # it would be recorded in the run's config and change nothing
+            "sampler.masks", f"{masks} for a row without MC dropout", "an MC-dropout row or null"
+        )
     teacher = OmegaConf.select(cfg, "sampler.teacher")
     probabilities = [isinstance(p, int | float) and 0 <= p <= 1 for p in teacher or ()]
     if teacher is not None and (len(teacher) != 2 or not all(probabilities)):
