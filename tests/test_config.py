@@ -257,3 +257,24 @@ def test_a_cache_or_data_folder_no_run_can_use_is_refused_before_any_data(tmp_pa
     with pytest.raises(UserError, match=re.escape(says)):
         run(cfg, tmp_path / "run")
     assert (tmp_path / "FILE").read_text() == "mine" and not (tmp_path / "run").exists()
+
+
+def test_runs_started_in_the_same_second_get_a_folder_each():
+    """The default folders were named to the second: of runs a shell loop started together
+    (``for s in 0 1 2; do nemo-lab train seed=$s & done``) all but one were refused, the folder
+    holding another's run. They are named to the microsecond now."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.hydra_config import HydraConfig
+
+    from nemo_lab.core.runfolder import CONFIG_DIR
+
+    seen = {"train": set(), "sweep": set(), "eval": set()}
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        for seed in range(3):
+            for name in ("train", "eval"):
+                cfg = compose(name, overrides=[f"seed={seed}"], return_hydra_config=True)
+                HydraConfig.instance().set_config(cfg)
+                seen[name].add(cfg.hydra.run.dir)
+                if name == "train":
+                    seen["sweep"].add(cfg.hydra.sweep.dir)
+    assert all(len(folders) == 3 for folders in seen.values()), seen

@@ -32,7 +32,7 @@ threads: 0
 
 hydra:
   run:
-    dir: ${paths.log_dir}/eval/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.log_dir}/eval/${now:%Y-%m-%d_%H-%M-%S-%f}
   output_subdir: null
   job:
     chdir: false

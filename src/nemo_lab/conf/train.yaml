@@ -34,10 +34,10 @@ reuse_stages: true        # in a multirun, rows with an identical ego stage (sam
                           # and seed) train it once and share it: paths.stage_dir (same numbers)
 
 hydra:
-  run:
-    dir: ${paths.log_dir}/${task_name}/${now:%Y-%m-%d_%H-%M-%S}
+  run:  # to the microsecond: runs started together (a shell loop over seeds) get a folder each
+    dir: ${paths.log_dir}/${task_name}/${now:%Y-%m-%d_%H-%M-%S-%f}
   sweep:  # one folder per multirun, whatever rows it holds
-    dir: ${paths.root_dir}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.root_dir}/multirun/${now:%Y-%m-%d_%H-%M-%S-%f}
     subdir: ${hydra.job.num}
   output_subdir: null  # nemo_lab writes RUN/.hydra/ itself, once the run folder is checked
   job:
