@@ -20,7 +20,7 @@ import torch
 
 from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import ConfigError, DataError
-from nemo_lab.core.runfolder import RunFolder
+from nemo_lab.core.runfolder import RunFolder, source_digest
 from nemo_lab.run.checkpoint import load_task, read_checkpoint
 from nemo_lab.run.checks import check_config
 from nemo_lab.run.train import run
@@ -273,6 +273,21 @@ def test_resume_keeps_every_attempts_csv_and_refuses_an_empty_folder(tmp_path):
     assert "finished" in record["attempts"][-1] and "ego" in record["stages"]
     with pytest.raises(DataError, match="holds no run to resume"):
         run(compose_config("experiment=ego/rnn", *SMOKE, "ckpt_path=last"), tmp_path / "new")
+
+
+def test_a_resume_under_changed_code_is_logged_and_metrics_name_every_code(tmp_path, caplog):
+    """A resume (``ckpt_path=last``) after the package's source changed had given one
+    metrics.json, as if one code had run: the stages finished before are the old code's."""
+    out = tmp_path / "run"
+    first = run(compose_config("experiment=const_vel", *SMOKE), out)
+    assert first["code"] == [source_digest()]
+    record = json.loads((as_if_killed(out) / "run.json").read_text())
+    record["attempts"][0]["code"] = "0123456789abcdef"  # as an earlier code would have left it
+    (out / "run.json").write_text(json.dumps(record))
+    with caplog.at_level("WARNING"):
+        resumed = run(compose_config("experiment=const_vel", *SMOKE, "ckpt_path=last"), out)
+    assert "resumed under other code" in caplog.text and "0123456789abcdef" in caplog.text
+    assert resumed["code"] == ["0123456789abcdef", source_digest()]
 
 
 def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):

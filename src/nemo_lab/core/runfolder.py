@@ -3,7 +3,8 @@
 ::
 
     RUN/.hydra/config.yaml, hydra.yaml, overrides.yaml   the exact config (written by nemo_lab)
-    RUN/run.json              config hash, experiment, seed, every attempt (start, resume)
+    RUN/run.json              config hash, experiment, seed, every attempt (start, resume, the
+                              package source it ran: a resume under changed code is logged)
     RUN/checkpoints/<stage>/  best-epochNNN.ckpt, last.ckpt (each holds the config hash)
     RUN/csv/<stage>/attempt_<n>/metrics.csv, RUN/tensorboard/<stage>/attempt_<n>/
     RUN/metrics.json          the report's only input; RUN/error.json when a sweep job failed
@@ -19,6 +20,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -30,6 +32,7 @@ from typing import IO, Any
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write_json, open_lock_file, read_json
 
+log = logging.getLogger(__name__)
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
 PACKAGE_DIR = CONFIG_DIR.parent
 HYDRA_DIR = ".hydra"
@@ -94,6 +97,11 @@ def source_digest(*roots: Path) -> str:
                 sha.update(path.relative_to(root.parent).as_posix().encode() + b"\0")
                 sha.update(path.read_bytes() + b"\0")
     return sha.hexdigest()[:16]
+
+
+def _codes(attempts: list[Any]) -> list[str]:
+    codes = (a.get("code") for a in attempts if isinstance(a, dict))
+    return list(dict.fromkeys(c for c in codes if isinstance(c, str)))
 
 
 def drop_keys(config: dict[str, Any], keys: Iterable[str]) -> dict[str, Any]:
@@ -257,6 +265,11 @@ class RunFolder:
         """What ``stage_done`` recorded for ``stage`` (None: it has not finished)."""
         return ((self.record() or {}).get("stages") or {}).get(stage)
 
+    def codes(self) -> list[str]:
+        """The package sources (``source_digest``) the run's attempts ran, each once, in order:
+        more than one where a resume ran under changed code."""
+        return _codes((self.record() or {}).get("attempts") or [])
+
     def claim(self, digest: str, resume: bool, identity: dict[str, Any]) -> int:
         """Start (or, with ``resume``, continue) the run with config hash ``digest``; returns the
         attempt number. Refuses, before writing anything, a folder that holds another run, a
@@ -287,8 +300,23 @@ class RunFolder:
                 "the same experiment, seed and settings as the run being resumed",
             )
         attempts = [] if recorded is None else list(recorded.get("attempts", []))
+        code = source_digest()
+        earlier = _codes(attempts)
+        if any(c != code for c in earlier):
+            log.warning(
+                "%s: resumed under other code (package source %s; earlier attempts ran %s): "
+                "the stages they finished are that code's (metrics.json lists every one)",
+                self.path,
+                code,
+                ", ".join(earlier),
+            )
         attempts.append(
-            {"started": time.strftime("%Y-%m-%dT%H:%M:%S"), "resume": resume, "pid": os.getpid()}
+            {
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                "resume": resume,
+                "pid": os.getpid(),
+                "code": code,
+            }
         )
         stages = {} if recorded is None else dict(recorded.get("stages") or {})
         record = {**identity, "config_hash": digest, "attempts": attempts, "stages": stages}

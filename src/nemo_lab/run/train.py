@@ -146,6 +146,7 @@ def _run_stages(ctx: RunContext, started: float) -> dict[str, Any]:
         "debug": cfg.debug,
         "config_hash": ctx.digest,
         "git_rev": git_revision(),
+        "code": ctx.folder.codes(),
         "runtime_s": round(time.perf_counter() - started, 2),
         **{key: ctx.results[key] for key in ("ego", "box") if key in ctx.results},
         "min_error_vs_k": {k: v for k, v in ctx.curves.items() if v is not None},
