@@ -21,6 +21,7 @@ import torch
 from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.runfolder import RunFolder, source_digest
+from nemo_lab.report.cli import report
 from nemo_lab.run.checkpoint import load_task, read_checkpoint
 from nemo_lab.run.checks import check_config
 from nemo_lab.run.train import run
@@ -176,7 +177,7 @@ def test_training_with_dropout_masks_for_a_row_without_mc_dropout_is_refused(tmp
     """``sampler.masks`` had been accepted and recorded in the run's config, changing nothing
     (``eval masks=`` was already refused on such a row)."""
     cfg = compose_config(f"experiment={row}", *SMOKE, "sampler.masks=2")
-    with pytest.raises(ConfigError, match="sampler.masks: 2 for a row without MC dropout"):
+    with pytest.raises(ConfigError, match=r"sampler\.masks: 2 for a row without MC dropout"):
         run(cfg, tmp_path / "run")
     assert not (tmp_path / "run").exists()
     check_config(compose_config("experiment=rnn_ep", *SMOKE, "sampler.masks=2"))  # its ego's
@@ -288,6 +289,9 @@ def test_a_resume_under_changed_code_is_logged_and_metrics_name_every_code(tmp_p
         resumed = run(compose_config("experiment=const_vel", *SMOKE, "ckpt_path=last"), out)
     assert "resumed under other code" in caplog.text and "0123456789abcdef" in caplog.text
     assert resumed["code"] == ["0123456789abcdef", source_digest()]
+    report([str(out)], 2, str(tmp_path / "report"), allow_debug=True)
+    said = (tmp_path / "report" / "results.md").read_text()
+    assert "1 of 1 runs resumed under changed code" in said and str(out) in said
 
 
 def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):

@@ -113,6 +113,7 @@ _TOP_LEVEL = {
     "data": (dict,),
     "runtime_s": _NUMBER,
     "reused_stages": (dict,),
+    "code": (list,),  # the package sources of the run's attempts
     "min_error_vs_k": (dict,),
     "ego": (dict,),
     "box": (dict,),

@@ -170,6 +170,12 @@ def _provenance(
             f"{shared} of {len(runs)} runs loaded their ego stage from another row's run "
             "(identical stage, the same numbers; `reused_stages` in metrics.json names it)"
         )
+    mixed = [run for run in runs if run.payload and len(run.payload.get("code") or []) > 1]
+    if mixed:
+        lines.append(
+            f"{len(mixed)} of {len(runs)} runs resumed under changed code (their stages ran "
+            f"more than one package source; `code` in metrics.json), first: {mixed[0].folder}"
+        )
     doc.items(lines)
 
 
