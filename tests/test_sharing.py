@@ -174,7 +174,7 @@ def test_processes_take_disjoint_scene_batches_of_equal_count(monkeypatch):
     scene = torch.tensor([0, 0, 0, 1, 2, 2, 3, 3, 3, 3, 3, 4, 5, 5, 6])
     seen, counts = [], []
     for rank in (0, 1):
-        monkeypatch.setattr(samplers, "_rank_and_world", lambda rank=rank: (rank, 2))
+        monkeypatch.setattr(samplers, "rank_and_world", lambda rank=rank: (rank, 2))
         batches = list(ShuffledSceneBatches(len(scene), 4, scene, seed=0))
         counts.append(len(batches))
         seen.append({i for b in batches for i in b})
@@ -202,14 +202,14 @@ def test_processes_take_whole_scenes_and_every_window_once(monkeypatch):
     scene = torch.tensor([0, 0, 0, 1, 2, 2, 3, 3, 3, 3, 3, 4, 5, 5])
     seen = []
     for rank in (0, 1):
-        monkeypatch.setattr(samplers, "_rank_and_world", lambda rank=rank: (rank, 2))
+        monkeypatch.setattr(samplers, "rank_and_world", lambda rank=rank: (rank, 2))
         batches = list(SceneBatches(len(scene), 4, scene))
         assert len(SceneBatches(len(scene), 4, scene)) == len(batches) > 0
         seen.append({int(scene[i]) for b in batches for i in b})
         assert all(len(b) <= 4 for b in batches)
     assert not seen[0] & seen[1]  # a scene is one process's
     assert seen[0] | seen[1] == set(range(6))
-    monkeypatch.setattr(samplers, "_rank_and_world", lambda: (1, 2))
+    monkeypatch.setattr(samplers, "rank_and_world", lambda: (1, 2))
     assert [i for b in SceneBatches(5, 2) for i in b] == [1, 3]  # no scene ids: every other
 
 
