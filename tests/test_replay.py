@@ -29,6 +29,15 @@ def test_replay_stops_after_patience_and_keeps_the_first_best():
     assert replay(_curve({1: 2.0, 3: 1.0}, last=3), 1, 8) is None  # epoch 0 never validated
 
 
+def test_a_validation_that_is_not_finite_stops_as_early_stopping_does():
+    """EarlyStopping's ``check_finite`` stops at a NaN or inf score, which is never a best
+    checkpoint; the replay had counted it as one more epoch without improvement."""
+    for bad in (float("nan"), float("inf")):
+        curve = _curve({0: 3.0, 1: 2.0, 2: bad, 3: 1.0}, last=3, max_epochs=4)
+        assert replay(curve, 1, 8) == Choice(2.0, 1, 3, 3)
+        assert replay(_curve({0: bad, 1: 1.0}, last=1, max_epochs=2), 1, 8) is None
+
+
 def test_an_interval_is_replayed_as_the_trainer_runs_or_refuses_it():
     whole = _curve({0: 3.0, 1: 2.0, 2: 2.5, 3: 1.5}, last=3, max_epochs=4)
     assert replay(whole, 10, 8) == Choice(1.5, 3, 4, 1)  # longer than the stage: once, at its end
@@ -75,7 +84,14 @@ def test_a_replayed_schedule_is_what_a_run_at_that_schedule_chooses(
     assert list((tmp_path / "checkpoints" / "box").glob(f"best-epoch{chosen.best_epoch:03d}.ckpt"))
 
 
-def test_a_logged_curve_that_is_not_numbers_is_named_with_its_line(every_epoch, tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("cell", "says"),
+    [("twelve", "'twelve' (expected float values)"), ("-3.5", "-3.5 (expected a value in [0,")],
+)
+def test_a_logged_curve_that_is_not_scores_is_named_with_its_line(
+    every_epoch, tmp_path, capsys, cell, says
+):
+    """A negative ADE (no run logs one: a damaged or forged log) had been replayed as the best."""
     import shutil
 
     run = tmp_path / "run"
@@ -86,12 +102,12 @@ def test_a_logged_curve_that_is_not_numbers_is_named_with_its_line(every_epoch, 
     column = header.index("val/ade_px_top1")
     row = next(i for i in range(1, len(lines)) if lines[i].split(",")[column])
     cells = lines[row].split(",")
-    cells[column] = "twelve"
+    cells[column] = cell
     lines[row] = ",".join(cells)
     log.write_text("\n".join(lines) + "\n")
     assert cli(["replay", f"runs={run}", "every=[1]", "patience=[5]"]) == 1
     err = capsys.readouterr().err
-    assert f"metrics.csv:{row + 1}: val/ade_px_top1: 'twelve' (expected float values)" in err
+    assert f"metrics.csv:{row + 1}: val/ade_px_top1: {says}" in err
 
 
 def test_runs_of_numbered_folds_and_of_the_development_split_are_replayed(every_epoch, tmp_path):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -147,6 +148,16 @@ def _within(path: Path, field: str, value: Any, low: float | None, high: float |
         return
     span = f"[{'-inf' if low is None else f'{low:g}'}, {'inf' if high is None else f'{high:g}'}]"
     raise DataError(str(path), field, f"{value!r}", f"a value in {span}")
+
+
+def check_logged_score(where: str, field: str, stream: str, value: float) -> None:
+    """A score a run logged (``val/ade_m_top1`` at ``file:line``) within its metric's bounds
+    where ``field`` names a metric of ``stream`` (NaN and inf pass: a validation of a
+    diverging model logs them, and the checkpoint and early-stopping rules know them)."""
+    name = field.rsplit("/", 1)[-1]
+    for metric in metrics_of(stream):
+        if metric.name(stream) == name and math.isfinite(value):
+            _within(Path(where), field, value, metric.low, metric.high)
 
 
 def _check_metrics(path: Path, prefix: str, stream: str, values: dict[str, Any]) -> None:

@@ -30,7 +30,7 @@ from nemo_lab.core.runfolder import CONFIG_FILE, MAX_LOG_BYTES
 from nemo_lab.core.tables import csv_rows
 from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.lit.task import stream_monitor
-from nemo_lab.report.collect import find_runs, run_identity
+from nemo_lab.report.collect import check_logged_score, find_runs, run_identity
 from nemo_lab.run.build import (
     clipped_interval,
     interval_divides,
@@ -75,6 +75,8 @@ def replay(curve: Curve, every: int, patience_epochs: int) -> Choice | None:
         if epoch > curve.last_epoch or epoch not in curve.values:
             return None
         validations += 1
+        if not math.isfinite(curve.values[epoch]):  # EarlyStopping's check_finite stops here
+            return Choice(best, best_epoch, epoch + 1, validations) if best_epoch >= 0 else None
         if curve.values[epoch] < best:  # ModelCheckpoint / EarlyStopping: strictly better
             best, best_epoch, waited = curve.values[epoch], epoch, 0
         else:
@@ -132,7 +134,11 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
                 wanted = " or ".join(monitors)
                 raise DataError(str(logs[0]), "columns", "no validation score", wanted)
             epochs = [(_number(w, r, "epoch", int), w, r) for w, r in rows if r.get("epoch")]
-            values = {e: _number(w, r, key, float) for e, w, r in epochs if r.get(key)}
+            values = {}
+            for epoch, where, row in epochs:
+                if row.get(key):
+                    values[epoch] = _number(where, row, key, float)
+                    check_logged_score(where, key, stage_stream(name), values[epoch])
             try:
                 folds = cfg.data.get("folds")
                 fold = None if not folds else folds.index
