@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from nemo_lab.core.cpus import available_cpus
 from nemo_lab.core.errors import ConfigError
 from nemo_lab.data import datamodule, samplers
 from nemo_lab.run import build
@@ -123,6 +124,8 @@ def test_optuna_search_runs_trials_and_reports_the_best(tmp_path):
         ("hparams_search=optuna", "hydra.sweeper.n_jobs=0"),  # launched no job, forever
         ("hparams_search=optuna", "hydra.sweeper.direction=maximize"),  # the worst score
         ("hydra/launcher=joblib", "hydra.launcher.n_jobs=0"),  # joblib's traceback
+        ("hydra/launcher=joblib", f"hydra.launcher.n_jobs={available_cpus() + 1}"),
+        ("hydra/launcher=joblib", f"hydra.launcher.n_jobs=-{available_cpus() + 1}"),
         ("hydra/launcher=submitit_local", "hydra.launcher.timeout_min=0"),
     ],
     ids=lambda settings: settings[1],

@@ -16,6 +16,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from nemo_lab.core.cpus import available_cpus
 from nemo_lab.core.errors import DataError, describe_error
 from nemo_lab.core.files import atomic_write_json, read_json
 from nemo_lab.core.runfolder import (
@@ -168,14 +169,18 @@ def _refuse_chdir(config: DictConfig) -> None:
 def _check_sweep_settings(config: DictConfig) -> None:
     """The launcher's and the Optuna sweeper's settings, before any job: Optuna's
     ``n_trials=0`` had ended in its traceback ("no trials are completed yet"), its
-    ``n_jobs=0`` launched 0 jobs forever, joblib's ``n_jobs=0`` was joblib's traceback."""
+    ``n_jobs=0`` launched 0 jobs forever, joblib's ``n_jobs=0`` was joblib's traceback, and
+    more joblib jobs at once than CPUs (each a process with its data) only share the cores."""
     launcher = OmegaConf.select(config, "hydra.launcher") or {}
     target = str(launcher.get("_target_", ""))
     n_jobs = launcher.get("n_jobs")  # joblib's: negative counts back from every CPU
-    if "joblib" in target and (n_jobs == 0 or not is_whole_at_least(n_jobs, -(2**31))):
+    cpus = available_cpus()
+    whole = is_whole_at_least(n_jobs, -(2**31))
+    at_once = (n_jobs if n_jobs > 0 else cpus + 1 + n_jobs) if whole else 0
+    if "joblib" in target and not 1 <= at_once <= cpus:  # more only wait for the cores
         raise SystemExit(
-            f"error: config: hydra.launcher.n_jobs: {n_jobs!r} (expected a "
-            "number of jobs at once, or -1 for as many as there are CPUs)"
+            f"error: config: hydra.launcher.n_jobs: {n_jobs!r} with {cpus} CPUs available "
+            f"(expected 1 to {cpus} jobs at once, or -1 for as many as there are CPUs)"
         )
     if "submitit" in target:
         value = launcher.get("timeout_min")
