@@ -255,7 +255,7 @@ def check_trainer(trainer: DictConfig) -> None:
             f"{probe.num_devices} CPU processes, but this process may use {cpus} CPUs",
             f"at most {cpus}",
         )
-    told = "MASTER_ADDR" in os.environ and ({"NODE_RANK", "GROUP_RANK"} & os.environ.keys())
+    told = "MASTER_ADDR" in os.environ and bool({"NODE_RANK", "GROUP_RANK"} & os.environ.keys())
     environment = getattr(probe.strategy, "cluster_environment", None)
     if probe.num_nodes > 1 and isinstance(environment, LightningEnvironment) and not told:
         raise ConfigError(

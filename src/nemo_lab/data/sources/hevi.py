@@ -107,30 +107,28 @@ def _video_orb(
     """The video's per-step ORB odometry (F, 3) from its tracks' poses, each track differenced
     over the frames it holds with their previous frame; the first track holding a step gives it."""
     orb = np.zeros((frame_ids.size, 3))
-    given = np.full(frame_ids.size, -1)
-    worst = (0.0, "", "", 0)
+    giver = np.full(frame_ids.size, -1)  # which track gave each frame's step
+    worst = None  # the largest disagreement: (by how much, its row, the later track)
     for number, (track, poses) in enumerate(motions):
-        steps = _orb_steps(poses)[1:]
         follows = np.diff(track.frame_ids) == 1  # a gap in the track: no step across it
         rows = np.searchsorted(frame_ids, track.frame_ids[1:][follows])
-        steps = steps[follows]
-        new = given[rows] < 0
-        orb[rows[new]], given[rows[new]] = steps[new], number
-        if (~new).any():
-            gap = np.abs(orb[rows[~new]] - steps[~new]).max(1)
-            if gap.max() > worst[0]:
-                first = motions[given[rows[~new]][gap.argmax()]][0].track_id
-                frame = int(frame_ids[rows[~new]][gap.argmax()])
-                worst = (float(gap.max()), first, track.track_id, frame)
-    if worst[0] > ORB_AGREEMENT:
+        steps = _orb_steps(poses)[1:][follows]
+        new = giver[rows] < 0
+        orb[rows[new]], giver[rows[new]] = steps[new], number
+        gaps = np.abs(orb[rows] - steps).max(1, initial=0.0)
+        if gaps.size and (worst is None or gaps.max() > worst[0]):
+            worst = (float(gaps.max()), int(rows[gaps.argmax()]), track.track_id)
+    if worst is not None and worst[0] > ORB_AGREEMENT:
+        gap, row, later = worst
+        kept = motions[giver[row]][0].track_id
         log.warning(
             "%s: tracks %s and %s disagree on the ORB step at frame %d by %.3g (%s's is kept)",
             source,
-            worst[1],
-            worst[2],
-            worst[3],
-            worst[0],
-            worst[1],
+            kept,
+            later,
+            int(frame_ids[row]),
+            gap,
+            kept,
         )
     return orb
 
