@@ -220,7 +220,7 @@ def check_trainer(trainer: DictConfig) -> None:
     without one, or more GPUs than there are, are named; then Lightning checks every setting
     itself (its errors had come as tracebacks after the data was read), and two it accepts are
     refused: more CPU processes than the cores this process may use (each holds a model and the
-    data: ``devices=99`` on 2 cores ran out of memory), and nodes no cluster environment starts
+    data: ``devices=99`` on 2 cores started 99 processes), and nodes no cluster environment starts
     (Lightning's rendezvous waits for them until killed)."""
     import lightning as L
     import torch
