@@ -183,6 +183,32 @@ def test_training_with_dropout_masks_for_a_row_without_mc_dropout_is_refused(tmp
     check_config(compose_config("experiment=rnn_ep", *SMOKE, "sampler.masks=2"))  # its ego's
 
 
+@pytest.mark.parametrize(
+    ("settings", "refused"),
+    [
+        (["data.split.seed=1"], "the test split holds 2 video(s) the model was trained or"),
+        (["data.split.held_out=left"], "the test split holds 1 video(s) the model was trained"),
+        (["split=train", "data.split.seed=1"], None),  # asked for: its training videos
+        (["data.synthetic.seed=3"], None),  # another world: other videos, whatever their names
+    ],
+)
+def test_eval_never_scores_the_videos_a_model_trained_on_as_its_test(
+    tmp_path, capsys, settings, refused
+):
+    """``eval data.split.seed=1`` (or another held-out manoeuvre, another KITTI fold) had
+    re-dealt the model's own videos and scored it on a test split holding its training videos,
+    without a word."""
+    run(compose_config("experiment=ego/const_vel", *SMOKE), tmp_path / "run")
+    out = tmp_path / "ev"
+    code = cli(["eval", f"ckpt={tmp_path / 'run'}", *settings, f"hydra.run.dir={out}"])
+    err = capsys.readouterr().err
+    if refused:
+        assert code == 1 and refused in err and "split=train to score" in err, err[-500:]
+        assert not out.exists()
+    else:
+        assert code == 0 and (out / "metrics.json").is_file(), err[-500:]
+
+
 def test_eval_of_a_checkpoint_whose_data_moved_names_the_folder_and_the_way_out(
     trained, tmp_path, capsys
 ):

@@ -152,7 +152,11 @@ def _number(video_id: str) -> int | None:
     return int(video_id) if video_id.isdigit() else None
 
 
-def _splits(recordings: tuple[Recording, ...], cfg: DataConfig, root: str) -> dict[str, list[int]]:
+def split_recordings(
+    recordings: tuple[Recording, ...], cfg: DataConfig | DictConfig, root: str
+) -> dict[str, list[int]]:
+    """The train / val / test indices of ``recordings`` under ``cfg``'s split settings
+    (``sequences``, else ``folds``, else ``split``); ``root`` names the data in errors."""
     if cfg.sequences is not None:
         numbers = [_number(r.video_id) for r in recordings]
         seq = _settings(SequencesConfig, cfg.sequences, "data.sequences")
@@ -188,7 +192,7 @@ def load_data(cfg: DataConfig | DictConfig) -> LoadedData:
     recordings, description = source.read(cfg)
     if not recordings:
         raise DataError(str(cfg.root), "videos", "no recordings found")
-    splits = _splits(recordings, cfg, str(cfg.root or description.get("root")))
+    splits = split_recordings(recordings, cfg, str(cfg.root or description.get("root")))
     description["splits"] = {k: [recordings[i].video_id for i in v] for k, v in splits.items()}
     description.setdefault("videos", len(recordings))
     description.setdefault("tracks", sum(len(r.tracks) for r in recordings))

@@ -28,7 +28,9 @@ from nemo_lab.core.runfolder import (
     refuse_taken,
 )
 from nemo_lab.core.seeding import check_seed, seed_for
+from nemo_lab.data.config import DataSource
 from nemo_lab.data.datamodule import SPLITS, WindowDataModule
+from nemo_lab.data.loading import split_recordings
 from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
@@ -78,6 +80,46 @@ def _same_steps(meta: dict[str, Any], dm: WindowDataModule, source: str) -> None
             "dt",
             f"the data's frames are {dm.data.dt:g} s apart",
             f"{float(dt):g} s, the interval the model was trained at: resample the data",
+        )
+
+
+def _same_videos(trained: DictConfig, scored: DictConfig, moved: bool) -> bool:
+    """Whether two data configs read the same videos, whatever their splits: one synthetic
+    world; KITTI anywhere (its sequence numbers name the drives); another source read from
+    one folder, or from where the checkpoint's own data moved (``moved``: no ``data=NAME``)."""
+    if trained.source != scored.source:
+        return False
+    if trained.source == DataSource.synthetic:
+        return plain(trained.synthetic) == plain(scored.synthetic)
+    if trained.source == DataSource.kitti or moved:
+        return True
+    roots = (trained.root, scored.root)
+    return None not in roots and Path(roots[0]).resolve() == Path(roots[1]).resolve()
+
+
+def _refuse_seen_videos(
+    split: str, meta: dict[str, Any], scored: DictConfig, data: Any, source: str, moved: bool
+) -> None:
+    """The split scored holds no video the model trained on (nor, scoring test, one it was
+    validated and calibrated on) when it is the model's own data under other split settings:
+    ``data.split.seed=1`` or another ``data.folds.index`` had scored a model on its own
+    training videos without a word. ``split=train`` asks for them."""
+    trained = stored_data_config(meta, source)
+    if split == "train" or trained is None or not _same_videos(trained, scored, moved):
+        return
+    root = str(scored.root or data.description.get("root"))
+    own = split_recordings(data.recordings, trained, root)
+    seen = set(own["train"]) | (set(own["val"]) if split == "test" else set())
+    names = [data.recordings[i].video_id for i in sorted(seen & set(data.splits[split]))]
+    if names:
+        how = "trained or validated" if split == "test" else "trained"
+        raise ConfigError(
+            "data",
+            f"the {split} split holds {len(names)} video(s) the model was {how} on "
+            f"({', '.join(names[:3])}{', ...' if len(names) > 3 else ''}): its split "
+            "settings differ from the checkpoint's",
+            "the checkpoint's own data.split, data.folds and data.sequences, other data, or "
+            "split=train to score its training videos",
         )
 
 
@@ -153,6 +195,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     dm.prepare_data()
     dm.setup()
     _same_steps(meta, dm, checkpoint_file)
+    _refuse_seen_videos(cfg.split, meta, data_cfg, dm.data, checkpoint_file, cfg.data is None)
     if kind == "box":
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
