@@ -113,6 +113,8 @@ def test_every_command_that_reads_a_checkpoint_refuses_it(final, tmp_path, capsy
         ("box_net.dropout", float("nan"), "a number in [0, 1]"),
         ("k", 10**12, "k"),
         ("meta.dt", -1.0, "meta.dt"),
+        ("meta.splits", {"test": [7]}, "meta.splits.test: not video ids"),
+        ("meta.splits", {"all": []}, "meta.splits.all: not a split"),
         ("box_net.head", "../../etc", "'residual' | 'offset'"),
         ("box_net.unknown_size", 5, "not an argument"),
     ],

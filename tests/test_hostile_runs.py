@@ -199,14 +199,19 @@ def test_eval_never_scores_the_videos_a_model_trained_on_as_its_test(
     re-dealt the model's own videos and scored it on a test split holding its training videos,
     without a word."""
     run(compose_config("experiment=ego/const_vel", *SMOKE), tmp_path / "run")
-    out = tmp_path / "ev"
-    code = cli(["eval", f"ckpt={tmp_path / 'run'}", *settings, f"hydra.run.dir={out}"])
-    err = capsys.readouterr().err
-    if refused:
-        assert code == 1 and refused in err and "split=train to score" in err, err[-500:]
-        assert not out.exists()
-    else:
-        assert code == 0 and (out / "metrics.json").is_file(), err[-500:]
+    content = read_checkpoint(tmp_path / "run" / "checkpoints" / "final.ckpt")
+    assert set(content["hyper_parameters"]["meta"]["splits"]) == {"train", "val", "test"}
+    content["hyper_parameters"]["meta"].pop("splits")  # as a checkpoint of an older version
+    torch.save(content, tmp_path / "older.ckpt")
+    for number, ckpt in enumerate((tmp_path / "run", tmp_path / "older.ckpt")):
+        out = tmp_path / f"ev{number}"
+        code = cli(["eval", f"ckpt={ckpt}", *settings, f"hydra.run.dir={out}"])
+        err = capsys.readouterr().err
+        if refused:
+            assert code == 1 and refused in err and "split=train to score" in err, err[-500:]
+            assert not out.exists()
+        else:
+            assert code == 0 and (out / "metrics.json").is_file(), err[-500:]
 
 
 def test_eval_of_a_checkpoint_whose_data_moved_names_the_folder_and_the_way_out(

@@ -139,6 +139,7 @@ def meta(cfg: DictConfig, data: LoadedData, experiment: str | None, digest: str)
         "image_size": list(data.image_size),
         "odometry": str(cfg.ego.odometry.source),
         "data": plain(cfg.data),
+        "splits": data.description.get("splits"),  # the video ids it trained, validated, tested on
     }
 
 

@@ -137,6 +137,7 @@ def _meta_schema(
     image_size: tuple[Pixels, Pixels] | None = None,
     odometry: Literal["imu", "orb"] = "imu",
     data: dict | None = None,
+    splits: dict | None = None,
 ) -> None:
     """What a task's ``meta`` record may hold (``run.build.meta`` writes it)."""
 
@@ -191,6 +192,11 @@ def checked_description(cls: type, content: dict[str, Any], source: str) -> dict
     meta = hparams.get("meta") or {}
     checked_arguments(_meta_schema, meta, source, "hyper_parameters.meta")
     stored_data_config(meta, source)
+    for split, ids in (meta.get("splits") or {}).items():
+        if split not in ("train", "val", "test") or not isinstance(ids, list):
+            raise DataError(source, f"hyper_parameters.meta.splits.{split}"[:120], "not a split")
+        if not all(isinstance(i, str) for i in ids):
+            raise DataError(source, f"hyper_parameters.meta.splits.{split}", "not video ids")
     out["meta"] = dict(meta)
     return out
 

@@ -97,6 +97,18 @@ def _same_videos(trained: DictConfig, scored: DictConfig, moved: bool) -> bool:
     return None not in roots and Path(roots[0]).resolve() == Path(roots[1]).resolve()
 
 
+def _trained_splits(
+    meta: dict[str, Any], trained: DictConfig, scored: DictConfig, data: Any
+) -> dict[str, list[str]]:
+    """The video ids of the model's own splits: as its checkpoint records them, or (an older
+    checkpoint) dealt again from the data with its recorded split settings."""
+    if meta.get("splits") is not None:  # checked as the checkpoint was read
+        return {split: meta["splits"].get(split, []) for split in SPLITS}
+    root = str(scored.root or data.description.get("root"))
+    own = split_recordings(data.recordings, trained, root)
+    return {k: [data.recordings[i].video_id for i in v] for k, v in own.items()}
+
+
 def _refuse_seen_videos(
     split: str, meta: dict[str, Any], scored: DictConfig, data: Any, source: str, moved: bool
 ) -> None:
@@ -107,10 +119,9 @@ def _refuse_seen_videos(
     trained = stored_data_config(meta, source)
     if split == "train" or trained is None or not _same_videos(trained, scored, moved):
         return
-    root = str(scored.root or data.description.get("root"))
-    own = split_recordings(data.recordings, trained, root)
+    own = _trained_splits(meta, trained, scored, data)
     seen = set(own["train"]) | (set(own["val"]) if split == "test" else set())
-    names = [data.recordings[i].video_id for i in sorted(seen & set(data.splits[split]))]
+    names = [v for v in (data.recordings[i].video_id for i in data.splits[split]) if v in seen]
     if names:
         how = "trained or validated" if split == "test" else "trained"
         raise ConfigError(
