@@ -27,6 +27,7 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
 from nemo_lab.core.runfolder import CHECKPOINTS, LAST_CHECKPOINT
 from nemo_lab.data.config import DataConfig
+from nemo_lab.data.datamodule import SPLITS
 from nemo_lab.models.registry import Pixels, Steps, check_description
 
 MAX_CHECKPOINT_BYTES = 4 << 30  # the paper profile's checkpoints are tens of MB
@@ -193,7 +194,7 @@ def checked_description(cls: type, content: dict[str, Any], source: str) -> dict
     checked_arguments(_meta_schema, meta, source, "hyper_parameters.meta")
     stored_data_config(meta, source)
     for split, ids in (meta.get("splits") or {}).items():
-        if split not in ("train", "val", "test") or not isinstance(ids, list):
+        if split not in SPLITS or not isinstance(ids, list):
             raise DataError(source, f"hyper_parameters.meta.splits.{split}"[:120], "not a split")
         if not all(isinstance(i, str) for i in ids):
             raise DataError(source, f"hyper_parameters.meta.splits.{split}", "not video ids")
