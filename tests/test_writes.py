@@ -317,3 +317,14 @@ def test_trainer_settings_lightning_refuses_or_cannot_serve_are_one_line_before_
     assert err[-1].startswith("error: config: trainer") and says in err[-1], err[-3:]
     assert not [line for line in err if "Traceback" in line]
     assert not folder.exists()
+
+
+def test_the_default_run_folder_is_the_one_checked_and_no_other_is_made(tmp_path):
+    """Before the run, the folder checks resolved ``hydra.run.dir`` while Hydra had not yet
+    set its global config: the experiment read as "train", so every run made an empty
+    ``outputs/train/<time>/`` beside its own and checked that folder, not its own."""
+    logs = tmp_path / "logs"
+    assert cli(["train", "+experiment=ego/const_vel", *SMOKE, f"paths.log_dir={logs}"]) == 0
+    assert [p.name for p in logs.iterdir()] == ["ego_const_vel"]
+    (run,) = (logs / "ego_const_vel").iterdir()
+    assert (run / "metrics.json").is_file()

@@ -192,12 +192,16 @@ def project_root() -> str:
     return os.getcwd()
 
 
-def experiment_name() -> str:
+def experiment_name(*, _root_: Any) -> str:
     """The chosen experiment's name as a run folder's (``ego/rnn`` -> ``ego_rnn``), "train"
-    without one or outside a Hydra run (a config composed by a test)."""
-    if not HydraConfig.initialized():
-        return "train"
-    choice = HydraConfig.get().runtime.choices.get("experiment")
+    without one or outside a Hydra run (a config composed by a test). Read from the config's
+    own ``hydra`` node where it has one: the folder checks resolve ``hydra.run.dir`` before
+    Hydra sets its global config, and had read "train" there (an empty ``outputs/train/<time>``
+    made, and the wrong folder checked)."""
+    choices = OmegaConf.select(_root_, "hydra.runtime.choices", default=None)
+    if choices is None and HydraConfig.initialized():
+        choices = HydraConfig.get().runtime.choices
+    choice = (choices or {}).get("experiment")
     return str(choice).replace("/", "_") if choice else "train"
 
 
