@@ -107,28 +107,27 @@ def check_values(cfg: DictConfig) -> None:
     check_threads(OmegaConf.select(cfg, "threads"))
     check_seed(OmegaConf.select(cfg, "seed"))
     _stage_callbacks(cfg)
-    for stream in ("ego", "box"):
-        if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
-            _positive(cfg, f"{stream}.epochs")
-            for key in ("batch_size", "validate_every", "patience"):
-                _positive(cfg, f"{stream}.{key}")  # unset (None): the stage's default
-            _patience_has_a_stopper(cfg, stream)
-            for size in ("embed_dim", "hidden_dim"):
-                _positive(cfg, f"{stream}.size.{size}")
-                if OmegaConf.select(cfg, f"{stream}.net.{size}") is not None:
-                    raise ConfigError(
-                        f"{stream}.net.{size}",
-                        "a size set on the net",
-                        f"{stream}.size.{size}, the one key of it (presets set it there too)",
-                    )
-            _fraction(cfg, f"{stream}.net.dropout")
-            _fraction(cfg, f"{stream}.net.nll_beta", high_inclusive=True)
-            lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
-            if lr is not None and not lr > 0:
-                raise ConfigError(f"{stream}.optimizer.lr", f"{lr!r}", "a positive learning rate")
-    streams = [s for s in ("ego", "box") if OmegaConf.select(cfg, f"{s}.stream") == "rnn"]
+    learned = [s for s in ("ego", "box") if OmegaConf.select(cfg, f"{s}.stream") == "rnn"]
+    for stream in learned:
+        _positive(cfg, f"{stream}.epochs")
+        for key in ("batch_size", "validate_every", "patience"):
+            _positive(cfg, f"{stream}.{key}")  # unset (None): the stage's default
+        _patience_has_a_stopper(cfg, stream)
+        for size in ("embed_dim", "hidden_dim"):
+            _positive(cfg, f"{stream}.size.{size}")
+            if OmegaConf.select(cfg, f"{stream}.net.{size}") is not None:
+                raise ConfigError(
+                    f"{stream}.net.{size}",
+                    "a size set on the net",
+                    f"{stream}.size.{size}, the one key of it (presets set it there too)",
+                )
+        _fraction(cfg, f"{stream}.net.dropout")
+        _fraction(cfg, f"{stream}.net.nll_beta", high_inclusive=True)
+        lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
+        if lr is not None and not lr > 0:
+            raise ConfigError(f"{stream}.optimizer.lr", f"{lr!r}", "a positive learning rate")
     masks = OmegaConf.select(cfg, "sampler.masks")
-    if masks is not None and not any(OmegaConf.select(cfg, f"{s}.net.mc_dropout") for s in streams):
+    if masks is not None and not any(OmegaConf.select(cfg, f"{s}.net.mc_dropout") for s in learned):
         raise ConfigError(  # it would be recorded in the run's config and change nothing
             "sampler.masks", f"{masks} for a row without MC dropout", "an MC-dropout row or null"
         )
@@ -141,9 +140,8 @@ def check_values(cfg: DictConfig) -> None:
     max_epochs = OmegaConf.select(cfg, "trainer.max_epochs")
     if max_epochs is not None:
         _positive(cfg, "trainer.max_epochs")
-    for stream in ("ego", "box"):
-        if OmegaConf.select(cfg, f"{stream}.stream") == "rnn":
-            _last_epoch_validated(cfg, stream)
+    for stream in learned:
+        _last_epoch_validated(cfg, stream)
     clip = OmegaConf.select(cfg, "trainer.gradient_clip_val")
     if clip is not None and (isinstance(clip, bool) or not clip >= 0):  # -1 reversed the steps
         raise ConfigError("trainer.gradient_clip_val", f"{clip!r}", ">= 0 (0 or null: no clipping)")

@@ -39,18 +39,16 @@ from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_con
 from nemo_lab.run.checks import check_trainer
 
 
-def _data_config(cfg: DictConfig, meta: dict[str, Any], source: str) -> DictConfig:
-    """The data to score on: ``data=NAME``, else the data the checkpoint records (typed by
-    the data schema) with this user's cache folder (a checkpoint never says where we write),
-    then the user's ``data.KEY=VALUE`` changes (which may name another cache folder)."""
+def _data_config(cfg: DictConfig, trained: DictConfig | None, source: str) -> DictConfig:
+    """The data to score on: ``data=NAME``, else the data the checkpoint records (``trained``,
+    typed by the data schema) with this user's cache folder (a checkpoint never says where we
+    write), then the user's ``data.KEY=VALUE`` changes (which may name another cache folder)."""
     if cfg.data is not None:
         return cfg.data
-    data = stored_data_config(meta, source)
-    if data is None:
+    if trained is None:
         raise ConfigError("data", "not given and not recorded in the checkpoint", "data=NAME")
-    data.cache_dir = cfg.paths.cache_dir
     try:
-        data = OmegaConf.merge(data, cfg.data_changes)
+        data = OmegaConf.merge(trained, {"cache_dir": cfg.paths.cache_dir}, cfg.data_changes)
     except OmegaConfBaseException as err:
         problem = str(err).splitlines()[0]
         raise ConfigError("data", problem, "data.KEY=VALUE of the data schema") from None
@@ -110,13 +108,17 @@ def _trained_splits(
 
 
 def _refuse_seen_videos(
-    split: str, meta: dict[str, Any], scored: DictConfig, data: Any, source: str, moved: bool
+    split: str,
+    meta: dict[str, Any],
+    trained: DictConfig | None,
+    scored: DictConfig,
+    data: Any,
+    moved: bool,
 ) -> None:
     """The split scored holds no video the model trained on (nor, scoring test, one it was
     validated and calibrated on) when it is the model's own data under other split settings:
     ``data.split.seed=1`` or another ``data.folds.index`` had scored a model on its own
     training videos without a word. ``split=train`` asks for them."""
-    trained = stored_data_config(meta, source)
     if split == "train" or trained is None or not _same_videos(trained, scored, moved):
         return
     own = _trained_splits(meta, trained, scored, data)
@@ -172,7 +174,8 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
 
     task, meta = load_task(cfg.ckpt)
     checkpoint_file = str(final_checkpoint(cfg.ckpt))  # the file read: every message names it
-    data_cfg = _data_config(cfg, meta, checkpoint_file)
+    trained_data = stored_data_config(meta, checkpoint_file)
+    data_cfg = _data_config(cfg, trained_data, checkpoint_file)
     if cfg.k is not None:
         task.k = int(cfg.k)
     if cfg.masks is not None:
@@ -206,7 +209,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     dm.prepare_data()
     dm.setup()
     _same_steps(meta, dm, checkpoint_file)
-    _refuse_seen_videos(cfg.split, meta, data_cfg, dm.data, checkpoint_file, cfg.data is None)
+    _refuse_seen_videos(cfg.split, meta, trained_data, data_cfg, dm.data, cfg.data is None)
     if kind == "box":
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
