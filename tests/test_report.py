@@ -143,6 +143,35 @@ def test_folds_of_one_config_are_averaged_and_k_comes_from_the_runs(tmp_path):
     assert float(ours["ours ade_px std"]) == pytest.approx(10.0)  # over the folds
 
 
+def test_rows_that_tested_other_videos_are_marked_and_never_set_side_by_side(tmp_path):
+    """Two rows run on other folds pool over other test videos. Before, the report set them
+    side by side without a word: a ratio to Const-Vel, a claim's verdict and "beats all" over
+    videos one of them never tested."""
+    sweep = tmp_path / "folds"
+    for fold in (0, 1, 2):
+        own = f"fold{fold}-"
+        _run(sweep / f"c{fold}", "const_vel", 0, box(40.0 + fold, 90.0, 0.3, videos=own), fold=fold)
+        imu = box(20.0 + fold, 50.0, 0.5, videos=own)
+        _run(sweep / f"i{fold}", "rnn_p_imu", 0, imu, fold=fold)
+    _run(sweep / "o0", "rnn_p_orb", 0, box(30.0, 60.0, 0.4, videos="fold0-"), fold=0)
+    _run(sweep / "r0", "ridge", 0, box(10.0, 20.0, 0.6, videos="fold0-"), fold=0)
+    out = tmp_path / "report"
+    report([str(sweep)], 2, str(out))
+    md = (out / "results.md").read_text()
+    orb = next(line for line in md.splitlines() if line.startswith("| RNN-P (ORB)"))
+    assert "**PARTIAL** (5 of 15 test videos)" in orb
+    assert orb.split(" | ")[3] == "-"  # no ratio to Const-Vel over other videos
+    assert next(line for line in md.splitlines() if line.startswith("| RNN-P (IMU) |"))
+    claim = next(line for line in md.splitlines() if "the IMU prior is better" in line)
+    assert "top-1: **not checked** (the rows tested different test videos (15 and 5, 5 in" in claim
+    imu = next(line for line in md.splitlines() if line.startswith("- top-1, RNN-P (IMU)"))
+    assert "(beats every baseline compared)" in imu
+    assert "not compared with Ridge (ours, not in the paper) (other test videos)" in imu
+    with (out / "results.csv").open() as handle:
+        status = {r["experiment"]: r["status"] for r in csv.DictReader(handle)}
+    assert status["rnn_p_orb"] == status["ridge"] == "PARTIAL" and status["rnn_p_imu"] == "ok"
+
+
 def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     with pytest.raises(DataError, match="no run folder inside"):

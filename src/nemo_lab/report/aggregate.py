@@ -39,6 +39,10 @@ class Group:
         """Each run's per-video breakdown of ``stream`` (what the intervals are drawn from)."""
         return [((run.payload or {}).get(stream) or {}).get("per_video") or {} for run in self.runs]
 
+    def videos(self, stream: str) -> frozenset[str]:
+        """The test videos its runs tested (what its values pool over)."""
+        return frozenset(video for part in self.per_video(stream) for video in part)
+
     def estimate(self, stream: str, key: str) -> Estimate | None:
         """The pooled mean of ``key`` over the test videos and its 95 % bootstrap interval; a
         run without a per-video breakdown gives its mean only."""
@@ -77,6 +81,30 @@ class Group:
             return (int(run.config.get("seed", 0)), str(folds.get("index") or 0), str(run.folder))
 
         return min(self.runs, key=order)
+
+
+def other_videos(a: Group, b: Group, stream: str) -> str | None:
+    """Why two groups' values cannot be set side by side: they pool over different test videos
+    (a row run on fewer folds, under another split), or None (the same, or not recorded)."""
+    mine, theirs = a.videos(stream), b.videos(stream)
+    if mine == theirs or not mine or not theirs:
+        return None
+    return (
+        f"the rows tested different test videos ({len(mine)} and {len(theirs)}, "
+        f"{len(mine & theirs)} in common)"
+    )
+
+
+def tested_videos(results: list[RowResult]) -> dict[str, frozenset[str]]:
+    """Per protocol: every test video some row of it tested (a row that tested fewer is
+    partial)."""
+    tested: dict[str, frozenset[str]] = {}
+    for res in results:
+        for group in res.groups:
+            tested[group.protocol] = tested.get(group.protocol, frozenset()) | group.videos(
+                res.stream
+            )
+    return tested
 
 
 @dataclass

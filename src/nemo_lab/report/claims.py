@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from nemo_lab.metrics.registry import MetricDef, by_measure
-from nemo_lab.report.aggregate import RowResult
+from nemo_lab.report.aggregate import RowResult, other_videos
 from nemo_lab.report.paper import CLAIMS, TABLES
 from nemo_lab.report.statistics import difference
 
@@ -72,7 +72,7 @@ def _comparable(a: RowResult, b: RowResult) -> str | None:
         return "a row has no run" if not (a.groups and b.groups) else "a row mixes protocols"
     if a.group.protocol != b.group.protocol:
         return "the two rows were run under different protocols"
-    return None
+    return other_videos(a.group, b.group, a.stream)
 
 
 def _pair(a: RowResult, b: RowResult, measures: tuple[str, ...] | None) -> tuple[Verdict, ...]:
@@ -100,8 +100,9 @@ def _best(ours: RowResult, results: list[RowResult]) -> tuple[Verdict, ...]:
         if absent or ours.group is None:
             out.append(Verdict(protocol, "not checked", f"rows without runs: {absent}"))
             continue
-        if any(_comparable(ours, r) for r in rivals):
-            out.append(Verdict(protocol, "not checked", "rows of different protocols"))
+        apart = [(r.row.label, why) for r in rivals if (why := _comparable(ours, r))]
+        if apart:
+            out.append(Verdict(protocol, "not checked", "; ".join(f"{r}: {w}" for r, w in apart)))
             continue
         signs, lost = [], []
         for metric in by_measure(ours.stream, protocol):

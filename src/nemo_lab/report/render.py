@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from nemo_lab.core.runfolder import git_revision
 from nemo_lab.metrics.registry import by_measure, metrics_of
-from nemo_lab.report.aggregate import RowResult, per_video
+from nemo_lab.report.aggregate import RowResult, other_videos, per_video
 from nemo_lab.report.claims import PROTOCOLS, claims
 from nemo_lab.report.document import Document
 from nemo_lab.report.paper import TABLES
@@ -112,10 +112,17 @@ def _against_baselines(doc: Document, table: int, results: list[RowResult]) -> N
             if res.row.baseline or res.group is None:
                 continue
             peers = [b for b in baselines if b.group.protocol == res.group.protocol]
+            apart = [b for b in peers if other_videos(res.group, b.group, stream)]
+            peers = [b for b in peers if b not in apart]
             cells = _beaten(res, peers, stream, protocol)
+            if cells and apart:
+                names = ", ".join(b.row.label for b in apart)
+                cells.append(f"not compared with {names} (other test videos)")
             if cells:
                 lost = any("does not beat" in c for c in cells)
                 verdict = "**below a baseline**" if lost else "beats every baseline"
+                if apart and not lost:
+                    verdict += " compared"
                 head = f"{_protocol(protocol)}, {res.row.label} ({verdict}): "
                 lines.append(head + "; ".join(cells))
     if lines:

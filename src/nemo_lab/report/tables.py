@@ -10,7 +10,7 @@ import io
 import math
 
 from nemo_lab.metrics.registry import MetricDef, metrics_of
-from nemo_lab.report.aggregate import Group, RowResult
+from nemo_lab.report.aggregate import Group, RowResult, other_videos, tested_videos
 from nemo_lab.report.document import Document
 from nemo_lab.report.paper import TABLES
 
@@ -84,14 +84,25 @@ def _cell(group: Group | None, stream: str, metric: MetricDef) -> str:
     return f"{fmt(est.value, digits)} [{fmt(est.low, digits)}, {fmt(est.high, digits)}]"
 
 
-def _labelled(res: RowResult) -> list[tuple[str, Group | None]]:
+def _partial(group: Group, stream: str, tested: dict[str, frozenset[str]]) -> str | None:
+    """ "N of M test videos" for a group that tested fewer videos than its protocol's rows did
+    (fewer folds, say): its values pool over other videos than theirs."""
+    mine, every = group.videos(stream), tested.get(group.protocol, frozenset())
+    return None if not mine or mine == every else f"{len(mine)} of {len(every)} test videos"
+
+
+def _labelled(res: RowResult, tested: dict[str, frozenset[str]]) -> list[tuple[str, Group | None]]:
     out = []
     for i, group in enumerate(res.groups or [None]):
         label = res.row.label + (f" [protocol {i + 1}]" if len(res.groups) > 1 else "")
         if group is None:
             label += " **FAILED**" if res.failed else " **MISSING**"
-        elif group.debug:
-            label += f" (debug: {group.debug})"
+        else:
+            partial = _partial(group, res.stream, tested)
+            if partial:
+                label += f" **PARTIAL** ({partial})"
+            if group.debug:
+                label += f" (debug: {group.debug})"
         out.append((label, group))
     return out
 
@@ -99,7 +110,7 @@ def _labelled(res: RowResult) -> list[tuple[str, Group | None]]:
 def metric_tables(doc: Document, table: int, results: list[RowResult]) -> None:
     """One table per protocol section, each metric as pooled value [95 % interval]."""
     stream = TABLES[table].stream
-    base = reference(results)
+    base, tested = reference(results), tested_videos(results)
     for section, title, text in SECTIONS:
         metrics = section_metrics(stream, section)
         if not metrics:
@@ -112,7 +123,7 @@ def metric_tables(doc: Document, table: int, results: list[RowResult]) -> None:
                 header.append(f"{name} / Const-Vel")
         rows = []
         for res in results:
-            for label, group in _labelled(res):
+            for label, group in _labelled(res, tested):
                 if section == "prior" and not _has(group, stream, metrics[-1]):
                     continue  # a row without an ego prior
                 cells = [label, str(len(group.runs) if group else 0)]
@@ -137,6 +148,8 @@ def _has(group: Group | None, stream: str, metric: MetricDef) -> bool:
 def _ratio(group: Group | None, base: RowResult | None, stream: str, metric: MetricDef) -> str:
     if group is None or base is None or base.group.protocol != group.protocol:
         return "-"
+    if other_videos(group, base.group, stream):
+        return "-"  # a ratio of means over different videos compares the videos too
     ours, ref = (g.estimate(stream, metric.name(stream)) for g in (group, base.group))
     return "-" if ours is None or ref is None or not ref.value else fmt(ours.value / ref.value, 2)
 
@@ -152,10 +165,13 @@ def table_csv(table: int, results: list[RowResult]) -> str:
         header += [f"paper {key}", f"ours {key}", f"ours {key} ci low", f"ours {key} ci high"]
         header += [f"ours {key} mean", f"ours {key} std"]
     paper_metrics = [m.name(stream) for m in metrics if m.paper]
+    tested = tested_videos(results)
     lines = []
     for res in results:
-        for _, group in _labelled(res):
+        for _, group in _labelled(res, tested):
             status = "ok" if group else ("FAILED" if res.failed else "MISSING")
+            if group and _partial(group, stream, tested):
+                status = "PARTIAL"
             line = [res.row.label, res.row.experiment, *_identity(group), status]
             for metric in metrics:
                 key = metric.name(stream)
