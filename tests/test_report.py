@@ -39,9 +39,12 @@ def _run(folder, task_name, seed, metrics=None, k=10, fold=None, **config):
         (folder / "metrics.json").write_text(json.dumps(payload))
 
 
-def box(ade: float, fde: float, fiou: float, top1: float | None = None, videos: str = "v") -> dict:
-    """A box block whose five test videos scatter evenly around the given values (their
-    pooled mean): ``top1`` defaults to ``ade`` (a point row's one forecast)."""
+def box(
+    ade: float, fde: float, fiou: float, top1: float | None = None, videos: str = "v", count=6
+) -> dict:
+    """A box block whose ``count`` test videos (six: the fewest a verdict takes) scatter
+    evenly around the given values (their pooled mean): ``top1`` defaults to ``ade`` (a point
+    row's one forecast)."""
     top1 = ade if top1 is None else top1
     values = {
         "ade_px": ade,
@@ -54,9 +57,9 @@ def box(ade: float, fde: float, fiou: float, top1: float | None = None, videos: 
     per_video = {
         f"{videos}{i}": {
             "windows": 10,
-            **{k: v + (i - 2) * 0.01 * abs(v) for k, v in values.items()},
+            **{k: v + (i - (count - 1) / 2) * 0.01 * abs(v) for k, v in values.items()},
         }
-        for i in range(5)
+        for i in range(count)
     }
     return {"box": {**values, "nll": None, "flow": True, "per_video": per_video}}
 
@@ -159,17 +162,33 @@ def test_rows_that_tested_other_videos_are_marked_and_never_set_side_by_side(tmp
     report([str(sweep)], 2, str(out))
     md = (out / "results.md").read_text()
     orb = next(line for line in md.splitlines() if line.startswith("| RNN-P (ORB)"))
-    assert "**PARTIAL** (5 of 15 test videos)" in orb
+    assert "**PARTIAL** (6 of 18 test videos)" in orb
     assert orb.split(" | ")[3] == "-"  # no ratio to Const-Vel over other videos
     assert next(line for line in md.splitlines() if line.startswith("| RNN-P (IMU) |"))
     claim = next(line for line in md.splitlines() if "the IMU prior is better" in line)
-    assert "top-1: **not checked** (the rows tested different test videos (15 and 5, 5 in" in claim
+    assert "top-1: **not checked** (the rows tested different test videos (18 and 6, 6 in" in claim
     imu = next(line for line in md.splitlines() if line.startswith("- top-1, RNN-P (IMU)"))
     assert "(beats every baseline compared)" in imu
     assert "not compared with Ridge (ours, not in the paper) (other test videos)" in imu
     with (out / "results.csv").open() as handle:
         status = {r["experiment"]: r["status"] for r in csv.DictReader(handle)}
     assert status["rnn_p_orb"] == status["ridge"] == "PARTIAL" and status["rnn_p_imu"] == "ok"
+
+
+@pytest.mark.parametrize(
+    ("count", "verdict"), [(2, "not resolved"), (5, "not resolved"), (6, "holds")]
+)
+def test_a_claim_on_fewer_than_six_test_videos_gets_no_verdict(tmp_path, count, verdict):
+    """Before, every video favouring one row made its interval exclude 0, and so a verdict,
+    from as few as 2 videos (1 time in 2 by chance)."""
+    for seed in (0, 1):
+        _run(tmp_path / f"i{seed}", "rnn_p_imu", seed, box(30.0, 90.0, 0.40, count=count))
+        _run(tmp_path / f"o{seed}", "rnn_p_orb", seed, box(35.0, 95.0, 0.38, count=count))
+    report([str(tmp_path)], 2, str(tmp_path / "report"))
+    md = (tmp_path / "report" / "results.md").read_text()
+    claim = next(line for line in md.splitlines() if "the IMU prior is better" in line)
+    assert f"top-1: **{verdict}**" in claim
+    assert (f"over {count} test videos (a verdict needs 6)" in claim) == (count < 6)
 
 
 def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):

@@ -7,7 +7,8 @@ what a driver gets) and ``equal_k`` (best-of-K with K guesses for every row: the
 guesses drawn from the Gaussian of their own errors). A measure's verdict comes from the 95 %
 bootstrap interval of the paired difference over the test videos (``report.statistics``):
 ``holds`` when the whole interval favours A, ``does not hold`` when it favours B, ``not
-resolved`` when it holds 0. A claim holds under a protocol only when every measure does.
+resolved`` when it holds 0 or rests on fewer than 6 videos. A claim holds under a protocol
+only when every measure does.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 from nemo_lab.metrics.registry import MetricDef, by_measure
 from nemo_lab.report.aggregate import RowResult, other_videos
 from nemo_lab.report.paper import CLAIMS, TABLES
-from nemo_lab.report.statistics import difference
+from nemo_lab.report.statistics import MIN_VIDEOS, difference
 
 PROTOCOLS = {
     "paper": "the paper's protocol (best-of-K of each row's own modes, an oracle)",
@@ -49,6 +50,8 @@ def _measure_verdict(a: RowResult, b: RowResult, metric: MetricDef) -> tuple[int
     favour = sign if metric.higher_is_better else -sign
     digits = metric.digits(a.stream)
     interval = "" if est.low is None else f" [{est.low:+.{digits}f}, {est.high:+.{digits}f}]"
+    if est.videos < MIN_VIDEOS:
+        interval += f" over {est.videos} test videos (a verdict needs {MIN_VIDEOS})"
     return favour, f"{key} {est.value:+.{digits}f}{interval}"
 
 

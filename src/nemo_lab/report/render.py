@@ -52,9 +52,10 @@ def render(
     doc.paragraph(
         "A measure holds when the 95 % interval of the paired difference over the test videos "
         "favours the claim, does not hold when it favours the other row, and is not resolved "
-        "when it holds 0; a claim holds only when every measure does. Otherwise: partly (some "
-        "measures hold, none goes against), partly fails (some go against, none holds), mixed "
-        "(some hold, some go against)."
+        "when it holds 0 or rests on fewer than 6 test videos (all 5 of 5 favour one row 1 "
+        "time in 16 by chance); a claim holds only when every measure does. Otherwise: partly "
+        "(some measures hold, none goes against), partly fails (some go against, none holds), "
+        "mixed (some hold, some go against)."
     )
     lines = []
     for claim in claims(table, results):

@@ -7,7 +7,10 @@ A row's value is its test windows' mean pooled over videos: each video's per-vid
 the videos with replacement (``DRAWS`` times, a fixed seed: the report is deterministic) and
 takes the 2.5 and 97.5 percentiles of that mean. A difference of two rows is taken video by
 video (the same videos, the same seeds: paired) before it is drawn, so what the two rows share
-(a hard video) cancels.
+(a hard video) cancels. A difference over fewer than ``MIN_VIDEOS`` videos gives no verdict:
+a percentile interval of so few excludes 0 whenever they all favour one row, which chance
+alone gives 1 time in 16 with 5 videos (two-sided); 6 is the fewest a sign test needs to
+reach 5 %.
 """
 
 from __future__ import annotations
@@ -18,19 +21,23 @@ import numpy as np
 
 DRAWS = 2000
 LEVEL = 0.95
+MIN_VIDEOS = 6
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """A pooled mean and its bootstrap interval (``low``/``high`` None with one video)."""
+    """A pooled mean and its bootstrap interval (``low``/``high`` None with one video) over
+    ``videos`` test videos (0: not recorded)."""
 
     value: float
     low: float | None
     high: float | None
+    videos: int = 0
 
     def excludes_zero(self) -> int:
-        """+1 when the whole interval is above 0, -1 below, 0 when it holds 0 (or is unknown)."""
-        if self.low is None or self.high is None:
+        """+1 when the whole interval is above 0, -1 below, 0 when it holds 0, is unknown or
+        rests on fewer than ``MIN_VIDEOS`` videos."""
+        if self.low is None or self.high is None or self.videos < MIN_VIDEOS:
             return 0
         return 1 if self.low > 0 else (-1 if self.high < 0 else 0)
 
@@ -50,14 +57,14 @@ def per_video_means(runs: list[dict], key: str) -> dict[str, tuple[int, float]]:
 def _bootstrap(values: np.ndarray, weights: np.ndarray) -> Estimate:
     value = float(np.average(values, weights=weights))
     if len(values) < 2:
-        return Estimate(value, None, None)
+        return Estimate(value, None, None, len(values))
     rng = np.random.default_rng(0)
     picks = rng.integers(0, len(values), size=(DRAWS, len(values)))
     w = weights[picks]
     means = (values[picks] * w).sum(1) / w.sum(1)
     tail = (1 - LEVEL) / 2 * 100
     low, high = np.percentile(means, [tail, 100 - tail])
-    return Estimate(value, float(low), float(high))
+    return Estimate(value, float(low), float(high), len(values))
 
 
 def estimate(runs: list[dict], key: str) -> Estimate | None:
