@@ -83,6 +83,25 @@ def test_changing_into_the_run_folder_is_refused_before_any_folder(tmp_path, mul
     assert not folder.exists()
 
 
+def test_a_sweep_that_ran_no_job_leaves_a_folder_the_next_sweep_takes(tmp_path):
+    """A job's override Hydra cannot apply ends a sweep before its first job, leaving only
+    Hydra's multirun.yaml; the next sweep into that folder had been refused as holding a file
+    nemo_lab did not write. A user's own multirun.yaml is still refused."""
+    sweep = tmp_path / "sweep"
+    job = ("experiment=ego/const_vel", *SMOKE)
+    proc = run_nemo_lab("-m", *job, "box.net.dropout=0.1,0.2", f"hydra.sweep.dir={sweep}")
+    assert proc.returncode == 1 and [p.name for p in sweep.iterdir()] == ["multirun.yaml"]
+    proc = run_nemo_lab("-m", *job, f"hydra.sweep.dir={sweep}")
+    assert proc.returncode == 0, proc.stderr
+    assert (sweep / "0" / "metrics.json").is_file()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "multirun.yaml").write_text("hydra: {mode: RUN}\n")
+    proc = run_nemo_lab("-m", *job, f"hydra.sweep.dir={mine}")
+    assert proc.returncode == 1 and "did not write (multirun.yaml)" in proc.stderr
+    assert (mine / "multirun.yaml").read_text() == "hydra: {mode: RUN}\n"
+
+
 @pytest.mark.parametrize(
     "held", [{"metrics.json": '{"mine": 1}'}, {"run.json": "{}", "app.log": "a"}]
 )

@@ -27,10 +27,12 @@ from nemo_lab.core.runfolder import (
     is_ddp_worker,
     refuse_taken,
 )
+from nemo_lab.core.tables import read_yaml
 from nemo_lab.data.windows import is_whole_at_least
 
 log = logging.getLogger(__name__)
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+SWEEP_RECORD = "multirun.yaml"  # Hydra's record of a sweep's config, written as it starts
 
 
 def owns_folder(output_dir: str | Path, fresh_at_start: bool) -> bool:
@@ -155,6 +157,30 @@ def _makeable(folder: Path, key: str) -> None:
         raise SystemExit(f"error: {folder}: {key}: cannot be written ({err.strerror})") from None
 
 
+def _is_sweep_record(path: Path) -> bool:
+    """Whether ``path`` is Hydra's record of a sweep (a file of ours to replace), not a
+    user's file of that name."""
+    if path.is_symlink() or not path.is_file():
+        return False
+    try:
+        record = read_yaml(path, "sweep record")
+    except DataError:
+        return False
+    hydra = record.get("hydra") if isinstance(record, dict) else None
+    return isinstance(hydra, dict) and hydra.get("mode") == "MULTIRUN"
+
+
+def _foreign_in_sweep(sweep_dir: Path) -> list[str]:
+    """What a sweep folder without runs holds that no sweep of ours wrote. A sweep that ran
+    no job (a job's override Hydra could not apply, a signal before the first) leaves only its
+    record, which had made the folder refused as holding a file we did not write."""
+    return [
+        name
+        for name in foreign_entries(sweep_dir)
+        if not (name == SWEEP_RECORD and _is_sweep_record(sweep_dir / name))
+    ]
+
+
 def _refuse_chdir(config: DictConfig) -> None:
     """Every path a user gives (``data.root``, ``ckpt``, ``paths.*``) is read from where the
     command starts; a job that changed into its run folder would look for them there."""
@@ -234,7 +260,7 @@ class FolderChecks(Callback):
                 "to go on with that sweep)"
             )
         _makeable(sweep_dir.parent, "hydra.sweep.dir")
-        foreign = [] if earlier else foreign_entries(sweep_dir)
+        foreign = [] if earlier else _foreign_in_sweep(sweep_dir)
         if foreign:
             raise SystemExit(
                 f"error: {sweep_dir}: hydra.sweep.dir: holds files nemo_lab did not write "
