@@ -339,6 +339,7 @@ MANIFESTS = {
     "image size of the wrong shape": ({"image_size": [1920]}, "image_size"),
     "NaN dt, blamed on the manifest": ({"dt": float("nan")}, "dt"),
     "dt as text": ({"dt": "0.1"}, "dt"),
+    "a frame interval of 1 ns (fps=1e9 had written it)": ({"dt": 1e-9}, "dt"),
     "counts that are not numbers": ({"counts": {"videos": "one"}}, "counts"),
     "counts that disagree with the files": (
         {"counts": {"videos": 1, "tracks": 7}},
@@ -716,23 +717,39 @@ def test_from_video_refuses_to_write_over_its_inputs(tmp_path):
     assert _tree(demo) == before
 
 
-def test_a_frame_rate_is_given_or_declared_never_guessed(tmp_path, capsys):
+def test_a_frame_rate_is_given_or_declared_never_guessed(tmp_path, capsys, caplog):
     """A folder of frames declares no rate: it used to be taken as 10 frames/s, which sets the
-    length of every step of the dataset; ``fps=0`` fell back to the file's own rate."""
+    length of every step of the dataset; ``fps=0`` fell back to the file's own rate. A rate no
+    driving camera records, given (``fps=1e9``) or declared by the file (a container's time
+    base), had written a dataset of 1 ns steps; a given rate that is not the file's is logged."""
+    import cv2
+
     from nemo_lab.data.synthetic.config import WorldConfig
     from nemo_lab.data.synthetic.demo import write_video_inputs
 
     world = WorldConfig(videos=3, min_frames=40, max_frames=40)
     frames = write_video_inputs(world, 0, tmp_path / "frames", 0.1, as_frames=True)
     video = write_video_inputs(world, 0, tmp_path / "video", 0.1)
+    fast = {**video, "video": tmp_path / "fast.mp4"}
+    writer = cv2.VideoWriter(str(fast["video"]), cv2.VideoWriter_fourcc(*"mp4v"), 5000, (64, 64))
+    for _ in range(40):
+        writer.write(np.zeros((64, 64, 3), np.uint8))
+    writer.release()
+    rates = "(expected a frame rate in (0.000278, 1000])"
     for inputs, extra, says in (
         (frames, [], "fps: the video does not say its frame rate (expected fps=RATE)"),
-        (video, ["fps=0"], "fps: 0.0 (expected a positive frame rate, or null)"),
+        (video, ["fps=0"], f"fps: 0.0 {rates}"),
+        (video, ["fps=1e9"], f"fps: 1000000000.0 {rates}"),
+        (fast, [], f"fast.mp4: fps: 5000 (the file's) {rates}"),
     ):
         args = [f"{k}={inputs[k]}" for k in ("video", "tracks", "imu")]
         assert cli(["data", "from-video", *args, f"out={tmp_path / 'out'}", *extra]) == 1
         assert says in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+    args = [f"{k}={video[k]}" for k in ("video", "tracks", "imu")]
+    with caplog.at_level("WARNING", logger="nemo_lab.data.video"):
+        assert cli(["data", "from-video", *args, f"out={tmp_path / 'out'}", "fps=12"]) == 0
+    assert "fps=12.0 taken, the file declares 10.0" in caplog.text
 
 
 def test_dataset_ids_come_from_resolved_names_and_permissions_are_normal(tmp_path, monkeypatch):

@@ -270,8 +270,15 @@ def same_frame_interval(dt: float, trained: float) -> bool:
     return abs(float(dt) - float(trained)) <= 0.01 * float(trained)
 
 
+# The frame intervals (s) data may have: a step under 1 ms (1000 frames a second) no driving
+# camera records (fps=1e9 had made a dataset of 1 ns steps, every metre near 0), and a video is
+# not one frame an hour.
+FRAME_INTERVAL_S = (1e-3, 3600.0)
+
+
 def check_geometry(source: str, image_size: object, dt: object) -> None:
-    """Image size: two positive whole numbers of pixels; dt: a positive finite interval (s)."""
+    """Image size: two positive whole numbers of pixels; dt: a frame interval in
+    ``FRAME_INTERVAL_S``."""
     ok = (
         isinstance(image_size, tuple | list)
         and len(image_size) == 2
@@ -280,5 +287,6 @@ def check_geometry(source: str, image_size: object, dt: object) -> None:
     )
     if not ok:
         raise DataError(source, "image_size", f"{image_size!r}", "[width, height] in pixels")
-    if isinstance(dt, bool) or not isinstance(dt, int | float) or not (0 < dt < 3600):
-        raise DataError(source, "dt", f"{dt!r}", "a positive frame interval in seconds")
+    low, high = FRAME_INTERVAL_S
+    if isinstance(dt, bool) or not isinstance(dt, int | float) or not (low <= dt < high):
+        raise DataError(source, "dt", f"{dt!r}", f"a frame interval in [{low}, {high}) s")

@@ -9,6 +9,7 @@ into a 5 x 5 grid and the flow averaged per cell (summed-area table, vectorised 
 from __future__ import annotations
 
 import itertools
+import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,8 +20,9 @@ import numpy as np
 
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import read_bytes_prefix, require_regular_file
-from nemo_lab.data.recording import FLOW_GRID
+from nemo_lab.data.recording import FLOW_GRID, FRAME_INTERVAL_S
 
+log = logging.getLogger(__name__)
 DIS_PRESETS = {
     "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
     "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
@@ -281,14 +283,21 @@ def video_fps(source: str | Path) -> float | None:
 
 
 def frame_rate(video: str | Path, fps: float | None, assumed: float | None = None) -> float:
-    """The video's frames per second: ``fps`` as given (positive; 0 is no "unset"), else what
-    the file declares, else ``assumed`` (a caller that knows the rate it needs), else refused:
-    a folder of frames says no rate, and a guessed one would set every step's length."""
+    """The video's frames per second: ``fps`` as given (one a frame interval of
+    ``FRAME_INTERVAL_S`` has; 0 is no "unset"; another rate than the file declares is logged),
+    else what the file declares, else ``assumed`` (a caller that knows the rate it needs), else
+    refused: a folder of frames says no rate, and a guessed one would set every step's length."""
+    declared = video_fps(video)
+    low, high = (1.0 / dt for dt in reversed(FRAME_INTERVAL_S))
+    given = fps if fps is not None else declared
+    if given is not None and not low < given <= high:  # a file's: a container's time base, say
+        what = f"{fps}" if fps is not None else f"{declared:g} (the file's)"
+        raise DataError(str(video), "fps", what, f"a frame rate in ({low:.3g}, {high:g}]")
     if fps is not None:
-        if not fps > 0:
-            raise DataError(str(video), "fps", f"{fps}", "a positive frame rate, or null")
+        if declared is not None and abs(fps - declared) > 0.01 * declared:
+            log.warning("%s: fps=%s taken, the file declares %s", video, fps, declared)
         return float(fps)
-    rate = video_fps(video) or assumed
+    rate = declared or assumed
     if rate is None:
         raise DataError(str(video), "fps", "the video does not say its frame rate", "fps=RATE")
     return rate

@@ -9,6 +9,7 @@ from typing import Any
 
 from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.seeding import check_seed
+from nemo_lab.data.recording import FRAME_INTERVAL_S
 
 WORLD_FLOWS = ("analytic", "rendered")  # the motion field itself, or OpenCV's on rendered frames
 MANOEUVRES = ("straight", "left", "right", "stop_and_go", "slow_down")
@@ -85,7 +86,7 @@ def check_world(world: Any, prefix: str, min_videos: int = 1) -> None:
 # What the world's physics and sensors can be (low, high, whether low itself is refused): a
 # negative noise or speed used to fail deep in numpy (``scale < 0``) or, worse, generate.
 _WORLD_RANGES = {
-    "dt": (0.0, 10.0, True),
+    "dt": (FRAME_INTERVAL_S[0], 10.0, False),
     "agents_per_video": (0, 1000, False),
     "max_speed_mps": (0.0, 100.0, True),
     "imu_speed_noise_mps": (0.0, 100.0, False),
