@@ -11,6 +11,7 @@ from nemo_lab.data.sources.kitti import KittiConfig, find_layout, read_kitti
 from nemo_lab.data.sources.kitti_motion import read_pose_file
 from nemo_lab.data.splits import deal_folds, split_folds
 from nemo_lab.run.train import run
+from tests.cli import run_nemo_lab
 from tests.conftest import SHARED_KITTI, compose_config
 from tests.kitti_fixtures import integrate, motion, oxts_rows, write_derived, write_official
 
@@ -109,6 +110,37 @@ def test_layout_problems_are_named(tmp_path):
     (root / "training" / "oxts" / "0000.txt").write_text("1 2 3\n")
     with pytest.raises(DataError, match=r"oxts/0000\.txt:1: oxts: 3 numbers \(expected 30\)"):
         read_kitti(root, KittiConfig())
+
+
+@pytest.mark.parametrize(
+    ("sequences", "args", "says"),
+    [
+        # a ValueError traceback had named no data
+        ({0: 40, 1: 40}, ["data.folds=null"], "videos: 2 (expected at least 3 videos: one"),
+        # one sequence without ORB poses had been "the data has no visual (ORB) odometry"
+        (
+            {0: 40, 1: 40, 2: 40},
+            ["ego/odometry=orb", "data.sequences={train:[0],val:[1],test:[2]}"],
+            "ego.odometry: orb, but 1 of 3 videos have no visual (ORB) odometry (0002)",
+        ),
+    ],
+)
+def test_data_too_small_or_partly_without_orb_is_one_line_naming_it(
+    tmp_path, sequences, args, says
+):
+    root = write_derived(tmp_path / "kitti", sequences)
+    (root / "poses_orbslam3" / "0002.txt").unlink(missing_ok=True)
+    proc = run_nemo_lab(
+        "experiment=ego/rnn_a",
+        "data=kitti",
+        f"data.root={root}",
+        *args,
+        "debug=smoke",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    )
+    assert proc.returncode == 1 and f"{root}: {says}" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "run").exists()
 
 
 def test_folds_never_put_a_sequence_in_two_roles_and_test_each_once():

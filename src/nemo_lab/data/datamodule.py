@@ -108,13 +108,7 @@ def _whole_batch(batch: Batch) -> Batch:
 
 
 def _odometry(windows: EgoWindows | BoxWindows, source: str) -> torch.Tensor:
-    if source == "orb" and windows.orb is None:
-        raise DataError(
-            "data",
-            "ego.odometry",
-            "orb, but the data has no visual (ORB) odometry",
-            "ego/odometry=imu, or data with ORB poses",
-        )
+    """The windows' ego odometry of ``source`` (``DataModule`` checked every video has it)."""
     return torch.as_tensor(windows.imu if source == "imu" else windows.orb, dtype=torch.float32)
 
 
@@ -214,6 +208,16 @@ class WindowDataModule(L.LightningDataModule):
 
     def _cut_windows(self) -> None:
         self.data = load_data_cached(self.cfg)
+        recordings = self.data.recordings
+        lacking = [r.video_id for r in recordings if r.ego_orb is None]
+        if self.ego_source == "orb" and lacking:  # one such video had been "the data has none"
+            raise DataError(
+                self.data.description.get("root", "data"),
+                "ego.odometry",
+                f"orb, but {len(lacking)} of {len(recordings)} videos have no visual (ORB) "
+                f"odometry ({', '.join(lacking[:5])}{', ...' if len(lacking) > 5 else ''})",
+                "ego/odometry=imu, or ORB poses for every video",
+            )
         for split in SPLITS:
             videos = self.data.splits[split]
             if self.task == "ego":

@@ -179,9 +179,8 @@ def split_recordings(
     if cfg.split.held_out is not None:
         ids = [r.video_id for r in recordings]
         return split_held_out(ids, cfg.split.held_out, cfg.split.val_fraction, cfg.split.seed)
-    return split_videos(
-        len(recordings), cfg.split.val_fraction, cfg.split.test_fraction, cfg.split.seed
-    )
+    split = cfg.split
+    return split_videos(len(recordings), split.val_fraction, split.test_fraction, split.seed, root)
 
 
 def load_data(cfg: DataConfig | DictConfig) -> LoadedData:

@@ -33,11 +33,14 @@ def check_split(val_fraction: float, test_fraction: float, seed: int) -> None:
 
 
 def split_videos(
-    n_videos: int, val_fraction: float, test_fraction: float, seed: int
+    n_videos: int, val_fraction: float, test_fraction: float, seed: int, root: str = "data"
 ) -> dict[str, list[int]]:
-    """Split video indices (never windows) into train/val/test, seeded; each split non-empty."""
+    """Split video indices (never windows) into train/val/test, seeded; each split non-empty
+    (``root`` names the data in errors)."""
     if n_videos < 3:
-        raise ValueError(f"need at least 3 videos to split into train/val/test, got {n_videos}")
+        raise DataError(
+            root, "videos", f"{n_videos}", "at least 3 videos: one each to train, validate and test"
+        )
     order = np.random.default_rng(seed).permutation(n_videos)
     n_test = max(1, round(test_fraction * n_videos))
     n_val = max(1, round(val_fraction * n_videos))
