@@ -110,6 +110,33 @@ def test_a_logged_curve_that_is_not_scores_is_named_with_its_line(
     assert f"metrics.csv:{row + 1}: val/ade_px_top1: {says}" in err
 
 
+def test_a_run_resumed_ten_times_takes_its_latest_attempts_log(every_epoch, tmp_path):
+    """Attempts were taken in text order, ``attempt_10`` before ``attempt_2``: an epoch logged
+    again by the tenth attempt kept the second's value, and the figures drew the ninth."""
+    import shutil
+
+    from nemo_lab.run.figures import training_curves
+
+    run = tmp_path / "run"
+    shutil.copytree(every_epoch.folder, run)
+    first = run / "csv" / "box" / "attempt_1"
+    for attempt, scale in ((2, 2.0), (10, 0.5)):
+        shutil.copytree(first, run / "csv" / "box" / f"attempt_{attempt}")
+        log = run / "csv" / "box" / f"attempt_{attempt}" / "metrics.csv"
+        lines = log.read_text().splitlines()
+        column = lines[0].split(",").index("val/ade_px_top1")
+        for i in range(1, len(lines)):
+            cells = lines[i].split(",")
+            if cells[column]:
+                cells[column] = repr(float(cells[column]) * scale)
+            lines[i] = ",".join(cells)
+        log.write_text("\n".join(lines) + "\n")
+    (curve,) = read_curves([str(run)], "box")
+    assert curve.values == pytest.approx({e: v * 0.5 for e, v in every_epoch.values.items()})
+    drawn = training_curves(run)["box"]["val/ade"]["value"]
+    assert drawn == pytest.approx([v * 0.5 for _, v in sorted(every_epoch.values.items())])
+
+
 def test_runs_of_numbered_folds_and_of_the_development_split_are_replayed(every_epoch, tmp_path):
     """A fold's index is a number or ``dev`` (``data.folds.index=dev``): both are read, and
     listed numbered folds first, in order."""

@@ -57,6 +57,14 @@ VOLATILE_KEYS = (
 )
 
 
+def stage_logs(run_folder: Path, stage: str) -> list[Path]:
+    """A stage's CSV logs, one per attempt, in the order the attempts ran (by number: as text
+    ``attempt_10`` had sorted before ``attempt_2``, and passed for the latest)."""
+    logs = (run_folder / "csv" / stage).glob("attempt_*/metrics.csv")
+    numbered = [(log.parent.name.removeprefix("attempt_"), log) for log in logs]
+    return [log for n, log in sorted((int(n), log) for n, log in numbered if n.isdigit())]
+
+
 def git_revision(package_dir: Path = PACKAGE_DIR) -> str | None:
     """The source checkout's HEAD commit (``-dirty`` when tracked files of the package changed:
     results a sweep writes into the checkout are not code), or None for an installed package."""

@@ -8,7 +8,7 @@ from typing import Any
 import torch
 
 from nemo_lab.core.geometry import xyxy_to_cxcywh
-from nemo_lab.core.runfolder import MAX_LOG_BYTES
+from nemo_lab.core.runfolder import MAX_LOG_BYTES, stage_logs
 from nemo_lab.core.tables import csv_rows
 from nemo_lab.data.batch import Batch
 from nemo_lab.lit.task import stream_monitor
@@ -102,7 +102,7 @@ def training_curves(run_folder: Path) -> dict[str, dict[str, Any]]:
     after the first) at which each was logged and its values; and the ADE's unit."""
     stages = {}
     for stage in ("ego", "box", "joint"):
-        attempts = sorted((run_folder / "csv" / stage).glob("attempt_*/metrics.csv"))
+        attempts = stage_logs(run_folder, stage)
         if not attempts:
             continue
         header, lines = csv_rows(attempts[-1], "csv log", limit=MAX_LOG_BYTES)

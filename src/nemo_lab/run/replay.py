@@ -26,7 +26,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.runfolder import CONFIG_FILE, MAX_LOG_BYTES
+from nemo_lab.core.runfolder import CONFIG_FILE, MAX_LOG_BYTES, stage_logs
 from nemo_lab.core.tables import csv_rows
 from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.lit.task import stream_monitor
@@ -124,7 +124,7 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
         seen[identity] = record.folder
         cfg = OmegaConf.create(record.config)
         for name in ("ego",) if stage == "ego" else ("box", "joint"):
-            logs = sorted((record.folder / "csv" / name).glob("attempt_*/metrics.csv"))
+            logs = stage_logs(record.folder, name)
             monitors = EGO_MONITORS if name == "ego" else (stream_monitor("box"),)
             rows = [row for log in logs for row in _rows(log, ("epoch", *monitors))]
             if not rows:
