@@ -101,9 +101,8 @@ def tested_videos(results: list[RowResult]) -> dict[str, frozenset[str]]:
     tested: dict[str, frozenset[str]] = {}
     for res in results:
         for group in res.groups:
-            tested[group.protocol] = tested.get(group.protocol, frozenset()) | group.videos(
-                res.stream
-            )
+            videos = group.videos(res.stream)
+            tested[group.protocol] = tested.get(group.protocol, frozenset()) | videos
     return tested
 
 

@@ -7,8 +7,8 @@ what a driver gets) and ``equal_k`` (best-of-K with K guesses for every row: the
 guesses drawn from the Gaussian of their own errors). A measure's verdict comes from the 95 %
 bootstrap interval of the paired difference over the test videos (``report.statistics``):
 ``holds`` when the whole interval favours A, ``does not hold`` when it favours B, ``not
-resolved`` when it holds 0 or rests on fewer than 6 videos. A claim holds under a protocol
-only when every measure does.
+resolved`` when it holds 0 or rests on fewer than ``MIN_VIDEOS`` videos. A claim holds under
+a protocol only when every measure does.
 """
 
 from __future__ import annotations

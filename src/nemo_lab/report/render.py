@@ -11,6 +11,7 @@ from nemo_lab.report.aggregate import RowResult, other_videos, per_video
 from nemo_lab.report.claims import PROTOCOLS, claims
 from nemo_lab.report.document import Document
 from nemo_lab.report.paper import TABLES
+from nemo_lab.report.statistics import MIN_VIDEOS
 from nemo_lab.report.tables import fmt, metric_tables, table_csv
 
 TITLES = {1: "Table I: future ego-motion prediction", 2: "Table II: future object localisation"}
@@ -52,8 +53,8 @@ def render(
     doc.paragraph(
         "A measure holds when the 95 % interval of the paired difference over the test videos "
         "favours the claim, does not hold when it favours the other row, and is not resolved "
-        "when it holds 0 or rests on fewer than 6 test videos (all 5 of 5 favour one row 1 "
-        "time in 16 by chance); a claim holds only when every measure does. Otherwise: partly "
+        f"when it holds 0 or rests on fewer than {MIN_VIDEOS} test videos (a sign test's "
+        "fewest for 5 %); a claim holds only when every measure does. Otherwise: partly "
         "(some measures hold, none goes against), partly fails (some go against, none holds), "
         "mixed (some hold, some go against)."
     )
