@@ -1,13 +1,14 @@
 """Intervals for the report: 95 % bootstrap intervals over test videos (sequences), the unit
 a test set is drawn in (windows of one video overlap and share its scene, so they are not
-independent), paired over seeds for a difference between two rows.
+independent), paired over videos for a difference between two rows.
 
 A row's value is its test windows' mean pooled over videos: each video's per-video mean
 (averaged over the runs that tested it: the seeds) weighted by its windows. A bootstrap draws
 the videos with replacement (``DRAWS`` times, a fixed seed: the report is deterministic) and
 takes the 2.5 and 97.5 percentiles of that mean. A difference of two rows is taken video by
-video (the same videos, the same seeds: paired) before it is drawn, so what the two rows share
-(a hard video) cancels. A difference over fewer than ``MIN_VIDEOS`` videos gives no verdict:
+video (the same videos: paired; each row's video mean is over the seeds it ran, the same seeds
+where both rows ran them all) before it is drawn, so what the two rows share (a hard video)
+cancels. A difference over fewer than ``MIN_VIDEOS`` videos gives no verdict:
 a percentile interval of so few excludes 0 whenever they all favour one row, which chance
 alone gives 1 time in 16 with 5 videos (two-sided); 6 is the fewest a sign test needs to
 reach 5 %.
