@@ -158,7 +158,7 @@ def test_predict_end_to_end_on_a_rendered_video(trained_run, video_inputs, tmp_p
 @pytest.mark.parametrize(
     ("overrides", "says"),
     [
-        ({"fps": 0.0}, "fps: 0.0 (expected a positive frame rate"),  # fell back to the file's
+        ({"fps": 0.0}, "fps: 0.0 (expected a frame rate in ("),  # fell back to the file's
         ({"flow_downscale": 0.0}, "flow.downscale: 0.0"),  # fell back to the automatic scale
         ({"seed": -1}, "seed: -1"),
         ({"k": 2, "top_modes": 3}, "top_modes: 3 (expected at most k = 2)"),  # drew 2 silently
