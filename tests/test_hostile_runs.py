@@ -154,6 +154,30 @@ def test_an_eval_without_a_checkpoint_is_one_line_and_leaves_no_folder(tmp_path,
     assert not out.exists()
 
 
+def test_a_run_that_did_not_finish_is_no_model_and_a_stage_file_is_scored_with_a_warning(
+    trained, tmp_path, capsys
+):
+    """A run folder without ``final.ckpt`` had been scored through its last stage's best
+    checkpoint, uncalibrated and perhaps half-trained, without a word."""
+    import shutil
+
+    unfinished = tmp_path / "run"
+    shutil.copytree(trained, unfinished)
+    (unfinished / "checkpoints" / "final.ckpt").unlink()
+    says = "ckpt: no checkpoints/final.ckpt: not a finished run (its stages left checkpoints/"
+    for command in (
+        ["eval", f"ckpt={unfinished}", f"hydra.run.dir={tmp_path / 'ev'}"],
+        ["export", f"ckpt={unfinished}", f"out={tmp_path / 'm.pt'}"],
+    ):
+        assert cli(command) == 1
+        assert f"{unfinished}: {says}" in capsys.readouterr().err
+    assert not (tmp_path / "ev").exists() and not (tmp_path / "m.pt").exists()
+    stage = next((unfinished / "checkpoints" / "joint").glob("best-*.ckpt"))
+    assert cli(["eval", f"ckpt={stage}", f"hydra.run.dir={tmp_path / 'ev'}"]) == 0
+    logged = (tmp_path / "ev" / "app.log").read_text()
+    assert "a training checkpoint of the joint stage, taken before calibration" in logged
+
+
 @pytest.mark.parametrize(
     ("setting", "says"),
     [

@@ -13,6 +13,7 @@ optimiser or any other ``_target_`` of the file is ever built.
 from __future__ import annotations
 
 import io
+import logging
 import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -25,14 +26,14 @@ from omegaconf.errors import OmegaConfBaseException
 from nemo_lab.core.arguments import Bounds, checked_arguments
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
-from nemo_lab.core.runfolder import CHECKPOINTS, LAST_CHECKPOINT
+from nemo_lab.core.runfolder import CHECKPOINTS
 from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import SPLITS
 from nemo_lab.models.registry import Pixels, Steps, check_description
 
+log = logging.getLogger(__name__)
 MAX_CHECKPOINT_BYTES = 4 << 30  # the paper profile's checkpoints are tens of MB
 FINAL_CHECKPOINT = "final.ckpt"  # a run's final, calibrated models (what eval/predict/export use)
-STAGE_PREFERENCE = ("joint", "box", "ego")  # a run folder's final models: its last stage's
 
 
 def local_path(given: str | Path) -> Path:
@@ -96,22 +97,25 @@ def checkpoint_stage(content: dict[str, Any]) -> str:
 
 
 def final_checkpoint(path: str | Path) -> Path:
-    """A checkpoint file as given, or a run folder's final model: ``checkpoints/final.ckpt``
-    (the trained, calibrated task), else the best checkpoint of its last stage."""
+    """A checkpoint file as given, or a run folder's final model, ``checkpoints/final.ckpt``
+    (the trained, calibrated task). A folder without one (a run that did not finish) is
+    refused: its stages' checkpoints were taken before calibration, and a half-trained stage's
+    best had been scored in its place without a word."""
     path = local_path(path)
     if not path.is_dir():
         return path
     if (path / CHECKPOINTS / FINAL_CHECKPOINT).is_file():
         return path / CHECKPOINTS / FINAL_CHECKPOINT
-    for stage in STAGE_PREFERENCE:
-        folder = path / CHECKPOINTS / stage
-        best = sorted(p for p in folder.glob("best-*.ckpt")) if folder.is_dir() else []
-        if best:
-            return best[-1]
-        if (folder / LAST_CHECKPOINT).is_file():
-            return folder / LAST_CHECKPOINT
+    left = sorted(str(p.relative_to(path)) for p in (path / CHECKPOINTS).glob("*/*.ckpt"))
+    problem = f"no {CHECKPOINTS}/{FINAL_CHECKPOINT}: not a finished run"
+    if left:
+        problem += f" (its stages left {', '.join(left[:3])}{', ...' if len(left) > 3 else ''})"
     raise DataError(
-        str(path), "ckpt", "a folder without checkpoints", "a run folder with RUN/checkpoints/"
+        str(path),
+        "ckpt",
+        problem,
+        "a finished run (resume it with ckpt_path=last), or a stage's file as ckpt=FILE to "
+        "score its weights uncalibrated",
     )
 
 
@@ -221,7 +225,18 @@ def load_task(path: str | Path) -> tuple[Any, dict[str, Any]]:
 
     file = final_checkpoint(path)
     content = read_checkpoint(file)
-    cls = EgoTask if checkpoint_stage(content) == "ego" else BoxTask
+    stage = checkpoint_stage(content)
+    if "epoch" in content:  # Lightning's, written while a stage trained: not the final model
+        log.warning(
+            "%s: a training checkpoint of the %s stage, taken before calibration: its spreads "
+            "are unscaled (temperature 1) and a point row has no error Gaussian; a finished "
+            "run's model is %s/%s",
+            file,
+            stage,
+            CHECKPOINTS,
+            FINAL_CHECKPOINT,
+        )
+    cls = EgoTask if stage == "ego" else BoxTask
     hparams = checked_description(cls, content, str(file))
     try:
         task = cls(**hparams)
