@@ -238,6 +238,25 @@ def test_eval_never_scores_the_videos_a_model_trained_on_as_its_test(
             assert code == 0 and (out / "metrics.json").is_file(), err[-500:]
 
 
+@pytest.mark.parametrize(
+    ("split", "says"),
+    [
+        ("val", "split=val: the videos the model was chosen (best checkpoint) and calibrated on"),
+        ("train", "split=train: the videos the model was trained on"),
+        ("test", None),
+    ],
+)
+def test_eval_of_the_models_own_validation_or_training_videos_says_it_is_no_test(
+    trained, tmp_path, split, says
+):
+    """``split=val`` scored the videos the best checkpoint was chosen and the temperature fitted
+    on, and reported their coverage as if it were a test's, without a word."""
+    assert cli(["eval", f"ckpt={trained}", f"split={split}", f"hydra.run.dir={tmp_path}/ev"]) == 0
+    logged = (tmp_path / "ev" / "app.log").read_text()
+    assert ("its scores are optimistic and its coverage in-sample" in logged) == (says is not None)
+    assert says is None or says in logged
+
+
 def test_eval_of_a_checkpoint_whose_data_moved_names_the_folder_and_the_way_out(
     trained, tmp_path, capsys
 ):

@@ -7,6 +7,7 @@ folder, with what was evaluated, never into the training run's.
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,8 @@ from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes, lightning_settings
 from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
 from nemo_lab.run.checks import check_trainer
+
+log = logging.getLogger(__name__)
 
 
 def _data_config(cfg: DictConfig, trained: DictConfig | None, source: str) -> DictConfig:
@@ -118,12 +121,23 @@ def _refuse_seen_videos(
     """The split scored holds no video the model trained on (nor, scoring test, one it was
     validated and calibrated on) when it is the model's own data under other split settings:
     ``data.split.seed=1`` or another ``data.folds.index`` had scored a model on its own
-    training videos without a word. ``split=train`` asks for them."""
-    if split == "train" or trained is None or not _same_videos(trained, scored, moved):
+    training videos without a word. ``split=train`` asks for them, and is told what they are,
+    as is ``split=val`` of the videos its checkpoint was chosen and its spreads scaled on."""
+    if trained is None or not _same_videos(trained, scored, moved):
         return
     own = _trained_splits(meta, trained, scored, data)
+    scored_ids = [data.recordings[i].video_id for i in data.splits[split]]
+    if split != "test" and set(scored_ids) & set(own[split]):
+        log.warning(
+            "split=%s: the videos the model was %s on: its scores are optimistic and its "
+            "coverage in-sample, not a test",
+            split,
+            "trained" if split == "train" else "chosen (best checkpoint) and calibrated",
+        )
+    if split == "train":
+        return
     seen = set(own["train"]) | (set(own["val"]) if split == "test" else set())
-    names = [v for v in (data.recordings[i].video_id for i in data.splits[split]) if v in seen]
+    names = [v for v in scored_ids if v in seen]
     if names:
         how = "trained or validated" if split == "test" else "trained"
         raise ConfigError(
