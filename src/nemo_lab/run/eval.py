@@ -127,16 +127,9 @@ def _refuse_seen_videos(
         return
     own = _trained_splits(meta, trained, scored, data)
     scored_ids = [data.recordings[i].video_id for i in data.splits[split]]
-    if split != "test" and set(scored_ids) & set(own[split]):
-        log.warning(
-            "split=%s: the videos the model was %s on: its scores are optimistic and its "
-            "coverage in-sample, not a test",
-            split,
-            "trained" if split == "train" else "chosen (best checkpoint) and calibrated",
-        )
-    if split == "train":
-        return
-    seen = set(own["train"]) | (set(own["val"]) if split == "test" else set())
+    seen = set() if split == "train" else set(own["train"])  # train: asked for
+    if split == "test":
+        seen |= set(own["val"])
     names = [v for v in scored_ids if v in seen]
     if names:
         how = "trained or validated" if split == "test" else "trained"
@@ -147,6 +140,13 @@ def _refuse_seen_videos(
             "settings differ from the checkpoint's",
             "the checkpoint's own data.split, data.folds and data.sequences, other data, or "
             "split=train to score its training videos",
+        )
+    if split != "test" and set(scored_ids) & set(own[split]):
+        log.warning(
+            "split=%s: the videos the model was %s on: its scores are optimistic and its "
+            "coverage in-sample, not a test",
+            split,
+            "trained" if split == "train" else "chosen (best checkpoint) and calibrated",
         )
 
 
