@@ -85,8 +85,8 @@ def _cell(group: Group | None, stream: str, metric: MetricDef) -> str:
 
 
 def _partial(group: Group, stream: str, tested: dict[str, frozenset[str]]) -> str | None:
-    """ "N of M test videos" for a group that tested fewer videos than its protocol's rows did
-    (fewer folds, say): its values pool over other videos than theirs."""
+    """The "N of M test videos" of a group that tested fewer videos than its protocol's rows
+    did (fewer folds, say): its values pool over other videos than theirs. None otherwise."""
     mine, every = group.videos(stream), tested.get(group.protocol, frozenset())
     return None if not mine or mine == every else f"{len(mine)} of {len(every)} test videos"
 

@@ -110,7 +110,7 @@ def _trained_splits(
     return {k: [data.recordings[i].video_id for i in v] for k, v in own.items()}
 
 
-def _refuse_seen_videos(
+def _check_seen_videos(
     split: str,
     meta: dict[str, Any],
     trained: DictConfig | None,
@@ -223,7 +223,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     dm.prepare_data()
     dm.setup()
     _same_steps(meta, dm, checkpoint_file)
-    _refuse_seen_videos(cfg.split, meta, trained_data, data_cfg, dm.data, cfg.data is None)
+    _check_seen_videos(cfg.split, meta, trained_data, data_cfg, dm.data, cfg.data is None)
     if kind == "box":
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
