@@ -186,3 +186,34 @@ def test_a_checkpoint_holding_values_that_are_not_finite_is_refused(final, tmp_p
     torch.save(hostile, path)
     with pytest.raises(DataError, match=rf"state_dict\.{re.escape(key)}: holds NaN or infinite"):
         load_task(path)
+
+
+@pytest.mark.parametrize("fact", ["t_obs", "t_pred", "dt", "image_size", "odometry"])
+def test_a_checkpoint_that_does_not_say_its_geometry_is_refused(final, tmp_path, fact):
+    """Before: a ``meta`` without its frame interval, past, horizon or odometry was read as
+    0.1 s, 10 + 20 frames and the IMU (``predict`` and ``export`` took those defaults, ``eval``
+    skipped its checks), whatever the model had been trained on."""
+    _, content = final
+    hostile = copy.deepcopy(content)
+    hostile["hyper_parameters"]["meta"].pop(fact)
+    path = tmp_path / "silent.ckpt"
+    torch.save(hostile, path)
+    with pytest.raises(DataError, match=rf"silent\.ckpt: hyper_parameters\.meta\.{fact}: missing"):
+        load_task(path)
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("meta.t_pred", 30),  # the nets decode 20 steps
+        ("ego_net.t_pred", 30),  # its weights fit any horizon
+        ("meta.image_size", [1242, 375]),  # the box net was trained in 1920 x 1200 px
+    ],
+)
+def test_a_checkpoint_whose_nets_and_meta_disagree_is_refused(final, tmp_path, key, value):
+    """``predict`` reads the past and the frame geometry from ``meta``, the nets decode their
+    own horizon: a file whose two say different things has no one model to read."""
+    path = _write(final[1], tmp_path / "torn.ckpt", key, value)
+    net = r"torn\.ckpt: hyper_parameters\.(box_net|ego_net)\."
+    with pytest.raises(DataError, match=net + r".*the hyper_parameters\.meta\."):
+        load_task(path)

@@ -35,12 +35,12 @@ from nemo_lab.bench.inference import forecast_flops
 from nemo_lab.bench.rows import row_config
 from nemo_lab.bench.training import BACKWARD_FACTOR
 from nemo_lab.core.instantiate import plain
+from nemo_lab.data.splits import SPLITS
 from nemo_lab.report.paper import experiments
 from nemo_lab.run import build
 from nemo_lab.run.stage_cache import stage_key
 
 KITTI = ("data=kitti", "profile=kitti")  # what `make table-kitti` adds to every row
-SPLITS = ("train", "val", "test")
 
 
 @dataclass(frozen=True)

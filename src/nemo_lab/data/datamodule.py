@@ -24,6 +24,7 @@ from nemo_lab.data.samplers import (
     rank_and_world,
     scene_spans,
 )
+from nemo_lab.data.splits import SPLITS
 from nemo_lab.data.windows import (
     BoxWindows,
     EgoWindows,
@@ -35,7 +36,6 @@ from nemo_lab.data.windows import (
 )
 
 log = logging.getLogger(__name__)
-SPLITS = ("train", "val", "test")
 
 
 def agents_per_batch(agents: int, modes: int, rollouts: int) -> int:

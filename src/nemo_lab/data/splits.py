@@ -20,6 +20,8 @@ import numpy as np
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.seeding import check_seed
 
+SPLITS = ("train", "val", "test")  # every split of the data, each non-empty
+
 
 def check_split(val_fraction: float, test_fraction: float, seed: int) -> None:
     """Refuse split settings no split can honour: each split holds at least one video, so a

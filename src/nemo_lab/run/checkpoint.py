@@ -28,7 +28,7 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
 from nemo_lab.core.runfolder import CHECKPOINTS
 from nemo_lab.data.config import DataConfig
-from nemo_lab.data.datamodule import SPLITS
+from nemo_lab.data.splits import SPLITS
 from nemo_lab.models.registry import Pixels, Steps, check_description
 
 log = logging.getLogger(__name__)
@@ -133,18 +133,43 @@ _TRAINING_ONLY = (
 
 
 def _meta_schema(
+    t_obs: Steps,
+    t_pred: Steps,
+    dt: Annotated[float, Bounds(1e-4, 60.0)],
+    image_size: tuple[Pixels, Pixels],
+    odometry: Literal["imu", "orb"],
     experiment: str | None = None,
     seed: int | None = None,
     config_hash: str | None = None,
-    t_obs: Steps = 10,
-    t_pred: Steps = 20,
-    dt: Annotated[float, Bounds(1e-4, 60.0)] = 0.1,
-    image_size: tuple[Pixels, Pixels] | None = None,
-    odometry: Literal["imu", "orb"] = "imu",
     data: dict | None = None,
     splits: dict | None = None,
 ) -> None:
-    """What a task's ``meta`` record may hold (``run.build.meta`` writes it)."""
+    """What a task's ``meta`` record may hold (``run.build.meta`` writes it). The model's past,
+    horizon, frame interval, image geometry and odometry have no default: a file that does not
+    say them would be read at 10 Hz, 10 + 20 frames, from the IMU, whatever it was trained on."""
+
+
+# The facts a net states of itself that its task's ``meta`` states too.
+_SHARED_FACTS = ("t_obs", "t_pred", "image_size")
+
+
+def _check_facts_agree(meta: dict[str, Any], nets: dict[str, Any], source: str) -> None:
+    """Each net's past, horizon and image size are its task's ``meta`` ones: ``predict`` reads
+    the past and the frame geometry from ``meta``, the net decodes its own horizon."""
+    for name, node in nets.items():
+        for fact in _SHARED_FACTS:
+            if isinstance(node, dict) and fact in node and _plain(node[fact]) != _plain(meta[fact]):
+                raise DataError(
+                    source,
+                    f"hyper_parameters.{name}.{fact}",
+                    f"{node[fact]}",
+                    f"{meta[fact]}, the hyper_parameters.meta.{fact} of the same model",
+                )
+
+
+def _plain(value: Any) -> Any:
+    """A tuple or list as a list (a description's sizes are stored either way), else as is."""
+    return list(value) if isinstance(value, (list, tuple)) else value
 
 
 def _training_targets() -> dict[str, set[str]]:
@@ -196,6 +221,7 @@ def checked_description(cls: type, content: dict[str, Any], source: str) -> dict
         out[name] = dict(node)
     meta = hparams.get("meta") or {}
     checked_arguments(_meta_schema, meta, source, "hyper_parameters.meta")
+    _check_facts_agree(meta, {name: out[name] for name in nets}, source)
     stored_data_config(meta, source)
     for split, ids in (meta.get("splits") or {}).items():
         if split not in SPLITS or not isinstance(ids, list):

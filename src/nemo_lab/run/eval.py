@@ -30,9 +30,10 @@ from nemo_lab.core.runfolder import (
 )
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.config import DataSource
-from nemo_lab.data.datamodule import SPLITS, WindowDataModule
+from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.loading import split_recordings
 from nemo_lab.data.recording import same_frame_interval
+from nemo_lab.data.splits import SPLITS
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes, lightning_settings
@@ -70,17 +71,16 @@ def _same_steps(meta: dict[str, Any], dm: WindowDataModule, source: str) -> None
     net decodes the steps it was built for (another horizon failed deep in the decoder), and a
     step of another length would score a 10 Hz model on 5 Hz data without a word."""
     for key, value in (("t_obs", dm.spec.t_obs), ("t_pred", dm.spec.t_pred)):
-        if key in meta and int(meta[key]) != int(value):
+        if int(meta[key]) != int(value):
             raise ConfigError(
                 f"data.{key}", f"{value}", f"{meta[key]}, the model's (from {source})"
             )
-    dt = meta.get("dt")
-    if dt is not None and not same_frame_interval(dm.data.dt, dt):
+    if not same_frame_interval(dm.data.dt, meta["dt"]):
         raise DataError(
             source,
             "dt",
             f"the data's frames are {dm.data.dt:g} s apart",
-            f"{float(dt):g} s, the interval the model was trained at: resample the data",
+            f"{float(meta['dt']):g} s, the interval the model was trained at: resample the data",
         )
 
 
@@ -215,7 +215,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     kind = task.stream
-    odometry = meta.get("odometry", "imu") if (kind == "ego" or task.ego is not None) else None
+    odometry = meta["odometry"] if (kind == "ego" or task.ego is not None) else None
     use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
     dm = WindowDataModule(
         data_cfg, kind, odometry, use_flow, modes=eval_modes(task.k), test_split=cfg.split

@@ -93,7 +93,7 @@ def forecaster(ckpt: str | Path) -> tuple[MeanForecaster, int]:
     task, meta = load_task(ckpt)
     if not isinstance(task, BoxTask) or not task.learned:
         raise DataError(str(ckpt), "ckpt", "not a learned Table II row", "an RNN box row")
-    return MeanForecaster(task.box, task.ego), int(meta.get("t_obs", 10))
+    return MeanForecaster(task.box, task.ego), int(meta["t_obs"])
 
 
 def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Path:
@@ -156,9 +156,9 @@ def _onnx(model: nn.Module, t_obs: int, handle: Any) -> None:
 def interface(ckpt: str | Path) -> str:
     """What the exported forecaster takes and gives, with this checkpoint's sizes."""
     task, meta = load_task(ckpt)
-    t_obs, t_pred = int(meta.get("t_obs", 10)), int(task.box.t_pred)
+    t_obs, t_pred = int(meta["t_obs"]), int(task.box.t_pred)
     width, height = (int(v) for v in task.box.image_scale[:2])
-    dt = float(meta.get("dt", 0.1))
+    dt = float(meta["dt"])
     flow = "used" if task.box.flow_dim else "not used by this row (any values)"
     ego = "used" if task.ego is not None else "not used by this row (any values)"
     return "\n".join(

@@ -135,7 +135,7 @@ def predict(
     task, meta = load_task(ckpt)
     if not isinstance(task, BoxTask):
         raise DataError(ckpt, "ckpt", "a Table I (ego-only) row", "a Table II row's checkpoint")
-    if task.ego is not None and meta.get("odometry") != "imu":
+    if task.ego is not None and meta["odometry"] != "imu":
         raise DataError(
             ckpt,
             "ego.odometry",
@@ -145,7 +145,7 @@ def predict(
     torch.manual_seed(seed)
     first = next(read_frames(video))
     size = (first.shape[1], first.shape[0])
-    dt = float(meta.get("dt", 0.1))
+    dt = float(meta["dt"])
     rate = frame_rate(video, fps, assumed=1.0 / dt)  # a folder of frames: the model's rate
     if not same_frame_interval(1.0 / rate, dt):
         raise DataError(
@@ -165,7 +165,7 @@ def predict(
         dense = DenseFlow(FlowConfig("dis", flow_preset, downscale))
         flows = track_flow(read_frames(video), list(rec.tracks), dense, progress=True)
         rec = rec.with_flow(flows)
-    t_obs = int(meta.get("t_obs", 10))
+    t_obs = int(meta["t_obs"])
     spec = WindowSpec(t_obs, 0, 1)
     windows = cut_box_windows([rec], [0], spec, with_flow=use_flow)
     if len(windows) == 0:
