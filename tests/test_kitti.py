@@ -3,10 +3,13 @@ OXTS rows, calib, rendered PNG frames -> flow) and the derived pose files; the f
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from nemo_lab.core.errors import DataError
+from nemo_lab.core.errors import ConfigError, DataError
+from nemo_lab.data.loading import split_recordings
 from nemo_lab.data.sources.kitti import KittiConfig, find_layout, read_kitti
 from nemo_lab.data.sources.kitti_motion import read_pose_file
 from nemo_lab.data.splits import deal_folds, split_folds
@@ -186,6 +189,55 @@ def test_explicit_sequences_must_be_disjoint_and_each_given_once(tmp_path, seque
     )
     with pytest.raises(DataError, match=says):
         run(cfg, tmp_path / "run")
+
+
+def _seven_sequences(tmp_path):
+    return read_kitti(write_derived(tmp_path / "k", {i: 40 for i in range(7)}), KittiConfig())
+
+
+def test_a_sequence_is_its_number_or_its_kitti_file_name(tmp_path):
+    """KITTI names a sequence ``'0003'``: that is sequence 3 (it had been "not found" among the
+    present sequences: a string never equals a number)."""
+    recordings = _seven_sequences(tmp_path)
+    named, numbered = (
+        compose_config("data=kitti", "data.folds=null", f"data.sequences={node}").data
+        for node in (
+            "{train:['0000','0001'],val:['0002'],test:['0003']}",
+            "{train:[0,1],val:[2],test:[3]}",
+        )
+    )
+    expected = {"train": [0, 1], "val": [2], "test": [3]}
+    assert split_recordings(recordings, named, "root") == expected
+    assert split_recordings(recordings, numbered, "root") == expected
+    dev = compose_config("data=kitti", "data.folds={count:3,index:0,dev:['0006']}").data
+    assert 6 in split_recordings(recordings, dev, "root")["train"]
+
+
+@pytest.mark.parametrize(
+    ("node", "says"),
+    [
+        # true == 1 in Python: it had been sequence 1
+        ("data.sequences={train:[true],val:[2],test:[3]}", r"data\.sequences\.train: True"),
+        ("data.sequences={train:[0],val:[1.5],test:[3]}", r"data\.sequences\.val: 1\.5"),
+        ("data.sequences={train:[0],val:[2],test:['drive_3']}", r"sequences\.test: 'drive_3'"),
+        ("data.sequences={train:[-1],val:[2],test:[3]}", r"data\.sequences\.train: -1"),
+        ("data.folds={count:3,index:0,dev:['x']}", r"data\.folds\.dev: 'x'"),
+    ],
+)
+def test_a_sequence_that_is_no_number_is_refused(tmp_path, node, says):
+    other = [] if "folds" in node else ["data.folds=null"]
+    cfg = compose_config("data=kitti", *other, node).data
+    with pytest.raises(ConfigError, match=says + r" \(expected sequence numbers"):
+        split_recordings(_seven_sequences(tmp_path), cfg, "root")
+
+
+def test_two_videos_that_are_one_sequence_number_are_refused(tmp_path, tiny_recordings):
+    """A folder holding videos ``1`` and ``0001``: a split by number had taken the later."""
+    one, two, *_ = tiny_recordings
+    recordings = (replace(one, video_id="1"), replace(two, video_id="0001"))
+    cfg = compose_config("data.sequences={train:[1],val:[1],test:[1]}").data
+    with pytest.raises(DataError, match=r"root: videos: '1' and '0001' are both sequence 1"):
+        split_recordings(recordings, cfg, "root")
 
 
 def test_integrate_matches_its_own_differences():

@@ -23,6 +23,7 @@ from nemo_lab.data.config import DataConfig, FoldsConfig, SequencesConfig
 from nemo_lab.data.recording import Recording, all_have_flow
 from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.splits import (
+    SPLITS,
     check_split,
     split_by_numbers,
     split_folds,
@@ -152,28 +153,64 @@ def _number(video_id: str) -> int | None:
     return int(video_id) if video_id.isdigit() else None
 
 
+def _sequence_numbers(values: Any, key: str) -> list[int]:
+    """A split's sequences as numbers: ``3`` or, as KITTI names its files, ``'0003'``; any other
+    value (``true``, ``1.5``, ``'drive_3'``) is refused, never compared as is (a string never
+    equals a number, so ``'0003'`` had been "not found" among present sequences)."""
+    numbers = []
+    for value in values if isinstance(values, list | tuple) else [values]:
+        if isinstance(value, str) and value.isdigit():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ConfigError(key, f"{value!r}", "sequence numbers: [0, 1] or ['0000', '0001']")
+        numbers.append(value)
+    return numbers
+
+
+def _numbers_of(recordings: tuple[Recording, ...], root: str) -> list[int | None]:
+    """Each recording's sequence number (None for an id that is not one); two ids that are
+    one number (``1`` and ``0001``) are refused: a split by number could not tell them apart."""
+    numbers = [_number(r.video_id) for r in recordings]
+    seen: dict[int, str] = {}
+    for rec, number in zip(recordings, numbers, strict=True):
+        if number is not None and number in seen:
+            raise DataError(
+                root,
+                "videos",
+                f"{seen[number]!r} and {rec.video_id!r} are both sequence {number}",
+                "one video a sequence number",
+            )
+        if number is not None:
+            seen[number] = rec.video_id
+    return numbers
+
+
 def split_recordings(
     recordings: tuple[Recording, ...], cfg: DataConfig | DictConfig, root: str
 ) -> dict[str, list[int]]:
     """The train / val / test indices of ``recordings`` under ``cfg``'s split settings
     (``sequences``, else ``folds``, else ``split``); ``root`` names the data in errors."""
     if cfg.sequences is not None:
-        numbers = [_number(r.video_id) for r in recordings]
+        numbers = _numbers_of(recordings, root)
         seq = _settings(SequencesConfig, cfg.sequences, "data.sequences")
-        return split_by_numbers(numbers, seq.train, seq.val, seq.test, root)
+        listed = {
+            name: _sequence_numbers(getattr(seq, name), f"data.sequences.{name}") for name in SPLITS
+        }
+        return split_by_numbers(numbers, listed["train"], listed["val"], listed["test"], root)
     if cfg.folds is not None:
         folds = _settings(FoldsConfig, cfg.folds, "data.folds")
         spec = WindowSpec(cfg.t_obs, cfg.t_pred, 1)
         weights = [
             len(cut_box_windows(recordings, [i], spec, False)) for i in range(len(recordings))
         ]
-        numbers = [_number(r.video_id) for r in recordings]
-        unknown = [n for n in folds.dev if n not in numbers]
+        numbers = _numbers_of(recordings, root)
+        wanted = _sequence_numbers(folds.dev, "data.folds.dev")
+        unknown = [n for n in wanted if n not in numbers]
         if unknown:
             raise DataError(
                 root, "data.folds.dev", f"sequences {unknown} not found", "present ones"
             )
-        dev = [numbers.index(n) for n in folds.dev]
+        dev = [numbers.index(n) for n in wanted]
         return split_folds(weights, folds.count, folds.index, root, dev)
     check_split(cfg.split.val_fraction, cfg.split.test_fraction, cfg.split.seed)
     if cfg.split.held_out is not None:
