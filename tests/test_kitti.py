@@ -217,18 +217,40 @@ def test_a_sequence_is_its_number_or_its_kitti_file_name(tmp_path):
     ("node", "says"),
     [
         # true == 1 in Python: it had been sequence 1
-        ("data.sequences={train:[true],val:[2],test:[3]}", r"data\.sequences\.train: True"),
-        ("data.sequences={train:[0],val:[1.5],test:[3]}", r"data\.sequences\.val: 1\.5"),
-        ("data.sequences={train:[0],val:[2],test:['drive_3']}", r"sequences\.test: 'drive_3'"),
-        ("data.sequences={train:[-1],val:[2],test:[3]}", r"data\.sequences\.train: -1"),
-        ("data.folds={count:3,index:0,dev:['x']}", r"data\.folds\.dev: 'x'"),
+        ("data.sequences={train:[true],val:[2],test:[3]}", r"sequences\.train: \[True\] \(exp"),
+        ("data.sequences={train:[0],val:[1.5],test:[3]}", r"sequences\.val: \[1\.5\] \(exp"),
+        ("data.sequences={train:[0],val:[2],test:['d_3']}", r"sequences\.test: 'd_3' \(exp"),
+        ("data.sequences={train:[-1],val:[2],test:[3]}", r"sequences\.train: -1 \(expected seq"),
+        ("data.folds={count:3,index:0,dev:['x']}", r"data\.folds\.dev: 'x' \(expected seq"),
+        # each of these had ended in a TypeError traceback
+        ("data.folds={count:'4',index:0}", r"data\.folds\.count: '4' \(expected an integer\)"),
+        ("data.folds={count:3.5,index:0}", r"data\.folds\.count: 3\.5 \(expected an integer\)"),
+        ("data.folds={count:4,index:0,dev:5}", r"data\.folds\.dev: 5 \(expected a list"),
+        ("data.sequences={train:0,val:[1],test:[2]}", r"sequences\.train: 0 \(expected a list"),
+        ("data.sequences={train:[0],val:[1],tests:[2]}", r"sequences\.tests: not an argument"),
     ],
 )
-def test_a_sequence_that_is_no_number_is_refused(tmp_path, node, says):
+def test_a_split_setting_that_is_no_sequence_or_of_another_type_is_refused(tmp_path, node, says):
     other = [] if "folds" in node else ["data.folds=null"]
     cfg = compose_config("data=kitti", *other, node).data
-    with pytest.raises(ConfigError, match=says + r" \(expected sequence numbers"):
+    with pytest.raises(ConfigError, match=r"^config: (data\.)?" + says):
         split_recordings(_seven_sequences(tmp_path), cfg, "root")
+
+
+def test_a_split_setting_of_another_type_is_one_line_and_leaves_no_folder(tmp_path):
+    root = write_derived(tmp_path / "kitti", {i: 40 for i in range(4)})
+    proc = run_nemo_lab(
+        "experiment=ego/const_vel",
+        "data=kitti",
+        f"data.root={root}",
+        "data.folds={count:'4',index:0}",
+        "debug=smoke",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    )
+    assert proc.returncode == 1, proc.stderr
+    assert "config: data.folds.count: '4' (expected an integer)" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "run").exists()
 
 
 def test_two_videos_that_are_one_sequence_number_are_refused(tmp_path, tiny_recordings):

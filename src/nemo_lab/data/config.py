@@ -53,11 +53,12 @@ class SplitConfig:
 
 @dataclass
 class SequencesConfig:
-    """Explicit splits by sequence number (real data); the three must be disjoint."""
+    """Explicit splits by sequence (real data): each a number or its file's name, ``3`` or
+    ``'0003'``; the three must be disjoint."""
 
-    train: list[int] = field(default_factory=list)
-    val: list[int] = field(default_factory=list)
-    test: list[int] = field(default_factory=list)
+    train: list[int | str] = field(default_factory=list)
+    val: list[int | str] = field(default_factory=list)
+    test: list[int | str] = field(default_factory=list)
 
 
 @dataclass
@@ -70,7 +71,7 @@ class FoldsConfig:
 
     count: int = 4
     index: int | str = 0
-    dev: list[int] = field(default_factory=list)
+    dev: list[int | str] = field(default_factory=list)
 
 
 @dataclass

@@ -15,6 +15,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from nemo_lab.core.arguments import checked_arguments
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import held_lock
 from nemo_lab.core.runfolder import source_digest
@@ -141,12 +142,14 @@ def prepare_source(cfg: DataConfig) -> None:
 
 
 def _settings(cls: type, node: Any, key: str) -> Any:
-    """A split node as its settings dataclass: an unknown or missing key is named."""
+    """A split node as its settings dataclass, each field of its type (the node is typed Any in
+    the schema, so that a whole node can be given on the command line): an unknown key or a
+    value of another type (a fold count of ``'4'`` or 3.5 had ended in a traceback) is named."""
     raw = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
     try:
-        return cls(**raw)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(key, f"{raw} ({err})", str(cls.__doc__)) from err
+        return cls(**checked_arguments(cls, raw, "config", key))
+    except DataError as err:
+        raise ConfigError(err.field, err.problem, err.expected) from None
 
 
 def _number(video_id: str) -> int | None:
@@ -158,7 +161,7 @@ def _sequence_numbers(values: Any, key: str) -> list[int]:
     value (``true``, ``1.5``, ``'drive_3'``) is refused, never compared as is (a string never
     equals a number, so ``'0003'`` had been "not found" among present sequences)."""
     numbers = []
-    for value in values if isinstance(values, list | tuple) else [values]:
+    for value in values:
         if isinstance(value, str) and value.isdigit():
             value = int(value)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
