@@ -416,6 +416,10 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "data.synthetic.camera.focal_px=0",
         "data.synthetic.seed=-4",
         "sampler.teacher=[2.0,-1.0]",
+        # quoted numbers (text) had ended in a TypeError traceback where they were compared
+        "ego.optimizer.lr='0.001'",
+        "box.net.dropout='0.2'",
+        "box.net.nll_beta='0.5'",
     ],
 )
 def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tmp_path):

@@ -28,12 +28,18 @@ from nemo_lab.data.synthetic.config import check_world
 from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
 
 
+def _is_number(value: Any) -> bool:
+    """A number a setting can take: not a bool (``true`` is 1 to Python), not text (a quoted
+    ``'0.2'`` had ended in a TypeError traceback where it was compared)."""
+    return not isinstance(value, bool) and isinstance(value, int | float)
+
+
 def _positive(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
     value = OmegaConf.select(cfg, key)
     if value is None:
         return
     low = 0 if allow_zero else 1
-    if isinstance(value, bool) or not isinstance(value, int | float) or value < low:
+    if not _is_number(value) or value < low:
         raise ConfigError(key, f"{value!r}", f"a number >= {low}")
 
 
@@ -41,7 +47,7 @@ def _fraction(cfg: DictConfig, key: str, high_inclusive: bool = False) -> None:
     value = OmegaConf.select(cfg, key)
     if value is None:
         return
-    ok = 0 <= value <= 1 if high_inclusive else 0 <= value < 1
+    ok = _is_number(value) and (0 <= value <= 1 if high_inclusive else 0 <= value < 1)
     if not ok:
         raise ConfigError(
             key, f"{value!r}", "a fraction in [0, 1" + ("]" if high_inclusive else ")")
@@ -124,7 +130,7 @@ def check_values(cfg: DictConfig) -> None:
         _fraction(cfg, f"{stream}.net.dropout")
         _fraction(cfg, f"{stream}.net.nll_beta", high_inclusive=True)
         lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
-        if lr is not None and not lr > 0:
+        if lr is not None and not (_is_number(lr) and lr > 0):
             raise ConfigError(f"{stream}.optimizer.lr", f"{lr!r}", "a positive learning rate")
     masks = OmegaConf.select(cfg, "sampler.masks")
     if masks is not None and not any(OmegaConf.select(cfg, f"{s}.net.mc_dropout") for s in learned):
@@ -143,14 +149,14 @@ def check_values(cfg: DictConfig) -> None:
     for stream in learned:
         _last_epoch_validated(cfg, stream)
     clip = OmegaConf.select(cfg, "trainer.gradient_clip_val")
-    if clip is not None and (isinstance(clip, bool) or not clip >= 0):  # -1 reversed the steps
+    if clip is not None and not (_is_number(clip) and clip >= 0):  # -1 reversed the steps
         raise ConfigError("trainer.gradient_clip_val", f"{clip!r}", ">= 0 (0 or null: no clipping)")
     max_steps = OmegaConf.select(cfg, "trainer.max_steps")
     if max_steps != -1:
         _positive(cfg, "trainer.max_steps")
     for key in ("limit_train_batches", "limit_val_batches", "limit_test_batches"):
         value = OmegaConf.select(cfg, f"trainer.{key}")
-        if isinstance(value, bool) or not isinstance(value, int | float) or value <= 0:
+        if not _is_number(value) or value <= 0:
             raise ConfigError(
                 f"trainer.{key}", f"{value!r}", "a fraction in (0, 1] or batches >= 1"
             )
