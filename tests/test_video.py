@@ -172,6 +172,31 @@ def test_predict_refuses_zero_for_unset_and_a_seed_torch_cannot_take(
     assert not (tmp_path / "pred").exists()
 
 
+def test_a_one_based_tracks_file_read_with_its_offset_gives_the_same_forecasts(
+    trained_run, video_inputs, tmp_path
+):
+    """``frame_offset`` is the tracks file's: its frames are renumbered from 0, the IMU's and
+    the output's frames are the video's own (0-based) whatever the offset."""
+    header, *rows = video_inputs["tracks"].read_text().splitlines()
+    one_based = tmp_path / "tracks_1.csv"
+    shifted = [f"{int(r.split(',', 1)[0]) + 1},{r.split(',', 1)[1]}" for r in rows]
+    one_based.write_text("\n".join([header, *shifted]) + "\n")
+    plain = _predict(trained_run, video_inputs, tmp_path / "p0", k=2, top_modes=1, video_out=False)
+    offset = _predict(
+        trained_run,
+        {**video_inputs, "tracks": one_based},
+        tmp_path / "p1",
+        k=2,
+        top_modes=1,
+        video_out=False,
+        frame_offset=1,
+    )
+    text = plain["forecasts"].read_text()
+    assert text and offset["forecasts"].read_text() == text
+    first_frame = min(int(r.split(",", 1)[0]) for r in rows)
+    assert json.loads(text.splitlines()[0])["frame"] >= first_frame + 9  # 10 past frames
+
+
 def test_predict_names_mismatched_frames(trained_run, video_inputs, tmp_path):
     imu = tmp_path / "short_imu.csv"
     imu.write_text("\n".join(video_inputs["imu"].read_text().splitlines()[:20]) + "\n")

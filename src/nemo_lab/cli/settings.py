@@ -16,7 +16,8 @@ class PredictSettings:
     example: nemo-lab predict ckpt=outputs/rnn_ae/RUN video=demo/video.mp4
              tracks=demo/tracks.csv imu=demo/imu.csv out=demo/forecast
     ckpt is a run folder or a checkpoint file; tracks: frame,track_id,x1,y1,x2,y2 (0-based
-    frames unless frame_offset); imu: frame_id,speed_mps,yaw_rate_rps.
+    frames unless frame_offset); imu: frame_id,speed_mps,yaw_rate_rps (frame_id 0-based:
+    frame_offset is the tracks file's only). forecasts.jsonl numbers frames from 0.
     """
 
     ckpt: str = MISSING

@@ -2,7 +2,9 @@
 
 For every frame where a track has ``t_obs`` consecutive past frames, forecast K modes
 ``t_pred`` frames ahead with a trained Table II row. Writes into ``out``:
-- ``forecasts.jsonl``: one line per (frame, track, mode): the input's track id, the mode's rank
+- ``forecasts.jsonl``: one line per (frame, track, mode): the frame as the video's 0-based
+  position (the IMU's numbering; a tracks file read with ``frame_offset`` numbers its frames
+  that much higher), the input's track id, the mode's rank
   (0 = the model's most likely, its own ranking), boxes x1 y1 x2 y2 per future step and the
   per-step standard deviation of the box centre, all in pixels of the video rounded to 0.01;
 - ``forecast.mp4``: each frame with the current box and track id, the past centres, the
