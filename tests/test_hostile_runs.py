@@ -257,6 +257,58 @@ def test_eval_of_the_models_own_validation_or_training_videos_says_it_is_no_test
     assert says is None or says in logged
 
 
+@pytest.mark.parametrize("row", ["ridge", "rnn_p_imu"])
+def test_eval_on_other_data_scores_the_checkpoints_own_model(trained, tmp_path, monkeypatch, row):
+    """Before: eval fitted the task to the data it scored (a loaded task was not marked as
+    fitted): ``eval data=kitti`` of a synthetic ridge row scored a new ridge fitted on KITTI's
+    training split, and a net ran with its normalisation fitted on the new boxes."""
+    from nemo_lab.lit.box_task import BoxTask
+    from nemo_lab.lit.ego_task import EgoTask
+
+    folder = trained
+    if row == "ridge":
+        folder = tmp_path / "ridge"
+        run(compose_config("experiment=ridge", *SMOKE), folder, experiment="ridge")
+
+    def refit(self, train, val):
+        raise AssertionError("a loaded checkpoint fitted again")
+
+    monkeypatch.setattr(BoxTask, "fit_data", refit)
+    monkeypatch.setattr(EgoTask, "fit_data", refit)
+    for world in ("data.synthetic.seed=3", "data.synthetic.seed=0"):  # another world, its own
+        out = tmp_path / world[-1]
+        assert cli(["eval", f"ckpt={folder}", world, f"hydra.run.dir={out}"]) == 0
+    own = json.loads((folder / "metrics.json").read_text())["box"]
+    scored = json.loads((tmp_path / "0" / "metrics.json").read_text())["box"]
+    assert scored["ade_px_top1"] == own["ade_px_top1"] and scored["nll"] == own["nll"]
+
+
+@pytest.mark.parametrize("row", ["ridge", "rnn_p_imu"])
+def test_eval_of_every_video_of_data_the_model_never_saw(trained, tmp_path, capsys, row):
+    """``data.split.test_all``: every video tests (two here: a split by fractions needs three
+    and scores a sixth of them); the model's own data so dealt is refused, as is training."""
+    folder = trained
+    if row == "ridge":
+        folder = tmp_path / "ridge"
+        run(compose_config("experiment=ridge", *SMOKE), folder, experiment="ridge")
+    world = ["data.synthetic.seed=3", "data.synthetic.videos=2", "data.split.test_all=true"]
+    out = tmp_path / "all"
+    assert cli(["eval", f"ckpt={folder}", *world, f"hydra.run.dir={out}"]) == 0
+    payload = json.loads((out / "metrics.json").read_text())
+    assert payload["data"]["splits"] == {
+        "train": [],
+        "val": [],
+        "test": sorted(payload["box"]["per_video"]),
+    }
+    assert len(payload["box"]["per_video"]) == 2
+    assert "ego" not in payload  # ridge has none; RNN-P's is calibrated on val: none here
+    capsys.readouterr()
+    own = cli(["eval", f"ckpt={folder}", "data.split.test_all=true", f"hydra.run.dir={out}2"])
+    assert own == 1 and "the model was trained or validated on" in capsys.readouterr().err
+    split = cli(["eval", f"ckpt={folder}", *world, "split=val", f"hydra.run.dir={out}3"])
+    assert split == 1 and "split: val with data.split.test_all" in capsys.readouterr().err
+
+
 def test_eval_of_a_checkpoint_whose_data_moved_names_the_folder_and_the_way_out(
     trained, tmp_path, capsys
 ):
@@ -420,6 +472,7 @@ def test_a_checkpoint_file_resumes_only_its_own_stage(trained, tmp_path):
         "ego.optimizer.lr='0.001'",
         "box.net.dropout='0.2'",
         "box.net.nll_beta='0.5'",
+        "data.split.test_all=true",  # eval's: nothing would train or validate
     ],
 )
 def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tmp_path):

@@ -4,6 +4,8 @@
 #   nemo-lab eval ckpt=RUN data=kitti                      another dataset (its test split)
 #   nemo-lab eval ckpt=RUN data.root=DIR                   the checkpoint's own data config,
 #                                                          so changed (any data.KEY=VALUE)
+#   nemo-lab eval ckpt=RUN data=folder data.root=DIR data.split.test_all=true
+#                                                          every video of data it never saw
 #   nemo-lab eval ckpt=RUN prior=true                      a prior row's box stream on the true
 #                                                          future ego motion (or constant)
 #   nemo-lab eval ckpt=RUN masks=2                         an MC-dropout row's K modes from 2

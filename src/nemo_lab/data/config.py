@@ -43,12 +43,15 @@ class SplitConfig:
     each in (0, 1) (every split holds at least one video; ``data/splits.check_split``).
     ``held_out``: a text of video ids (the synthetic world's manoeuvre, ``left``); the videos
     whose id holds it are the whole test split, out of distribution (nothing like them trains
-    or validates), the others are split into train and validation by ``val_fraction``."""
+    or validates), the others are split into train and validation by ``val_fraction``.
+    ``test_all``: every video is the test split, whatever the other split settings: to score a
+    model (``nemo-lab eval``) on data it never saw, one video or many; training refuses it."""
 
     val_fraction: float = 0.15
     test_fraction: float = 0.15
     seed: int = 0
     held_out: str | None = None
+    test_all: bool = False
 
 
 @dataclass

@@ -220,6 +220,8 @@ class WindowDataModule(L.LightningDataModule):
             )
         for split in SPLITS:
             videos = self.data.splits[split]
+            if not videos and self.cfg.split.test_all:  # an evaluation's data: test only
+                continue
             if self.task == "ego":
                 windows = ego_batch(
                     cut_ego_windows(self.data.recordings, videos, self.spec),

@@ -192,7 +192,10 @@ def split_recordings(
     recordings: tuple[Recording, ...], cfg: DataConfig | DictConfig, root: str
 ) -> dict[str, list[int]]:
     """The train / val / test indices of ``recordings`` under ``cfg``'s split settings
-    (``sequences``, else ``folds``, else ``split``); ``root`` names the data in errors."""
+    (``split.test_all``, else ``sequences``, else ``folds``, else ``split``); ``root`` names the
+    data in errors."""
+    if cfg.split.test_all:  # data to score, not to train on: no video trains or validates
+        return {"train": [], "val": [], "test": list(range(len(recordings)))}
     if cfg.sequences is not None:
         numbers = _numbers_of(recordings, root)
         seq = _settings(SequencesConfig, cfg.sequences, "data.sequences")

@@ -272,6 +272,10 @@ def load_task(path: str | Path) -> tuple[Any, dict[str, Any]]:
         raise DataError(
             str(file), "state_dict", f"does not fit its own description ({first})"
         ) from None
+    # Its normalisation and fitted baselines are the checkpoint's: the data a task is then
+    # scored on (eval) must never fit them again (eval data=kitti of a synthetic ridge row had
+    # fitted a new ridge on KITTI's training split, and a net's normalisation on its boxes).
+    task.prepared = True
     return task.eval(), dict(hparams["meta"])
 
 

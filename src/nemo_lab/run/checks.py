@@ -166,6 +166,12 @@ def check_values(cfg: DictConfig) -> None:
     split = OmegaConf.select(cfg, "data.split")
     if split is not None:  # before the data is read; loading checks it for eval too
         check_split(split.val_fraction, split.test_fraction, split.seed)
+        if split.test_all:
+            raise ConfigError(
+                "data.split.test_all",
+                "true: every video tests, none trains or validates",
+                "false to train (test_all is for nemo-lab eval of data a model never saw)",
+            )
 
 
 def _targets(node: Any, path: str) -> Iterator[tuple[str, DictConfig]]:

@@ -190,6 +190,10 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     checkpoint_file = str(final_checkpoint(cfg.ckpt))  # the file read: every message names it
     trained_data = stored_data_config(meta, checkpoint_file)
     data_cfg = _data_config(cfg, trained_data, checkpoint_file)
+    if data_cfg.split.test_all and cfg.split != "test":
+        raise ConfigError(
+            "split", f"{cfg.split} with data.split.test_all", "test: every video is the test split"
+        )
     if cfg.k is not None:
         task.k = int(cfg.k)
     if cfg.masks is not None:
@@ -244,7 +248,12 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     )
     seed = int(cfg.seed if cfg.seed is not None else meta.get("seed", 0))
     scored = {kind: _score(trainer, task, dm, seed)}
-    if kind == "box" and task.ego is not None:  # the row's ego stream too, as training scored it
+    if kind == "box" and task.ego is not None and data_cfg.split.test_all:
+        log.warning(
+            "the row's ego stream is not scored: its spread is calibrated on the data's "
+            "validation split (as training calibrates it), and data.split.test_all leaves none"
+        )
+    elif kind == "box" and task.ego is not None:  # its ego stream too, as training scored it
         ego_dm = WindowDataModule(
             data_cfg, "ego", odometry, modes=eval_modes(task.k), test_split=cfg.split
         )
