@@ -278,9 +278,14 @@ def test_eval_on_other_data_scores_the_checkpoints_own_model(trained, tmp_path, 
     for world in ("data.synthetic.seed=3", "data.synthetic.seed=0"):  # another world, its own
         out = tmp_path / world[-1]
         assert cli(["eval", f"ckpt={folder}", world, f"hydra.run.dir={out}"]) == 0
-    own = json.loads((folder / "metrics.json").read_text())["box"]
-    scored = json.loads((tmp_path / "0" / "metrics.json").read_text())["box"]
-    assert scored["ade_px_top1"] == own["ade_px_top1"] and scored["nll"] == own["nll"]
+    own = json.loads((folder / "metrics.json").read_text())
+    scored = json.loads((tmp_path / "0" / "metrics.json").read_text())
+    assert scored["box"]["ade_px_top1"] == own["box"]["ade_px_top1"]
+    assert scored["box"]["nll"] == own["box"]["nll"]
+    if row == "rnn_p_imu":  # its ego stream's spread: calibrated on its own data, not the scored
+        other = json.loads((tmp_path / "3" / "metrics.json").read_text())
+        assert other["ego"]["temperature"] == scored["ego"]["temperature"]
+        assert scored["ego"]["temperature"] == own["ego"]["temperature"]
 
 
 @pytest.mark.parametrize("row", ["ridge", "rnn_p_imu"])
@@ -301,7 +306,7 @@ def test_eval_of_every_video_of_data_the_model_never_saw(trained, tmp_path, caps
         "test": sorted(payload["box"]["per_video"]),
     }
     assert len(payload["box"]["per_video"]) == 2
-    assert "ego" not in payload  # ridge has none; RNN-P's is calibrated on val: none here
+    assert ("ego" in payload) == (row == "rnn_p_imu")  # calibrated on its own data's val
     capsys.readouterr()
     own = cli(["eval", f"ckpt={folder}", "data.split.test_all=true", f"hydra.run.dir={out}2"])
     assert own == 1 and "the model was trained or validated on" in capsys.readouterr().err
