@@ -257,18 +257,25 @@ def test_eval_of_the_models_own_validation_or_training_videos_says_it_is_no_test
     assert says is None or says in logged
 
 
+@pytest.fixture(scope="module")
+def ridge(tmp_path_factory):
+    """A finished smoke run of the box ridge row: a model fitted, not trained."""
+    out = tmp_path_factory.mktemp("ridge") / "run"
+    run(compose_config("experiment=ridge", *SMOKE), out, experiment="ridge")
+    return out
+
+
 @pytest.mark.parametrize("row", ["ridge", "rnn_p_imu"])
-def test_eval_on_other_data_scores_the_checkpoints_own_model(trained, tmp_path, monkeypatch, row):
+def test_eval_on_other_data_scores_the_checkpoints_own_model(
+    trained, ridge, tmp_path, monkeypatch, row
+):
     """Before: eval fitted the task to the data it scored (a loaded task was not marked as
     fitted): ``eval data=kitti`` of a synthetic ridge row scored a new ridge fitted on KITTI's
     training split, and a net ran with its normalisation fitted on the new boxes."""
     from nemo_lab.lit.box_task import BoxTask
     from nemo_lab.lit.ego_task import EgoTask
 
-    folder = trained
-    if row == "ridge":
-        folder = tmp_path / "ridge"
-        run(compose_config("experiment=ridge", *SMOKE), folder, experiment="ridge")
+    folder = ridge if row == "ridge" else trained
 
     def refit(self, train, val):
         raise AssertionError("a loaded checkpoint fitted again")
@@ -289,13 +296,10 @@ def test_eval_on_other_data_scores_the_checkpoints_own_model(trained, tmp_path, 
 
 
 @pytest.mark.parametrize("row", ["ridge", "rnn_p_imu"])
-def test_eval_of_every_video_of_data_the_model_never_saw(trained, tmp_path, capsys, row):
+def test_eval_of_every_video_of_data_the_model_never_saw(trained, ridge, tmp_path, capsys, row):
     """``data.split.test_all``: every video tests (two here: a split by fractions needs three
     and scores a sixth of them); the model's own data so dealt is refused, as is training."""
-    folder = trained
-    if row == "ridge":
-        folder = tmp_path / "ridge"
-        run(compose_config("experiment=ridge", *SMOKE), folder, experiment="ridge")
+    folder = ridge if row == "ridge" else trained
     world = ["data.synthetic.seed=3", "data.synthetic.videos=2", "data.split.test_all=true"]
     out = tmp_path / "all"
     assert cli(["eval", f"ckpt={folder}", *world, f"hydra.run.dir={out}"]) == 0

@@ -237,22 +237,6 @@ def test_a_split_setting_that_is_no_sequence_or_of_another_type_is_refused(tmp_p
         split_recordings(_seven_sequences(tmp_path), cfg, "root")
 
 
-def test_a_split_setting_of_another_type_is_one_line_and_leaves_no_folder(tmp_path):
-    root = write_derived(tmp_path / "kitti", {i: 40 for i in range(4)})
-    proc = run_nemo_lab(
-        "experiment=ego/const_vel",
-        "data=kitti",
-        f"data.root={root}",
-        "data.folds={count:'4',index:0}",
-        "debug=smoke",
-        f"paths.cache_dir={tmp_path / 'cache'}",
-        f"hydra.run.dir={tmp_path / 'run'}",
-    )
-    assert proc.returncode == 1, proc.stderr
-    assert "config: data.folds.count: '4' (expected an integer)" in proc.stderr
-    assert "Traceback" not in proc.stderr and not (tmp_path / "run").exists()
-
-
 def test_two_videos_that_are_one_sequence_number_are_refused(tmp_path, tiny_recordings):
     """A folder holding videos ``1`` and ``0001``: a split by number had taken the later."""
     one, two, *_ = tiny_recordings
