@@ -188,7 +188,7 @@ def _score_ego_stream(
     if calibration is None:
         log.warning(
             "the row's ego stream is not scored: its spread is calibrated on the model's own "
-            "validation split, and neither its recorded data nor the data scored holds one"
+            "data, as training calibrated it, and its checkpoint records none that can be read"
         )
         return {}
     modes = eval_modes(task.k)

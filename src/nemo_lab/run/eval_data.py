@@ -136,12 +136,12 @@ def ego_calibration_data(
     """Where a Table II row's ego stream is calibrated (its spread's temperature on the
     validation split, a point stream's error Gaussian on the training split), as training
     calibrated it: the scored data when it is the model's own, else the model's own data (its
-    checkpoint records it), never the data scored (other data had calibrated the spread it
-    was scored with). None when there is none to read: a recorded folder that is gone, or an
-    older checkpoint that records no data and ``test_all`` data without a validation split."""
+    checkpoint records it), never other data (it had calibrated the spread it was scored
+    with). None when the model's own data cannot be read: a recorded folder that is gone, or
+    a checkpoint that records no data."""
     if trained is None:
-        return None if scored.split.test_all else scored
-    if same_videos(trained, scored, moved) and not scored.split.test_all:
+        return None
+    if same_videos(trained, scored, moved):
         return scored
     own = OmegaConf.merge(trained, {"cache_dir": cfg.paths.cache_dir})
     if own.root and not Path(own.root).exists():
