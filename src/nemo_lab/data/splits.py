@@ -8,7 +8,8 @@ windows (largest first, each to the lightest fold), and fold ``index`` tests on 
 validates on the next fold's and trains on the rest, so every test video is one the model never
 trained or validated on; development videos (``data.folds.dev``, where defaults are chosen) are
 never a test or validation video of a fold, and ``data.folds.index=dev`` is their own split.
-Every split must be non-empty.
+Every split must be non-empty; only an evaluation's ``data.split.test_all`` (``data/loading.py``)
+makes every video the test split and the others empty.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.seeding import check_seed
 
-SPLITS = ("train", "val", "test")  # every split of the data, each non-empty
+SPLITS = ("train", "val", "test")  # every split of the data
 
 
 def check_split(val_fraction: float, test_fraction: float, seed: int) -> None:
