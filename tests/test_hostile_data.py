@@ -27,7 +27,7 @@ from nemo_lab.data.sources.hevi import HeviConfig, read_hevi
 from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.store import read_dataset, write_dataset
-from nemo_lab.data.sources.tables import read_imu_csv, read_tracks_csv
+from nemo_lab.data.sources.tables import read_imu_csv, read_tracks_csv, recording_from_tables
 from tests.kitti_fixtures import write_derived
 
 BUDGET = 1 << 20
@@ -503,6 +503,17 @@ def test_tracks_csv_names_the_line(tmp_path, case):
     offset = 1 if case == "negative frame after the offset" else 0
     with pytest.raises(DataError, match=r"tracks\.csv" + pattern):
         read_tracks_csv(path, offset)
+
+
+def test_a_tracks_csv_of_normalised_boxes_is_refused_naming_the_track(tmp_path):
+    """A detector's YOLO-style [0, 1] boxes read as pixels had been forecast as a car in the
+    image's top-left pixel, without a word."""
+    tracks, imu = tmp_path / "tracks.csv", tmp_path / "imu.csv"
+    rows = [f"{f},7,0.41,0.52,{0.45 + 0.001 * f},0.58" for f in range(12)]
+    tracks.write_text("frame,track_id,x1,y1,x2,y2\n" + "\n".join(rows) + "\n")
+    imu.write_text("frame_id,speed_mps,yaw_rate_rps\n" + "".join(f"{f},5,0\n" for f in range(12)))
+    with pytest.raises(DataError, match=r"track 7: bbox: every box of track 7 lies within"):
+        recording_from_tables("v", tracks, imu, (1920, 1200), 0.1)
 
 
 def test_tracks_csv_keeps_the_input_track_ids_and_imu_needs_increasing_frames(tmp_path):

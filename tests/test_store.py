@@ -107,6 +107,13 @@ BAD_INPUTS = {
         "bbox",
         "shape",
     ),
+    # boxes of [0, 1] coordinates read as pixels had been a track at the image's corner
+    "normalised boxes": (
+        _rewrite_track(bbox=base.tracks[0].boxes / 4000),
+        "t0.npz",
+        "bbox",
+        "normalised coordinates",
+    ),
     "flow wrong shape": (_rewrite_track(flow=np.zeros((35, 4, 4, 2))), "t0.npz", "flow", "shape"),
     "nan flow": (_rewrite_track(flow=nan_flow), "t0.npz", "flow", "non-finite"),
     "inf imu": (_rewrite_ego(imu=nan_imu), "ego.npz", "imu", "non-finite"),

@@ -144,6 +144,14 @@ def check_track(
             f"degenerate box {track.boxes[at].tolist()} at frame {int(track.frame_ids[at])}",
             "x2 > x1 and y2 > y1",
         )
+    if np.all(np.abs(track.boxes) <= 1.0):  # no vehicle is seen within one pixel all along
+        raise DataError(
+            source,
+            "bbox",
+            f"every box of track {track.track_id} lies within [-1, 1] px: normalised "
+            "coordinates (a YOLO-style file, say), read as pixels",
+            "boxes in pixels of the image, x1 y1 x2 y2",
+        )
     if image_size is not None:
         _within_image(track, source, image_size)
     if track.flow is not None:
