@@ -20,7 +20,7 @@ import numpy as np
 
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import read_bytes_prefix, require_regular_file
-from nemo_lab.data.recording import FLOW_GRID, FRAME_INTERVAL_S
+from nemo_lab.data.recording import FLOW_GRID, FRAME_INTERVAL_S, same_frame_interval
 
 log = logging.getLogger(__name__)
 DIS_PRESETS = {
@@ -294,7 +294,7 @@ def frame_rate(video: str | Path, fps: float | None, assumed: float | None = Non
         what = f"{fps}" if fps is not None else f"{declared:g} (the file's)"
         raise DataError(str(video), "fps", what, f"a frame rate in ({low:.3g}, {high:g}]")
     if fps is not None:
-        if declared is not None and abs(fps - declared) > 0.01 * declared:
+        if declared is not None and not same_frame_interval(1.0 / fps, 1.0 / declared):
             log.warning("%s: fps=%s taken, the file declares %s", video, fps, declared)
         return float(fps)
     rate = declared or assumed

@@ -10,6 +10,7 @@ from nemo_lab.core.arguments import Bounds
 from nemo_lab.core.gaussian import mixture_moments
 from nemo_lab.core.geometry import path_from_speed_yaw_rate
 from nemo_lab.data.batch import Batch
+from nemo_lab.data.recording import FRAME_INTERVAL_S
 from nemo_lab.lit.common import own_training_settings
 from nemo_lab.lit.task import ForecastTask, stream_monitor
 from nemo_lab.metrics.classes import Pair, Scored
@@ -45,7 +46,7 @@ class EgoTask(ForecastTask):
         masks: Modes | None = None,
         draws: bool = True,
         predictive_first: bool = False,
-        dt: Annotated[float, Bounds(1e-4, 60.0)],
+        dt: Annotated[float, Bounds(*FRAME_INTERVAL_S)],
         odometry: Literal["imu", "orb"] = "imu",
         optimizer: dict[str, Any] | None = None,
         lr_schedule: dict[str, Any] | None = None,

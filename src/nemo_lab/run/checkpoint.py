@@ -28,6 +28,7 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
 from nemo_lab.core.runfolder import CHECKPOINTS
 from nemo_lab.data.config import DataConfig
+from nemo_lab.data.recording import FRAME_INTERVAL_S
 from nemo_lab.data.splits import SPLITS
 from nemo_lab.models.registry import Pixels, Steps, check_description
 
@@ -135,7 +136,7 @@ _TRAINING_ONLY = (
 def _meta_schema(
     t_obs: Steps,
     t_pred: Steps,
-    dt: Annotated[float, Bounds(1e-4, 60.0)],
+    dt: Annotated[float, Bounds(*FRAME_INTERVAL_S)],
     image_size: tuple[Pixels, Pixels],
     odometry: Literal["imu", "orb"],
     experiment: str | None = None,

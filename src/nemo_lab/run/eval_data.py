@@ -23,6 +23,12 @@ from nemo_lab.data.splits import SPLITS
 log = logging.getLogger(__name__)
 
 
+def _in_users_cache(cfg: DictConfig, trained: DictConfig) -> DictConfig:
+    """The checkpoint's recorded data config writing into this user's cache folder (a
+    checkpoint never says where we write)."""
+    return OmegaConf.merge(trained, {"cache_dir": cfg.paths.cache_dir})
+
+
 def data_config(cfg: DictConfig, trained: DictConfig | None, source: str) -> DictConfig:
     """The data to score on: ``data=NAME``, else the data the checkpoint records (``trained``,
     typed by the data schema) with this user's cache folder (a checkpoint never says where we
@@ -32,7 +38,7 @@ def data_config(cfg: DictConfig, trained: DictConfig | None, source: str) -> Dic
     if trained is None:
         raise ConfigError("data", "not given and not recorded in the checkpoint", "data=NAME")
     try:
-        data = OmegaConf.merge(trained, {"cache_dir": cfg.paths.cache_dir}, cfg.data_changes)
+        data = OmegaConf.merge(_in_users_cache(cfg, trained), cfg.data_changes)
     except OmegaConfBaseException as err:
         problem = str(err).splitlines()[0]
         raise ConfigError("data", problem, "data.KEY=VALUE of the data schema") from None
@@ -143,7 +149,7 @@ def ego_calibration_data(
         return None
     if same_videos(trained, scored, moved):
         return scored
-    own = OmegaConf.merge(trained, {"cache_dir": cfg.paths.cache_dir})
+    own = _in_users_cache(cfg, trained)
     if own.root and not Path(own.root).exists():
         return None
     return own
