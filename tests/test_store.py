@@ -163,6 +163,60 @@ def test_missing_root_and_empty_folder(tmp_path):
         read_dataset(tmp_path / "empty")
 
 
+def _layouts(root: Path) -> dict[str, Path]:
+    """The marker files of each layout a reader knows, nothing else in them."""
+    folders = {"folder": root / "ours", "kitti": root / "kitti", "hevi": root / "hevi"}
+    (folders["folder"] / "v0").mkdir(parents=True)
+    (folders["folder"] / "manifest.json").write_text("{}")
+    for name in ("label_02", "poses_oxts"):
+        (folders["kitti"] / name).mkdir(parents=True)
+    (folders["hevi"] / "v0" / "tracks").mkdir(parents=True)
+    (folders["hevi"] / "v0" / "imu.csv").write_text("frame_id,speed_mps,yaw_rate_rps\n")
+    return folders
+
+
+# (reader, the folder given, the layout and root the refusal names): another layout, or the
+# reader's own one level off (a video's folder, KITTI's label_02/ given as the root)
+MISPLACED = [
+    ("folder", ("kitti", ""), "kitti"),
+    ("folder", ("hevi", ""), "hevi"),
+    ("folder", ("folder", "v0"), "folder"),
+    ("kitti", ("folder", ""), "folder"),
+    ("kitti", ("kitti", "label_02"), "kitti"),
+    ("kitti", ("hevi", ""), "hevi"),
+    ("hevi", ("kitti", ""), "kitti"),
+    ("hevi", ("folder", ""), "folder"),
+    ("hevi", ("hevi", "v0"), "hevi"),
+]
+
+
+@pytest.mark.parametrize(("reader", "given", "layout"), MISPLACED)
+def test_a_folder_of_another_layout_is_refused_naming_the_data_that_reads_it(
+    tmp_path, reader, given, layout
+):
+    from nemo_lab.data.loading import SOURCES
+    from nemo_lab.data.sources.hevi import HeviConfig, read_hevi
+    from nemo_lab.data.sources.kitti import find_layout
+    from nemo_lab.data.sources.layouts import LAYOUTS
+
+    assert set(LAYOUTS) <= set(SOURCES)  # each layout's hint names a data= that exists
+
+    readers = {
+        "folder": read_dataset,
+        "kitti": find_layout,
+        "hevi": lambda r: read_hevi(r, HeviConfig()),
+    }
+    folders = _layouts(tmp_path)
+    root = folders[given[0]] / given[1]
+    with pytest.raises(DataError) as refused:
+        readers[reader](root)
+    assert f"data={layout} data.root={folders[layout]})" in str(refused.value)
+    (tmp_path / "plain" / "sub").mkdir(parents=True)
+    with pytest.raises(DataError) as refused:
+        readers[reader](tmp_path / "plain")
+    assert "looks like" not in str(refused.value)
+
+
 def test_drop_policy_counts_bad_tracks_instead_of_failing(tmp_path):
     rec = _small_recording()
     good = replace(rec.tracks[0], track_id="t1")

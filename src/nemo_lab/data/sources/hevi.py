@@ -39,6 +39,7 @@ from nemo_lab.data.recording import (
     check_track,
 )
 from nemo_lab.data.sources.arrays import numeric
+from nemo_lab.data.sources.layouts import is_hevi, layout_hint
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.tables import read_imu_csv
 
@@ -167,6 +168,19 @@ def read_hevi(root: str | Path, cfg: Any, drop_bad_tracks: bool = False) -> tupl
         raise DataError(str(root), "data.root", "no such folder", "an HEV-I folder")
     videos = list_folder(root, "videos", dirs=True)
     if not videos:
-        raise DataError(str(root), "videos", "the folder holds no video folders")
+        raise DataError(
+            str(root),
+            "videos",
+            "the folder holds no video folders",
+            "a folder per video" + layout_hint(root, "hevi"),
+        )
+    if not is_hevi(root):
+        raise DataError(
+            str(videos[0]),
+            "imu.csv, tracks/",
+            "missing",
+            "the FOL layout's imu.csv and tracks/ in every video folder"
+            + layout_hint(root, "hevi"),
+        )
     size = (int(cfg.image_width), int(cfg.image_height))
     return tuple(read_hevi_video(v, size, float(cfg.dt), drop_bad_tracks) for v in videos)

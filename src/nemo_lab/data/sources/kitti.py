@@ -45,6 +45,7 @@ from nemo_lab.data.sources.kitti_motion import (
     read_oxts_file,
     read_pose_file,
 )
+from nemo_lab.data.sources.layouts import layout_hint
 from nemo_lab.data.splits import refuse_repeats
 from nemo_lab.data.video import FlowConfig, check_flow, frame_files, image_header_size
 
@@ -110,7 +111,8 @@ def find_layout(root: str | Path, layout: str = "auto") -> KittiLayout:
             str(root),
             "data.root",
             "no label_02/ with oxts/ (official) or poses_oxts/ (derived) beside it",
-            "a KITTI tracking folder (the download's training/, or label_02 + poses_oxts)",
+            "a KITTI tracking folder (the download's training/, or label_02 + poses_oxts)"
+            + layout_hint(root, "kitti"),
         )
     name = ("official" if official else "derived") if layout == "auto" else layout
     if name == "official" and not official:

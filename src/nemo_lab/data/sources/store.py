@@ -45,6 +45,7 @@ from nemo_lab.data.recording import (
     check_track,
 )
 from nemo_lab.data.sources.arrays import load_npz, numeric
+from nemo_lab.data.sources.layouts import layout_hint
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 
 log = logging.getLogger(__name__)
@@ -167,7 +168,12 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
         raise DataError(str(root), "data root", "no such folder", "a dataset folder")
     path = root / MANIFEST
     if not path.exists():
-        raise DataError(str(path), "file", "missing", f"a {MANIFEST} at the dataset root")
+        raise DataError(
+            str(path),
+            "file",
+            "missing",
+            f"a {MANIFEST} at the dataset root{layout_hint(root, 'folder')}",
+        )
     manifest = read_json(path)
     if not isinstance(manifest, dict):
         raise DataError(str(path), "file", f"holds a {type(manifest).__name__}", "a JSON object")
