@@ -250,6 +250,12 @@ def test_a_table_whose_runs_cannot_be_shown_is_named_beside_the_table_written(tm
         (lambda m: {**m, "seed": "0"}, r"seed: str '0'"),
         (lambda m: {**m, "min_error_vs_k": {"box": {"min_ade": [1.0, "x"]}}}, r"min_ade: str"),
         (lambda m: {**m, "box": {**m["box"], "per_video": {"v": {"windows": None}}}}, "windows"),
+        # before: a KeyError, a ZeroDivisionError, a video counted as 2 of 2.5 windows
+        (lambda m: {**m, "box": {**m["box"], "per_video": {"v": {"fiou": 0.5}}}}, r"v\.windows"),
+        (lambda m: _each_video(m, windows=0), r"v0\.windows: 0 \(expected a value in \[1,"),
+        (lambda m: _each_video(m, windows=2.5), r"v0\.windows: float"),
+        (lambda m: {**m, "runtime_s": None}, r"runtime_s: NoneType"),  # before: a TypeError
+        (lambda m: {**m, "data": {**m["data"], "generator": 3}}, r"data\.generator: int"),
     ],
 )
 def test_a_metrics_file_of_the_wrong_shape_is_named_not_averaged(tmp_path, capsys, damage, says):
@@ -264,6 +270,23 @@ def test_a_metrics_file_of_the_wrong_shape_is_named_not_averaged(tmp_path, capsy
     assert str(path) in err and "Traceback" not in err
     assert re.search(says, err), err
     assert not (tmp_path / "out").exists()
+
+
+def _each_video(metrics: dict, **values) -> dict:
+    per_video = {v: {**e, **values} for v, e in metrics["box"]["per_video"].items()}
+    return {**metrics, "box": {**metrics["box"], "per_video": per_video}}
+
+
+def test_a_video_a_metric_was_not_scored_on_is_left_out_of_its_breakdown(tmp_path):
+    """A per-video value may be null (the NLL of a mixture whose modes carry no covariance);
+    the per-sequence table had raised a TypeError averaging it."""
+    for seed in (0, 1):
+        metrics = box(20.0 + seed, 50.0, 0.5)
+        metrics["box"]["per_video"]["v0"]["ade_px_top1"] = None if seed else 30.0
+        _run(tmp_path / "runs" / str(seed), "rnn_np", seed, metrics)
+    report([str(tmp_path / "runs")], 2, str(tmp_path / "out"))
+    text = (tmp_path / "out" / "results.md").read_text()
+    assert "| v0 | 10 | 16.7% | 30.00 |" in text  # seed 0's value alone, not a mean with null
 
 
 def test_a_config_that_is_not_a_mapping_is_named(tmp_path, capsys):

@@ -180,7 +180,7 @@ def per_video(results: list[RowResult], keys: tuple[str, ...]) -> dict[str, dict
                 entry = table.setdefault(video, {"windows": values["windows"], "rows": {}})
                 cell = entry["rows"].setdefault(res.row.label, {k: [] for k in keys})
                 for key in keys:
-                    if key in values:
+                    if isinstance(values.get(key), int | float):  # null: not scored there
                         cell[key].append(values[key])
     for entry in table.values():
         for label, cell in entry["rows"].items():

@@ -119,6 +119,7 @@ _TOP_LEVEL = {
     "ego": (dict,),
     "box": (dict,),
 }
+_NOT_NULL = {"k", "data", "runtime_s"}  # null where the report reads a value it must have
 _STREAM_PARTS = {
     "per_video": (dict,),
     "temperature": (dict,),
@@ -180,7 +181,8 @@ def check_payload(path: Path, payload: Any) -> dict[str, Any]:
         raise DataError(str(path), "k", "missing", "the K the run was tested with")
     for key, types in _TOP_LEVEL.items():
         if key in payload:
-            _expect(path, key, payload[key], types, nullable=key not in ("k", "data"))
+            _expect(path, key, payload[key], types, nullable=key not in _NOT_NULL)
+    _expect(path, "data.generator", payload.get("data", {}).get("generator"), (dict,), True)
     _within(path, "k", payload["k"], 1, None)
     for key in ("seed", "runtime_s"):
         _within(path, key, payload.get(key), 0, None)
@@ -191,9 +193,11 @@ def check_payload(path: Path, payload: Any) -> dict[str, Any]:
         for video, values in ((payload.get(stream) or {}).get("per_video") or {}).items():
             field = f"{stream}.per_video.{video}"
             _expect(path, field, values, (dict,), False)
+            # a video is in the breakdown because windows of it were tested: one at least
+            _expect(path, f"{field}.windows", values.get("windows"), (int,), False)
+            _within(path, f"{field}.windows", values["windows"], 1, None)
             for key, value in values.items():
-                _expect(path, f"{field}.{key}", value, _NUMBER, key != "windows")
-            _within(path, f"{field}.windows", values.get("windows"), 0, None)
+                _expect(path, f"{field}.{key}", value, _NUMBER, True)
             _check_metrics(path, field, stream, values)
         curve = (payload.get("min_error_vs_k") or {}).get(stream)
         _expect(path, f"min_error_vs_k.{stream}", curve, (dict,), True)
