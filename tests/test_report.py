@@ -202,7 +202,7 @@ def test_empty_and_missing_inputs_are_errors(tmp_path, capsys):
     assert cli(["report", f"runs={only_debug}", "table=2", f"out={tmp_path / 'o2'}"]) == 1
     assert "1 left out (" in (err := capsys.readouterr().err) and "smoke run (allow_debug" in err
     evaluated = tmp_path / "evaluated"
-    _run(evaluated / "0", "rnn_ae", 0, box(1.0, 2.0, 0.5))
+    _run(evaluated / "0", "rnn_ae", None, box(1.0, 2.0, 0.5), data=None)  # eval's config
     payload = json.loads((evaluated / "0" / "metrics.json").read_text())
     payload["evaluated"] = {"ckpt": "RUN/checkpoints/final.ckpt", "split": "test"}
     (evaluated / "0" / "metrics.json").write_text(json.dumps(payload))
@@ -294,6 +294,31 @@ def test_a_config_that_is_not_a_mapping_is_named(tmp_path, capsys):
     (tmp_path / "runs" / "0" / ".hydra" / "config.yaml").write_text("- a\n- list\n")
     assert cli(["report", f"runs={tmp_path / 'runs'}", f"out={tmp_path / 'out'}"]) == 1
     assert "config.yaml: file: holds a list" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("damage", "says"),
+    [  # before: a ValueError, TypeError or AttributeError traceback
+        ({"seed": "x"}, r"config\.yaml: seed: str 'x'"),
+        ({"seed": None}, r"config\.yaml: seed: null \(expected the seed"),
+        ({"task_name": ["rnn_np"]}, r"task_name: list"),
+        ({"data": "synthetic"}, r"config\.yaml: data: str"),
+        ({"data": {"source": "synthetic", "folds": 3}}, r"data\.folds: int"),
+        ({"trainer": {"max_epochs": "8"}}, r"trainer\.max_epochs: str"),
+        ({"error": {"experiment": ["rnn_np"], "error": "boom"}}, r"error\.json: experiment"),
+    ],
+)
+def test_a_config_field_of_the_wrong_type_is_named(tmp_path, capsys, damage, says):
+    failure = damage.pop("error", None)
+    _run(tmp_path / "runs" / "0", "rnn_np", 0, box(20.0, 50.0, 0.5))
+    _run(tmp_path / "runs" / "1", "rnn_np", 1, None if failure else box(21.0, 50.0, 0.5))
+    config = tmp_path / "runs" / "1" / ".hydra" / "config.yaml"
+    config.write_text(yaml.safe_dump({**yaml.safe_load(config.read_text()), **damage}))
+    if failure:
+        (tmp_path / "runs" / "1" / "error.json").write_text(json.dumps(failure))
+    assert cli(["report", f"runs={tmp_path / 'runs'}", f"out={tmp_path / 'out'}"]) == 1
+    err = capsys.readouterr().err
+    assert re.search(says, err) and "Traceback" not in err, err
 
 
 def test_the_run_shown_is_the_lowest_seed_and_fold_whatever_the_job_number(tmp_path):

@@ -210,13 +210,52 @@ def check_payload(path: Path, payload: Any) -> dict[str, Any]:
     return payload
 
 
+# What a run's config holds where the report reads it (its row, seed, fold, debug profile);
+# (types, nullable) by dotted key. A key may be absent: its reader has a default.
+_CONFIG = {
+    "task_name": ((str,), False),
+    "experiment": ((str,), True),
+    "seed": ((int,), True),  # null in an evaluation's config; a training run's: below
+    "debug": ((str,), True),
+    "data": ((dict,), True),  # null in an evaluation of the checkpoint's own data
+    "data.folds": ((dict,), True),
+    "data.folds.index": ((int, str), True),  # a fold, or "dev" (the development split)
+    "trainer": ((dict,), False),
+    "trainer.fast_dev_run": ((bool, int), True),
+    "trainer.overfit_batches": (_NUMBER, True),
+    "trainer.max_epochs": ((int,), True),
+    "trainer.max_steps": ((int,), True),
+    **{f"trainer.limit_{s}_batches": (_NUMBER, True) for s in ("train", "val", "test")},
+}
+# What a failed job's error.json holds where the report reads it (its row, its seed).
+_FAILURE = {"experiment": ((str,), True), "seed": ((int,), True)}
+
+
+def _check_fields(path: Path, values: dict[str, Any], fields: dict) -> dict[str, Any]:
+    """``values`` with every dotted key of ``fields`` that is there of its type."""
+    for key, (types, nullable) in fields.items():
+        node: Any = values
+        for part in key.split("."):
+            node = node.get(part, _ABSENT) if isinstance(node, dict) else _ABSENT
+        if node is not _ABSENT:
+            _expect(path, key, node, types, nullable)
+    return values
+
+
+_ABSENT = object()
+
+
 def read_run(folder: Path) -> RunRecord:
     config_path = folder / CONFIG_FILE
     error_path = folder / ERROR_FILE
-    config = _mapping(config_path, _load_yaml(config_path)) if config_path.is_file() else {}
+    config = (
+        _check_fields(config_path, _mapping(config_path, _load_yaml(config_path)), _CONFIG)
+        if config_path.is_file()
+        else {}
+    )
     error = None
     if error_path.is_file():
-        failure = _mapping(error_path, read_json(error_path))
+        failure = _check_fields(error_path, _mapping(error_path, read_json(error_path)), _FAILURE)
         error = str(failure.get("error"))
         config = config or {"experiment": failure.get("experiment"), "seed": failure.get("seed")}
     metrics_path = folder / METRICS_FILE
@@ -225,6 +264,8 @@ def read_run(folder: Path) -> RunRecord:
     )
     if payload is None and error is None:
         error = "no metrics.json (killed, or still running)"
+    if payload is not None and "evaluated" not in payload and config.get("seed", 0) is None:
+        raise DataError(str(config_path), "seed", "null", "the seed the run trained with")
     return RunRecord(folder, config, payload, error)
 
 
