@@ -48,6 +48,9 @@ def _variants(marker: Path) -> dict[str, tuple[str, object]]:
             {"_target_": "torch.optim.RMSprop", "_partial_": True, "lr": touch},
         ),
         "data config with a target": ("meta.data.kitti", touch),
+        # an optimiser named by a list or a mapping: a TypeError traceback before
+        "an optimizer target that is a list": ("box_optimizer._target_", ["os.makedirs"]),
+        "a schedule target that is a mapping": ("ego_lr_schedule._target_", touch),
         "hydra's own call": ("box_net._target_", "hydra.utils.call"),
         "a subclass of ours by name": ("box_net._target_", "nemo_lab.models.fol.FOLNet.__init__"),
     }
@@ -200,6 +203,26 @@ def test_a_checkpoint_that_does_not_say_its_geometry_is_refused(final, tmp_path,
     torch.save(hostile, path)
     with pytest.raises(DataError, match=rf"silent\.ckpt: hyper_parameters\.meta\.{fact}: missing"):
         load_task(path)
+
+
+@pytest.mark.parametrize(
+    "argument",
+    ["box_net.head", "box_net.inputs", "ego_net.nll_beta", "predictive_first", "detach_prior"],
+)
+def test_a_checkpoint_that_does_not_state_an_argument_is_refused(final, tmp_path, argument):
+    """Before: a net or task argument absent from the file took today's default (the box net's
+    ``head``, whose residual and offset weights have the same shapes, was rebuilt as residual
+    whatever it had been trained as), and the model was scored without a word."""
+    hostile = copy.deepcopy(final[1])
+    *parents, leaf = argument.split(".")
+    node = hostile["hyper_parameters"]
+    for part in parents:
+        node = node[part]
+    node.pop(leaf)
+    torch.save(hostile, tmp_path / "older.ckpt")
+    says = rf"older\.ckpt: hyper_parameters\.{re.escape(argument)}: missing .*every argument"
+    with pytest.raises(DataError, match=says):
+        load_task(tmp_path / "older.ckpt")
 
 
 @pytest.mark.parametrize(

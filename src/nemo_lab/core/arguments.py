@@ -167,11 +167,14 @@ def checked_arguments(
     source: str,
     field: str,
     skip: tuple[str, ...] = (),
+    complete: bool = False,
 ) -> dict[str, Any]:
     """``given`` as keyword arguments of ``target``, each checked against its annotation;
     an unknown, missing or ill-typed argument is a ``DataError`` naming ``source`` and
     ``field.argument``. Nothing of ``target`` runs. Parameters in ``skip`` are the caller's
-    to check: they are neither required nor returned."""
+    to check: they are neither required nor returned. ``complete``: an argument with a default
+    is required too (a stored description: one written without it, by code whose net had no
+    such argument, would be rebuilt with today's default without a word)."""
     if not isinstance(given, Mapping):
         raise DataError(source, field, f"a {type(given).__name__}", "a mapping of arguments")
     params = {name: p for name, p in inspect.signature(target).parameters.items() if name != "self"}
@@ -188,6 +191,15 @@ def checked_arguments(
         if name not in given:
             if param.default is inspect.Parameter.empty:
                 raise DataError(source, f"{field}.{name}", "missing", _describe(hints[name]))
+            if complete:
+                raise DataError(
+                    source,
+                    f"{field}.{name}",
+                    "missing",
+                    f"{_describe(hints.get(name, Any))}: a stored description states every "
+                    f"argument (it would be rebuilt with today's default, {param.default!r}; "
+                    "written by code that had no such argument, train it again)",
+                )
             continue
         hint = hints.get(name, Any)
         try:

@@ -59,7 +59,9 @@ def registered() -> dict[str, type[nn.Module]]:
     return dict(_NETS)
 
 
-def _description(node: Mapping[str, Any], source: str, key: str) -> tuple[type, dict[str, Any]]:
+def _description(
+    node: Mapping[str, Any], source: str, key: str, complete: bool = False
+) -> tuple[type, dict[str, Any]]:
     if not isinstance(node, Mapping) or not isinstance(node.get("_target_"), str):
         raise DataError(source, key, "no _target_ naming a net", "a net description")
     target = node["_target_"]
@@ -73,7 +75,7 @@ def _description(node: Mapping[str, Any], source: str, key: str) -> tuple[type, 
         )
     cls = nets[target]
     given = {k: v for k, v in node.items() if not str(k).startswith("_")}
-    return cls, checked_arguments(cls, given, source, key)
+    return cls, checked_arguments(cls, given, source, key, complete=complete)
 
 
 def net_from_config(node: Mapping[str, Any], key: str) -> nn.Module:
@@ -101,8 +103,9 @@ def check_description(
     """Refuse a stored net description that names no registered net, gives arguments its
     constructor does not take (or out of their bounds), or whose net would not have exactly
     the shapes of ``weights`` (its own state dict, names without the task's prefix). The
-    probe is built on the ``meta`` device: nothing is allocated."""
-    cls, args = _description(node, source, key)
+    probe is built on the ``meta`` device: nothing is allocated. Every argument must be stated
+    (a default is today's, not necessarily that of the code that wrote it)."""
+    cls, args = _description(node, source, key, complete=True)
     try:
         with torch.device("meta"):
             probe = cls(**args)

@@ -190,10 +190,11 @@ def _check_training_setting(name: str, node: Any, source: str) -> None:
         return
     kind = "optimizer" if name.endswith("optimizer") else "lr_schedule"
     allowed = _training_targets()[kind]
-    target = node.get("_target_") if isinstance(node, dict) else None
+    named = node.get("_target_") if isinstance(node, dict) else None
+    target = named if isinstance(named, str) else None  # a list or dict names no class
     nested = [k for k, v in node.items() if isinstance(v, dict | list)] if target else []
     if target not in allowed or nested:
-        shown = repr(target)[:80] if target not in allowed else f"a nested setting {nested[0]!r}"
+        shown = repr(named)[:80] if target not in allowed else f"a nested setting {nested[0]!r}"
         wanted = "a torch.optim optimiser" if kind == "optimizer" else "nemo_lab's StepDecay"
         raise DataError(source, f"hyper_parameters.{name}", shown, wanted)
 
@@ -209,7 +210,7 @@ def checked_description(cls: type, content: dict[str, Any], source: str) -> dict
     if not isinstance(weights, dict):
         raise DataError(source, "state_dict", f"a {type(weights).__name__}", "a mapping")
     skip = (*nets, *_TRAINING_ONLY, "meta")
-    out = checked_arguments(cls, hparams, source, "hyper_parameters", skip=skip)
+    out = checked_arguments(cls, hparams, source, "hyper_parameters", skip=skip, complete=True)
     for name in _TRAINING_ONLY:
         _check_training_setting(name, hparams.get(name), source)
     for name, prefix in nets.items():
