@@ -140,6 +140,15 @@ BAD_INPUTS = {
         "file",
         "JSON",
     ),
+    # every run records it in metrics.json, whose reader (the report) then refused the run
+    "a generator that is no mapping": (
+        lambda root: (root / "manifest.json").write_text(
+            json.dumps({**json.loads((root / "manifest.json").read_text()), "generator": "v2"})
+        ),
+        "manifest.json",
+        "generator",
+        "'v2'",
+    ),
 }
 
 

@@ -190,6 +190,8 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
         raise DataError(
             str(path), "bbox_format", f"{manifest['bbox_format']!r}", f"{BBOX_FORMAT!r}"
         )
+    if not isinstance(manifest.get("generator", {}), dict | None):  # recorded with each run
+        raise DataError(str(path), "generator", f"{manifest['generator']!r}"[:80], "a JSON object")
     if not isinstance(manifest.get("has_flow", False), bool):
         raise DataError(str(path), "has_flow", f"{manifest['has_flow']!r}", "true or false")
     counts = manifest.get("counts", {})
