@@ -181,3 +181,33 @@ def test_bad_settings_and_runs_without_the_stage_are_named(tmp_path):
         replay_command([str(tmp_path)], [0], [8], "box")
     with pytest.raises(DataError, match="stage"):
         read_curves([str(tmp_path)], "decoder")
+
+
+@pytest.mark.parametrize(
+    ("damage", "says"),
+    [  # before: AttributeError, ValueError and TypeError tracebacks, or a curve of 0 epochs
+        ({"box": "rnn"}, r"config\.yaml: box: str"),
+        ({"box.epochs": "8"}, r"config\.yaml: box\.epochs: str '8'"),
+        ({"box.epochs": None}, r"config\.yaml: box\.epochs: NoneType"),
+        ({"box.epochs": 0}, r"config\.yaml: box\.epochs: 0 \(expected >= 1\)"),
+        ({"trainer.max_epochs": [8]}, r"config\.yaml: trainer\.max_epochs: list"),
+    ],
+)
+def test_a_config_that_cannot_say_a_stages_epochs_is_named(every_epoch, tmp_path, damage, says):
+    import shutil
+
+    from omegaconf import OmegaConf
+
+    from nemo_lab.core.runfolder import CONFIG_FILE
+
+    shutil.copytree(every_epoch.folder, tmp_path / "run")
+    cfg = OmegaConf.to_container(OmegaConf.load(tmp_path / "run" / CONFIG_FILE))
+    for key, value in damage.items():
+        *parents, leaf = key.split(".")
+        node = cfg
+        for part in parents:
+            node = node[part]
+        node[leaf] = value
+    (tmp_path / "run" / CONFIG_FILE).write_text(OmegaConf.to_yaml(cfg))
+    with pytest.raises(DataError, match=says):
+        read_curves([str(tmp_path)], "box")

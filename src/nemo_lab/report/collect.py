@@ -231,8 +231,9 @@ _CONFIG = {
 _FAILURE = {"experiment": ((str,), True), "seed": ((int,), True)}
 
 
-def _check_fields(path: Path, values: dict[str, Any], fields: dict) -> dict[str, Any]:
-    """``values`` with every dotted key of ``fields`` that is there of its type."""
+def check_fields(path: Path, values: dict[str, Any], fields: dict) -> dict[str, Any]:
+    """``values`` with every dotted key of ``fields`` (``{key: (types, nullable)}``) that is
+    there of its type, or a ``DataError`` naming ``path`` and the key."""
     for key, (types, nullable) in fields.items():
         node: Any = values
         for part in key.split("."):
@@ -249,13 +250,13 @@ def read_run(folder: Path) -> RunRecord:
     config_path = folder / CONFIG_FILE
     error_path = folder / ERROR_FILE
     config = (
-        _check_fields(config_path, _mapping(config_path, _load_yaml(config_path)), _CONFIG)
+        check_fields(config_path, _mapping(config_path, _load_yaml(config_path)), _CONFIG)
         if config_path.is_file()
         else {}
     )
     error = None
     if error_path.is_file():
-        failure = _check_fields(error_path, _mapping(error_path, read_json(error_path)), _FAILURE)
+        failure = check_fields(error_path, _mapping(error_path, read_json(error_path)), _FAILURE)
         error = str(failure.get("error"))
         config = config or {"experiment": failure.get("experiment"), "seed": failure.get("seed")}
     metrics_path = folder / METRICS_FILE

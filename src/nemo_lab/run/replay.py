@@ -30,7 +30,7 @@ from nemo_lab.core.runfolder import CONFIG_FILE, MAX_LOG_BYTES, stage_logs
 from nemo_lab.core.tables import csv_rows
 from nemo_lab.lit.ego_task import EGO_MONITORS
 from nemo_lab.lit.task import stream_monitor
-from nemo_lab.report.collect import check_logged_score, find_runs, run_identity
+from nemo_lab.report.collect import check_fields, check_logged_score, find_runs, run_identity
 from nemo_lab.run.build import (
     clipped_interval,
     interval_divides,
@@ -40,6 +40,13 @@ from nemo_lab.run.build import (
 )
 
 log = logging.getLogger(__name__)
+# What a run's config holds where replay reads it (beyond the report's own keys): the epochs
+# each stage trains.
+_STAGE_CONFIG = {
+    "trainer.max_epochs": ((int,), True),
+    **{stream: ((dict,), False) for stream in ("ego", "box")},
+    **{f"{stream}.epochs": ((int,), False) for stream in ("ego", "box")},
+}
 
 
 @dataclass(frozen=True)
@@ -139,13 +146,17 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
                 if row.get(key):
                     values[epoch] = _number(where, row, key, float)
                     check_logged_score(where, key, stage_stream(name), values[epoch])
+            where = record.folder / CONFIG_FILE
+            check_fields(where, record.config, _STAGE_CONFIG)
             try:
-                folds = cfg.data.get("folds")
+                folds = (cfg.data or {}).get("folds")
                 fold = None if not folds else folds.index
                 max_epochs = stage_epochs(cfg, stage_stream(name))
             except OmegaConfBaseException as err:
-                where, problem = str(record.folder / CONFIG_FILE), str(err).splitlines()[0]
-                raise DataError(where, "config", problem, "a run's config") from None
+                problem = str(err).splitlines()[0]
+                raise DataError(str(where), "config", problem, "a run's config") from None
+            if max_epochs < 1:
+                raise DataError(str(where), f"{stage_stream(name)}.epochs", f"{max_epochs}", ">= 1")
             curves.append(
                 Curve(
                     folder=record.folder,
