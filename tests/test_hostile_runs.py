@@ -20,7 +20,8 @@ import torch
 
 from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import ConfigError, DataError
-from nemo_lab.core.runfolder import RunFolder, source_digest
+from nemo_lab.core.provenance import source_digest
+from nemo_lab.core.runfolder import RunFolder
 from nemo_lab.report.cli import report
 from nemo_lab.run.checkpoint import load_task, read_checkpoint
 from nemo_lab.run.checks import check_config
@@ -372,6 +373,34 @@ def test_resume_with_another_config_is_refused_before_writing(trained, change):
     with pytest.raises(DataError, match="resume with another config"):
         run(cfg, trained)
     assert _snapshot(trained) == before
+
+
+@pytest.mark.parametrize(
+    ("damage", "field"),
+    [
+        # a finished stage's kept checkpoint outside its own folder: another run's weights
+        (lambda r, other: r["stages"]["ego"].update(checkpoint=str(other)), "stages.ego"),
+        (lambda r, _: r["stages"]["ego"].update(checkpoint="checkpoints/joint/x.ckpt"), "stages"),
+        (lambda r, _: r["stages"]["ego"].update(checkpoint="../run/x.ckpt"), "stages.ego"),
+        (lambda r, _: r["stages"].update(joint="done"), "stages.joint"),  # before: a TypeError
+        (lambda r, _: r.update(attempts={"0": {}}), "attempts"),
+    ],
+)
+def test_a_run_record_that_names_what_is_not_its_own_is_refused_on_resume(
+    trained, tmp_path, damage, field
+):
+    """Before: a resume loaded the checkpoint a run.json named for a finished stage wherever it
+    lay, and a record of the wrong shape was a traceback."""
+    folder = tmp_path / "run"
+    shutil.copytree(trained, folder)
+    record = json.loads((as_if_killed(folder) / "run.json").read_text())
+    damage(record, trained / "checkpoints" / "joint" / "last.ckpt")
+    (folder / "run.json").write_text(json.dumps(record))
+    before = _snapshot(folder)
+    cfg = compose_config("experiment=rnn_p_imu", *SMOKE, "ckpt_path=last")
+    with pytest.raises(DataError, match=rf"run\.json: {field}"):
+        run(cfg, folder)
+    assert _snapshot(folder) == before
 
 
 def test_a_second_run_into_a_used_folder_is_refused(trained):

@@ -11,7 +11,7 @@ import torch
 from omegaconf import OmegaConf
 
 from nemo_lab.core.errors import DataError
-from nemo_lab.core.runfolder import PACKAGE_DIR, git_revision, source_digest
+from nemo_lab.core.provenance import PACKAGE_DIR, git_revision, source_digest
 from nemo_lab.report.cli import report
 from nemo_lab.run.stage_cache import RECORD_FILE, Entry, StageCache, stage_key
 from tests.cli import run_nemo_lab

@@ -23,7 +23,7 @@ from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write_json, read_json
 from nemo_lab.core.outputs import replaceable_file
-from nemo_lab.core.runfolder import git_revision
+from nemo_lab.core.provenance import git_revision
 
 log = logging.getLogger(__name__)
 

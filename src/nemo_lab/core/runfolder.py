@@ -23,7 +23,6 @@ import json
 import logging
 import os
 import shutil
-import subprocess
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -31,10 +30,10 @@ from typing import IO, Any
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write_json, open_lock_file, read_json
+from nemo_lab.core.provenance import PACKAGE_DIR, source_digest
 
 log = logging.getLogger(__name__)
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
-PACKAGE_DIR = CONFIG_DIR.parent
+CONFIG_DIR = PACKAGE_DIR / "conf"
 HYDRA_DIR = ".hydra"
 CONFIG_FILE = f"{HYDRA_DIR}/config.yaml"
 RUN_RECORD = "run.json"
@@ -63,48 +62,6 @@ def stage_logs(run_folder: Path, stage: str) -> list[Path]:
     logs = (run_folder / "csv" / stage).glob("attempt_*/metrics.csv")
     numbered = [(log.parent.name.removeprefix("attempt_"), log) for log in logs]
     return [log for n, log in sorted((int(n), log) for n, log in numbered if n.isdigit())]
-
-
-def git_revision(package_dir: Path = PACKAGE_DIR) -> str | None:
-    """The source checkout's HEAD commit (``-dirty`` when tracked files of the package changed:
-    results a sweep writes into the checkout are not code), or None for an installed package."""
-    repo = package_dir.parent.parent
-    if package_dir.parent.name != "src" or not (repo / "pyproject.toml").is_file():
-        return None
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no", "--", str(package_dir)],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return rev + ("-dirty" if dirty else "")
-
-
-SOURCE_SUFFIXES = (".py", ".yaml")
-
-
-def source_digest(*roots: Path) -> str:
-    """A digest of code and configs (every ``.py`` and ``.yaml`` file given, or under a folder
-    given; the whole package by default), by path and content: what a cached result computed by
-    that code must match. Unlike the git revision it tells two uncommitted edits apart, ignores
-    files outside the code (a sweep's results written into the checkout) and works for an
-    installed package."""
-    sha = hashlib.sha256()
-    for root in roots or (PACKAGE_DIR,):
-        files = [root] if root.is_file() else sorted(root.rglob("*"))
-        for path in files:
-            code = path.suffix in SOURCE_SUFFIXES and "__pycache__" not in path.parts
-            if code and path.is_file():
-                sha.update(path.relative_to(root.parent).as_posix().encode() + b"\0")
-                sha.update(path.read_bytes() + b"\0")
-    return sha.hexdigest()[:16]
 
 
 def _codes(attempts: list[Any]) -> list[str]:
@@ -182,6 +139,30 @@ def refuse_taken(folder: Path, evaluation: bool) -> None:
         )
 
 
+def _checked_record(path: Path, record: Any) -> dict[str, Any]:
+    """A ``run.json`` as a resume reads it: attempts a list of objects, and each finished
+    stage its best score and a kept checkpoint of that stage in this folder, or none (a path
+    elsewhere would load another run's weights as this one's)."""
+    if not isinstance(record, dict):
+        raise DataError(str(path), "file", f"holds a {type(record).__name__}", "a JSON object")
+    attempts, stages = record.get("attempts", []), record.get("stages") or {}
+    if not isinstance(attempts, list) or not all(isinstance(a, dict) for a in attempts):
+        raise DataError(str(path), "attempts", f"{attempts!r}"[:80], "a list of objects")
+    for stage, done in stages.items() if isinstance(stages, dict) else [("", stages)]:
+        kept = done.get("checkpoint") if isinstance(done, dict) else ""
+        own = kept is None or (
+            isinstance(kept, str) and Path(kept).parent == Path(CHECKPOINTS, str(stage))
+        )
+        if not (isinstance(done, dict) and isinstance(done.get("best"), dict) and own):
+            raise DataError(
+                str(path),
+                f"stages.{stage}".rstrip("."),
+                f"{done!r}"[:80],
+                f"a stage's best score and its checkpoint in {CHECKPOINTS}/{stage or '<stage>'}/",
+            )
+    return record
+
+
 class RunFolder:
     """One run folder: ``claim`` it (lock + run record), then the paths of what a run writes."""
 
@@ -200,9 +181,8 @@ class RunFolder:
         return self.path / RUN_RECORD
 
     def record(self) -> dict[str, Any] | None:
-        if not self.record_path.exists():
-            return None
-        return read_json(self.record_path)
+        path = self.record_path
+        return _checked_record(path, read_json(path)) if path.exists() else None
 
     def lock(self) -> None:
         """Own the folder until ``release`` (or the process ends); refuse if another run does.

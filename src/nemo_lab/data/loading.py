@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from nemo_lab.core.arguments import checked_arguments
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import held_lock
-from nemo_lab.core.runfolder import source_digest
+from nemo_lab.core.provenance import source_digest
 from nemo_lab.data import synthetic
 from nemo_lab.data.config import DataConfig, FoldsConfig, SequencesConfig
 from nemo_lab.data.recording import Recording, all_have_flow

@@ -5,7 +5,7 @@ per-sequence view; what failed or was left out; how the numbers were produced.""
 
 from __future__ import annotations
 
-from nemo_lab.core.runfolder import git_revision
+from nemo_lab.core.provenance import git_revision
 from nemo_lab.metrics.registry import by_measure, metrics_of
 from nemo_lab.report.aggregate import RowResult, other_videos, per_video
 from nemo_lab.report.claims import PROTOCOLS, claims

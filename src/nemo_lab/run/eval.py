@@ -20,11 +20,11 @@ from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError
 from nemo_lab.core.files import atomic_write_json, atomic_write_text
 from nemo_lab.core.instantiate import plain
+from nemo_lab.core.provenance import git_revision
 from nemo_lab.core.runfolder import (
     CONFIG_FILE,
     METRICS_FILE,
     RunFolder,
-    git_revision,
     is_ddp_worker,
     refuse_taken,
 )

@@ -28,7 +28,8 @@ import torch
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_directory, atomic_write_json, held_lock, read_json
-from nemo_lab.core.runfolder import config_hash, source_digest
+from nemo_lab.core.provenance import source_digest
+from nemo_lab.core.runfolder import config_hash
 from nemo_lab.run.checkpoint import read_checkpoint
 
 log = logging.getLogger(__name__)

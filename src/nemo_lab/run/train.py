@@ -20,12 +20,12 @@ from omegaconf import DictConfig, OmegaConf
 from nemo_lab.core.errors import ConfigError, Interrupted, UserError
 from nemo_lab.core.files import atomic_write_json, atomic_write_text, read_json
 from nemo_lab.core.instantiate import plain
+from nemo_lab.core.provenance import git_revision
 from nemo_lab.core.runfolder import (
     CONFIG_FILE,
     METRICS_FILE,
     RunFolder,
     config_hash,
-    git_revision,
     is_ddp_worker,
 )
 from nemo_lab.run import build

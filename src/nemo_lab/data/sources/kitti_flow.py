@@ -21,7 +21,7 @@ import numpy as np
 
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
-from nemo_lab.core.runfolder import source_digest
+from nemo_lab.core.provenance import source_digest
 from nemo_lab.data import video
 from nemo_lab.data.recording import FLOW_GRID, Recording
 from nemo_lab.data.sources.arrays import load_npz
