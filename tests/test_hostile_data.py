@@ -405,6 +405,9 @@ KITTI_LABELS = {
         r"0000\.txt:2: track_id",
     ),
     "fractional frame": (lambda r: _edit_label(r, 2, _col(0, "0.5")), r"0000\.txt:2: frame"),
+    # before: a ValueError / OverflowError traceback from round()
+    "NaN frame": (lambda r: _edit_label(r, 2, _col(0, "nan")), r"0000\.txt:2: frame: 'nan'"),
+    "infinite track id": (lambda r: _edit_label(r, 2, _col(1, "inf")), r"0000\.txt:2: track"),
     "frame beyond the poses": (
         lambda r: _edit_label(r, 2, _col(0, "400")),
         r"0000\.txt:2: frame: 400, beyond the 40 frames",

@@ -152,7 +152,7 @@ def _whole(path: Path, line: int, field: str, text: str, low: int, high: int) ->
         value = float(text)
     except ValueError as err:
         raise DataError(f"{path}:{line}", field, f"{text!r} is not a number") from err
-    if value != round(value) or not low <= value <= high:
+    if not np.isfinite(value) or value != round(value) or not low <= value <= high:
         raise DataError(f"{path}:{line}", field, f"{text!r}", f"a whole number in [{low}, {high}]")
     return int(value)
 
