@@ -533,7 +533,12 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
         ("+ego.optimizer.weight_decay=-1", "ego.optimizer"),
         ("+box.optimizer.momentum=-1", "box.optimizer"),
         ("box.lr_schedule.factor=3", "box.lr_schedule"),  # the lr tripled every 3 epochs
+        ("ego.lr_schedule.every_epochs=nan", "ego.lr_schedule"),  # every lr nan: diverged
+        ("ego.lr_schedule.every_epochs=2.5", "ego.lr_schedule"),
         ("trainer.gradient_clip_val=-1", "trainer.gradient_clip_val"),  # reversed every step
+        # Hydra's own flags: a TypeError traceback from instantiate
+        ("ego.optimizer._partial_=0", "ego.optimizer._partial_"),
+        ("+box.lr_schedule._convert_=yes", "box.lr_schedule._convert_"),
     ],
 )
 def test_training_settings_are_checked_before_any_data(override, key, tmp_path):

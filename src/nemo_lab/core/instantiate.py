@@ -20,6 +20,14 @@ def plain(node: Any) -> Any:
     return node
 
 
+# Hydra's own keys of a node and the values it takes (another is its TypeError traceback).
+_FLAGS = {
+    "_partial_": (True, False),
+    "_recursive_": (True, False),
+    "_convert_": ("none", "partial", "object", "all"),
+}
+
+
 def build(
     node: Mapping[str, Any] | DictConfig, key: str, nested: bool = True, **kwargs: Any
 ) -> Any:
@@ -30,6 +38,10 @@ def build(
     """
     if node is None or "_target_" not in node:
         raise ConfigError(key, "has no _target_", "a config with _target_: module.Class")
+    for flag, values in _FLAGS.items():
+        value = node.get(flag, values[0])
+        if type(value) is not type(values[0]) or value not in values:  # 1 is no flag
+            raise ConfigError(f"{key}.{flag}", f"{value!r}", " or ".join(map(str, values)))
     options = {} if nested else {"_recursive_": False, "_convert_": "all"}
     try:
         return instantiate(plain(node), **options, **kwargs)
