@@ -249,6 +249,8 @@ def test_a_table_whose_runs_cannot_be_shown_is_named_beside_the_table_written(tm
         (lambda m: {k: v for k, v in m.items() if k != "k"}, r"k: missing"),
         (lambda m: {**m, "seed": "0"}, r"seed: str '0'"),
         (lambda m: {**m, "min_error_vs_k": {"box": {"min_ade": [1.0, "x"]}}}, r"min_ade: str"),
+        # the figure draws both curves: a KeyError traceback before
+        (lambda m: {**m, "min_error_vs_k": {"box": {"min_ade": [1.0]}}}, r"box\.min_fde: None"),
         (lambda m: {**m, "box": {**m["box"], "per_video": {"v": {"windows": None}}}}, "windows"),
         # before: a KeyError, a ZeroDivisionError, a video counted as 2 of 2.5 windows
         (lambda m: {**m, "box": {**m["box"], "per_video": {"v": {"fiou": 0.5}}}}, r"v\.windows"),

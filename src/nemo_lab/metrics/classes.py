@@ -291,6 +291,9 @@ class PriorTop1(SummedMetric):
         return out
 
 
+CURVE_KEYS = ("min_ade", "min_fde")  # what MinErrorCurve gives, in metrics.json's min_error_vs_k
+
+
 class MinErrorCurve(Metric):
     """minADE and minFDE as a function of K: over the first k of K exchangeable samples, the
     lowest ADE and (independently) the lowest FDE.
@@ -327,4 +330,4 @@ class MinErrorCurve(Metric):
 
     def compute(self) -> dict[str, torch.Tensor]:
         n = self.count.clamp_min(1)
-        return {"min_ade": self.ade_sum / n, "min_fde": self.fde_sum / n}
+        return dict(zip(CURVE_KEYS, (self.ade_sum / n, self.fde_sum / n), strict=True))

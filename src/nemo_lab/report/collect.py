@@ -29,6 +29,7 @@ from nemo_lab.core.runfolder import (
     drop_keys,
 )
 from nemo_lab.core.tables import read_yaml
+from nemo_lab.metrics.classes import CURVE_KEYS
 from nemo_lab.metrics.registry import metrics_of
 
 ROW_KEYS = ("ego", "box", "task_name")  # what makes a row a row (excluded from the protocol)
@@ -207,6 +208,8 @@ def check_payload(path: Path, payload: Any) -> dict[str, Any]:
             for value in values:
                 _expect(path, field, value, _NUMBER, False)
                 _within(path, field, value, 0, None)  # best-of-K distances
+        for key in CURVE_KEYS if curve else ():  # the figure draws both
+            _expect(path, f"min_error_vs_k.{stream}.{key}", curve.get(key), (list,), False)
     return payload
 
 

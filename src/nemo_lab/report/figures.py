@@ -8,6 +8,7 @@ from pathlib import Path
 
 from nemo_lab.core.files import atomic_write
 from nemo_lab.core.runfolder import FIGURES
+from nemo_lab.metrics.classes import CURVE_KEYS
 from nemo_lab.metrics.registry import STREAMS
 from nemo_lab.report.aggregate import RowResult
 from nemo_lab.report.paper import TABLES
@@ -40,7 +41,7 @@ def report_figures(table: int, results: list[RowResult], out: Path) -> dict[str,
             atomic_write(target, lambda handle, png=png: handle.write(png.read_bytes()))
             figures[f"{label}: {png.stem}"] = f"{FIGURES}/{target.name}"
         curve = (run.payload.get("min_error_vs_k") or {}).get(stream)
-        if curve and "min_ade" in curve:
+        if curve and CURVE_KEYS[0] in curve:
             curves[label] = curve
         elif res.row.baseline:
             ade, fde = (res.group.mean(stream, m.name(stream)) for m in metrics[:2])
