@@ -20,7 +20,8 @@ def plain(node: Any) -> Any:
     return node
 
 
-# Hydra's own keys of a node and the values it takes (another is its TypeError traceback).
+# Hydra's own keys of a node and the values it takes (another was its TypeError traceback, or
+# for ``_convert_`` taken as "none" without a word).
 _FLAGS = {
     "_partial_": (True, False),
     "_recursive_": (True, False),
@@ -40,6 +41,8 @@ def build(
         raise ConfigError(key, "has no _target_", "a config with _target_: module.Class")
     for flag, values in _FLAGS.items():
         value = node.get(flag, values[0])
+        value = getattr(value, "value", value)  # Hydra's ConvertMode enum: its text
+        value = value.lower() if isinstance(value, str) else value  # Hydra reads ALL as all
         if type(value) is not type(values[0]) or value not in values:  # 1 is no flag
             raise ConfigError(f"{key}.{flag}", f"{value!r}", " or ".join(map(str, values)))
     options = {} if nested else {"_recursive_": False, "_convert_": "all"}

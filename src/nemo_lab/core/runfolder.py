@@ -148,18 +148,16 @@ def _checked_record(path: Path, record: Any) -> dict[str, Any]:
     attempts, stages = record.get("attempts", []), record.get("stages") or {}
     if not isinstance(attempts, list) or not all(isinstance(a, dict) for a in attempts):
         raise DataError(str(path), "attempts", f"{attempts!r}"[:80], "a list of objects")
-    for stage, done in stages.items() if isinstance(stages, dict) else [("", stages)]:
+    if not isinstance(stages, dict):
+        raise DataError(str(path), "stages", f"{stages!r}"[:80], "an object of stages")
+    for stage, done in stages.items():
         kept = done.get("checkpoint") if isinstance(done, dict) else ""
         own = kept is None or (
             isinstance(kept, str) and Path(kept).parent == Path(CHECKPOINTS, str(stage))
         )
         if not (isinstance(done, dict) and isinstance(done.get("best"), dict) and own):
-            raise DataError(
-                str(path),
-                f"stages.{stage}".rstrip("."),
-                f"{done!r}"[:80],
-                f"a stage's best score and its checkpoint in {CHECKPOINTS}/{stage or '<stage>'}/",
-            )
+            wanted = f"its best score and a checkpoint in {CHECKPOINTS}/{stage}/, or none"
+            raise DataError(str(path), f"stages.{stage}", f"{done!r}"[:80], wanted)
     return record
 
 

@@ -232,6 +232,7 @@ _CONFIG = {
 }
 # What a failed job's error.json holds where the report reads it (its row, its seed).
 _FAILURE = {"experiment": ((str,), True), "seed": ((int,), True)}
+_ABSENT = object()  # a key a mapping does not hold (None is a value)
 
 
 def check_fields(path: Path, values: dict[str, Any], fields: dict) -> dict[str, Any]:
@@ -244,9 +245,6 @@ def check_fields(path: Path, values: dict[str, Any], fields: dict) -> dict[str, 
         if node is not _ABSENT:
             _expect(path, key, node, types, nullable)
     return values
-
-
-_ABSENT = object()
 
 
 def read_run(folder: Path) -> RunRecord:

@@ -11,6 +11,7 @@ from pathlib import Path
 # Sub-folders looked into for a misplaced root: a dataset is a folder of its own, not one of
 # many in a large tree, and a hint must not cost a walk of the user's disk.
 PROBED_SUBFOLDERS = 16
+MANIFEST = "manifest.json"  # what marks a dataset in our layout (data/sources/store.py)
 
 
 def _sub_folders(folder: Path, most: int) -> list[Path]:
@@ -24,7 +25,7 @@ def _sub_folders(folder: Path, most: int) -> list[Path]:
 
 
 def is_ours(folder: Path) -> bool:
-    return (folder / "manifest.json").is_file()
+    return (folder / MANIFEST).is_file()
 
 
 def is_kitti(folder: Path) -> bool:

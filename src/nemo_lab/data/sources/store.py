@@ -45,13 +45,12 @@ from nemo_lab.data.recording import (
     check_track,
 )
 from nemo_lab.data.sources.arrays import load_npz, numeric
-from nemo_lab.data.sources.layouts import layout_hint
+from nemo_lab.data.sources.layouts import MANIFEST, layout_hint
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
-MANIFEST = "manifest.json"
 EGO_FILE = "ego.npz"
 TRACK_DIR = "tracks"
 BBOX_FORMAT = "xyxy_px"  # the one box format of the layout: x1, y1, x2, y2 in pixels
