@@ -311,6 +311,7 @@ def test_a_config_that_is_not_a_mapping_is_named(tmp_path, capsys):
     ],
 )
 def test_a_config_field_of_the_wrong_type_is_named(tmp_path, capsys, damage, says):
+    damage = dict(damage)  # the parameter itself is shared
     failure = damage.pop("error", None)
     _run(tmp_path / "runs" / "0", "rnn_np", 0, box(20.0, 50.0, 0.5))
     _run(tmp_path / "runs" / "1", "rnn_np", 1, None if failure else box(21.0, 50.0, 0.5))
