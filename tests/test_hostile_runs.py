@@ -539,10 +539,12 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
         # Hydra's own flags: a TypeError traceback from instantiate
         ("ego.optimizer._partial_=0", "ego.optimizer._partial_"),
         ("+box.lr_schedule._convert_=yes", "box.lr_schedule._convert_"),
+        ("kalman ego.task=0", "ego.task"),  # a row without an ego stream: a TypeError before
     ],
 )
 def test_training_settings_are_checked_before_any_data(override, key, tmp_path):
-    cfg = compose_config("experiment=rnn_ae", *SMOKE, override)
+    row, _, override = override.rpartition(" ")  # "ROW override", or the override alone
+    cfg = compose_config(f"experiment={row or 'rnn_ae'}", *SMOKE, override)
     with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):
         check_config(cfg)
     with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):

@@ -298,6 +298,8 @@ def check_training_settings(cfg: DictConfig) -> None:
 
     for stream in ("ego", "box"):
         node = OmegaConf.select(cfg, f"{stream}.task")
+        if node is not None and not isinstance(node, DictConfig):  # ego.task=0: a TypeError
+            raise ConfigError(f"{stream}.task", f"{node!r}", "a task's config (_target_: ...)")
         if node is not None and "_target_" in node:
             given = {k: v for k, v in plain(node).items() if not str(k).startswith("_")}
             target = get_object(str(node._target_))
