@@ -279,7 +279,9 @@ def test_export_refuses_an_out_that_names_another_kind_of_file(
 
 def test_predict_and_export_command_lines(tmp_path, capsys):
     assert cli(["predict", "video=v.mp4", "k=three"]) == 2
-    assert "bad arguments" in capsys.readouterr().err
+    assert "bad arguments: k: Value 'three'" in capsys.readouterr().err  # which one: k
+    assert cli(["predict", "video_out=maybe"]) == 2
+    assert "bad arguments: video_out: " in capsys.readouterr().err
     assert cli(["predict", "ckpt=a", "video=v.mp4", "tracks=t.csv"]) == 2
     assert "missing required setting(s): imu" in capsys.readouterr().err
     assert cli(["export", "ckpt=/nowhere/x.ckpt", f"out={tmp_path / 'f.pt'}"]) == 1

@@ -86,8 +86,9 @@ def parse_settings(cls: type, argv: Sequence[str]) -> Any:
         if missing:
             raise ValueError(f"missing required setting(s): {', '.join(missing)}")
         return OmegaConf.to_object(merged)
-    except OmegaConfBaseException as err:
-        raise ValueError(str(err).splitlines()[0]) from err
+    except OmegaConfBaseException as err:  # its first line does not say which setting
+        key, first = getattr(err, "full_key", None), str(err).splitlines()[0]
+        raise ValueError(f"{key}: {first}" if key else first) from err
 
 
 def _text_as_written(hints: dict[str, Any], argv: Sequence[str]) -> tuple[list[str], dict]:
