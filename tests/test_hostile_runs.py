@@ -132,6 +132,8 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
         (("data.mirror=2",), "data.mirror: 2.0"),
         # Lightning's refusal once it sees the data: a traceback
         (("trainer.limit_test_batches=0.3",), "trainer: You requested to check 0.3"),
+        # an optional group: a misspelt dataset was ignored, and the model's own data scored
+        (("data=kiti",), "Could not find 'data/kiti'"),
     ],
 )
 def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):

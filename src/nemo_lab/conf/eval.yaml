@@ -16,7 +16,8 @@ defaults:
   - _self_
   - paths: default
   - trainer: cpu
-  - optional data: null    # omitted: the data the checkpoint was trained on
+  - data: null             # omitted: the data the checkpoint was trained on (not optional:
+                           # a data=NAME that names no config is refused, not ignored)
 
 task_name: eval
 ckpt: ???
