@@ -19,7 +19,7 @@ from nemo_lab.cli.main import main as cli
 from nemo_lab.core.cpus import available_cpus
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_directory, atomic_path, atomic_write_text
-from nemo_lab.core.outputs import writable_output
+from nemo_lab.core.outputs import guard_output, writable_output
 from nemo_lab.core.runfolder import RunFolder
 from nemo_lab.run.checkpoint import AtomicCheckpointIO
 from nemo_lab.run.train import run
@@ -157,6 +157,36 @@ def test_an_output_no_file_can_be_made_in_is_refused_before_any_work(folder):
         DataError, match=r"^/proc/nemo_lab_x: out: /proc (takes no new file|is not)"
     ):
         writable_output("/proc/nemo_lab_x", "out", folder=folder)
+
+
+@pytest.mark.parametrize("command", ["report", "predict", "export", "data synthetic"])
+def test_an_empty_out_is_refused_not_taken_as_the_current_folder(
+    tmp_path, monkeypatch, capsys, command
+):
+    """``out=`` (an unset shell variable): report had written into the current folder, data
+    synthetic had tried to rename it and left a stand-in folder behind."""
+    monkeypatch.chdir(tmp_path)
+    args = {
+        "report": ["runs=x"],
+        "predict": ["ckpt=c", "video=v", "tracks=t", "imu=i"],
+        "export": ["ckpt=c"],
+        "data synthetic": [],
+    }[command]
+    assert cli([*command.split(), *args, "out="]) == 1
+    assert "arguments: out: empty" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_folder_replaced_whole_may_not_be_the_current_one(tmp_path, monkeypatch):
+    """A dataset is written beside its folder and renamed over it: ``out=.`` had renamed the
+    shell's own folder away (EBUSY for a literal ".", a stale folder for its full path)."""
+    monkeypatch.chdir(tmp_path)
+    for out in (".", str(tmp_path), str(tmp_path.parent)):
+        with pytest.raises(DataError, match="is or holds the current folder"):
+            guard_output(out)
+    with atomic_directory("sub") as tmp:  # a relative path: resolved before its parent is used
+        (tmp / "file").write_text("x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sub"]
 
 
 def test_replacing_a_folder_never_deletes_a_sibling_named_like_its_backup(tmp_path):

@@ -283,7 +283,7 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     An existing folder at ``path`` is replaced only after the new one is complete; callers check
     with ``guard_output`` that it may be replaced.
     """
-    path = Path(path)
+    path = Path(path).expanduser().resolve()  # "." has no name and is its own parent
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
@@ -296,7 +296,11 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
             # The old folder moves to a name of its own (never one that may already exist: a
             # sibling of the user's must not be deleted), then goes once the new one is there.
             old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
-            os.replace(path, old)
+            try:
+                os.replace(path, old)
+            except OSError:  # a mount point, say: the empty stand-in goes with the new folder
+                old.rmdir()
+                raise
             os.replace(tmp, path)
             shutil.rmtree(old, ignore_errors=True)
         else:

@@ -14,11 +14,19 @@ from pathlib import Path
 from nemo_lab.core.errors import DataError
 
 
+def _refuse_empty(out: str | Path, key: str) -> None:
+    """``out=`` with nothing after it (an unset shell variable) is no path: it had written into
+    the current folder (``report``), or tried to rename it (``data synthetic``)."""
+    if not str(out).strip():
+        raise DataError("arguments", key, "empty", "a path (out=. for this folder)")
+
+
 def writable_output(out: str | Path, key: str, folder: bool) -> Path:
     """Refuse, before any work, an output that cannot be written: a ``folder`` to write into
     that is a file, a file that is a folder, or a path whose nearest existing ancestor is a file
     or a folder this user may not write in, and a file path written as a folder's
     (``out=exports/`` would otherwise make a file named ``exports``). Returns the resolved path."""
+    _refuse_empty(out, key)
     if not folder and str(out).endswith(("/", os.sep)):
         raise DataError(str(out), key, "ends in a slash, as a folder does", "a file path")
     target = Path(out).expanduser().resolve()
@@ -76,7 +84,10 @@ def guard_output(
     folder that is empty or, with ``replaceable``, one that function accepts (our own earlier
     output). Returns the resolved path.
     """
+    _refuse_empty(out, "out")
     target = Path(out).expanduser().resolve()
+    if Path.cwd().is_relative_to(target):  # replaced whole: the shell would stand in nothing
+        raise DataError(str(out), "out", "is or holds the current folder", "another folder")
     for given in inputs:
         source = Path(given).expanduser().resolve()
         relation = None
