@@ -298,7 +298,7 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
             old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
             try:
                 os.replace(path, old)
-            except OSError:  # a mount point, say: the empty stand-in goes with the new folder
+            except OSError:  # a mount point, say: the empty stand-in goes, and the new folder
                 old.rmdir()
                 raise
             os.replace(tmp, path)

@@ -18,7 +18,7 @@ def _refuse_empty(out: str | Path, key: str) -> None:
     """``out=`` with nothing after it (an unset shell variable) is no path: it had written into
     the current folder (``report``), or tried to rename it (``data synthetic``)."""
     if not str(out).strip():
-        raise DataError("arguments", key, "empty", "a path (out=. for this folder)")
+        raise DataError("arguments", key, "empty", "a path")
 
 
 def writable_output(out: str | Path, key: str, folder: bool) -> Path:
