@@ -130,6 +130,8 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
             continue
         seen[identity] = record.folder
         cfg = OmegaConf.create(record.config)
+        config_path = record.folder / CONFIG_FILE
+        check_fields(config_path, record.config, _STAGE_CONFIG)
         for name in ("ego",) if stage == "ego" else ("box", "joint"):
             logs = stage_logs(record.folder, name)
             monitors = EGO_MONITORS if name == "ego" else (stream_monitor("box"),)
@@ -146,17 +148,17 @@ def read_curves(runs: list[str], stage: str) -> list[Curve]:
                 if row.get(key):
                     values[epoch] = _number(where, row, key, float)
                     check_logged_score(where, key, stage_stream(name), values[epoch])
-            where = record.folder / CONFIG_FILE
-            check_fields(where, record.config, _STAGE_CONFIG)
             try:
                 folds = (cfg.data or {}).get("folds")
                 fold = None if not folds else folds.index
                 max_epochs = stage_epochs(cfg, stage_stream(name))
             except OmegaConfBaseException as err:
                 problem = str(err).splitlines()[0]
-                raise DataError(str(where), "config", problem, "a run's config") from None
+                raise DataError(str(config_path), "config", problem, "a run's config") from None
             if max_epochs < 1:
-                raise DataError(str(where), f"{stage_stream(name)}.epochs", f"{max_epochs}", ">= 1")
+                raise DataError(
+                    str(config_path), f"{stage_stream(name)}.epochs", f"{max_epochs}", ">= 1"
+                )
             curves.append(
                 Curve(
                     folder=record.folder,
