@@ -134,6 +134,11 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
         (("trainer.limit_test_batches=0.3",), "trainer: You requested to check 0.3"),
         # an optional group: a misspelt dataset was ignored, and the model's own data scored
         (("data=kiti",), "Could not find 'data/kiti'"),
+        # settings the data does not read were ignored: the model's own world scored
+        (("data.root=/tmp",), "data.root: set, but data=synthetic does not read it"),
+        (("data.kitti.dt=0.2",), "data.kitti.dt: set, but data=synthetic does not read it"),
+        (("data=kitti", "data.bad_tracks=drop"), "data.bad_tracks: set, but data=kitti"),
+        (("data=kitti", "data.split.seed=1"), "data.split.seed: set, but data.folds splits"),
     ],
 )
 def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):
@@ -552,6 +557,36 @@ def test_training_settings_are_checked_before_any_data(override, key, tmp_path):
     with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):
         run(cfg, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "says"),
+    [
+        # the world was generated and trained on, DIR never read
+        ("data.root=DIR", "data.root: set, but data=synthetic does not read it"),
+        ("data=kitti data.bad_tracks=drop", "data.bad_tracks: set, but data=kitti does not"),
+        ("data=folder data.root=DIR data.kitti.classes=[Car]", "data.kitti.classes: set"),
+        ("data=hevi data.root=DIR data.synthetic.videos=5", "data.synthetic.videos: set"),
+        # folds (KITTI's default) split the videos: the fractions, seed and held-out unread
+        ("data=kitti data.split.held_out=left", "data.split.held_out: set, but data.folds"),
+        ("data=kitti data.split.val_fraction=0.3", "data.split.val_fraction: set"),
+        ("data.sequences={train:[0],val:[1],test:[2]} data.split.seed=2", "data.split.seed: set"),
+    ],
+)
+def test_a_data_setting_nothing_reads_is_refused_not_ignored(overrides, says, tmp_path, capsys):
+    args = overrides.replace("DIR", str(tmp_path)).split()
+    out = tmp_path / "run"
+    assert cli(["train", "experiment=rnn_ae", *SMOKE, *args, f"hydra.run.dir={out}"]) == 1
+    assert f"config: {says}" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_setting_a_profile_gives_every_source_is_no_refusal(tmp_path):
+    """The smoke profile sizes the synthetic world whatever the data: not the user's doing."""
+    check_config(compose_config("experiment=rnn_ae", *SMOKE, "data=kitti"))
+    cfg = compose_config("experiment=rnn_ae", *SMOKE, f"data.root={tmp_path}")
+    with pytest.raises(ConfigError, match="data.root: set, but data=synthetic"):
+        run(cfg, tmp_path / "run")  # read by value, wherever a run starts
 
 
 @pytest.mark.parametrize(

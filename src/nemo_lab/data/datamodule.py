@@ -25,6 +25,7 @@ from nemo_lab.data.samplers import (
     scene_spans,
 )
 from nemo_lab.data.splits import SPLITS
+from nemo_lab.data.unread import check_settings_read
 from nemo_lab.data.windows import (
     BoxWindows,
     EgoWindows,
@@ -60,6 +61,7 @@ def check_data_values(cfg: DataConfig | DictConfig) -> None:
             raise ConfigError(f"data.{key}", "empty", "a folder (or leave it to the default)")
     if str(cfg.source) != "synthetic" and _folder_setting(cfg, "root") is None:
         raise ConfigError("data.root", "not given", f"data.root=DIR: the {cfg.source} data")
+    check_settings_read(cfg)
     cache = _folder_setting(cfg, "cache_dir")
     if cache is not None and Path(cache).expanduser().is_file():  # read-only caches serve
         raise DataError(cache, "data.cache_dir (paths.cache_dir)", "is a file", "a folder")

@@ -119,14 +119,23 @@ def _nothing(cfg: DataConfig) -> None:
 class Source:
     prepare: Callable[[DataConfig], None]
     read: Callable[[DataConfig], tuple[tuple[Recording, ...], dict]]
+    reads: frozenset[str]  # the data settings it reads of those not every source reads
 
 
 SOURCES: dict[str, Source] = {
-    "synthetic": Source(_prepare_synthetic, lambda c: _read_folder(c, synthetic_root(c))),
-    "folder": Source(_nothing, lambda c: _read_folder(c, Path(c.root))),
-    "kitti": Source(_nothing, _read_kitti),
-    "hevi": Source(_nothing, _read_hevi),
+    "synthetic": Source(
+        _prepare_synthetic,
+        lambda c: _read_folder(c, synthetic_root(c)),
+        frozenset({"synthetic", "bad_tracks"}),
+    ),
+    "folder": Source(
+        _nothing, lambda c: _read_folder(c, Path(c.root)), frozenset({"root", "bad_tracks"})
+    ),
+    "kitti": Source(_nothing, _read_kitti, frozenset({"root", "kitti"})),
+    "hevi": Source(_nothing, _read_hevi, frozenset({"root", "hevi", "bad_tracks"})),
 }
+# The data settings some sources read and others do not (every source reads the rest).
+SOURCE_SETTINGS = sorted(frozenset().union(*(s.reads for s in SOURCES.values())))
 
 
 def _source(cfg: DataConfig) -> Source:

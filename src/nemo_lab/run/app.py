@@ -30,7 +30,7 @@ from nemo_lab.core.files import read_text
 from nemo_lab.core.runfolder import CONFIG_DIR, METRICS_FILE, RUN_RECORD, foreign_entries
 from nemo_lab.core.signals import interruptible
 from nemo_lab.core.tables import check_yaml_text
-from nemo_lab.run.overrides import checkpoint_data_changes, normalise_overrides
+from nemo_lab.run.overrides import checkpoint_data_changes, given_data_keys, normalise_overrides
 from nemo_lab.run.schema import EvalConfig, TrainConfig, register_configs
 from nemo_lab.run.sweep import interrupted_summary, record_failure
 
@@ -102,9 +102,11 @@ def run_job(job, cfg: DictConfig) -> float | None:
 
 
 def _train_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> float | None:
+    from nemo_lab.data.unread import check_settings_read
     from nemo_lab.run.train import format_metrics, run
 
     hc = HydraConfig.get()
+    check_settings_read(cfg.data, given_data_keys(list(hc.overrides.task)))
     shared = None
     if hc.mode == RunMode.MULTIRUN and cfg.reuse_stages:
         shared = Path(cfg.paths.stage_dir or Path(hc.sweep.dir) / SHARED_STAGES)
@@ -189,7 +191,7 @@ def _eval_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> None
     from nemo_lab.run.eval import evaluate
     from nemo_lab.run.train import format_metrics
 
-    payload = evaluate(cfg, output_dir)
+    payload = evaluate(cfg, output_dir, given_data_keys(list(HydraConfig.get().overrides.task)))
     scored = payload["evaluated"]
     streams = " and ".join(s for s in ("ego", "box") if s in payload)
     prior = f", {scored['prior']} ego prior" if scored.get("prior") else ""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ from nemo_lab.core.runfolder import (
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.splits import SPLITS
+from nemo_lab.data.unread import check_settings_read
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes, lightning_settings
@@ -46,8 +48,11 @@ from nemo_lab.run.eval_data import (
 log = logging.getLogger(__name__)
 
 
-def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
-    """Score the checkpoint on ``cfg.split``; write and return the ``metrics.json`` payload."""
+def evaluate(
+    cfg: DictConfig, output_dir: str | Path, given_data: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Score the checkpoint on ``cfg.split``; write and return the ``metrics.json`` payload.
+    ``given_data``: the ``data`` keys the command line sets (each must be read by the data)."""
     started = time.perf_counter()
     if OmegaConf.is_missing(cfg, "ckpt") or not str(cfg.ckpt).strip():
         raise ConfigError("ckpt", "not given", "ckpt=RUN_FOLDER or ckpt=FILE.ckpt")
@@ -65,12 +70,12 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
     check_trainer(cfg.trainer)
     folder = RunFolder(output_dir)
     if is_ddp_worker():  # the rank-0 process owns the folder and writes the results
-        return _evaluate(cfg, folder, started)
+        return _evaluate(cfg, folder, started, given_data)
     folder.lock()
     try:
         refuse_taken(folder.path, evaluation=True)
         try:
-            return _evaluate(cfg, folder, started)
+            return _evaluate(cfg, folder, started, given_data)
         except BaseException:
             folder.discard()  # the folder was new: an evaluation leaves its metrics or nothing
             raise
@@ -78,7 +83,9 @@ def evaluate(cfg: DictConfig, output_dir: str | Path) -> dict[str, Any]:
         folder.release()
 
 
-def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, Any]:
+def _evaluate(
+    cfg: DictConfig, folder: RunFolder, started: float, given_data: Sequence[str]
+) -> dict[str, Any]:
     """``evaluate`` in its claimed, new folder."""
     import lightning as L
 
@@ -86,6 +93,7 @@ def _evaluate(cfg: DictConfig, folder: RunFolder, started: float) -> dict[str, A
     checkpoint_file = str(final_checkpoint(cfg.ckpt))  # the file read: every message names it
     trained_data = stored_data_config(meta, checkpoint_file)
     data_cfg = data_config(cfg, trained_data, checkpoint_file)
+    check_settings_read(data_cfg, given_data)
     if data_cfg.split.test_all and cfg.split != "test":
         raise ConfigError(
             "split", f"{cfg.split} with data.split.test_all", "test: every video is the test split"

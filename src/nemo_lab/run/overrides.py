@@ -110,3 +110,19 @@ def keep_string_text(argv: list[str], schema: type) -> list[str]:
             continue
         out.append(_rewritten(arg, override))
     return out
+
+
+def given_data_keys(overrides: list[str]) -> list[str]:
+    """The keys under ``data`` that ``overrides`` (Hydra's, as a job records them) set:
+    ``data.KEY=VALUE`` and eval's ``+data_changes.KEY=VALUE``, each as ``KEY``."""
+    parser = OverridesParser.create()
+    keys = []
+    for arg in overrides:
+        try:
+            override = parser.parse_override(arg)
+        except HydraException:
+            continue  # Hydra composed the config from it, so it read it; nothing of data
+        head, _, rest = override.key_or_group.partition(".")
+        if head in ("data", "data_changes") and rest and not override.is_delete():
+            keys.append(rest)
+    return keys
