@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+from omegaconf import OmegaConf
 
 from nemo_lab.core.runfolder import CONFIG_DIR
 from nemo_lab.report.cli import report
@@ -117,3 +118,13 @@ def test_smoke_sweep_of_every_experiment_then_the_report(tmp_path):
     for table in (1, 2):
         md = (tmp_path / "report" / f"results_table{table}.md").read_text()
         assert "FAILED" not in md and "MISSING" not in md
+    # a box stream's `flow` says what it read (a baseline reads none, where the data has it):
+    # baselines had recorded true in training and false in `eval`; the data line is the data's
+    for metrics_file in sweep.rglob("metrics.json"):
+        payload = json.loads(metrics_file.read_text())
+        config = OmegaConf.load(metrics_file.parent / ".hydra" / "config.yaml")
+        assert payload["data"]["has_flow"] is True
+        if payload.get("box") is not None:
+            assert payload["box"]["flow"] is (config.box.stream == "rnn"), metrics_file
+    data_lines = [line for line in md.splitlines() if line.startswith("- data: ")]
+    assert len(data_lines) == 1 and data_lines[0].endswith(", flow")

@@ -585,7 +585,7 @@ def test_a_setting_a_profile_gives_every_source_is_no_refusal(tmp_path):
     """The smoke profile sizes the synthetic world whatever the data: not the user's doing."""
     check_config(compose_config("experiment=rnn_ae", *SMOKE, "data=kitti"))
     cfg = compose_config("experiment=rnn_ae", *SMOKE, f"data.root={tmp_path}")
-    with pytest.raises(ConfigError, match="data.root: set, but data=synthetic"):
+    with pytest.raises(ConfigError, match=r"data\.root: set, but data=synthetic"):
         run(cfg, tmp_path / "run")  # read by value, wherever a run starts
 
 

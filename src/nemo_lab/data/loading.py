@@ -247,11 +247,12 @@ def load_data(cfg: DataConfig | DictConfig) -> LoadedData:
     description["splits"] = {k: [recordings[i].video_id for i in v] for k, v in splits.items()}
     description.setdefault("videos", len(recordings))
     description.setdefault("tracks", sum(len(r.tracks) for r in recordings))
+    description["has_flow"] = all_have_flow(recordings)
     return LoadedData(
         recordings,
         splits,
         tuple(recordings[0].image_size),
         float(recordings[0].dt),
-        all_have_flow(recordings),
+        description["has_flow"],
         description,
     )

@@ -138,6 +138,12 @@ class BoxTask(TrainingPriors, ForecastTask):
         return self.box.kind == "network"
 
     @property
+    def reads_flow(self) -> bool:
+        """Whether the box net reads ROI-pooled flow (built with a flow encoder: a baseline
+        never does, whatever ``box.flow`` says)."""
+        return bool(getattr(self.box, "flow_dim", 0))
+
+    @property
     def trains(self) -> bool:
         """A learned stream with an optimizer (a baseline row ignores the optimizer settings a
         profile gives the learned rows, e.g. ``profile=kitti``'s learning rate)."""

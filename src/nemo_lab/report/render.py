@@ -198,6 +198,8 @@ def _data(run) -> str:
     generator = data.get("generator") or {}
     if "seed" in generator:
         parts.append(f"generator seed {generator['seed']}")
+    # whether the data has flow (runs before it was recorded: whether their box stream read it)
+    has_flow = data.get("has_flow", (run.payload.get("box") or {}).get("flow"))
     if run.payload.get("box") is not None:
-        parts.append("flow" if run.payload["box"].get("flow") else "no flow")
+        parts.append("flow" if has_flow else "no flow")
     return ", ".join(parts)

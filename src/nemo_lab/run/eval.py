@@ -124,7 +124,7 @@ def _evaluate(
         torch.set_num_threads(cfg.threads)
     kind = task.stream
     odometry = meta["odometry"] if (kind == "ego" or task.ego is not None) else None
-    use_flow = kind == "box" and bool(getattr(task.box, "flow_dim", 0))
+    use_flow = kind == "box" and task.reads_flow
     dm = WindowDataModule(
         data_cfg, kind, odometry, use_flow, modes=eval_modes(task.k), test_split=cfg.split
     )
@@ -223,7 +223,7 @@ def _score(trainer: Any, task: Any, dm: WindowDataModule, seed: int) -> tuple[di
     results = task.test_results()
     results["per_video"] = task.per_video()
     if task.stream == "box":
-        results["flow"] = dm.use_flow
+        results["flow"] = task.reads_flow
     return results, task.test_curve_results()
 
 

@@ -159,7 +159,7 @@ def interface(ckpt: str | Path) -> str:
     t_obs, t_pred = int(meta["t_obs"]), int(task.box.t_pred)
     width, height = (int(v) for v in task.box.image_scale[:2])
     dt = float(meta["dt"])
-    flow = "used" if task.box.flow_dim else "not used by this row (any values)"
+    flow = "used" if task.reads_flow else "not used by this row (any values)"
     ego = "used" if task.ego is not None else "not used by this row (any values)"
     return "\n".join(
         [

@@ -160,7 +160,7 @@ def predict(
     rec = recording_from_tables(
         name_from_path(video, "video"), tracks, imu, size, 1.0 / rate, frame_offset
     )
-    use_flow = bool(getattr(task.box, "flow_dim", 0))
+    use_flow = task.reads_flow
     if use_flow:
         # 0 is a value (FlowConfig refuses it), not "unset": None is the automatic scale
         downscale = flow_downscale if flow_downscale is not None else flow_resolution(task, size[0])

@@ -185,7 +185,7 @@ def test(ctx: RunContext, stream: str) -> None:
         trainer.test(task, datamodule=dm, verbose=False)
     results = task.test_results()
     if stream == "box":
-        results["flow"] = dm.use_flow
+        results["flow"] = task.reads_flow
     results["per_video"] = task.per_video()
     ctx.results[stream] = results
     ctx.curves[stream] = task.test_curve_results()
