@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from functools import cache
-from typing import Any
+from typing import Any, NoReturn
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -51,7 +51,7 @@ def _readers(key: str) -> str:
     return " or ".join(names)
 
 
-def _refuse(key: str, why: str, expected: str) -> None:
+def _refuse(key: str, why: str, expected: str) -> NoReturn:
     raise ConfigError(f"data.{key}", f"set, but {why}: it would be ignored", expected)
 
 
