@@ -139,6 +139,8 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
         (("data.kitti.dt=0.2",), "data.kitti.dt: set, but data=synthetic does not read it"),
         (("data=kitti", "data.bad_tracks=drop"), "data.bad_tracks: set, but data=kitti"),
         (("data=kitti", "data.split.seed=1"), "data.split.seed: set, but data.folds splits"),
+        # RNN-P (IMU)'s modes are one forecast: recorded in metrics.json, and nothing changed
+        (("predictive_first=true",), "predictive_first: True for a row whose K modes are one"),
     ],
 )
 def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):

@@ -117,6 +117,12 @@ def _evaluate(
         except ValueError as err:
             raise ConfigError("draws", f"{cfg.draws}: {err}", "an MC-dropout row") from None
     if cfg.predictive_first is not None:
+        if not task.modes_differ:  # mode 0 is every mode: recorded, and nothing changed
+            raise ConfigError(
+                "predictive_first",
+                f"{cfg.predictive_first} for a row whose K modes are one forecast",
+                "a row whose modes differ (sampled, MC dropout, a mixture, sampled ego priors)",
+            )
         task.predictive_first = bool(cfg.predictive_first)
     if not is_ddp_worker():
         atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
