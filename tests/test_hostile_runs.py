@@ -22,9 +22,11 @@ from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.provenance import source_digest
 from nemo_lab.core.runfolder import RunFolder
+from nemo_lab.data.unread import check_settings_read
 from nemo_lab.report.cli import report
 from nemo_lab.run.checkpoint import load_task, read_checkpoint
 from nemo_lab.run.checks import check_config
+from nemo_lab.run.overrides import given_data_keys
 from nemo_lab.run.train import run
 from tests.cli import run_nemo_lab
 from tests.conftest import compose_config
@@ -583,12 +585,22 @@ def test_a_data_setting_nothing_reads_is_refused_not_ignored(overrides, says, tm
     assert not out.exists()
 
 
-def test_a_setting_a_profile_gives_every_source_is_no_refusal(tmp_path):
-    """The smoke profile sizes the synthetic world whatever the data: not the user's doing."""
-    check_config(compose_config("experiment=rnn_ae", *SMOKE, "data=kitti"))
+def test_a_setting_a_profile_gives_every_source_is_no_refusal():
+    """The smoke profile sizes the synthetic world whatever the data: not the user's doing;
+    only a ``data.synthetic.*`` the command line gives is refused off the world."""
+    args = ["experiment=rnn_ae", *SMOKE, "data=kitti"]
+    cfg = compose_config(*args)
+    check_config(cfg)
+    check_settings_read(cfg.data, given_data_keys(args))
+    with pytest.raises(ConfigError, match=r"data\.synthetic\.videos: set, but data=kitti"):
+        check_settings_read(cfg.data, given_data_keys([*args, "data.synthetic.videos=12"]))
+
+
+def test_a_data_setting_nothing_reads_is_refused_by_value_wherever_a_run_starts(tmp_path):
     cfg = compose_config("experiment=rnn_ae", *SMOKE, f"data.root={tmp_path}")
     with pytest.raises(ConfigError, match=r"data\.root: set, but data=synthetic"):
-        run(cfg, tmp_path / "run")  # read by value, wherever a run starts
+        run(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize(
