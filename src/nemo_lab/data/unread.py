@@ -18,7 +18,7 @@ from nemo_lab.data.config import DataConfig
 from nemo_lab.data.loading import SOURCE_SETTINGS, SOURCES
 
 SPLIT_FRACTIONS = ("val_fraction", "test_fraction", "seed", "held_out")  # data.split's own rule
-CHECKED_BY_VALUE = ("root", "bad_tracks", "kitti", "hevi")  # no profile sets them for all
+GIVEN_ONLY = ("synthetic",)  # a profile sets it for every source: refused only when given
 
 
 @cache
@@ -57,8 +57,8 @@ def _refuse(key: str, why: str, expected: str) -> NoReturn:
 
 def check_settings_read(cfg: DataConfig | DictConfig, given: Iterable[str] = ()) -> None:
     """Refuse a data setting the source or the split rule in force does not read: set to
-    other than its default (``root``, ``bad_tracks``, ``kitti``, ``hevi``, ``split.*``), or
-    given at all in ``given`` (the dotted keys under ``data.`` a command line sets)."""
+    other than its default (all but ``GIVEN_ONLY``), or given at all in ``given`` (the dotted
+    keys under ``data.`` a command line sets)."""
     node = cfg if isinstance(cfg, DictConfig) else OmegaConf.structured(cfg)
     source = str(node.source)
     if source not in SOURCES:
@@ -69,7 +69,7 @@ def check_settings_read(cfg: DataConfig | DictConfig, given: Iterable[str] = ())
         if key in reads:
             continue
         named = [g for g in given if g.split(".")[0] == key]
-        if named or (key in CHECKED_BY_VALUE and _plain(node, key) != _plain(_defaults(), key)):
+        if named or (key not in GIVEN_ONLY and _plain(node, key) != _plain(_defaults(), key)):
             why = f"data={source} does not read it"
             _refuse((named or [key])[0], why, f"unset, or {_readers(key)}")
     rule = _split_rule(node)

@@ -101,12 +101,17 @@ def run_job(job, cfg: DictConfig) -> float | None:
         raise
 
 
+def _given_data() -> list[str]:
+    """The ``data`` keys this job's command line sets (each must be read by its data)."""
+    return given_data_keys(list(HydraConfig.get().overrides.task))
+
+
 def _train_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> float | None:
     from nemo_lab.data.unread import check_settings_read
     from nemo_lab.run.train import format_metrics, run
 
     hc = HydraConfig.get()
-    check_settings_read(cfg.data, given_data_keys(list(hc.overrides.task)))
+    check_settings_read(cfg.data, _given_data())
     shared = None
     if hc.mode == RunMode.MULTIRUN and cfg.reuse_stages:
         shared = Path(cfg.paths.stage_dir or Path(hc.sweep.dir) / SHARED_STAGES)
@@ -191,7 +196,7 @@ def _eval_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> None
     from nemo_lab.run.eval import evaluate
     from nemo_lab.run.train import format_metrics
 
-    payload = evaluate(cfg, output_dir, given_data_keys(list(HydraConfig.get().overrides.task)))
+    payload = evaluate(cfg, output_dir, _given_data())
     scored = payload["evaluated"]
     streams = " and ".join(s for s in ("ego", "box") if s in payload)
     prior = f", {scored['prior']} ego prior" if scored.get("prior") else ""
