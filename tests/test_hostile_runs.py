@@ -22,7 +22,7 @@ from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.provenance import source_digest
 from nemo_lab.core.runfolder import RunFolder
-from nemo_lab.data.unread import check_settings_read
+from nemo_lab.data.unread import check_given_read
 from nemo_lab.report.cli import report
 from nemo_lab.run.checkpoint import load_task, read_checkpoint
 from nemo_lab.run.checks import check_config
@@ -591,9 +591,9 @@ def test_a_setting_a_profile_gives_every_source_is_no_refusal():
     args = ["experiment=rnn_ae", *SMOKE, "data=kitti"]
     cfg = compose_config(*args)
     check_config(cfg)
-    check_settings_read(cfg.data, given_data_keys(args))
+    check_given_read(cfg.data, given_data_keys(args))
     with pytest.raises(ConfigError, match=r"data\.synthetic\.videos: set, but data=kitti"):
-        check_settings_read(cfg.data, given_data_keys([*args, "data.synthetic.videos=12"]))
+        check_given_read(cfg.data, given_data_keys([*args, "data.synthetic.videos=12"]))
 
 
 def test_a_data_setting_nothing_reads_is_refused_by_value_wherever_a_run_starts(tmp_path):

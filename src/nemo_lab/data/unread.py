@@ -51,32 +51,50 @@ def _readers(key: str) -> str:
     return " or ".join(names)
 
 
-def _refuse(key: str, why: str, expected: str) -> NoReturn:
-    raise ConfigError(f"data.{key}", f"set, but {why}: it would be ignored", expected)
+def _node(cfg: DataConfig | DictConfig) -> DictConfig:
+    return cfg if isinstance(cfg, DictConfig) else OmegaConf.structured(cfg)
 
 
-def check_settings_read(cfg: DataConfig | DictConfig, given: Iterable[str] = ()) -> None:
-    """Refuse a data setting the source or the split rule in force does not read: set to
-    other than its default (all but ``GIVEN_ONLY``), or given at all in ``given`` (the dotted
-    keys under ``data.`` a command line sets)."""
-    node = cfg if isinstance(cfg, DictConfig) else OmegaConf.structured(cfg)
+def _refuse_unread_source_setting(source: str, key: str, named: str) -> NoReturn:
+    """``named`` (``key`` or a key under it) is set, and ``data={source}`` does not read ``key``."""
+    why = f"set, but data={source} does not read it: it would be ignored"
+    raise ConfigError(f"data.{named}", why, f"unset, or {_readers(key)}")
+
+
+def _refuse_unread_split_setting(rule: str, key: str) -> NoReturn:
+    other = "" if rule == "data.split.test_all" else f", or {rule}=null to split by data.split"
+    why = f"set, but {rule} splits the videos: it would be ignored"
+    raise ConfigError(f"data.split.{key}", why, f"unset{other}")
+
+
+def check_settings_read(cfg: DataConfig | DictConfig) -> None:
+    """Refuse a data setting the source or the split rule in force does not read, set to
+    other than its default (all but ``GIVEN_ONLY``, which ``check_given_read`` covers)."""
+    node = _node(cfg)
     source = str(node.source)
     if source not in SOURCES:
         return  # named where the source is read
-    reads = SOURCES[source].reads
-    given = list(given)
     for key in SOURCE_SETTINGS:
-        if key in reads:
-            continue
-        named = [g for g in given if g.split(".")[0] == key]
-        if named or (key not in GIVEN_ONLY and _plain(node, key) != _plain(_defaults(), key)):
-            why = f"data={source} does not read it"
-            _refuse((named or [key])[0], why, f"unset, or {_readers(key)}")
+        unread = key not in SOURCES[source].reads and key not in GIVEN_ONLY
+        if unread and _plain(node, key) != _plain(_defaults(), key):
+            _refuse_unread_source_setting(source, key, key)
     rule = _split_rule(node)
-    if rule is None:
+    for key in SPLIT_FRACTIONS if rule else ():
+        if _plain(node.split, key) != _plain(_defaults().split, key):
+            _refuse_unread_split_setting(rule, key)
+
+
+def check_given_read(cfg: DataConfig | DictConfig, given: Iterable[str]) -> None:
+    """Refuse a key under ``data.`` that a command line sets (``given``, dotted) and that the
+    source or the split rule in force does not read, whatever its value."""
+    node = _node(cfg)
+    source = str(node.source)
+    if source not in SOURCES:
         return
-    other = "" if rule == "data.split.test_all" else f", or {rule}=null to split by data.split"
-    for key in SPLIT_FRACTIONS:
-        differs = _plain(node.split, key) != _plain(_defaults().split, key)
-        if differs or f"split.{key}" in given:
-            _refuse(f"split.{key}", f"{rule} splits the videos", f"unset{other}")
+    rule = _split_rule(node)
+    for named in given:
+        head, _, rest = named.partition(".")
+        if head in SOURCE_SETTINGS and head not in SOURCES[source].reads:
+            _refuse_unread_source_setting(source, head, named)
+        if rule and head == "split" and rest in SPLIT_FRACTIONS:
+            _refuse_unread_split_setting(rule, rest)

@@ -107,11 +107,11 @@ def _given_data() -> list[str]:
 
 
 def _train_job(cfg: DictConfig, output_dir: Path, experiment: str | None) -> float | None:
-    from nemo_lab.data.unread import check_settings_read
+    from nemo_lab.data.unread import check_given_read
     from nemo_lab.run.train import format_metrics, run
 
     hc = HydraConfig.get()
-    check_settings_read(cfg.data, _given_data())
+    check_given_read(cfg.data, _given_data())
     shared = None
     if hc.mode == RunMode.MULTIRUN and cfg.reuse_stages:
         shared = Path(cfg.paths.stage_dir or Path(hc.sweep.dir) / SHARED_STAGES)

@@ -32,7 +32,7 @@ from nemo_lab.core.runfolder import (
 from nemo_lab.core.seeding import check_seed, seed_for
 from nemo_lab.data.datamodule import WindowDataModule
 from nemo_lab.data.splits import SPLITS
-from nemo_lab.data.unread import check_settings_read
+from nemo_lab.data.unread import check_given_read
 from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes, lightning_settings
@@ -93,7 +93,7 @@ def _evaluate(
     checkpoint_file = str(final_checkpoint(cfg.ckpt))  # the file read: every message names it
     trained_data = stored_data_config(meta, checkpoint_file)
     data_cfg = data_config(cfg, trained_data, checkpoint_file)
-    check_settings_read(data_cfg, given_data)
+    check_given_read(data_cfg, given_data)  # its values: where its windows are cut
     if data_cfg.split.test_all and cfg.split != "test":
         raise ConfigError(
             "split", f"{cfg.split} with data.split.test_all", "test: every video is the test split"
