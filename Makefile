@@ -6,7 +6,7 @@ ARGS ?=
 SEEDS ?= 0,1,2,3,4
 # KITTI: every row on each sequence fold (test on the fold, validate on the next, train on the
 # rest); one seed a fold: `make table-kitti` took 41.4 min on 2 cores at 3bb4c7d, alone on the
-# machine (55.6 at 6bfa8f3; KITTI_FOLDS=0,1 halves it). `make tables` (5 seeds): 68.3 min at 57fb569.
+# machine (55.6 at 6bfa8f3; KITTI_FOLDS=0,1 halves it). `make tables` (5 seeds): 63.0 min at cdd54cc.
 KITTI_FOLDS ?= 0,1,2,3
 KITTI_SEEDS ?= 0
 # The rows of the tables (one list: src/nemo_lab/report/paper.py), in the order a sweep launches
