@@ -22,13 +22,13 @@ from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import read_json
 from nemo_lab.core.tables import check_yaml_text, csv_rows, read_yaml
+from nemo_lab.data.frames import frame_files, read_frames
 from nemo_lab.data.sources.arrays import load_npz
 from nemo_lab.data.sources.kitti import KittiConfig, read_kitti
 from nemo_lab.data.sources.kitti_motion import read_pose_file
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.store import read_dataset, write_dataset
 from nemo_lab.data.sources.tables import read_imu_csv, read_tracks_csv
-from nemo_lab.data.video import frame_files, read_frames
 from tests.cli import run_nemo_lab
 from tests.kitti_fixtures import write_derived, write_official, write_pose_lines
 

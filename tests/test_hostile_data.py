@@ -516,7 +516,47 @@ def test_a_tracks_csv_of_normalised_boxes_is_refused_naming_the_track(tmp_path):
     tracks.write_text("frame,track_id,x1,y1,x2,y2\n" + "\n".join(rows) + "\n")
     imu.write_text("frame_id,speed_mps,yaw_rate_rps\n" + "".join(f"{f},5,0\n" for f in range(12)))
     with pytest.raises(DataError, match=r"track 7: bbox: every box of track 7 lies within"):
-        recording_from_tables("v", tracks, imu, (1920, 1200), 0.1)
+        recording_from_tables("v", tracks, imu, (1920, 1200), 0.1, 12)
+
+
+@pytest.mark.parametrize(
+    ("imu_frames", "track_frames", "offset", "says"),
+    [
+        (range(120), range(12), 0, r"imu\.csv: frame_id: frame 119, but the video has 12 frames"),
+        (range(12), range(3, 15), 0, r"tracks\.csv: frame: frame 14, but the video has 12 frames"),
+        (range(12), range(2, 14), 1, r"tracks\.csv: frame: frame 13 \(the video's 12\), but"),
+    ],
+    ids=["imu numbered by its 100 Hz samples", "tracks past the end", "1-based tracks"],
+)
+def test_tables_naming_frames_the_video_does_not_have_are_refused(
+    tmp_path, imu_frames, track_frames, offset, says
+):
+    """An IMU log at 100 Hz numbered by its own samples, beside a 10 Hz video of 12 frames, had
+    given frame f the odometry of time f / 100 s without a word; tracks past the video's end
+    had been forecast from frames no one saw."""
+    tracks, imu = tmp_path / "tracks.csv", tmp_path / "imu.csv"
+    rows = [f"{f},7,{100 + f},200,{180 + f},260" for f in track_frames]
+    tracks.write_text("frame,track_id,x1,y1,x2,y2\n" + "\n".join(rows) + "\n")
+    imu.write_text("frame_id,speed_mps,yaw_rate_rps\n" + "".join(f"{f},5,0\n" for f in imu_frames))
+    with pytest.raises(DataError, match=says):
+        recording_from_tables("v", tracks, imu, (1920, 1200), 0.1, 12, offset)
+
+
+def test_an_imu_log_shorter_than_the_video_is_read_and_said(tmp_path, caplog):
+    """A log that stops early and a 5 Hz log numbered by its samples beside a 10 Hz video look
+    alike (rows 0..5 of 12 frames); the first is right, so it is read, and the second named."""
+    tracks, imu = tmp_path / "tracks.csv", tmp_path / "imu.csv"
+    rows = [f"{f},7,{100 + f},200,{180 + f},260" for f in range(6)]
+    tracks.write_text("frame,track_id,x1,y1,x2,y2\n" + "\n".join(rows) + "\n")
+    imu.write_text("frame_id,speed_mps,yaw_rate_rps\n" + "".join(f"{f},5,0\n" for f in range(6)))
+    with caplog.at_level("WARNING", logger="nemo_lab.data.sources.tables"):
+        rec = recording_from_tables("v", tracks, imu, (1920, 1200), 0.1, 12)
+    assert rec.frame_ids.tolist() == list(range(6))
+    assert "imu.csv: rows for 6 of the video's 12 frames" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="nemo_lab.data.sources.tables"):
+        recording_from_tables("v", tracks, imu, (1920, 1200), 0.1, 6)
+    assert not caplog.text
 
 
 def test_tracks_csv_keeps_the_input_track_ids_and_imu_needs_increasing_frames(tmp_path):
@@ -761,7 +801,7 @@ def test_a_frame_rate_is_given_or_declared_never_guessed(tmp_path, capsys, caplo
         assert says in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
     args = [f"{k}={video[k]}" for k in ("video", "tracks", "imu")]
-    with caplog.at_level("WARNING", logger="nemo_lab.data.video"):
+    with caplog.at_level("WARNING", logger="nemo_lab.data.frames"):
         assert cli(["data", "from-video", *args, f"out={tmp_path / 'out'}", "fps=12"]) == 0
     assert "fps=12.0 taken, the file declares 10.0" in caplog.text
 

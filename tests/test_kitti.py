@@ -77,14 +77,17 @@ def test_official_layout_with_images_gets_cached_flow_and_trains(tmp_path, monke
     again = read_kitti(root, KittiConfig(), cache_dir=cache)
     np.testing.assert_array_equal(again[0].tracks[0].flow, flow)
     monkeypatch.undo()
-    computed = []  # an edit of the code that computes the flow computes it again
-    monkeypatch.setattr(kitti_flow, "source_digest", lambda *files: "edited flow code")
+    computed, keyed = [], []  # an edit of the code that computes the flow computes it again
+    monkeypatch.setattr(
+        kitti_flow, "source_digest", lambda *files: keyed.extend(files) or "edited flow code"
+    )
     real = kitti_flow.track_flow
     monkeypatch.setattr(
         kitti_flow, "track_flow", lambda *a, **k: computed.append(1) or real(*a, **k)
     )
     recomputed = read_kitti(root, KittiConfig(), cache_dir=cache, sequences=[0])
     assert computed
+    assert {p.name for p in keyed} == {"kitti_flow.py", "frames.py", "video.py"}  # reading too
     np.testing.assert_array_equal(recomputed[0].tracks[0].flow, flow)
     monkeypatch.undo()
     cfg = compose_config(

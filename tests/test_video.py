@@ -13,6 +13,7 @@ import torch
 
 from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError, UserError
+from nemo_lab.data.frames import count_frames, read_frames
 from nemo_lab.data.sources.store import read_dataset
 from nemo_lab.data.synthetic.config import WorldConfig
 from nemo_lab.data.synthetic.demo import write_video_inputs
@@ -133,12 +134,19 @@ def video_inputs(tmp_path_factory):
     return write_video_inputs(VIDEO_WORLD, 0, tmp_path_factory.mktemp("video"), 0.25)
 
 
-def test_flow_converter_builds_a_valid_dataset(video_inputs, tmp_path):
+def test_flow_converter_builds_a_valid_dataset(video_inputs, tmp_path, capsys):
     out = tmp_path / "ds"
     args = [f"{k}={video_inputs[k]}" for k in ("video", "tracks", "imu")]
     assert cli(["data", "from-video", *args, f"out={out}"]) == 0
     dataset = read_dataset(out)
     assert dataset.has_flow and dataset.recordings[0].image_size == (480, 300)
+    header, *rows = video_inputs["imu"].read_text().splitlines()
+    late = tmp_path / "late_imu.csv"  # one row more than the video has frames
+    late.write_text("\n".join([header, *rows, f"{len(rows)},5,0"]) + "\n")
+    video, tracks = (f"{k}={video_inputs[k]}" for k in ("video", "tracks"))
+    assert cli(["data", "from-video", video, tracks, f"imu={late}", f"out={tmp_path / 'x'}"]) == 1
+    assert f"late_imu.csv: frame_id: frame {len(rows)}, but" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
 
 
 def test_predict_end_to_end_on_a_rendered_video(trained_run, video_inputs, tmp_path):
@@ -198,10 +206,26 @@ def test_a_one_based_tracks_file_read_with_its_offset_gives_the_same_forecasts(
 
 
 def test_predict_names_mismatched_frames(trained_run, video_inputs, tmp_path):
+    header, *rows = video_inputs["imu"].read_text().splitlines()
     imu = tmp_path / "short_imu.csv"
-    imu.write_text("\n".join(video_inputs["imu"].read_text().splitlines()[:20]) + "\n")
+    imu.write_text("\n".join([header, *rows[:20]]) + "\n")
     with pytest.raises(DataError, match="no ego odometry for"):
         _predict(trained_run, {**video_inputs, "imu": imu}, tmp_path)
+    # a 100 Hz log numbered by its samples: it covers every frame the tracks name, and runs
+    # ten times past the video's end
+    fast = tmp_path / "fast_imu.csv"
+    samples = [
+        f"{n},{row.split(',', 1)[1]}" for n, row in enumerate(r for r in rows for _ in range(10))
+    ]
+    fast.write_text("\n".join([header, *samples]) + "\n")
+    with pytest.raises(DataError, match=rf"fast_imu\.csv: frame_id: .* video has {len(rows)} fr"):
+        _predict(trained_run, {**video_inputs, "imu": fast}, tmp_path)
+
+
+def test_count_frames_is_what_read_frames_yields(video_inputs, tmp_path):
+    as_frames = write_video_inputs(VIDEO_WORLD, 0, tmp_path / "in", 0.25, as_frames=True)["video"]
+    for source in (video_inputs["video"], as_frames):
+        assert count_frames(source) == sum(1 for _ in read_frames(source)) > 50
 
 
 @pytest.mark.parametrize("fmt", ["torchscript", "onnx"])

@@ -7,9 +7,10 @@ from pathlib import Path
 
 from nemo_lab.core.files import name_from_path
 from nemo_lab.core.outputs import guard_output
+from nemo_lab.data.frames import count_frames, frame_rate, read_frames
 from nemo_lab.data.sources.store import is_dataset, write_dataset
 from nemo_lab.data.sources.tables import recording_from_tables
-from nemo_lab.data.video import DenseFlow, FlowConfig, frame_rate, read_frames, track_flow
+from nemo_lab.data.video import DenseFlow, FlowConfig, track_flow
 
 
 def dataset_from_video(
@@ -29,7 +30,13 @@ def dataset_from_video(
     height, width = first.shape[:2]
     rate = frame_rate(video, fps)
     rec = recording_from_tables(
-        name_from_path(video, "video"), tracks, imu, (width, height), 1.0 / rate, frame_offset
+        name_from_path(video, "video"),
+        tracks,
+        imu,
+        (width, height),
+        1.0 / rate,
+        count_frames(video),
+        frame_offset,
     )
     flows = track_flow(read_frames(video), list(rec.tracks), DenseFlow(flow), progress=progress)
     return write_dataset(

@@ -28,10 +28,11 @@ from nemo_lab.core.outputs import writable_output
 from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import agents_per_batch, box_batch
+from nemo_lab.data.frames import count_frames, frame_rate, read_frames
 from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.data.samplers import SceneBatches
 from nemo_lab.data.sources.tables import recording_from_tables
-from nemo_lab.data.video import DenseFlow, FlowConfig, frame_rate, read_frames, track_flow
+from nemo_lab.data.video import DenseFlow, FlowConfig, track_flow
 from nemo_lab.data.windows import BoxWindows, WindowSpec, cut_box_windows
 from nemo_lab.lit.box_task import BoxTask
 from nemo_lab.run.checkpoint import load_task
@@ -158,7 +159,13 @@ def predict(
             "its steps is one such interval; resample the video, or give fps= its true rate",
         )
     rec = recording_from_tables(
-        name_from_path(video, "video"), tracks, imu, size, 1.0 / rate, frame_offset
+        name_from_path(video, "video"),
+        tracks,
+        imu,
+        size,
+        1.0 / rate,
+        count_frames(video),
+        frame_offset,
     )
     use_flow = task.reads_flow
     if use_flow:

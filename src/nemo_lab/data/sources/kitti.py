@@ -31,6 +31,7 @@ import numpy as np
 
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import read_text
+from nemo_lab.data.frames import frame_files, image_header_size
 from nemo_lab.data.recording import (
     FRAME_ID_MAX,
     Recording,
@@ -47,7 +48,7 @@ from nemo_lab.data.sources.kitti_motion import (
 )
 from nemo_lab.data.sources.layouts import layout_hint
 from nemo_lab.data.splits import refuse_repeats
-from nemo_lab.data.video import FlowConfig, check_flow, frame_files, image_header_size
+from nemo_lab.data.video import FlowConfig, check_flow
 
 log = logging.getLogger(__name__)
 

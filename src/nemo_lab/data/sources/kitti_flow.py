@@ -1,12 +1,12 @@
 """ROI-pooled optical flow for KITTI sequences that come with their images (``image_02/NNNN/``),
-through the same OpenCV pipeline as videos (``data.video``), cached on disk.
+through the same OpenCV pipeline as videos (``data.frames``, ``data.video``), cached on disk.
 
 The images are the sequence's frames by number (``frame_files``: ``000010.png`` after
 ``000009.png``, no gap), one for every frame of its poses, each of the sequence's image size.
 The cache key holds what the flow depends on: the sequence, the flow settings, the code that
-computes it (this module and ``data.video``), the boxes of its tracks and the images' content
-(a digest of their bytes, so an image changed in place recomputes, whatever its name and
-size); the cached arrays are read back through the bounded ``.npz`` reader.
+computes it (this module, ``data.frames`` and ``data.video``), the boxes of its tracks and the
+images' content (a digest of their bytes, so an image changed in place recomputes, whatever its
+name and size); the cached arrays are read back through the bounded ``.npz`` reader.
 """
 
 from __future__ import annotations
@@ -19,20 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
+import nemo_lab.data.frames
+import nemo_lab.data.video
 from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import atomic_write, read_bytes
 from nemo_lab.core.provenance import source_digest
-from nemo_lab.data import video
+from nemo_lab.data.frames import frame_files, image_header_size, read_frames
 from nemo_lab.data.recording import FLOW_GRID, Recording
 from nemo_lab.data.sources.arrays import load_npz
-from nemo_lab.data.video import (
-    DenseFlow,
-    FlowConfig,
-    frame_files,
-    image_header_size,
-    read_frames,
-    track_flow,
-)
+from nemo_lab.data.video import DenseFlow, FlowConfig, track_flow
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +37,8 @@ MAX_IMAGE_BYTES = 64 << 20
 
 def _key(rec: Recording, images: list[Path], cfg: FlowConfig) -> str:
     digest = hashlib.sha256()
-    code = source_digest(Path(__file__), Path(video.__file__))
+    modules = (nemo_lab.data.frames, nemo_lab.data.video)
+    code = source_digest(Path(__file__), *(Path(m.__file__) for m in modules))
     settings = {"video": rec.video_id, "code": code, **asdict(cfg)}
     digest.update(json.dumps(settings, sort_keys=True).encode())
     for track in rec.tracks:

@@ -2,13 +2,15 @@
 
 - tracks: ``frame,track_id,x1,y1,x2,y2`` (MOT style; boxes in pixels; ``frame`` the 0-based
   index of the frame in the video unless an offset is given; ``track_id`` kept as written);
-- IMU: ``frame_id,speed_mps,yaw_rate_rps``, one row per video frame.
+- IMU: ``frame_id,speed_mps,yaw_rate_rps``, one row per video frame (``frame_id`` the
+  0-based frame of the video).
 Every problem is reported as ``file:line: field: what is wrong (expected ...)``; the recording
 they make then passes the same ``check_recording`` as every other source.
 """
 
 from __future__ import annotations
 
+import logging
 from array import array
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,6 +24,7 @@ from nemo_lab.data.recording import FRAME_ID_MAX, Recording, Track, check_record
 
 TRACK_HEADER = ["frame", "track_id", "x1", "y1", "x2", "y2"]
 IMU_HEADER = ["frame_id", "speed_mps", "yaw_rate_rps"]
+log = logging.getLogger(__name__)
 
 
 def _rows(path: Path, header: list[str]) -> Iterator[tuple[int, list[str]]]:
@@ -116,17 +119,53 @@ def read_tracks_csv(path: str | Path, frame_offset: int = 0) -> list[Track]:
     return out
 
 
+def _within_video(
+    path: str | Path, field: str, last: int, offset: int, frames: int, expected: str
+) -> None:
+    """Refuse a file whose last frame (``last``, 0-based in the video; written ``+ offset``)
+    is past the end of a video of ``frames`` frames."""
+    if last >= frames:
+        numbered = f"frame {last + offset}" + (f" (the video's {last})" if offset else "")
+        raise DataError(
+            str(path),
+            field,
+            f"{numbered}, but the video has {frames} frames (0..{frames - 1})",
+            expected,
+        )
+
+
 def recording_from_tables(
     video_id: str,
     tracks_csv: str | Path,
     imu_csv: str | Path,
     image_size: tuple[int, int],
     dt: float,
+    video_frames: int,
     frame_offset: int = 0,
 ) -> Recording:
-    """A ``Recording`` from a tracks CSV and an IMU CSV (no visual odometry: ``ego_orb`` None)."""
+    """A ``Recording`` from a tracks CSV and an IMU CSV (no visual odometry: ``ego_orb`` None)
+    of a video of ``video_frames`` frames: a frame number past its end is refused, not read
+    (an IMU log numbered by its own samples at 100 Hz against a 10 Hz video had given every
+    frame the odometry of a tenth of its time)."""
     frame_ids, imu = read_imu_csv(Path(imu_csv))
+    if frame_ids.size:
+        expected = "one row per frame of the video, by its 0-based frame (rows past its end: "
+        expected += "trim them; a log at another rate, numbered by its own samples: resample it)"
+        _within_video(imu_csv, "frame_id", int(frame_ids[-1]), 0, video_frames, expected)
+    if frame_ids.size < video_frames:  # a short log, or one at a lower rate: only one is right
+        log.warning(
+            "%s: rows for %d of the video's %d frames: a frame without one has no ego odometry, "
+            "and a log at a lower rate numbered by its own samples is read at the wrong times "
+            "(resample it to the video's frames)",
+            imu_csv,
+            frame_ids.size,
+            video_frames,
+        )
     tracks = read_tracks_csv(tracks_csv, frame_offset)
+    if tracks:
+        last = max(int(track.frame_ids[-1]) for track in tracks)
+        expected = "frames of the video (frame_offset=1 for a file that numbers them from 1)"
+        _within_video(tracks_csv, "frame", last, frame_offset, video_frames, expected)
     rec = Recording(video_id, frame_ids, imu, None, image_size, dt, tuple(tracks))
     check_recording(rec, source=f"{tracks_csv} with {imu_csv}")
     return rec
