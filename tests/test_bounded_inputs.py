@@ -176,6 +176,13 @@ def test_frames_are_taken_by_their_number_and_a_missing_one_is_named(tmp_path):
     _png(folder / "frame_x.png", 8, 4)
     with pytest.raises(DataError, match="not named by its frame number"):
         frame_files(folder)
+    (folder / "frame_x.png").unlink()
+    (folder / "0.png").unlink()  # numbered from 1, as MOT's img1/
+    assert [p.stem for p in frame_files(folder)] == [str(n) for n in range(1, 12)]
+    for n in range(1, 5):  # a clip numbered by its place in a longer video
+        (folder / f"{n}.png").unlink()
+    with pytest.raises(DataError, match=r"frames: numbered from 5 \(5\.png\)"):
+        frame_files(folder)
 
 
 @pytest.fixture()

@@ -806,6 +806,22 @@ def test_a_frame_rate_is_given_or_declared_never_guessed(tmp_path, capsys, caplo
     assert "fps=12.0 taken, the file declares 10.0" in caplog.text
 
 
+def test_a_folder_of_frames_numbered_from_its_place_in_a_longer_video_is_refused(tmp_path, capsys):
+    """Its tracks and IMU name frames by their place in the folder: a clip whose images are
+    numbered from 5 had been read five frames off the tracks numbered by its file names."""
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    world = WorldConfig(videos=3, min_frames=40, max_frames=40)
+    inputs = write_video_inputs(world, 0, tmp_path / "clip", 0.1, as_frames=True)
+    for image in sorted(inputs["video"].iterdir(), reverse=True):
+        image.rename(image.with_name(f"{int(image.stem) + 5:06d}{image.suffix}"))
+    args = [f"{k}={inputs[k]}" for k in ("video", "tracks", "imu")]
+    assert cli(["data", "from-video", *args, f"out={tmp_path / 'out'}", "fps=10"]) == 1
+    assert "frames: numbered from 5 (000005.png)" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_dataset_ids_come_from_resolved_names_and_permissions_are_normal(tmp_path, monkeypatch):
     from nemo_lab.data.synthetic.config import WorldConfig
     from nemo_lab.data.synthetic.demo import write_video_inputs

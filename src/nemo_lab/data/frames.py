@@ -18,6 +18,10 @@ from nemo_lab.data.recording import FRAME_INTERVAL_S, same_frame_interval
 
 log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+# How a folder of frames may be numbered: from 0 (KITTI) or from 1 (MOT's img1/, its tracks read
+# with frame_offset=1). The tracks and IMU files name a frame by its place in the folder, so a
+# clip numbered from 5 by its file names had been read five frames off, without a word.
+FIRST_FRAME_NUMBERS = (0, 1)
 
 
 MAX_FRAME_PIXELS = 64_000_000  # 8K video is 33 Mpx; a larger "frame" is refused undecoded
@@ -57,7 +61,7 @@ def frame_files(folder: Path) -> list[Path]:
     """A folder of frames in frame order: every image is named by its frame number
     (``000042.png``), sorted by that number, not by the name's characters (``10.png`` after
     ``9.png``), and the numbers run without a gap (a missing frame would shift every later
-    frame by one)."""
+    frame by one) from one of ``FIRST_FRAME_NUMBERS``."""
     numbered = []
     for path in folder.iterdir():
         if path.suffix.lower() not in IMAGE_SUFFIXES or path.name.startswith("."):
@@ -82,6 +86,14 @@ def frame_files(folder: Path) -> list[Path]:
             "frames",
             f"frame {gap + 1} missing (frames {numbers[0]}..{numbers[-1]})",
             "one image for every frame",
+        )
+    if numbers[0] not in FIRST_FRAME_NUMBERS:
+        raise DataError(
+            str(folder),
+            "frames",
+            f"numbered from {numbers[0]} ({numbered[0][1].name})",
+            "frames numbered from 0, or from 1 as in MOT's img1/: a frame's id in the tracks and "
+            "IMU files is its place in the folder, so renumber a clip cut from a longer video",
         )
     return [path for _, path in numbered]
 
