@@ -225,7 +225,8 @@ def test_predict_names_mismatched_frames(trained_run, video_inputs, tmp_path):
 def test_count_frames_is_what_read_frames_yields(video_inputs, tmp_path):
     as_frames = write_video_inputs(VIDEO_WORLD, 0, tmp_path / "in", 0.25, as_frames=True)["video"]
     for source in (video_inputs["video"], as_frames):
-        assert count_frames(source) == sum(1 for _ in read_frames(source)) > 50
+        frames = sum(1 for _ in read_frames(source))
+        assert count_frames(source) == count_frames(source, progress=True) == frames > 50
 
 
 @pytest.mark.parametrize("fmt", ["torchscript", "onnx"])

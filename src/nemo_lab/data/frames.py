@@ -172,21 +172,24 @@ def read_frames(source: str | Path) -> Iterator[np.ndarray]:
         raise DataError(str(source), "video", "no frames", "at least one decodable frame")
 
 
-def count_frames(source: str | Path) -> int:
+def count_frames(source: str | Path, progress: bool = False) -> int:
     """How many frames ``source`` holds: a folder's images by their names, a video file's
     frames by grabbing each (decoded, never converted into an image), as ``read_frames`` would
-    yield them."""
+    yield them; ``progress``: a bar over a file's frames (the count its container declares)."""
     source = Path(source)
     if source.is_dir():
         return len(frame_files(source))
     capture = _open_video(source)
     try:
-        count = 0
-        while capture.grab():
-            count += 1
+        grabs: Iterator[bool] = iter(capture.grab, False)
+        if progress:
+            from tqdm import tqdm
+
+            declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) or None
+            grabs = tqdm(grabs, total=declared, desc="counting frames", unit="frame")
+        return sum(1 for _ in grabs)
     finally:
         capture.release()
-    return count
 
 
 def video_fps(source: str | Path) -> float | None:

@@ -35,7 +35,7 @@ def dataset_from_video(
         imu,
         (width, height),
         1.0 / rate,
-        count_frames(video),
+        count_frames(video, progress),
         frame_offset,
     )
     flows = track_flow(read_frames(video), list(rec.tracks), DenseFlow(flow), progress=progress)

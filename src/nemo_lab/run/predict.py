@@ -164,7 +164,7 @@ def predict(
         imu,
         size,
         1.0 / rate,
-        count_frames(video),
+        count_frames(video, progress=True),
         frame_offset,
     )
     use_flow = task.reads_flow
