@@ -22,8 +22,6 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 # with frame_offset=1). The tracks and IMU files name a frame by its place in the folder, so a
 # clip numbered from 5 by its file names had been read five frames off, without a word.
 FIRST_FRAME_NUMBERS = (0, 1)
-
-
 MAX_FRAME_PIXELS = 64_000_000  # 8K video is 33 Mpx; a larger "frame" is refused undecoded
 _HEADER_BYTES = 1 << 20  # a JPEG's size can follow up to 64 KB of metadata segments
 _JPEG_FRAME_MARKERS = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}

@@ -93,7 +93,7 @@ def _evaluate(
     checkpoint_file = str(final_checkpoint(cfg.ckpt))  # the file read: every message names it
     trained_data = stored_data_config(meta, checkpoint_file)
     data_cfg = data_config(cfg, trained_data, checkpoint_file)
-    check_given_read(data_cfg, given_data)  # its values: where its windows are cut
+    check_given_read(data_cfg, given_data)  # the values are checked where windows are cut
     if data_cfg.split.test_all and cfg.split != "test":
         raise ConfigError(
             "split", f"{cfg.split} with data.split.test_all", "test: every video is the test split"

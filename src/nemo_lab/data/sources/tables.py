@@ -24,6 +24,11 @@ from nemo_lab.data.recording import FRAME_ID_MAX, Recording, Track, check_record
 
 TRACK_HEADER = ["frame", "track_id", "x1", "y1", "x2", "y2"]
 IMU_HEADER = ["frame_id", "speed_mps", "yaw_rate_rps"]
+IMU_FRAMES = (
+    "one row per frame of the video, by its 0-based frame (rows past its end: trim them; a log "
+    "at another rate, numbered by its own samples: resample it)"
+)
+TRACK_FRAMES = "frames of the video (frame_offset=1 for a file that numbers them from 1)"
 log = logging.getLogger(__name__)
 
 
@@ -149,9 +154,13 @@ def recording_from_tables(
     frame the odometry of a tenth of its time)."""
     frame_ids, imu = read_imu_csv(Path(imu_csv))
     if frame_ids.size:
-        expected = "one row per frame of the video, by its 0-based frame (rows past its end: "
-        expected += "trim them; a log at another rate, numbered by its own samples: resample it)"
-        _within_video(imu_csv, "frame_id", int(frame_ids[-1]), 0, video_frames, expected)
+        _within_video(imu_csv, "frame_id", int(frame_ids[-1]), 0, video_frames, IMU_FRAMES)
+    tracks = read_tracks_csv(tracks_csv, frame_offset)
+    if tracks:
+        last = max(int(track.frame_ids[-1]) for track in tracks)
+        _within_video(tracks_csv, "frame", last, frame_offset, video_frames, TRACK_FRAMES)
+    rec = Recording(video_id, frame_ids, imu, None, image_size, dt, tuple(tracks))
+    check_recording(rec, source=f"{tracks_csv} with {imu_csv}")
     if frame_ids.size < video_frames:  # a short log, or one at a lower rate: only one is right
         log.warning(
             "%s: rows for %d of the video's %d frames: a frame without one has no ego odometry, "
@@ -161,11 +170,4 @@ def recording_from_tables(
             frame_ids.size,
             video_frames,
         )
-    tracks = read_tracks_csv(tracks_csv, frame_offset)
-    if tracks:
-        last = max(int(track.frame_ids[-1]) for track in tracks)
-        expected = "frames of the video (frame_offset=1 for a file that numbers them from 1)"
-        _within_video(tracks_csv, "frame", last, frame_offset, video_frames, expected)
-    rec = Recording(video_id, frame_ids, imu, None, image_size, dt, tuple(tracks))
-    check_recording(rec, source=f"{tracks_csv} with {imu_csv}")
     return rec
