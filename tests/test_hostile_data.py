@@ -822,6 +822,45 @@ def test_a_folder_of_frames_numbered_from_its_place_in_a_longer_video_is_refused
     assert not (tmp_path / "out").exists()
 
 
+def test_a_folder_numbered_from_one_must_say_how_its_tracks_number_it(tmp_path, capsys):
+    """A folder numbered from 1 (MOT's img1/) may come with tracks numbered by file name or by
+    place from 0: without ``frame_offset`` either had been read, one of them a frame off. Said,
+    both give the dataset of the same clip numbered from 0."""
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    world = WorldConfig(videos=3, min_frames=40, max_frames=40)
+    inputs = write_video_inputs(world, 0, tmp_path / "clip", 0.1, as_frames=True)
+    args = [f"{k}={inputs[k]}" for k in ("video", "tracks", "imu")]
+    assert cli(["data", "from-video", *args, f"out={tmp_path / 'from_0'}", "fps=10"]) == 0
+    for image in sorted(inputs["video"].iterdir(), reverse=True):
+        image.rename(image.with_name(f"{int(image.stem) + 1:06d}{image.suffix}"))
+    header, *rows = inputs["tracks"].read_text().splitlines()
+    by_name = tmp_path / "tracks_by_name.csv"
+    by_name.write_text(
+        "\n".join([header, *(f"{int(r.split(',')[0]) + 1},{r.split(',', 1)[1]}" for r in rows)])
+        + "\n"
+    )
+    assert cli(["data", "from-video", *args, f"out={tmp_path / 'unsaid'}", "fps=10"]) == 1
+    said = capsys.readouterr().err
+    assert "frame_offset: not given, and the frames are numbered from 1 (000001.png)" in said
+    assert not (tmp_path / "unsaid").exists()
+    assert cli(["data", "from-video", *args, f"out={tmp_path / 'o'}", "frame_offset=-1"]) == 1
+    assert "frame_offset: -1 (expected 0 or more)" in capsys.readouterr().err
+    by_place = [*args, f"out={tmp_path / 'by_place'}", "fps=10", "frame_offset=0"]
+    assert cli(["data", "from-video", *by_place]) == 0
+    named = [*args[:1], f"tracks={by_name}", *args[2:], f"out={tmp_path / 'by_name'}", "fps=10"]
+    assert cli(["data", "from-video", *named, "frame_offset=1"]) == 0
+
+    def track_files(root):
+        return {p.relative_to(root): p.read_bytes() for p in root.rglob("tracks/*")}
+
+    expected = track_files(tmp_path / "from_0")
+    assert expected
+    assert track_files(tmp_path / "by_place") == expected
+    assert track_files(tmp_path / "by_name") == expected
+
+
 def test_dataset_ids_come_from_resolved_names_and_permissions_are_normal(tmp_path, monkeypatch):
     from nemo_lab.data.synthetic.config import WorldConfig
     from nemo_lab.data.synthetic.demo import write_video_inputs

@@ -16,8 +16,9 @@ class PredictSettings:
     example: nemo-lab predict ckpt=outputs/rnn_ae/RUN video=demo/video.mp4
              tracks=demo/tracks.csv imu=demo/imu.csv out=demo/forecast
     ckpt is a run folder or a checkpoint file; tracks: frame,track_id,x1,y1,x2,y2 (0-based
-    frames unless frame_offset); imu: frame_id,speed_mps,yaw_rate_rps (frame_id 0-based:
-    frame_offset is the tracks file's only). forecasts.jsonl numbers frames from 0.
+    frames unless frame_offset; a folder of frames numbered from 1 must give it); imu:
+    frame_id,speed_mps,yaw_rate_rps (frame_id 0-based: frame_offset is the tracks file's only).
+    forecasts.jsonl numbers frames from 0.
     """
 
     ckpt: str = MISSING
@@ -28,7 +29,7 @@ class PredictSettings:
     k: int = 10
     top_modes: int = 3  # modes drawn per track in the video (the model's own ranking)
     fps: float | None = None
-    frame_offset: int = 0
+    frame_offset: int | None = None  # None: 0, but a folder numbered from 1 must say
     flow_preset: str = "fast"
     flow_downscale: float | None = None  # None: 0.5, or finer for a video smaller than training's
     video_out: bool = True
@@ -153,7 +154,7 @@ class FromVideoSettings:
     preset: str = "fast"
     downscale: float = 0.5
     fps: float | None = None
-    frame_offset: int = 0
+    frame_offset: int | None = None  # None: 0, but a folder numbered from 1 must say
 
 
 @dataclass

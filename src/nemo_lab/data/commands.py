@@ -104,7 +104,7 @@ def from_video(
     preset: str,
     downscale: float,
     fps: float | None,
-    frame_offset: int,
+    frame_offset: int | None,
 ) -> int:
     from nemo_lab.data.from_video import dataset_from_video
     from nemo_lab.data.video import FlowConfig

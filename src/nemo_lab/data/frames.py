@@ -18,9 +18,9 @@ from nemo_lab.data.recording import FRAME_INTERVAL_S, same_frame_interval
 
 log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
-# How a folder of frames may be numbered: from 0 (KITTI) or from 1 (MOT's img1/, its tracks read
-# with frame_offset=1). The tracks and IMU files name a frame by its place in the folder, so a
-# clip numbered from 5 by its file names had been read five frames off, without a word.
+# How a folder of frames may be numbered: from 0 (KITTI) or from 1 (MOT's img1/, whose tracks
+# must say how they number it: tracks_frame_offset). The tracks and IMU files name a frame by its
+# place in the folder, so a clip numbered from 5 by its file names had been read five frames off.
 FIRST_FRAME_NUMBERS = (0, 1)
 MAX_FRAME_PIXELS = 64_000_000  # 8K video is 33 Mpx; a larger "frame" is refused undecoded
 _HEADER_BYTES = 1 << 20  # a JPEG's size can follow up to 64 KB of metadata segments
@@ -94,6 +94,30 @@ def frame_files(folder: Path) -> list[Path]:
             "IMU files is its place in the folder, so renumber a clip cut from a longer video",
         )
     return [path for _, path in numbered]
+
+
+def tracks_frame_offset(video: str | Path, frame_offset: int | None) -> int:
+    """What a tracks file's frame numbers are less the video's 0-based frames: ``frame_offset``
+    as given; not given, 0 for a video file or a folder numbered from 0, and refused for a folder
+    numbered from 1, whose tracks may number frames by file name (MOT's gt.txt) or by place
+    from 0: either reads, one of them a frame off, without a word."""
+    if frame_offset is not None:
+        if frame_offset < 0:
+            raise DataError("arguments", "frame_offset", f"{frame_offset}", "0 or more")
+        return frame_offset
+    source = Path(video)
+    if not source.is_dir():
+        return 0
+    first = frame_files(source)[0]
+    if int(first.stem) == 0:
+        return 0
+    raise DataError(
+        str(source),
+        "frame_offset",
+        f"not given, and the frames are numbered from 1 ({first.name})",
+        "frame_offset=1 if the tracks file numbers frames by their file names (MOT's gt.txt), "
+        "frame_offset=0 if by their place in the folder from 0",
+    )
 
 
 def _open_video(source: Path) -> cv2.VideoCapture:

@@ -28,7 +28,7 @@ from nemo_lab.core.outputs import writable_output
 from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.config import DataConfig
 from nemo_lab.data.datamodule import agents_per_batch, box_batch
-from nemo_lab.data.frames import count_frames, frame_rate, read_frames
+from nemo_lab.data.frames import count_frames, frame_rate, read_frames, tracks_frame_offset
 from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.data.samplers import SceneBatches
 from nemo_lab.data.sources.tables import recording_from_tables
@@ -114,7 +114,7 @@ def predict(
     k: int,
     top_modes: int,
     fps: float | None,
-    frame_offset: int,
+    frame_offset: int | None,
     flow_preset: str,
     flow_downscale: float | None,
     video_out: bool,
@@ -130,6 +130,7 @@ def predict(
     if chunk < 1:
         raise DataError("arguments", "k", f"{k}", f"<= {DataConfig.eval_rollouts} modes")
     out_dir = writable_output(out, "out", folder=True)  # now, not after the whole video's flow
+    offset = tracks_frame_offset(video, frame_offset)
     written = {"forecasts": out_dir / "forecasts.jsonl", "video": out_dir / "forecast.mp4"}
     inputs = {Path(p).resolve() for p in (ckpt, video, tracks, imu)}
     for path in written.values():
@@ -165,7 +166,7 @@ def predict(
         size,
         1.0 / rate,
         count_frames(video, progress=True),
-        frame_offset,
+        offset,
     )
     use_flow = task.reads_flow
     if use_flow:
