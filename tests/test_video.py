@@ -222,6 +222,30 @@ def test_predict_names_mismatched_frames(trained_run, video_inputs, tmp_path):
         _predict(trained_run, {**video_inputs, "imu": fast}, tmp_path)
 
 
+def test_an_imu_log_far_from_the_training_data_is_said(trained_run, video_inputs, tmp_path, caplog):
+    """A speed log in km/h stays within every bound (an urban 13 m/s reads 47), and the model
+    would extrapolate without a word: the channel far from its training data is logged."""
+    header, *rows = video_inputs["imu"].read_text().splitlines()
+    with caplog.at_level("WARNING", logger="nemo_lab.run.predict"):
+        _predict(trained_run, video_inputs, tmp_path / "mps", k=2, top_modes=1, video_out=False)
+    assert "standard deviations from the model's training data" not in caplog.text
+    kmh = tmp_path / "imu_kmh.csv"
+    scaled = [f"{f},{float(v) * 3.6:.4f},{w}" for f, v, w in (r.split(",") for r in rows)]
+    kmh.write_text("\n".join([header, *scaled]) + "\n")
+    with caplog.at_level("WARNING", logger="nemo_lab.run.predict"):
+        _predict(
+            trained_run,
+            {**video_inputs, "imu": kmh},
+            tmp_path / "kmh",
+            k=2,
+            top_modes=1,
+            video_out=False,
+        )
+    said = caplog.text
+    assert "imu_kmh.csv: speed_mps: median" in said and "km/h reads 3.6x" in said
+    assert "yaw_rate_rps" not in said
+
+
 def test_count_frames_is_what_read_frames_yields(video_inputs, tmp_path):
     as_frames = write_video_inputs(VIDEO_WORLD, 0, tmp_path / "in", 0.25, as_frames=True)["video"]
     for source in (video_inputs["video"], as_frames):

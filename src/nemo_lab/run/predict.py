@@ -16,6 +16,7 @@ was trained in and forecasts back.
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -31,13 +32,42 @@ from nemo_lab.data.datamodule import agents_per_batch, box_batch
 from nemo_lab.data.frames import count_frames, frame_rate, read_frames, tracks_frame_offset
 from nemo_lab.data.recording import same_frame_interval
 from nemo_lab.data.samplers import SceneBatches
-from nemo_lab.data.sources.tables import recording_from_tables
+from nemo_lab.data.sources.tables import IMU_HEADER, recording_from_tables
 from nemo_lab.data.video import DenseFlow, FlowConfig, track_flow
 from nemo_lab.data.windows import BoxWindows, WindowSpec, cut_box_windows
 from nemo_lab.lit.box_task import BoxTask
+from nemo_lab.models.layers import Standardizer
 from nemo_lab.run.checkpoint import load_task
 
 CHUNK = 256
+log = logging.getLogger(__name__)
+# An IMU channel whose median lies further than this many of the training data's standard
+# deviations from its training mean is logged: the model extrapolates there, and a log in other
+# units (the scale each would read at beside the field) looks so, yet stays within any bound.
+FAR_FROM_TRAINING_SIGMAS = 4.0
+OTHER_UNITS = {"speed_mps": "km/h reads 3.6x, mph 2.24x", "yaw_rate_rps": "deg/s reads 57.3x"}
+
+
+def warn_far_from_training(norm: Standardizer, imu: np.ndarray, source: str) -> None:
+    """Log each IMU channel of ``imu`` (F, 2) whose median lies more than
+    ``FAR_FROM_TRAINING_SIGMAS`` training standard deviations from its training mean (``norm``,
+    the ego stream's statistics of its training split)."""
+    mean, std = norm.mean.double().numpy(), norm.std.double().numpy()
+    for i, field in enumerate(IMU_HEADER[1:]):
+        median = float(np.median(imu[:, i]))
+        sigmas = abs(median - mean[i]) / std[i]
+        if sigmas > FAR_FROM_TRAINING_SIGMAS:
+            log.warning(
+                "%s: %s: median %.4g, %.1f standard deviations from the model's training data "
+                "(%.4g +- %.3g): the forecasts extrapolate; check the log's units (%s)",
+                source,
+                field,
+                median,
+                sigmas,
+                mean[i],
+                std[i],
+                OTHER_UNITS[field],
+            )
 
 
 def forecast_windows(
@@ -168,6 +198,8 @@ def predict(
         count_frames(video, progress=True),
         offset,
     )
+    if task.ego is not None:
+        warn_far_from_training(task.ego.norm, rec.ego_imu, imu)
     use_flow = task.reads_flow
     if use_flow:
         # 0 is a value (FlowConfig refuses it), not "unset": None is the automatic scale
