@@ -822,6 +822,27 @@ def test_a_folder_of_frames_numbered_from_its_place_in_a_longer_video_is_refused
     assert not (tmp_path / "out").exists()
 
 
+def test_a_yaw_rate_log_of_the_other_sign_is_said(tmp_path, caplog):
+    """A clockwise-positive yaw rate passes every bound; in a video that turns, its boxes then
+    move against it (``data/yaw_sign.py``): logged, naming the file; the right sign is not."""
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    world = WorldConfig(videos=12, min_frames=80, max_frames=80, agents_per_video=8, seed=0)
+    inputs = write_video_inputs(world, 2, tmp_path / "clip", 0.1)  # a video that turns
+    header, *rows = inputs["imu"].read_text().splitlines()
+    negated = tmp_path / "clockwise.csv"
+    flipped = [f"{f},{v},{-float(w):.5f}" for f, v, w in (r.split(",") for r in rows)]
+    negated.write_text("\n".join([header, *flipped]) + "\n")
+    for imu, against in ((inputs["imu"], False), (negated, True)):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="nemo_lab.data.yaw_sign"):
+            recording_from_tables("v", inputs["tracks"], imu, (192, 120), 0.1, 80)
+        said = f"{imu}: yaw_rate_rps runs against the image" in caplog.text
+        assert said == against, caplog.text
+    assert "correlation -0.9" in caplog.text
+
+
 def test_a_folder_numbered_from_one_must_say_how_its_tracks_number_it(tmp_path, capsys):
     """A folder numbered from 1 (MOT's img1/) may come with tracks numbered by file name or by
     place from 0: without ``frame_offset`` either had been read, one of them a frame off. Said,

@@ -42,6 +42,7 @@ from nemo_lab.data.sources.arrays import numeric
 from nemo_lab.data.sources.layouts import is_hevi, layout_hint
 from nemo_lab.data.sources.safe_pickle import load_restricted_pickle
 from nemo_lab.data.sources.tables import read_imu_csv
+from nemo_lab.data.yaw_sign import warn_if_yaw_against_image
 
 log = logging.getLogger(__name__)
 ORB_AGREEMENT = 1e-6  # two tracks' steps at one frame differing more: their poses disagree
@@ -157,6 +158,7 @@ def read_hevi_video(
     orb = _video_orb(frame_ids, motions, str(video_dir)) if motions else None
     rec = Recording(video_dir.name, frame_ids, imu, orb, image_size, dt, tuple(tracks))
     check_recording(rec, source=str(video_dir))
+    warn_if_yaw_against_image(rec, str(video_dir / "imu.csv"))
     return rec
 
 

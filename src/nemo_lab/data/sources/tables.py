@@ -21,6 +21,7 @@ from nemo_lab.core.errors import DataError
 from nemo_lab.core.files import safe_name
 from nemo_lab.core.tables import csv_rows
 from nemo_lab.data.recording import FRAME_ID_MAX, Recording, Track, check_recording
+from nemo_lab.data.yaw_sign import warn_if_yaw_against_image
 
 TRACK_HEADER = ["frame", "track_id", "x1", "y1", "x2", "y2"]
 IMU_HEADER = ["frame_id", "speed_mps", "yaw_rate_rps"]
@@ -161,6 +162,7 @@ def recording_from_tables(
         _within_video(tracks_csv, "frame", last, frame_offset, video_frames, TRACK_FRAMES)
     rec = Recording(video_id, frame_ids, imu, None, image_size, dt, tuple(tracks))
     check_recording(rec, source=f"{tracks_csv} with {imu_csv}")
+    warn_if_yaw_against_image(rec, str(imu_csv))
     if frame_ids.size < video_frames:  # a short log, or one at a lower rate: only one is right
         log.warning(
             "%s: rows for %d of the video's %d frames: a frame without one has no ego odometry, "
