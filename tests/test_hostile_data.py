@@ -843,6 +843,30 @@ def test_a_yaw_rate_log_of_the_other_sign_is_said(tmp_path, caplog):
     assert "correlation -0.9" in caplog.text
 
 
+def test_tracks_of_a_smaller_video_are_said(tmp_path, caplog):
+    """Boxes in the pixels of a video half the size lie, every one, in the top-left quarter of
+    the video's image: logged; the same tracks in the video's own pixels are not."""
+    from nemo_lab.data.synthetic.config import WorldConfig
+    from nemo_lab.data.synthetic.demo import write_video_inputs
+
+    world = WorldConfig(videos=3, min_frames=40, max_frames=40)
+    inputs = write_video_inputs(world, 0, tmp_path / "clip", 0.2)
+    size = (384, 240)
+    header, *rows = inputs["tracks"].read_text().splitlines()
+    halved = tmp_path / "halved.csv"
+    scaled = [
+        ",".join([*r.split(",")[:2], *(f"{float(v) / 2:.2f}" for v in r.split(",")[2:])])
+        for r in rows
+    ]
+    halved.write_text("\n".join([header, *scaled]) + "\n")
+    for tracks, small in ((inputs["tracks"], False), (halved, True)):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="nemo_lab.data.sources.tables"):
+            recording_from_tables("v", tracks, inputs["imu"], size, 0.1, 40)
+        said = f"{tracks}: every box lies in the top-left quarter of the 384 x 240 video"
+        assert (said in caplog.text) == small, caplog.text
+
+
 def test_a_folder_numbered_from_one_must_say_how_its_tracks_number_it(tmp_path, capsys):
     """A folder numbered from 1 (MOT's img1/) may come with tracks numbered by file name or by
     place from 0: without ``frame_offset`` either had been read, one of them a frame off. Said,

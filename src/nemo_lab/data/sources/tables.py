@@ -140,6 +140,31 @@ def _within_video(
         )
 
 
+def _warn_if_in_a_corner(
+    path: str | Path, tracks: list[Track], image_size: tuple[int, int]
+) -> None:
+    """Log tracks whose every box lies in the top-left quarter of the image: what the boxes of
+    a video at half the size or less give (a vehicle's bottom edge lies below the horizon, near
+    the middle row; on KITTI and the synthetic world some box of every video reaches past 0.58
+    of the height or 0.63 of the width)."""
+    if not tracks:
+        return
+    width, height = image_size
+    right = max(float(t.boxes[:, 2].max()) for t in tracks)
+    bottom = max(float(t.boxes[:, 3].max()) for t in tracks)
+    if right <= width / 2 and bottom <= height / 2:
+        log.warning(
+            "%s: every box lies in the top-left quarter of the %d x %d video (right edges up to "
+            "%.1f px, bottoms up to %.1f px): boxes in the pixels of a smaller video? (expected "
+            "boxes in this video's pixels)",
+            path,
+            width,
+            height,
+            right,
+            bottom,
+        )
+
+
 def recording_from_tables(
     video_id: str,
     tracks_csv: str | Path,
@@ -163,6 +188,7 @@ def recording_from_tables(
     rec = Recording(video_id, frame_ids, imu, None, image_size, dt, tuple(tracks))
     check_recording(rec, source=f"{tracks_csv} with {imu_csv}")
     warn_if_yaw_against_image(rec, str(imu_csv))
+    _warn_if_in_a_corner(tracks_csv, tracks, image_size)
     if frame_ids.size < video_frames:  # a short log, or one at a lower rate: only one is right
         log.warning(
             "%s: rows for %d of the video's %d frames: a frame without one has no ego odometry, "
