@@ -12,6 +12,7 @@ from nemo_lab.metrics.functional import COVERAGE_LEVELS, calibration, fit_temper
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
+from nemo_lab.models.nemo import forecast_boxes
 
 
 def _ego(sampler: str, head: str = "absolute") -> EgoMotionNet:
@@ -64,9 +65,32 @@ def test_mean_first_makes_mode_zero_the_mean_path_in_evaluation_only():
     torch.testing.assert_close(
         out.values.reshape(4, 5, 20, 2)[:, 1:], plain.values.reshape(4, 5, 20, 2)[:, 1:]
     )
+    one = net(past, modes=1, sample=True)  # K = 1: the one mode is the mean path, not a draw
+    torch.testing.assert_close(one.values, one.means)
+    torch.testing.assert_close(one.values, first)
     net.train()
     drawn = net(past, modes=5, sample=True).values.reshape(4, 5, 20, 2)
     assert (drawn[:, 0] != out.means.reshape(4, 5, 20, 2)[:, 0]).any()  # training: all draws
+    drawn = net(past, modes=1, sample=True)
+    assert (drawn.values != drawn.means).any()  # a training decode of one mode draws
+
+
+def test_a_forecast_of_one_mode_is_the_mean_path_of_both_streams():
+    """K = 1 of a Gaussian row (``eval k=1``, ``predict k=1``, its true- and constant-ego
+    alternatives) had been one random draw of each stream, not the forecast it ranks first:
+    the box ADE of a smoke RNN-AE's true-ego prior read 144.6 px at K = 1 against 17.9 at 4."""
+    ego = _ego("per_mode")
+    ego.decoder.mean_first = True
+    torch.manual_seed(0)
+    box = FOLNet((1920, 1200), 20, 8, 16, True, 0.0, False, ego_dim=2, mean_first=True).eval()
+    past, boxes = torch.randn(3, 10, 2), _boxes(3, 10)
+    args = (box, ego, boxes, None, past)
+    one = forecast_boxes(*args, 1, sample=True, modes_differ=True)
+    four = forecast_boxes(*args, 4, sample=True, modes_differ=True)
+    mean = forecast_boxes(*args, 1, sample=False, modes_differ=False)
+    torch.testing.assert_close(one.values, four.values[:, :1])
+    torch.testing.assert_close(one.values, mean.values)
+    assert (four.values[:, 1:] != four.values[:, :1]).any()  # the other modes are draws
 
 
 def test_per_mode_trajectories_are_smoother_than_per_step_draws():

@@ -121,7 +121,7 @@ class Decoder(nn.Module):
             noise = [
                 torch.randn(rows, 2, dtype=h.dtype, device=h.device) for _ in range(self.pairs)
             ]
-            if self.mean_first and not self.training and modes > 1:
+            if self.mean_first and not self.training:  # K = 1 too: its one mode the mean
                 first = torch.arange(rows, device=h.device) % modes == 0
                 noise = [torch.where(first[:, None], 0.0, eps) for eps in noise]
         per_step_draws = bool(sample and self.pairs) and noise is None  # drawn, fed back
