@@ -208,6 +208,20 @@ def test_an_eval_setting_a_row_has_nothing_for_is_refused(tmp_path, capsys, sett
     assert not out.exists()
 
 
+def test_a_fixed_ego_prior_for_a_row_whose_modes_are_its_ego_futures_is_refused(tmp_path, capsys):
+    """RNN-AP's box stream is a point forecast: its K modes are its K ego futures, so under the
+    true (or a constant) ego future they are one. ``eval prior=true`` had ended in a
+    ``ValueError`` traceback from the min-error curve ("expected 20 samples, got 1")."""
+    run(compose_config("experiment=rnn_ap", *SMOKE), tmp_path / "run")
+    for prior in ("true", "constant"):
+        out = tmp_path / f"ev_{prior}"
+        command = ["eval", f"ckpt={tmp_path / 'run'}", f"prior={prior}", f"hydra.run.dir={out}"]
+        assert cli(command) == 1
+        said = capsys.readouterr().err
+        assert f"prior: {prior} for a row whose modes differ by its ego futures only" in said
+        assert "expected 20 samples" not in said and not out.exists()
+
+
 @pytest.mark.parametrize("row", ["rnn_a", "ego/rnn_a", "const_vel"])
 def test_training_with_dropout_masks_for_a_row_without_mc_dropout_is_refused(tmp_path, row):
     """``sampler.masks`` had been accepted and recorded in the run's config, changing nothing

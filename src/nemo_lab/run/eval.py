@@ -124,6 +124,7 @@ def _evaluate(
                 "a row whose modes differ (sampled, MC dropout, a mixture, sampled ego priors)",
             )
         task.predictive_first = bool(cfg.predictive_first)
+    check_prior(task, cfg.prior)
     if not is_ddp_worker():
         atomic_write_text(folder.path / CONFIG_FILE, OmegaConf.to_yaml(plain(cfg)))
     if cfg.threads:
@@ -142,13 +143,7 @@ def _evaluate(
         if use_flow and not dm.use_flow:
             raise ConfigError("data", "has no flow", "data with flow for this model")
         task.use_image_size(dm.data.image_size)
-        if task.ego is None and cfg.prior != PriorSource.model:
-            raise ConfigError(
-                "prior", f"{cfg.prior} for a row without an ego prior", "a row with one (RNN-AE)"
-            )
         task.prior_source = PriorSource(cfg.prior)
-    elif cfg.prior != PriorSource.model:
-        raise ConfigError("prior", f"{cfg.prior} for a Table I row", "a Table II row's checkpoint")
     trainer = L.Trainer(
         **{k: v for k, v in OmegaConf.to_container(cfg.trainer).items() if k != "max_epochs"},
         logger=False,
@@ -184,6 +179,27 @@ def _evaluate(
     if not is_ddp_worker():  # every process has the synchronised numbers
         atomic_write_json(folder.path / METRICS_FILE, payload)
     return payload
+
+
+def check_prior(task: Any, prior: str) -> None:
+    """Refuse a ``prior`` other than the model's own for a row it cannot condition, before
+    any data is read."""
+    if prior == PriorSource.model:
+        return
+    if task.stream != "box":
+        raise ConfigError("prior", f"{prior} for a Table I row", "a Table II row's checkpoint")
+    if task.ego is None:
+        raise ConfigError(
+            "prior", f"{prior} for a row without an ego prior", "a row with one (RNN-AE)"
+        )
+    if task.modes_differ and not task.box_differs:  # one ego future: its K modes are one
+        raise ConfigError(
+            "prior",
+            f"{prior} for a row whose modes differ by its ego futures only (RNN-AP, RNN-EP): "
+            "under one fixed ego future they are one forecast",
+            "prior=model, which also scores its top-1 under the true and the constant ego "
+            "future (ade_px_top1_true_ego, ade_px_top1_constant_ego, ...)",
+        )
 
 
 def _score_ego_stream(
