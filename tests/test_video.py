@@ -20,7 +20,7 @@ from nemo_lab.data.synthetic.demo import write_video_inputs
 from nemo_lab.data.synthetic.generate import generate_with_scene
 from nemo_lab.data.synthetic.render import rendered_track_flow
 from nemo_lab.data.video import DenseFlow, FlowConfig, roi_pool
-from nemo_lab.run.export import example_inputs, export, forecaster
+from nemo_lab.run.export import example_inputs, export, forecaster, interface
 from nemo_lab.run.predict import predict
 from nemo_lab.run.train import run
 from tests.conftest import compose_config
@@ -277,6 +277,30 @@ def test_export_matches_eager_in_deterministic_mode(trained_run, tmp_path, fmt):
             session.run(None, {n: x[:, :5].numpy() for n, x in zip(names, inputs, strict=True)})
     # one box convention: the last observed box is the start of the forecast, as x1 y1 x2 y2
     assert expected.shape == (7, 20, 4) and torch.all(expected[..., 2] > expected[..., 0])
+
+
+def test_a_row_reading_orb_odometry_exports_with_its_three_numbers_a_step(tmp_path):
+    """RNN-P (ORB)'s ego stream reads (yaw change, x, z) a step: the export had traced it with
+    IMU's two and ended in a RuntimeError traceback."""
+    import onnxruntime
+
+    out = tmp_path / "orb"
+    run(compose_config("+experiment=rnn_p_orb", "debug=smoke", "logger=csv"), out)
+    eager, t_obs = forecaster(out)
+    assert eager.ego_width == 3
+    inputs = example_inputs(t_obs, batch=5, ego_width=3)
+    with torch.no_grad():
+        expected = eager(*inputs)
+    scripted = torch.jit.load(str(export(out, tmp_path / "orb.pt")))
+    with torch.no_grad():
+        torch.testing.assert_close(scripted(*inputs), expected)
+    with pytest.raises(Exception, match=r"ego_past must be \(B, 10, 3\)"):
+        scripted(*inputs[:2], inputs[2][..., :2])
+    session = onnxruntime.InferenceSession(str(export(out, tmp_path / "orb.onnx", "onnx")))
+    names = ("box_past", "flow_past", "ego_past")
+    got = session.run(None, {n: x.numpy() for n, x in zip(names, inputs, strict=True)})[0]
+    np.testing.assert_allclose(got, expected.numpy(), rtol=1e-4, atol=1e-3)
+    assert "ego_past  (B, 10, 3)  ORB odometry" in interface(out)
 
 
 def test_export_never_writes_over_a_trained_model_and_a_failed_one_leaves_nothing(

@@ -2,9 +2,10 @@
 
 The deterministic forecast of a trained Table II row (dropout off, each step's mean fed back)
 for use without nemo_lab: ``forecaster(box_past (B, t_obs, 4), flow_past (B, t_obs, 2 x 5 x 5),
-ego_past (B, t_obs, 2)) -> (B, t_pred, 4)``, boxes x1 y1 x2 y2 in pixels of the training images
-in and out (one convention). The TorchScript module refuses inputs of the wrong shape with a
-message; the ONNX graph declares its shapes (batch dynamic), which runtimes check.
+ego_past (B, t_obs, 2), or 3 for a row reading ORB odometry) -> (B, t_pred, 4)``, boxes x1 y1 x2
+y2 in pixels of the training images in and out (one convention). The TorchScript module refuses
+inputs of the wrong shape with a message; the ONNX graph declares its shapes (batch dynamic),
+which runtimes check.
 """
 
 from __future__ import annotations
@@ -29,6 +30,12 @@ from nemo_lab.run.checkpoint import final_checkpoint, load_task
 FORMATS = ("torchscript", "onnx")
 FLOW_SIZE = 2 * FLOW_GRID * FLOW_GRID  # ROI-pooled flow: x and y of each grid cell
 EXPORT_CODE = "/code/__torch__/nemo_lab/run/export"  # in every TorchScript archive we write
+# What ego_past holds a step, by the odometry the row reads (a row without an ego prior: IMU's
+# width, its values unread).
+EGO_INPUTS = {
+    "imu": (2, "speed m/s, yaw rate rad/s"),
+    "orb": (3, "ORB odometry: yaw change rad, unit translation x, z in the previous camera frame"),
+}
 
 
 def _mean_of(ego: nn.Module) -> nn.Module:
@@ -40,9 +47,10 @@ def _mean_of(ego: nn.Module) -> nn.Module:
 class MeanForecaster(nn.Module):
     """The deterministic forecast of a row: ego mean prior -> box mean forecast, xyxy px."""
 
-    def __init__(self, box: nn.Module, ego: nn.Module | None):
+    def __init__(self, box: nn.Module, ego: nn.Module | None, ego_width: int):
         super().__init__()
         self.box, self.ego = box.eval_mean(), None if ego is None else _mean_of(ego)
+        self.ego_width = ego_width  # numbers a step of ego_past holds (EGO_INPUTS)
         self.eval()
 
     def forward(
@@ -56,11 +64,12 @@ class MeanForecaster(nn.Module):
 class _ShapeChecked(nn.Module):
     """Checks input shapes (a TorchScript module raises with a message), then forecasts."""
 
-    def __init__(self, core: nn.Module, t_obs: int):
+    def __init__(self, core: nn.Module, t_obs: int, ego_width: int):
         super().__init__()
         self.core = core
         self.t_obs = t_obs
         self.flow_size = FLOW_SIZE
+        self.ego_width = ego_width
 
     def _check(self, name: str, value: torch.Tensor, width: int, batch: int) -> None:
         shape = "(B, " + str(self.t_obs) + ", " + str(width) + ")"
@@ -75,25 +84,28 @@ class _ShapeChecked(nn.Module):
         batch = box_past.size(0)
         self._check("box_past", box_past, 4, batch)
         self._check("flow_past", flow_past, self.flow_size, batch)
-        self._check("ego_past", ego_past, 2, batch)
+        self._check("ego_past", ego_past, self.ego_width, batch)
         return self.core(box_past, flow_past, ego_past)
 
 
-def example_inputs(t_obs: int, batch: int = 4) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def example_inputs(
+    t_obs: int, batch: int = 4, ego_width: int = 2
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(0)
     corner = torch.rand(batch, 1, 2, generator=g) * 800 + 100
     steps = torch.arange(t_obs, dtype=torch.float32)[None, :, None]
     x1y1 = corner + steps * torch.randn(batch, 1, 2, generator=g)
     boxes = torch.cat([x1y1, x1y1 + 60], -1)
     flow = torch.randn(batch, t_obs, FLOW_SIZE, generator=g)
-    return boxes, flow, torch.randn(batch, t_obs, 2, generator=g).abs()
+    return boxes, flow, torch.randn(batch, t_obs, ego_width, generator=g).abs()
 
 
 def forecaster(ckpt: str | Path) -> tuple[MeanForecaster, int]:
     task, meta = load_task(ckpt)
     if not isinstance(task, BoxTask) or not task.learned:
         raise DataError(str(ckpt), "ckpt", "not a learned Table II row", "an RNN box row")
-    return MeanForecaster(task.box, task.ego), int(meta["t_obs"])
+    width = EGO_INPUTS[meta["odometry"] if task.ego is not None else "imu"][0]
+    return MeanForecaster(task.box, task.ego, width), int(meta["t_obs"])
 
 
 def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Path:
@@ -113,7 +125,7 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
         raise DataError(str(out), "out", "is the checkpoint read", "another file")
     out = replaceable_file(out, "out", _is_export, "exported forecaster")
     model, t_obs = forecaster(ckpt)
-    inputs = example_inputs(t_obs)
+    inputs = example_inputs(t_obs, ego_width=model.ego_width)
     out.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad(), warnings.catch_warnings():
         # The trace fixes t_obs and the branches on it; the shapes are checked at the door.
@@ -121,7 +133,7 @@ def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Pa
         warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size")
         if format == "torchscript":
             traced = torch.jit.trace(model, inputs, check_trace=True)
-            scripted = torch.jit.script(_ShapeChecked(traced, t_obs))
+            scripted = torch.jit.script(_ShapeChecked(traced, t_obs, model.ego_width))
             atomic_write(out, lambda handle: torch.jit.save(scripted, handle))
         else:
             atomic_write(out, lambda handle: _onnx(model, t_obs, handle))
@@ -141,10 +153,10 @@ def _is_export(path: Path) -> bool:
         return False
 
 
-def _onnx(model: nn.Module, t_obs: int, handle: Any) -> None:
+def _onnx(model: MeanForecaster, t_obs: int, handle: Any) -> None:
     torch.onnx.export(  # batch 1 traced, so the GRUs' batch stays dynamic
         model,
-        example_inputs(t_obs, batch=1),
+        example_inputs(t_obs, batch=1, ego_width=model.ego_width),
         handle,
         input_names=["box_past", "flow_past", "ego_past"],
         output_names=["box_future"],
@@ -161,6 +173,7 @@ def interface(ckpt: str | Path) -> str:
     dt = float(meta["dt"])
     flow = "used" if task.reads_flow else "not used by this row (any values)"
     ego = "used" if task.ego is not None else "not used by this row (any values)"
+    ego_width, ego_holds = EGO_INPUTS[meta["odometry"] if task.ego is not None else "imu"]
     return "\n".join(
         [
             f"inputs (batch B, the last {t_obs} frames at {dt:g} s, oldest first), in the image "
@@ -170,7 +183,7 @@ def interface(ckpt: str | Path) -> str:
             f"  flow_past (B, {t_obs}, {FLOW_SIZE}) ROI-pooled optical flow of the box, px per "
             f"frame, x and y of each of {FLOW_GRID} x {FLOW_GRID} cells (x, y interleaved, row "
             f"by row): {flow}",
-            f"  ego_past  (B, {t_obs}, 2)  speed m/s, yaw rate rad/s: {ego}",
+            f"  ego_past  (B, {t_obs}, {ego_width})  {ego_holds}: {ego}",
             f"output: box_future (B, {t_pred}, 4) x1 y1 x2 y2 px, the mean forecast of the next "
             f"{t_pred} frames (ONNX: the batch dimension is named 'batch')",
         ]
