@@ -550,12 +550,12 @@ def test_an_imu_log_shorter_than_the_video_is_read_and_said(tmp_path, caplog):
     tracks.write_text("frame,track_id,x1,y1,x2,y2\n" + "\n".join(rows) + "\n")
     imu.write_text("frame_id,speed_mps,yaw_rate_rps\n" + "".join(f"{f},5,0\n" for f in range(6)))
     with caplog.at_level("WARNING", logger="nemo_lab.data.sources.tables"):
-        rec = recording_from_tables("v", tracks, imu, (1920, 1200), 0.1, 12)
+        rec = recording_from_tables("v", tracks, imu, (320, 400), 0.1, 12)
     assert rec.frame_ids.tolist() == list(range(6))
     assert "imu.csv: rows for 6 of the video's 12 frames" in caplog.text
     caplog.clear()
     with caplog.at_level("WARNING", logger="nemo_lab.data.sources.tables"):
-        recording_from_tables("v", tracks, imu, (1920, 1200), 0.1, 6)
+        recording_from_tables("v", tracks, imu, (320, 400), 0.1, 6)
     assert not caplog.text
 
 

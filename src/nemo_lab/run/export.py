@@ -100,12 +100,16 @@ def example_inputs(
     return boxes, flow, torch.randn(batch, t_obs, ego_width, generator=g).abs()
 
 
+def _ego_input(task: BoxTask, meta: dict[str, Any]) -> tuple[int, str]:
+    """``EGO_INPUTS`` of the odometry the row's ego stream reads (none: IMU's, unread)."""
+    return EGO_INPUTS[meta["odometry"] if task.ego is not None else "imu"]
+
+
 def forecaster(ckpt: str | Path) -> tuple[MeanForecaster, int]:
     task, meta = load_task(ckpt)
     if not isinstance(task, BoxTask) or not task.learned:
         raise DataError(str(ckpt), "ckpt", "not a learned Table II row", "an RNN box row")
-    width = EGO_INPUTS[meta["odometry"] if task.ego is not None else "imu"][0]
-    return MeanForecaster(task.box, task.ego, width), int(meta["t_obs"])
+    return MeanForecaster(task.box, task.ego, _ego_input(task, meta)[0]), int(meta["t_obs"])
 
 
 def export(ckpt: str | Path, out: str | Path, format: str = "torchscript") -> Path:
@@ -173,7 +177,7 @@ def interface(ckpt: str | Path) -> str:
     dt = float(meta["dt"])
     flow = "used" if task.reads_flow else "not used by this row (any values)"
     ego = "used" if task.ego is not None else "not used by this row (any values)"
-    ego_width, ego_holds = EGO_INPUTS[meta["odometry"] if task.ego is not None else "imu"]
+    ego_width, ego_holds = _ego_input(task, meta)
     return "\n".join(
         [
             f"inputs (batch B, the last {t_obs} frames at {dt:g} s, oldest first), in the image "

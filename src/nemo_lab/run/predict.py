@@ -160,7 +160,6 @@ def predict(
     if chunk < 1:
         raise DataError("arguments", "k", f"{k}", f"<= {DataConfig.eval_rollouts} modes")
     out_dir = writable_output(out, "out", folder=True)  # now, not after the whole video's flow
-    offset = tracks_frame_offset(video, frame_offset)
     written = {"forecasts": out_dir / "forecasts.jsonl", "video": out_dir / "forecast.mp4"}
     inputs = {Path(p).resolve() for p in (ckpt, video, tracks, imu)}
     for path in written.values():
@@ -176,6 +175,7 @@ def predict(
             "this row's ego stream reads ORB odometry",
             "a row whose ego stream reads IMU odometry (predict takes an IMU CSV)",
         )
+    offset = tracks_frame_offset(video, frame_offset)  # before the video is read
     torch.manual_seed(seed)
     first = next(read_frames(video))
     size = (first.shape[1], first.shape[0])
