@@ -303,6 +303,24 @@ def test_a_row_reading_orb_odometry_exports_with_its_three_numbers_a_step(tmp_pa
     assert "ego_past  (B, 10, 3)  ORB odometry" in interface(out)
 
 
+@pytest.mark.parametrize("head", ["box.net.components=3", "ego.net.components=3"])
+def test_a_mixture_row_exports_to_onnx(tmp_path, head):
+    """A mixture head ranks its components by a stable sort, which ONNX cannot express: the
+    export had ended in an ``OnnxExporterError`` traceback."""
+    import onnxruntime
+
+    out = tmp_path / "mixture"
+    run(compose_config("+experiment=rnn_ae", "debug=smoke", "logger=csv", head), out)
+    eager, t_obs = forecaster(out)
+    inputs = example_inputs(t_obs, batch=5)
+    with torch.no_grad():
+        expected = eager(*inputs)
+    session = onnxruntime.InferenceSession(str(export(out, tmp_path / "m.onnx", "onnx")))
+    names = ("box_past", "flow_past", "ego_past")
+    got = session.run(None, {n: x.numpy() for n, x in zip(names, inputs, strict=True)})[0]
+    np.testing.assert_allclose(got, expected.numpy(), rtol=1e-4, atol=1e-3)
+
+
 def test_export_never_writes_over_a_trained_model_and_a_failed_one_leaves_nothing(
     trained_run, tmp_path, monkeypatch
 ):

@@ -123,7 +123,10 @@ def rank_components(logits: torch.Tensor, modes: int) -> ModeRanks:
     """``modes`` modes of each agent from its components' ``logits`` (B, M)."""
     agents, components = logits.shape
     probabilities = logits.softmax(1)
-    order = torch.sort(probabilities, stable=True, dim=1, descending=True).indices  # (B, M)
+    if torch.onnx.is_in_onnx_export():  # ONNX has no stable sort (ties of learned
+        order = probabilities.topk(components, dim=1).indices  # probabilities do not occur)
+    else:
+        order = torch.sort(probabilities, stable=True, dim=1, descending=True).indices  # (B, M)
     slot = torch.arange(modes, device=logits.device) % components  # (K,): the rank of each mode
     chosen = order[:, slot]  # (B, K) component of each mode
     first = slot == torch.arange(modes, device=slot.device)
