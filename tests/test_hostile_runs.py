@@ -222,6 +222,23 @@ def test_a_fixed_ego_prior_for_a_row_whose_modes_are_its_ego_futures_is_refused(
         assert "expected 20 samples" not in said and not out.exists()
 
 
+def test_a_forecast_on_orb_odometry_alone_is_refused_for_it_scores_nothing(tmp_path, capsys):
+    """ORB steps are up to scale: an ego forecast on them has no path in metres. A Table I row on
+    ORB had trained and written a metrics.json of None; ``eval`` of a Table II ORB row's ego-stage
+    checkpoint likewise. A Table II row reading ORB as its prior scores its boxes."""
+    cfg = compose_config("experiment=ego/rnn", "ego/odometry=orb", *SMOKE)
+    with pytest.raises(ConfigError, match=r"ego/odometry: orb on a Table I row"):
+        check_config(cfg)
+    run(compose_config("experiment=rnn_p_orb", *SMOKE), tmp_path / "run")
+    stage = next((tmp_path / "run" / "checkpoints" / "ego").glob("best-*.ckpt"))
+    out = tmp_path / "ev"
+    assert cli(["eval", f"ckpt={stage}", f"hydra.run.dir={out}"]) == 1
+    said = capsys.readouterr().err
+    assert f"{stage}: ckpt: an ego stream on ORB odometry" in said and not out.exists()
+    assert cli(["eval", f"ckpt={tmp_path / 'run'}", f"hydra.run.dir={out}"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["box"]["ade_px_top1"] > 0
+
+
 @pytest.mark.parametrize("row", ["rnn_a", "ego/rnn_a", "const_vel"])
 def test_training_with_dropout_masks_for_a_row_without_mc_dropout_is_refused(tmp_path, row):
     """``sampler.masks`` had been accepted and recorded in the run's config, changing nothing

@@ -119,25 +119,31 @@ def test_layout_problems_are_named(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("sequences", "args", "says"),
+    ("experiment", "sequences", "args", "says"),
     [
         # a ValueError traceback had named no data
-        ({0: 40, 1: 40}, ["data.folds=null"], "videos: 2 (expected at least 3 videos: one"),
+        (
+            "ego/rnn_a",
+            {0: 40, 1: 40},
+            ["data.folds=null"],
+            "videos: 2 (expected at least 3 videos: one",
+        ),
         # one sequence without ORB poses had been "the data has no visual (ORB) odometry"
         (
+            "rnn_p_orb",
             {0: 40, 1: 40, 2: 40},
-            ["ego/odometry=orb", "data.sequences={train:[0],val:[1],test:[2]}"],
+            ["data.sequences={train:[0],val:[1],test:[2]}"],
             "ego.odometry: orb, but 1 of 3 videos have no visual (ORB) odometry (0002)",
         ),
     ],
 )
 def test_data_too_small_or_partly_without_orb_is_one_line_naming_it(
-    tmp_path, sequences, args, says
+    tmp_path, experiment, sequences, args, says
 ):
     root = write_derived(tmp_path / "kitti", sequences)
     (root / "poses_orbslam3" / "0002.txt").unlink(missing_ok=True)
     proc = run_nemo_lab(
-        "experiment=ego/rnn_a",
+        f"experiment={experiment}",
         "data=kitti",
         f"data.root={root}",
         *args,

@@ -132,6 +132,14 @@ def check_values(cfg: DictConfig) -> None:
         lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
         if lr is not None and not (_is_number(lr) and lr > 0):
             raise ConfigError(f"{stream}.optimizer.lr", f"{lr!r}", "a positive learning rate")
+    table_1 = OmegaConf.select(cfg, "box.stream") == "none"
+    if table_1 and OmegaConf.select(cfg, "ego.odometry.source") == "orb":
+        raise ConfigError(  # it had trained and written a metrics.json of None
+            "ego/odometry",
+            "orb on a Table I row: ORB steps are up to scale, so its forecast has no path in "
+            "metres to score",
+            "ego/odometry=imu, or a Table II row reading ORB as its prior (experiment=rnn_p_orb)",
+        )
     masks = OmegaConf.select(cfg, "sampler.masks")
     if masks is not None and not any(OmegaConf.select(cfg, f"{s}.net.mc_dropout") for s in learned):
         raise ConfigError(  # it would be recorded in the run's config and change nothing

@@ -18,7 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.cpus import check_threads
-from nemo_lab.core.errors import ConfigError
+from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.files import atomic_write_json, atomic_write_text
 from nemo_lab.core.instantiate import plain
 from nemo_lab.core.provenance import git_revision
@@ -91,6 +91,14 @@ def _evaluate(
 
     task, meta = load_task(cfg.ckpt)
     checkpoint_file = str(final_checkpoint(cfg.ckpt))  # the file read: every message names it
+    if not task.scores_anything:  # it had written a metrics.json of None, without a word
+        raise DataError(
+            checkpoint_file,
+            "ckpt",
+            "an ego stream on ORB odometry, whose steps are up to scale: no path in metres to "
+            "score",
+            "a row whose forecasts have metrics (a Table II row reading ORB scores its boxes)",
+        )
     trained_data = stored_data_config(meta, checkpoint_file)
     data_cfg = data_config(cfg, trained_data, checkpoint_file)
     check_given_read(data_cfg, given_data)  # the values are checked where windows are cut
