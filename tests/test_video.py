@@ -226,22 +226,18 @@ def test_an_imu_log_far_from_the_training_data_is_said(trained_run, video_inputs
     """A speed log in km/h stays within every bound (an urban 13 m/s reads 47), and the model
     would extrapolate without a word: the channel far from its training data is logged."""
     header, *rows = video_inputs["imu"].read_text().splitlines()
-    with caplog.at_level("WARNING", logger="nemo_lab.run.predict"):
-        _predict(trained_run, video_inputs, tmp_path / "mps", k=2, top_modes=1, video_out=False)
-    assert "standard deviations from the model's training data" not in caplog.text
     kmh = tmp_path / "imu_kmh.csv"
     scaled = [f"{f},{float(v) * 3.6:.4f},{w}" for f, v, w in (r.split(",") for r in rows)]
     kmh.write_text("\n".join([header, *scaled]) + "\n")
-    with caplog.at_level("WARNING", logger="nemo_lab.run.predict"):
-        _predict(
-            trained_run,
-            {**video_inputs, "imu": kmh},
-            tmp_path / "kmh",
-            k=2,
-            top_modes=1,
-            video_out=False,
-        )
-    said = caplog.text
+    said = []
+    for imu in (video_inputs["imu"], kmh):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="nemo_lab.run.predict"):
+            inputs = {**video_inputs, "imu": imu}
+            _predict(trained_run, inputs, tmp_path / imu.stem, k=2, top_modes=1, video_out=False)
+        said.append(caplog.text)
+    assert "standard deviations from the model's training data" not in said[0]
+    said = said[1]
     assert "imu_kmh.csv: speed_mps: median" in said and "km/h reads 3.6x" in said
     assert "yaw_rate_rps" not in said
 
