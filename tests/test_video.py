@@ -263,23 +263,31 @@ def test_export_matches_eager_in_deterministic_mode(trained_run, tmp_path, fmt):
         with pytest.raises(Exception, match=r"box_past must be \(B, 10, 4\)"):
             exported(inputs[0][:, :5], inputs[1][:, :5], inputs[2][:, :5])
     else:
-        import onnxruntime
-
-        session = onnxruntime.InferenceSession(str(path))
-        names = ("box_past", "flow_past", "ego_past")
-        got = session.run(None, {n: x.numpy() for n, x in zip(names, inputs, strict=True)})[0]
-        np.testing.assert_allclose(got, expected.numpy(), rtol=1e-4, atol=1e-3)
+        session = _assert_onnx_matches(path, inputs, expected)
+        short = {n: x[:, :5].numpy() for n, x in zip(ONNX_INPUTS, inputs, strict=True)}
         with pytest.raises(Exception, match="invalid dimensions"):
-            session.run(None, {n: x[:, :5].numpy() for n, x in zip(names, inputs, strict=True)})
+            session.run(None, short)
     # one box convention: the last observed box is the start of the forecast, as x1 y1 x2 y2
     assert expected.shape == (7, 20, 4) and torch.all(expected[..., 2] > expected[..., 0])
+
+
+ONNX_INPUTS = ("box_past", "flow_past", "ego_past")
+
+
+def _assert_onnx_matches(path, inputs, expected):
+    """The ONNX model at ``path`` gives the eager forecaster's ``expected`` on ``inputs``;
+    returns its session."""
+    import onnxruntime
+
+    session = onnxruntime.InferenceSession(str(path))
+    feed = {n: x.numpy() for n, x in zip(ONNX_INPUTS, inputs, strict=True)}
+    np.testing.assert_allclose(session.run(None, feed)[0], expected.numpy(), rtol=1e-4, atol=1e-3)
+    return session
 
 
 def test_a_row_reading_orb_odometry_exports_with_its_three_numbers_a_step(tmp_path):
     """RNN-P (ORB)'s ego stream reads (yaw change, x, z) a step: the export had traced it with
     IMU's two and ended in a RuntimeError traceback."""
-    import onnxruntime
-
     out = tmp_path / "orb"
     run(compose_config("+experiment=rnn_p_orb", "debug=smoke", "logger=csv"), out)
     eager, t_obs = forecaster(out)
@@ -292,10 +300,7 @@ def test_a_row_reading_orb_odometry_exports_with_its_three_numbers_a_step(tmp_pa
         torch.testing.assert_close(scripted(*inputs), expected)
     with pytest.raises(Exception, match=r"ego_past must be \(B, 10, 3\)"):
         scripted(*inputs[:2], inputs[2][..., :2])
-    session = onnxruntime.InferenceSession(str(export(out, tmp_path / "orb.onnx", "onnx")))
-    names = ("box_past", "flow_past", "ego_past")
-    got = session.run(None, {n: x.numpy() for n, x in zip(names, inputs, strict=True)})[0]
-    np.testing.assert_allclose(got, expected.numpy(), rtol=1e-4, atol=1e-3)
+    _assert_onnx_matches(export(out, tmp_path / "orb.onnx", "onnx"), inputs, expected)
     assert "ego_past  (B, 10, 3)  ORB odometry" in interface(out)
 
 
@@ -303,18 +308,13 @@ def test_a_row_reading_orb_odometry_exports_with_its_three_numbers_a_step(tmp_pa
 def test_a_mixture_row_exports_to_onnx(tmp_path, head):
     """A mixture head ranks its components by a stable sort, which ONNX cannot express: the
     export had ended in an ``OnnxExporterError`` traceback."""
-    import onnxruntime
-
     out = tmp_path / "mixture"
     run(compose_config("+experiment=rnn_ae", "debug=smoke", "logger=csv", head), out)
     eager, t_obs = forecaster(out)
     inputs = example_inputs(t_obs, batch=5)
     with torch.no_grad():
         expected = eager(*inputs)
-    session = onnxruntime.InferenceSession(str(export(out, tmp_path / "m.onnx", "onnx")))
-    names = ("box_past", "flow_past", "ego_past")
-    got = session.run(None, {n: x.numpy() for n, x in zip(names, inputs, strict=True)})[0]
-    np.testing.assert_allclose(got, expected.numpy(), rtol=1e-4, atol=1e-3)
+    _assert_onnx_matches(export(out, tmp_path / "m.onnx", "onnx"), inputs, expected)
 
 
 def test_export_never_writes_over_a_trained_model_and_a_failed_one_leaves_nothing(

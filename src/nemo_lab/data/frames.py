@@ -90,8 +90,9 @@ def frame_files(folder: Path) -> list[Path]:
             str(folder),
             "frames",
             f"numbered from {numbers[0]} ({numbered[0][1].name})",
-            "frames numbered from 0, or from 1 as in MOT's img1/: a frame's id in the tracks and "
-            "IMU files is its place in the folder, so renumber a clip cut from a longer video",
+            "frames numbered from 0, or from 1 as in MOT's img1/: a frame's id in the IMU file "
+            "(and the tracks file, less frame_offset) is its place in the folder, so renumber a "
+            "clip cut from a longer video",
         )
     return [path for _, path in numbered]
 

@@ -54,6 +54,13 @@ class Track:
     def __len__(self) -> int:
         return int(self.frame_ids.shape[0])
 
+    def step_rows(self, frame_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Its steps from one frame to the next (none across a gap): ``follows`` (T - 1,),
+        whether frame i + 1 follows frame i, and the row in the recording's ``frame_ids`` of
+        each step's later frame."""
+        follows = np.diff(self.frame_ids) == 1
+        return np.searchsorted(frame_ids, self.frame_ids[1:][follows]), follows
+
 
 @dataclass(frozen=True)
 class Recording:

@@ -30,8 +30,8 @@ def yaw_image_correlation(rec: Recording) -> tuple[float, int] | None:
     rows, steps = [], []
     for track in rec.tracks:
         centre = 0.5 * (track.boxes[:, 0] + track.boxes[:, 2])
-        follows = np.diff(track.frame_ids) == 1
-        rows.append(np.searchsorted(rec.frame_ids, track.frame_ids[1:][follows]))
+        track_rows, follows = track.step_rows(rec.frame_ids)
+        rows.append(track_rows)
         steps.append(np.diff(centre)[follows])
     if not rows:
         return None

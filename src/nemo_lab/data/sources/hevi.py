@@ -112,8 +112,7 @@ def _video_orb(
     giver = np.full(frame_ids.size, -1)  # which track gave each frame's step
     worst = None  # the largest disagreement: (by how much, its row, the later track)
     for number, (track, poses) in enumerate(motions):
-        follows = np.diff(track.frame_ids) == 1  # a gap in the track: no step across it
-        rows = np.searchsorted(frame_ids, track.frame_ids[1:][follows])
+        rows, follows = track.step_rows(frame_ids)  # a gap in the track: no step across it
         steps = _orb_steps(poses)[1:][follows]
         new = giver[rows] < 0
         orb[rows[new]], giver[rows[new]] = steps[new], number
