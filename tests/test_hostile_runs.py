@@ -689,6 +689,22 @@ def test_a_misspelled_argument_in_an_experiment_file_is_caught_before_data(tmp_p
         run(cfg, tmp_path / "run")
 
 
+@pytest.mark.parametrize(
+    ("override", "error", "says"),
+    [
+        ("box.net.wta_relax=2", ConfigError, r"box\.net\.wta_relax: 2"),  # the net's own check
+        ("data.synthetic.agents_per_video=0", DataError, "no box window"),  # an empty road
+    ],
+)
+def test_a_box_stream_problem_ends_the_run_before_the_ego_stage_trains(
+    override, error, says, tmp_path
+):
+    """Each had ended the run only once the ego stage had trained (and kept its checkpoint)."""
+    with pytest.raises(error, match=says):
+        run(compose_config("experiment=rnn_ae", *SMOKE, override), tmp_path / "run")
+    assert not list((tmp_path / "run").rglob("*.ckpt"))
+
+
 # ---- user errors are one line, exit 1, and leave no empty run folder --------------------------
 
 

@@ -4,6 +4,8 @@ tested, the last-trained stream first:
 
     ego: train   box: train   box: calibrate, test   ego: calibrate, test
 
+Before the first step every stream's windows are cut and each later stream's task is built on
+trial (``prepare``), so that a problem of the box stream is found before the ego stage trains.
 A stream's training stage is ``ego``, ``box`` or ``joint`` (a box stream with an ego prior);
 each restores its best checkpoint (lowest validation ADE) before the next, is recorded in
 ``run.json`` when it finishes (a resume loads it instead of training it again) and may be a
@@ -131,8 +133,25 @@ def plan(ctx: RunContext) -> list[Step]:
 
 
 def execute(ctx: RunContext) -> None:
+    prepare(ctx)
     for step in plan(ctx):
         ACTIONS[step.action](ctx, step.stream)
+
+
+def prepare(ctx: RunContext) -> None:
+    """Every stream's windows, and a trial build of each later stream's task, before any stage
+    trains: a problem of the box stream's data (no box window) or config (a net setting only
+    its constructor checks) ends the run before the ego stage has trained for nothing. The
+    trial build draws on a forked random state and is dropped, so every stream's init and
+    training draw what they drew before."""
+    for stream in ctx.streams:
+        ctx.datamodules[stream] = build.data_module(ctx.cfg, stream)
+    for stream in ctx.streams[1:]:
+        dm = ctx.datamodules[stream]
+        with torch.random.fork_rng(devices=[]):
+            build.task(
+                ctx.cfg, stream, dm, build.meta(ctx.cfg, dm.data, ctx.experiment, ctx.digest)
+            )
 
 
 def _stream_weights(state: dict[str, torch.Tensor], stream: str) -> dict[str, torch.Tensor]:
@@ -142,13 +161,13 @@ def _stream_weights(state: dict[str, torch.Tensor], stream: str) -> dict[str, to
 
 
 def train(ctx: RunContext, stream: str) -> None:
-    """Build the stream's data and task and train its stage (if it has one)."""
+    """Build the stream's task on its data and train its stage (if it has one)."""
     cfg = ctx.cfg
-    dm = build.data_module(cfg, stream)
+    dm = ctx.datamodules[stream]
     info = build.meta(cfg, dm.data, ctx.experiment, ctx.digest)
     torch.manual_seed(seed_for(ctx.seed, f"init {stream}"))
     task = build.task(cfg, stream, dm, info)
-    ctx.datamodules[stream], ctx.tasks[stream] = dm, task
+    ctx.tasks[stream] = task
     ego = ctx.tasks.get("ego") if stream == "box" else None
     if stream == "box" and task.ego is not None:
         task.ego.load_state_dict(ego.model.state_dict())
