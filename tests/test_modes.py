@@ -12,7 +12,10 @@ from nemo_lab.metrics.functional import COVERAGE_LEVELS, calibration, fit_temper
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
 from nemo_lab.models.ego import EgoMotionNet
 from nemo_lab.models.fol import FOLNet
+from nemo_lab.models.forecast import Forecast
 from nemo_lab.models.nemo import forecast_boxes
+from nemo_lab.run.train import run
+from tests.conftest import compose_config
 
 
 def _ego(sampler: str, head: str = "absolute") -> EgoMotionNet:
@@ -91,6 +94,25 @@ def test_a_forecast_of_one_mode_is_the_mean_path_of_both_streams():
     torch.testing.assert_close(one.values, four.values[:, :1])
     torch.testing.assert_close(one.values, mean.values)
     assert (four.values[:, 1:] != four.values[:, :1]).any()  # the other modes are draws
+
+
+@pytest.mark.parametrize("modes", [1, 2, 3])
+def test_modes_without_covariances_are_a_distribution_only_when_they_span_a_plane(modes):
+    """An epistemic-only row at K = 1 (or 2) had scored the NLL of a point (a line): a smoke
+    RNN-E's ego NLL read 1753.9 at K = 1, 15.1 at 2, 1.5 at 3 and -0.6 at 10."""
+    values = torch.randn(4, modes, 20, 2, generator=torch.Generator().manual_seed(modes))
+    spread = Forecast(values, values, None, modes_differ=True)
+    assert (spread.predictive(0) is not None) == (modes >= 3) == spread.has_distribution
+    own = Forecast(values, values, torch.eye(2).expand(4, modes, 20, 1, 2, 2), modes_differ=True)
+    assert own.has_distribution and own.predictive(0) is not None  # the modes' own covariances
+
+
+def test_an_epistemic_row_reports_no_distribution_from_fewer_than_three_modes(tmp_path):
+    for k, scored in ((2, False), (3, True)):
+        cfg = compose_config("experiment=ego/rnn_e", "debug=smoke", "logger=csv", f"k={k}")
+        ego = run(cfg, tmp_path / str(k))["ego"]
+        assert ego["ade_m_top1"] is not None
+        assert all((ego[key] is not None) == scored for key in ("nll", "coverage_1sigma"))
 
 
 def test_per_mode_trajectories_are_smoother_than_per_step_draws():

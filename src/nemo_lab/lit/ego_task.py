@@ -159,7 +159,7 @@ class EgoTask(ForecastTask):
             return None
         target = self.path(batch.ego_future)
         pairs = ()
-        if forecast.covs is not None or forecast.modes_differ:
+        if forecast.has_distribution:
             mode_means, mode_covs = self.path_distribution(forecast)
             mean, cov = mixture_moments(mode_means, mode_covs, 1, forecast.probabilities)
             temperature = float(self.temperature[0])

@@ -10,6 +10,10 @@ import torch
 
 from nemo_lab.core.gaussian import Bivariate, mixture_moments
 
+# The fewest modes whose spread alone is a 2-D distribution: the covariance of K points has rank
+# at most K - 1 (one mode: a point, two: a line; each had scored the NLL of a collapsed ellipse).
+MODES_FOR_A_SPREAD = 3
+
 
 @dataclass(frozen=True)
 class StreamOutput:
@@ -44,13 +48,20 @@ class Forecast:
     modes_differ: bool
     probabilities: torch.Tensor | None = None
 
+    @property
+    def has_distribution(self) -> bool:
+        """Whether it is a predictive distribution: modes with covariances, or modes that differ
+        and are enough to span a 2-D spread on their own (``MODES_FOR_A_SPREAD``)."""
+        spread = self.modes_differ and self.values.shape[1] >= MODES_FOR_A_SPREAD
+        return self.covs is not None or spread
+
     def predictive(self, pair: int = 0) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Eq. 4 over the K modes (weighted by their probabilities, where given) for Gaussian
         pair ``pair``: mean (B, T, 2), cov (B, T, 2, 2).
 
-        None for a deterministic forecast without covariance (no uncertainty to report).
+        None without a distribution (``has_distribution``: no uncertainty to report).
         """
-        if self.covs is None and not self.modes_differ:
+        if not self.has_distribution:
             return None
         means = self.means[..., 2 * pair : 2 * pair + 2]
         covs = None if self.covs is None else self.covs[..., pair, :, :]
