@@ -3,10 +3,13 @@ temperature fit, each against what its documentation says."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
 
+from nemo_lab.cli.main import main as cli
 from nemo_lab.metrics import BestOfK, Scored
 from nemo_lab.metrics.functional import COVERAGE_LEVELS, calibration, fit_temperature
 from nemo_lab.models.baselines import ConstVelBox, ConstVelEgo
@@ -96,23 +99,35 @@ def test_a_forecast_of_one_mode_is_the_mean_path_of_both_streams():
     assert (four.values[:, 1:] != four.values[:, :1]).any()  # the other modes are draws
 
 
-@pytest.mark.parametrize("modes", [1, 2, 3])
-def test_modes_without_covariances_are_a_distribution_only_when_they_span_a_plane(modes):
-    """An epistemic-only row at K = 1 (or 2) had scored the NLL of a point (a line): a smoke
-    RNN-E's ego NLL read 1753.9 at K = 1, 15.1 at 2, 1.5 at 3 and -0.6 at 10."""
+@pytest.mark.parametrize(("modes", "masks"), [(1, None), (2, None), (3, None), (8, 2), (8, 3)])
+def test_modes_without_covariances_are_a_distribution_only_when_they_span_a_plane(modes, masks):
+    """An epistemic-only row at K = 1 (or 2), or K modes of one (two) dropout masks, had scored
+    the NLL of a point (a line): a smoke RNN-E's ego NLL read 1753.9 at K = 1, 15.1 at 2, 1.5 at
+    3 and -0.6 at 10; `eval masks=1` of it at K = 4 read 1294.2."""
     values = torch.randn(4, modes, 20, 2, generator=torch.Generator().manual_seed(modes))
-    spread = Forecast(values, values, None, modes_differ=True)
-    assert (spread.predictive(0) is not None) == (modes >= 3) == spread.has_distribution
-    own = Forecast(values, values, torch.eye(2).expand(4, modes, 20, 1, 2, 2), modes_differ=True)
+    spread = Forecast(values, values, None, modes_differ=True, distinct_modes=masks)
+    spans = min(modes, masks or modes) >= 3
+    assert (spread.predictive(0) is not None) == spans == spread.has_distribution
+    assert spread.first(1).distinct_modes == masks == spread.scaled(values[0, 0, 0]).distinct_modes
+    covs = torch.eye(2).expand(4, modes, 20, 1, 2, 2)
+    own = Forecast(values, values, covs, modes_differ=True, distinct_modes=masks)
     assert own.has_distribution and own.predictive(0) is not None  # the modes' own covariances
 
 
 def test_an_epistemic_row_reports_no_distribution_from_fewer_than_three_modes(tmp_path):
-    for k, scored in ((2, False), (3, True)):
-        cfg = compose_config("experiment=ego/rnn_e", "debug=smoke", "logger=csv", f"k={k}")
-        ego = run(cfg, tmp_path / str(k))["ego"]
+    def spread(ego: dict, scored: bool) -> None:
         assert ego["ade_m_top1"] is not None
         assert all((ego[key] is not None) == scored for key in ("nll", "coverage_1sigma"))
+
+    for k, scored in ((2, False), (3, True)):
+        cfg = compose_config("experiment=ego/rnn_e", "debug=smoke", "logger=csv", f"k={k}")
+        spread(run(cfg, tmp_path / str(k))["ego"], scored)
+    for masks, scored in ((2, False), (3, True)):  # K = 3 modes of that many dropout masks
+        out = tmp_path / f"masks{masks}"
+        assert (
+            cli(["eval", f"ckpt={tmp_path / '3'}", f"masks={masks}", f"hydra.run.dir={out}"]) == 0
+        )
+        spread(json.loads((out / "metrics.json").read_text())["ego"], scored)
 
 
 def test_per_mode_trajectories_are_smoother_than_per_step_draws():

@@ -124,7 +124,10 @@ class ForecastTask(L.LightningModule):
     def first_guess(self, forecast: Forecast) -> Forecast:
         """``forecast`` with mode 0's guess Eq. 4's mean of its first K modes (weighted by their
         probabilities where given) when ``predictive_first`` and its modes differ: the point
-        forecast of the whole distribution, not one mask's or one ego draw's path."""
+        forecast of the whole distribution, not one mask's or one ego draw's path. Its modes
+        that share ``masks`` dropout masks are counted as that many (``distinct_modes``)."""
+        if self.masks is not None:
+            forecast = replace(forecast, distinct_modes=self.masks)
         if not self.predictive_first or not forecast.modes_differ or forecast.values.shape[1] < 2:
             return forecast
         modes = forecast.first(self.k)

@@ -4,7 +4,7 @@ forecaster, learned or baseline, hands to the tasks and metrics)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -40,6 +40,8 @@ class Forecast:
     - ``modes_differ``: whether the K modes differ (dropout masks and/or Gaussian draws);
     - ``probabilities`` (B, K) or None: what the forecaster gives each mode (a mixture head's
       weights); None means equal weights.
+    - ``distinct_modes``: how many of the K modes' means differ where fewer can (modes that
+      share dropout masks, ``sampler.masks``: mode k has mask k mod N); None: all of them.
     """
 
     values: torch.Tensor
@@ -47,13 +49,17 @@ class Forecast:
     covs: torch.Tensor | None
     modes_differ: bool
     probabilities: torch.Tensor | None = None
+    distinct_modes: int | None = None
 
     @property
     def has_distribution(self) -> bool:
-        """Whether it is a predictive distribution: modes with covariances, or modes that differ
-        and are enough to span a 2-D spread on their own (``MODES_FOR_A_SPREAD``)."""
-        spread = self.modes_differ and self.values.shape[1] >= MODES_FOR_A_SPREAD
-        return self.covs is not None or spread
+        """Whether it is a predictive distribution: modes with covariances, or modes whose
+        means differ and are enough to span a 2-D spread on their own (``MODES_FOR_A_SPREAD``:
+        K = 1 or 2, or K modes of 1 or 2 dropout masks, are a point or a line)."""
+        distinct = self.values.shape[1]
+        if self.distinct_modes is not None:
+            distinct = min(distinct, self.distinct_modes)
+        return self.covs is not None or (self.modes_differ and distinct >= MODES_FOR_A_SPREAD)
 
     def predictive(self, pair: int = 0) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Eq. 4 over the K modes (weighted by their probabilities, where given) for Gaussian
@@ -93,8 +99,12 @@ class Forecast:
             probabilities = probabilities[:, :modes]
             probabilities = probabilities / probabilities.sum(1, keepdim=True)
         covs = None if self.covs is None else self.covs[:, :modes]
-        return Forecast(
-            self.values[:, :modes], self.means[:, :modes], covs, self.modes_differ, probabilities
+        return replace(
+            self,
+            values=self.values[:, :modes],
+            means=self.means[:, :modes],
+            covs=covs,
+            probabilities=probabilities,
         )
 
     def scaled(self, scale: torch.Tensor) -> Forecast:
@@ -104,6 +114,4 @@ class Forecast:
         if self.covs is not None:
             pairs = scale.reshape(-1, 2)[: self.covs.shape[-3]]  # (P, 2)
             covs = self.covs * (pairs[:, :, None] * pairs[:, None, :])
-        return Forecast(
-            self.values * scale, self.means * scale, covs, self.modes_differ, self.probabilities
-        )
+        return replace(self, values=self.values * scale, means=self.means * scale, covs=covs)
