@@ -582,6 +582,11 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
         ("ego.optimizer._partial_=0", "ego.optimizer._partial_"),
         ("+box.lr_schedule._convert_=yes", "box.lr_schedule._convert_"),
         ("kalman ego.task=0", "ego.task"),  # a row without an ego stream: a TypeError before
+        # a Trainer argument every stage sets: a TypeError after the data (two values for one),
+        ("+trainer.default_root_dir=/elsewhere", "trainer.default_root_dir"),
+        ("+trainer.logger=false", "trainer.logger"),
+        ("+trainer.callbacks=[]", "trainer.callbacks"),
+        ("+trainer.val_check_interval=2", "trainer.val_check_interval"),  # validation mid-epoch
     ],
 )
 def test_training_settings_are_checked_before_any_data(override, key, tmp_path):

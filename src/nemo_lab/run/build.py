@@ -231,6 +231,22 @@ def _stage_needs(node: Any, key: str) -> tuple[Any, list[str]]:
     return node, needs
 
 
+# Trainer arguments every stage sets itself (``trainer`` below), each with the way to ask for
+# what it does; given as ``+trainer.KEY`` one had been a TypeError (two values for one argument)
+# after the data was read, and ``val_check_interval`` validated inside an epoch, where the
+# stage's checkpoints, ``validate_every``, early stopping's patience and ``replay`` count epochs.
+STAGE_TRAINER_ARGUMENTS = {
+    "logger": "logger=NAME (conf/logger/)",
+    "callbacks": "callbacks=NAME (conf/callbacks/)",
+    "enable_checkpointing": "callbacks=NAME (conf/callbacks/: the model_checkpoint part)",
+    "default_root_dir": "hydra.run.dir=DIR (the run folder)",
+    "plugins": "nothing: a stage writes its checkpoints whole (AtomicCheckpointIO)",
+    "use_distributed_sampler": "nothing: the data modules shard by rank",
+    "enable_model_summary": "nothing",
+    "val_check_interval": "ego.validate_every / box.validate_every (whole epochs)",
+}
+
+
 def trainer(
     cfg: DictConfig,
     output_dir: Path,
@@ -279,6 +295,7 @@ def trainer(
         default_root_dir=str(output_dir),
         enable_model_summary=False,
         enable_checkpointing=checkpoint is not None,
+        val_check_interval=1.0,  # at the end of each validated epoch: whole epochs
         plugins=[AtomicCheckpointIO()],
     )
     return trainer_, checkpoint

@@ -25,7 +25,13 @@ from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import check_data_values, eval_batch_size
 from nemo_lab.data.splits import check_split
 from nemo_lab.data.synthetic.config import check_world
-from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
+from nemo_lab.run.build import (
+    STAGE_TRAINER_ARGUMENTS,
+    eval_modes,
+    interval_divides,
+    stage_epochs,
+    validation_interval,
+)
 
 
 def _is_number(value: Any) -> bool:
@@ -236,16 +242,25 @@ def _check_requirement(path: str, target: Any) -> None:
 def check_trainer(trainer: DictConfig) -> None:
     """The trainer settings, before any data is read or folder made. A GPU trainer on a machine
     without one, or more GPUs than there are, are named; then Lightning checks every setting
-    itself (its errors had come as tracebacks after the data was read), and two it accepts are
-    refused: more CPU processes than the cores this process may use (each holds a model and the
-    data: ``devices=99`` on 2 cores started 99 processes), and nodes no cluster environment starts
-    (Lightning's rendezvous waits for them until killed)."""
+    itself (its errors had come as tracebacks after the data was read), a Trainer argument every
+    stage sets itself is refused with the way to ask for it (``STAGE_TRAINER_ARGUMENTS``), and
+    two settings Lightning accepts are refused: more CPU processes than the cores this process
+    may use (each holds a model and the data: ``devices=99`` on 2 cores started 99 processes),
+    and nodes no cluster environment starts (Lightning's rendezvous waits for them until
+    killed)."""
     import lightning as L
     import torch
     from lightning.fabric.plugins.environments import LightningEnvironment
     from lightning.fabric.utilities.exceptions import MisconfigurationException
     from lightning.pytorch.accelerators import CPUAccelerator
 
+    for key in trainer:
+        if key in STAGE_TRAINER_ARGUMENTS:
+            raise ConfigError(
+                f"trainer.{key}",
+                "given, but every stage sets it itself (run/build.py trainer)",
+                STAGE_TRAINER_ARGUMENTS[key],
+            )
     accelerator = str(trainer.get("accelerator", "cpu"))
     if accelerator in ("gpu", "cuda"):
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
