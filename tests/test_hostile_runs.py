@@ -646,11 +646,18 @@ def test_a_data_setting_nothing_reads_is_refused_by_value_wherever_a_run_starts(
         "callbacks.early_stopping.patience=0",
         "callbacks.early_stopping.mode=max",  # would stop on an improving ADE
         "callbacks.model_checkpoint.mode=max",  # would keep the worst checkpoint
+        # the stage restored the last weights, or a killed run had no last.ckpt to resume from
+        "callbacks.model_checkpoint.save_top_k=0",
+        "callbacks.model_checkpoint.save_last=false",
+        "+callbacks.model_checkpoint.every_n_epochs=2",  # a validated epoch no candidate
+        "+callbacks.model_checkpoint.every_n_train_steps=5",
+        # what each stage supplies had replaced the given value without a word
+        "+callbacks.model_checkpoint.dirpath=/elsewhere",
+        "+callbacks.early_stopping.monitor=val/loss",
+        "+logger.csv.version=3",
     ],
 )
-def test_a_callback_watching_the_stage_score_minimises_it_and_waits_whole_epochs(
-    override, tmp_path
-):
+def test_what_a_stage_needs_of_its_callbacks_and_loggers_is_checked_at_start(override, tmp_path):
     cfg = compose_config("experiment=rnn_ae", *SMOKE, "callbacks=early_stopping", override)
     key = override.split("=")[0]
     with pytest.raises(ConfigError, match=f"config: {key.replace('.', r'.')}:"):

@@ -9,7 +9,6 @@ signature, so ``ego.net.hiden_dim: 8`` in an experiment file fails now, naming t
 from __future__ import annotations
 
 import inspect
-import os
 from collections.abc import Iterator
 from typing import Any
 
@@ -18,20 +17,15 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
 from nemo_lab.core.arguments import checked_arguments
-from nemo_lab.core.cpus import available_cpus, check_threads
+from nemo_lab.core.cpus import check_threads
 from nemo_lab.core.errors import ConfigError, DataError
 from nemo_lab.core.instantiate import build, plain
 from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import check_data_values, eval_batch_size
 from nemo_lab.data.splits import check_split
 from nemo_lab.data.synthetic.config import check_world
-from nemo_lab.run.build import (
-    STAGE_TRAINER_ARGUMENTS,
-    eval_modes,
-    interval_divides,
-    stage_epochs,
-    validation_interval,
-)
+from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
+from nemo_lab.run.trainer_checks import check_callbacks, check_trainer
 
 
 def _is_number(value: Any) -> bool:
@@ -91,23 +85,6 @@ def _patience_has_a_stopper(cfg: DictConfig, stream: str) -> None:
         )
 
 
-def _stage_callbacks(cfg: DictConfig) -> None:
-    """A callback that watches the stage's score (``_stage_`` takes ``monitor``) minimises it,
-    a validation ADE (``mode: max`` would keep the worst checkpoint, or stop on improvement);
-    one that takes the stage's ``patience`` waits a whole number of epochs >= 1."""
-    for key, node in (cfg.callbacks or {}).items():
-        needs = list(node.get("_stage_") or [])
-        mode = node.get("mode")
-        if "monitor" in needs and mode is not None and mode != "min":
-            raise ConfigError(
-                f"callbacks.{key}.mode", f"{mode!r}", "'min' (the score watched is an ADE)"
-            )
-        patience = node.get("patience") if "patience" in needs else None
-        whole = isinstance(patience, int) and not isinstance(patience, bool)
-        if patience is not None and not (whole and patience >= 1):
-            raise ConfigError(f"callbacks.{key}.patience", f"{patience!r}", "whole epochs >= 1")
-
-
 def check_values(cfg: DictConfig) -> None:
     """Refuse values that cannot run or would never end."""
     _positive(cfg, "k")
@@ -118,7 +95,7 @@ def check_values(cfg: DictConfig) -> None:
         _positive(cfg, key)
     check_threads(OmegaConf.select(cfg, "threads"))
     check_seed(OmegaConf.select(cfg, "seed"))
-    _stage_callbacks(cfg)
+    check_callbacks(cfg)
     learned = [s for s in ("ego", "box") if OmegaConf.select(cfg, f"{s}.stream") == "rnn"]
     for stream in learned:
         _positive(cfg, f"{stream}.epochs")
@@ -237,67 +214,6 @@ def _check_requirement(path: str, target: Any) -> None:
     available = getattr(module, f"_{name.removesuffix('Logger').upper()}_AVAILABLE", True)
     if not available:
         raise ConfigError(path, f"needs a package that is not installed: {available}")
-
-
-def check_trainer(trainer: DictConfig) -> None:
-    """The trainer settings, before any data is read or folder made. A GPU trainer on a machine
-    without one, or more GPUs than there are, are named; then Lightning checks every setting
-    itself (its errors had come as tracebacks after the data was read), a Trainer argument every
-    stage sets itself is refused with the way to ask for it (``STAGE_TRAINER_ARGUMENTS``), and
-    two settings Lightning accepts are refused: more CPU processes than the cores this process
-    may use (each holds a model and the data: ``devices=99`` on 2 cores started 99 processes),
-    and nodes no cluster environment starts (Lightning's rendezvous waits for them until
-    killed)."""
-    import lightning as L
-    import torch
-    from lightning.fabric.plugins.environments import LightningEnvironment
-    from lightning.fabric.utilities.exceptions import MisconfigurationException
-    from lightning.pytorch.accelerators import CPUAccelerator
-
-    for key in trainer:
-        if key in STAGE_TRAINER_ARGUMENTS:
-            raise ConfigError(
-                f"trainer.{key}",
-                "given, but every stage sets it itself (run/build.py trainer)",
-                STAGE_TRAINER_ARGUMENTS[key],
-            )
-    accelerator = str(trainer.get("accelerator", "cpu"))
-    if accelerator in ("gpu", "cuda"):
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise ConfigError(
-                "trainer.accelerator",
-                f"{accelerator}, but this machine has no CUDA device",
-                "trainer=cpu (or a machine with a GPU and a CUDA build of torch)",
-            )
-        devices = trainer.get("devices", 1)
-        if isinstance(devices, int) and devices > count:
-            raise ConfigError("trainer.devices", f"{devices}, this machine has {count} GPU(s)")
-    elif accelerator == "mps" and not torch.backends.mps.is_available():
-        raise ConfigError("trainer.accelerator", "mps, but this machine has no MPS device")
-    options = OmegaConf.to_container(trainer, resolve=True)
-    try:
-        probe = L.Trainer(**options, logger=False, enable_checkpointing=False)
-    except (MisconfigurationException, ImportError, TypeError, ValueError) as err:
-        reason = (str(err).strip().splitlines() or [type(err).__name__])[0][:300]
-        raise ConfigError("trainer", f"Lightning refuses it: {reason}") from None
-    cpus = available_cpus()
-    if isinstance(probe.accelerator, CPUAccelerator) and probe.num_devices > cpus:
-        raise ConfigError(
-            "trainer.devices",
-            f"{probe.num_devices} CPU processes, but this process may use {cpus} CPUs",
-            f"at most {cpus}",
-        )
-    told = "MASTER_ADDR" in os.environ and bool({"NODE_RANK", "GROUP_RANK"} & os.environ.keys())
-    environment = getattr(probe.strategy, "cluster_environment", None)
-    if probe.num_nodes > 1 and isinstance(environment, LightningEnvironment) and not told:
-        raise ConfigError(
-            "trainer.num_nodes",
-            f"{probe.num_nodes}, but nothing says where the other nodes are (Lightning would "
-            "wait for them until killed)",
-            "1, or every node started with MASTER_ADDR, MASTER_PORT and NODE_RANK set (or "
-            "under SLURM or torchrun)",
-        )
 
 
 def check_resolves(cfg: DictConfig) -> None:

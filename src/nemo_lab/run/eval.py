@@ -37,13 +37,13 @@ from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes, lightning_settings
 from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
-from nemo_lab.run.checks import check_trainer
 from nemo_lab.run.eval_data import (
     check_same_steps,
     check_seen_videos,
     data_config,
     ego_calibration_data,
 )
+from nemo_lab.run.trainer_checks import check_trainer
 
 log = logging.getLogger(__name__)
 
