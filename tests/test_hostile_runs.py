@@ -587,6 +587,10 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
         ("+trainer.logger=false", "trainer.logger"),
         ("+trainer.callbacks=[]", "trainer.callbacks"),
         ("+trainer.val_check_interval=2", "trainer.val_check_interval"),  # validation mid-epoch
+        # a net's setting another key decides: a shape error after the data, or replaced
+        ("ego.net.t_pred=30", "ego.net.t_pred"),
+        ("box.net.ego_dim=3", "box.net.ego_dim"),
+        ("+box.net.image_size=[100,100]", "box.net.image_size"),
     ],
 )
 def test_training_settings_are_checked_before_any_data(override, key, tmp_path):
@@ -706,12 +710,16 @@ def test_a_misspelled_argument_in_an_experiment_file_is_caught_before_data(tmp_p
     [
         ("box.net.wta_relax=2", ConfigError, r"box\.net\.wta_relax: 2"),  # the net's own check
         ("data.synthetic.agents_per_video=0", DataError, "no box window"),  # an empty road
+        # what the run supplies a task, given too: the given value had been dropped unsaid
+        ("+ego.task.k=7", ConfigError, r"ego\.task\.k: given, but the run supplies it"),
+        ("+box.task.k=7", ConfigError, r"box\.task\.k: given, but the run supplies it"),
     ],
 )
 def test_a_box_stream_problem_ends_the_run_before_the_ego_stage_trains(
     override, error, says, tmp_path
 ):
-    """Each had ended the run only once the ego stage had trained (and kept its checkpoint)."""
+    """The first two had ended the run only once the ego stage had trained (and kept its
+    checkpoint)."""
     with pytest.raises(error, match=says):
         run(compose_config("experiment=rnn_ae", *SMOKE, override), tmp_path / "run")
     assert not list((tmp_path / "run").rglob("*.ckpt"))

@@ -35,10 +35,19 @@ def build(
     """``instantiate(node, **kwargs)``; ``key`` (e.g. ``ego.net``) names the node in errors.
 
     With ``nested=False`` configs among the arguments are passed on as plain dicts, not built
-    (a task builds its own nets from them, and stores them in its checkpoint).
+    (a task builds its own nets from them, and stores them in its checkpoint). An argument
+    ``kwargs`` supplies may not be in ``node`` too: instantiate had taken the supplied one and
+    dropped the given one without a word (``+ego.task.k=7`` beside the run's ``k``).
     """
     if node is None or "_target_" not in node:
         raise ConfigError(key, "has no _target_", "a config with _target_: module.Class")
+    given = sorted(set(kwargs) & set(node))
+    if given:
+        raise ConfigError(
+            f"{key}.{given[0]}",
+            "given, but the run supplies it (from its other settings and its data)",
+            f"no {key}.{given[0]}",
+        )
     for flag, values in _FLAGS.items():
         value = node.get(flag, values[0])
         value = getattr(value, "value", value)  # Hydra's ConvertMode enum: its text

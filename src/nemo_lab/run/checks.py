@@ -24,7 +24,13 @@ from nemo_lab.core.seeding import check_seed
 from nemo_lab.data.datamodule import check_data_values, eval_batch_size
 from nemo_lab.data.splits import check_split
 from nemo_lab.data.synthetic.config import check_world
-from nemo_lab.run.build import eval_modes, interval_divides, stage_epochs, validation_interval
+from nemo_lab.run.build import (
+    eval_modes,
+    has_prior,
+    interval_divides,
+    stage_epochs,
+    validation_interval,
+)
 from nemo_lab.run.trainer_checks import check_callbacks, check_trainer
 
 
@@ -85,6 +91,33 @@ def _patience_has_a_stopper(cfg: DictConfig, stream: str) -> None:
         )
 
 
+# A net's settings that another key or the data decides (None: the data, when the net is built).
+# The configs interpolate the first three; given on the net, those had ended in a shape error
+# after the data was read, and the data's had been replaced without a word.
+DECIDED_ELSEWHERE = {
+    "t_pred": "data.t_pred",
+    "dim": "ego.odometry.dim",
+    "ego_dim": "ego.odometry.dim",
+    "image_size": None,
+    "flow_dim": None,
+}
+
+
+def _decided_elsewhere(cfg: DictConfig, stream: str) -> None:
+    for key, source in DECIDED_ELSEWHERE.items():
+        value = OmegaConf.select(cfg, f"{stream}.net.{key}")
+        if value is None:
+            continue
+        if source is None:
+            raise ConfigError(f"{stream}.net.{key}", f"{value!r}", "no value: the data's")
+        if key == "ego_dim" and not has_prior(cfg):  # no ego prior: no ego features a step
+            expected, source = 0, "box.prior=none"
+        else:
+            expected = OmegaConf.select(cfg, source)
+        if value != expected:
+            raise ConfigError(f"{stream}.net.{key}", f"{value!r}", f"{expected!r} ({source})")
+
+
 def check_values(cfg: DictConfig) -> None:
     """Refuse values that cannot run or would never end."""
     _positive(cfg, "k")
@@ -110,6 +143,7 @@ def check_values(cfg: DictConfig) -> None:
                     "a size set on the net",
                     f"{stream}.size.{size}, the one key of it (presets set it there too)",
                 )
+        _decided_elsewhere(cfg, stream)
         _fraction(cfg, f"{stream}.net.dropout")
         _fraction(cfg, f"{stream}.net.nll_beta", high_inclusive=True)
         lr = OmegaConf.select(cfg, f"{stream}.optimizer.lr")
