@@ -143,6 +143,8 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
         (("data=kitti", "data.split.seed=1"), "data.split.seed: set, but data.folds splits"),
         # RNN-P (IMU)'s modes are one forecast: recorded in metrics.json, and nothing changed
         (("predictive_first=true",), "predictive_first: True for a row whose K modes are one"),
+        # each run's own folder: a given one had been ignored
+        (("paths.output_dir=/elsewhere",), "paths.output_dir: given, but each run sets it"),
     ],
 )
 def test_an_eval_refused_for_its_settings_leaves_no_folder(trained, tmp_path, capsys, args, says):
@@ -591,6 +593,7 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
         ("ego.net.t_pred=30", "ego.net.t_pred"),
         ("box.net.ego_dim=3", "box.net.ego_dim"),
         ("+box.net.image_size=[100,100]", "box.net.image_size"),
+        ("paths.output_dir=/elsewhere", "paths.output_dir"),  # the run went to its own folder
     ],
 )
 def test_training_settings_are_checked_before_any_data(override, key, tmp_path):

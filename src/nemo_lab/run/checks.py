@@ -291,7 +291,19 @@ def check_training_settings(cfg: DictConfig) -> None:
         build(cfg[stream].lr_schedule, f"{stream}.lr_schedule")
 
 
+def check_output_dir(cfg: DictConfig) -> None:
+    """``paths.output_dir`` is each run's own folder, set by the run: a given one had been
+    replaced without a word (``train`` and ``eval``)."""
+    if OmegaConf.select(cfg, "paths.output_dir") is not None:
+        raise ConfigError(
+            "paths.output_dir",
+            "given, but each run sets it to its own folder",
+            "hydra.run.dir=DIR (a sweep's: hydra.sweep.dir=DIR)",
+        )
+
+
 def check_config(cfg: DictConfig) -> None:
+    check_output_dir(cfg)
     check_resolves(cfg)
     check_values(cfg)
     check_trainer(cfg.trainer)

@@ -37,6 +37,7 @@ from nemo_lab.lit.ego_task import EgoTask
 from nemo_lab.models.nemo import PriorSource
 from nemo_lab.run.build import eval_modes, lightning_settings
 from nemo_lab.run.checkpoint import final_checkpoint, load_task, stored_data_config
+from nemo_lab.run.checks import check_output_dir
 from nemo_lab.run.eval_data import (
     check_same_steps,
     check_seen_videos,
@@ -54,6 +55,7 @@ def evaluate(
     """Score the checkpoint on ``cfg.split``; write and return the ``metrics.json`` payload.
     ``given_data``: the ``data`` keys the command line sets (each must be read by the data)."""
     started = time.perf_counter()
+    check_output_dir(cfg)
     if OmegaConf.is_missing(cfg, "ckpt") or not str(cfg.ckpt).strip():
         raise ConfigError("ckpt", "not given", "ckpt=RUN_FOLDER or ckpt=FILE.ckpt")
     if cfg.split not in SPLITS:
