@@ -132,8 +132,11 @@ def test_hostile_checkpoints_are_clear_errors_and_run_nothing(tmp_path, trained)
         (("data.box_stride=0",), "data.box_stride: 0 (expected a whole number >= 1)"),
         (("data.eval_batch_size=0",), "data.eval_batch_size: 0 (expected a whole number"),
         (("data.mirror=2",), "data.mirror: 2.0"),
-        # Lightning's refusal once it sees the data: a traceback
-        (("trainer.limit_test_batches=0.3",), "trainer: You requested to check 0.3"),
+        # part of the split scored as all of it (Lightning refused a fraction, with a traceback)
+        (("trainer.limit_test_batches=0.3",), "trainer.limit_test_batches: 0.3, but an eval"),
+        (("trainer.limit_test_batches=1",), "trainer.limit_test_batches: 1, but an evaluation"),
+        # a training setting: taken, and it did nothing
+        (("trainer.max_epochs=5",), "trainer.max_epochs: 5, but an evaluation trains nothing"),
         # an optional group: a misspelt dataset was ignored, and the model's own data scored
         (("data=kiti",), "Could not find 'data/kiti'"),
         # settings the data does not read were ignored: the model's own world scored

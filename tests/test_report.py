@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+from pathlib import Path
 
 import pytest
 import yaml
@@ -14,6 +15,7 @@ from nemo_lab.cli.main import main as cli
 from nemo_lab.core.errors import DataError
 from nemo_lab.report.claims import _combine
 from nemo_lab.report.cli import report
+from nemo_lab.report.collect import RunRecord
 from nemo_lab.report.paper import TABLES
 
 
@@ -101,6 +103,13 @@ def test_report_tabulates_marks_failures_and_checks_claims(tmp_path):
     page = (out / "results.html").read_text()
     assert page.startswith("<!doctype html>") and "data:image/png;base64," in page
     assert (out / "figures" / "paper_vs_ours_box.png").is_file()
+
+
+@pytest.mark.parametrize(("limit", "debug"), [(1, True), (1.0, False), (0.5, True), (3, True)])
+def test_a_run_that_tested_part_of_its_split_is_a_debug_run(limit, debug):
+    """An int limit counts batches: ``limit_test_batches=1`` (one batch) had read as all."""
+    run = RunRecord(Path("r"), {"trainer": {"limit_test_batches": limit}}, None, None)
+    assert (run.debug == f"trainer.limit_test_batches={limit}") == debug
 
 
 def test_runs_of_different_configs_are_never_averaged(tmp_path):

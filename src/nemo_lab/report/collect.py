@@ -64,7 +64,8 @@ class RunRecord:
         if trainer.get("overfit_batches"):
             return "overfit"
         for key in ("limit_train_batches", "limit_val_batches", "limit_test_batches"):
-            if trainer.get(key, 1.0) != 1.0:
+            value = trainer.get(key, 1.0)
+            if value != 1.0 or isinstance(value, int):  # an int counts batches: 1 is one batch
                 return f"trainer.{key}={trainer[key]}"
         if trainer.get("max_epochs") is not None or trainer.get("max_steps", -1) != -1:
             return "trainer epochs/steps overridden"

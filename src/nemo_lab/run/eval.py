@@ -44,7 +44,7 @@ from nemo_lab.run.eval_data import (
     data_config,
     ego_calibration_data,
 )
-from nemo_lab.run.trainer_checks import check_trainer
+from nemo_lab.run.trainer_checks import check_eval_trainer
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +69,7 @@ def evaluate(
     if cfg.seed is not None:
         check_seed(cfg.seed)
     check_threads(cfg.threads)
-    check_trainer(cfg.trainer)
+    check_eval_trainer(cfg.trainer)
     folder = RunFolder(output_dir)
     if is_ddp_worker():  # the rank-0 process owns the folder and writes the results
         return _evaluate(cfg, folder, started, given_data)

@@ -10,6 +10,7 @@ from omegaconf import DictConfig, OmegaConf
 from nemo_lab.core.cpus import available_cpus
 from nemo_lab.core.errors import ConfigError
 from nemo_lab.run.build import STAGE_TRAINER_ARGUMENTS
+from nemo_lab.run.schema import TrainerConfig
 
 # What the stage's checkpoint callback (``_stage_`` takes ``dirpath``) must do for the stage to
 # restore its best validated weights and a killed run to resume: each key's value must be one of
@@ -117,3 +118,37 @@ def check_trainer(trainer: DictConfig) -> None:
             "1, or every node started with MASTER_ADDR, MASTER_PORT and NODE_RANK set (or "
             "under SLURM or torchrun)",
         )
+
+
+# What an evaluation's Trainer never does (it trains and validates nothing) and what would
+# score part of the split (one batch, or a limit) as if it were all of it.
+NOT_IN_AN_EVALUATION = (
+    "max_epochs",
+    "max_steps",
+    "max_time",
+    "gradient_clip_val",
+    "accumulate_grad_batches",
+    "overfit_batches",
+    "limit_train_batches",
+    "limit_val_batches",
+    "check_val_every_n_epoch",
+    "num_sanity_val_steps",
+    "fast_dev_run",
+    "limit_test_batches",
+)
+
+
+def check_eval_trainer(trainer: DictConfig) -> None:
+    """``check_trainer``, and none of ``NOT_IN_AN_EVALUATION`` off its default: a training
+    setting had been taken and done nothing, and ``limit_test_batches=1`` scored one batch."""
+    defaults = TrainerConfig()
+    for key in NOT_IN_AN_EVALUATION:
+        value = trainer.get(key)
+        batches = key.startswith("limit_") and isinstance(value, int)  # 1 is a batch, 1.0 all
+        if value != getattr(defaults, key) or batches:
+            raise ConfigError(
+                f"trainer.{key}",
+                f"{value!r}, but an evaluation trains nothing and scores the whole split",
+                f"no trainer.{key}",
+            )
+    check_trainer(trainer)
