@@ -170,6 +170,7 @@ def test_predict_end_to_end_on_a_rendered_video(trained_run, video_inputs, tmp_p
         ({"flow_downscale": 0.0}, "flow.downscale: 0.0"),  # fell back to the automatic scale
         ({"seed": -1}, "seed: -1"),
         ({"k": 2, "top_modes": 3}, "top_modes: 3 (expected at most k = 2)"),  # drew 2 silently
+        ({"top_modes": 2, "video_out": False}, "top_modes: 2 with video_out=false"),  # unread
     ],
 )
 def test_predict_refuses_zero_for_unset_and_a_seed_torch_cannot_take(
@@ -189,13 +190,12 @@ def test_a_one_based_tracks_file_read_with_its_offset_gives_the_same_forecasts(
     one_based = tmp_path / "tracks_1.csv"
     shifted = [f"{int(r.split(',', 1)[0]) + 1},{r.split(',', 1)[1]}" for r in rows]
     one_based.write_text("\n".join([header, *shifted]) + "\n")
-    plain = _predict(trained_run, video_inputs, tmp_path / "p0", k=2, top_modes=1, video_out=False)
+    plain = _predict(trained_run, video_inputs, tmp_path / "p0", k=2, video_out=False)
     offset = _predict(
         trained_run,
         {**video_inputs, "tracks": one_based},
         tmp_path / "p1",
         k=2,
-        top_modes=1,
         video_out=False,
         frame_offset=1,
     )
@@ -234,7 +234,7 @@ def test_an_imu_log_far_from_the_training_data_is_said(trained_run, video_inputs
         caplog.clear()
         with caplog.at_level("WARNING", logger="nemo_lab.run.predict"):
             inputs = {**video_inputs, "imu": imu}
-            _predict(trained_run, inputs, tmp_path / imu.stem, k=2, top_modes=1, video_out=False)
+            _predict(trained_run, inputs, tmp_path / imu.stem, k=2, video_out=False)
         said.append(caplog.text)
     assert "standard deviations from the model's training data" not in said[0]
     said = said[1]

@@ -27,7 +27,7 @@ class PredictSettings:
     imu: str = MISSING
     out: str = "predictions"
     k: int = 10
-    top_modes: int = 3  # modes drawn per track in the video (the model's own ranking)
+    top_modes: int | None = None  # modes drawn per track in the video (ranked); None: 3, or k
     fps: float | None = None
     frame_offset: int | None = None  # None: 0, but a folder numbered from 1 must say
     flow_preset: str = "fast"

@@ -40,6 +40,7 @@ from nemo_lab.models.layers import Standardizer
 from nemo_lab.run.checkpoint import load_task
 
 CHUNK = 256
+TOP_MODES = 3  # modes drawn per track in the video unless top_modes says (at most k)
 log = logging.getLogger(__name__)
 # An IMU channel whose median lies further than this many of the training data's standard
 # deviations from its training mean is logged: the model extrapolates there, and a log in other
@@ -142,7 +143,7 @@ def predict(
     imu: str,
     out: str,
     k: int,
-    top_modes: int,
+    top_modes: int | None,
     fps: float | None,
     frame_offset: int | None,
     flow_preset: str,
@@ -151,6 +152,9 @@ def predict(
     seed: int,
 ) -> dict[str, Path]:
     """Forecast every track of the video; returns the paths written."""
+    if top_modes is not None and not video_out:  # it is the video's alone
+        raise DataError("arguments", "top_modes", f"{top_modes} with video_out=false", "no video's")
+    top_modes = min(TOP_MODES, k) if top_modes is None else top_modes
     if k < 1 or top_modes < 1:
         raise DataError("arguments", "k / top_modes", f"{k} / {top_modes}", ">= 1")
     if top_modes > k:  # more futures drawn than forecast: the video would show fewer
