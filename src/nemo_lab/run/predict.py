@@ -153,7 +153,9 @@ def predict(
 ) -> dict[str, Path]:
     """Forecast every track of the video; returns the paths written."""
     if top_modes is not None and not video_out:  # it is the video's alone
-        raise DataError("arguments", "top_modes", f"{top_modes} with video_out=false", "no video's")
+        raise DataError(
+            "arguments", "top_modes", f"{top_modes} with video_out=false", "none: the video's"
+        )
     top_modes = min(TOP_MODES, k) if top_modes is None else top_modes
     if k < 1 or top_modes < 1:
         raise DataError("arguments", "k / top_modes", f"{k} / {top_modes}", ">= 1")
