@@ -721,11 +721,11 @@ def test_a_misspelled_argument_in_an_experiment_file_is_caught_before_data(tmp_p
         ("+box.task.k=7", ConfigError, r"box\.task\.k: given, but the run supplies it"),
     ],
 )
-def test_a_box_stream_problem_ends_the_run_before_the_ego_stage_trains(
+def test_a_problem_found_reading_the_data_or_building_a_task_ends_the_run_before_any_stage(
     override, error, says, tmp_path
 ):
-    """The first two had ended the run only once the ego stage had trained (and kept its
-    checkpoint)."""
+    """The box stream's (the first two) had ended the run only once the ego stage had trained
+    and kept its checkpoint; a task argument given twice had been dropped without a word."""
     with pytest.raises(error, match=says):
         run(compose_config("experiment=rnn_ae", *SMOKE, override), tmp_path / "run")
     assert not list((tmp_path / "run").rglob("*.ckpt"))

@@ -181,6 +181,17 @@ def test_predict_refuses_zero_for_unset_and_a_seed_torch_cannot_take(
     assert not (tmp_path / "pred").exists()
 
 
+@pytest.mark.parametrize("setting", [{"flow_preset": "medium"}, {"flow_downscale": 0.25}])
+def test_a_flow_setting_for_a_row_that_reads_no_flow_is_refused(video_inputs, tmp_path, setting):
+    """Const-Vel reads no flow: the setting had been taken and unread."""
+    baseline = tmp_path / "cv"
+    run(compose_config("+experiment=const_vel", "debug=smoke", "logger=csv"), baseline)
+    key, value = next(iter(setting.items()))
+    with pytest.raises(DataError, match=re.escape(f"{key}: {value!r}, but this row reads no")):
+        _predict(baseline, video_inputs, tmp_path / "pred", k=2, **setting)
+    assert not (tmp_path / "pred" / "forecasts.jsonl").exists()
+
+
 def test_a_one_based_tracks_file_read_with_its_offset_gives_the_same_forecasts(
     trained_run, video_inputs, tmp_path
 ):

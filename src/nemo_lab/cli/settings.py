@@ -30,7 +30,7 @@ class PredictSettings:
     top_modes: int | None = None  # modes drawn per track in the video (ranked); None: 3, or k
     fps: float | None = None
     frame_offset: int | None = None  # None: 0, but a folder numbered from 1 must say
-    flow_preset: str = "fast"
+    flow_preset: str | None = None  # None: fast (DIS); a row that reads no flow takes neither
     flow_downscale: float | None = None  # None: 0.5, or finer for a video smaller than training's
     video_out: bool = True
     seed: int = 0

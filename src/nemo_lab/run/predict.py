@@ -41,6 +41,7 @@ from nemo_lab.run.checkpoint import load_task
 
 CHUNK = 256
 TOP_MODES = 3  # modes drawn per track in the video unless top_modes says (at most k)
+FLOW_PRESET = "fast"  # DIS's preset unless flow_preset says
 log = logging.getLogger(__name__)
 # An IMU channel whose median lies further than this many of the training data's standard
 # deviations from its training mean is logged: the model extrapolates there, and a log in other
@@ -146,7 +147,7 @@ def predict(
     top_modes: int | None,
     fps: float | None,
     frame_offset: int | None,
-    flow_preset: str,
+    flow_preset: str | None,
     flow_downscale: float | None,
     video_out: bool,
     seed: int,
@@ -181,6 +182,10 @@ def predict(
             "this row's ego stream reads ORB odometry",
             "a row whose ego stream reads IMU odometry (predict takes an IMU CSV)",
         )
+    flow_settings = {"flow_preset": flow_preset, "flow_downscale": flow_downscale}
+    for key, value in flow_settings.items() if not task.reads_flow else ():
+        if value is not None:  # it had been taken and unread
+            raise DataError(ckpt, key, f"{value!r}, but this row reads no flow", f"no {key}")
     offset = tracks_frame_offset(video, frame_offset)  # before the video is read
     torch.manual_seed(seed)
     first = next(read_frames(video))
@@ -210,7 +215,7 @@ def predict(
     if use_flow:
         # 0 is a value (FlowConfig refuses it), not "unset": None is the automatic scale
         downscale = flow_downscale if flow_downscale is not None else flow_resolution(task, size[0])
-        dense = DenseFlow(FlowConfig("dis", flow_preset, downscale))
+        dense = DenseFlow(FlowConfig("dis", flow_preset or FLOW_PRESET, downscale))
         flows = track_flow(read_frames(video), list(rec.tracks), dense, progress=True)
         rec = rec.with_flow(flows)
     t_obs = int(meta["t_obs"])
