@@ -597,6 +597,7 @@ def test_unbounded_or_meaningless_values_are_refused_naming_the_key(override, tm
         ("box.net.ego_dim=3", "box.net.ego_dim"),
         ("+box.net.image_size=[100,100]", "box.net.image_size"),
         ("paths.output_dir=/elsewhere", "paths.output_dir"),  # the run went to its own folder
+        ("+trainer.min_epochs=3", "trainer.min_epochs"),  # a smoke stage's 1 epoch had won
     ],
 )
 def test_training_settings_are_checked_before_any_data(override, key, tmp_path):

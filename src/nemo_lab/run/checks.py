@@ -74,6 +74,11 @@ def _last_epoch_validated(cfg: DictConfig, stream: str) -> None:
             "an interval that divides the stage's epochs (else its last epoch is never "
             "validated and its weights are never a candidate for the kept checkpoint)",
         )
+    least = OmegaConf.select(cfg, "trainer.min_epochs")  # +trainer.min_epochs: Lightning's own
+    if least is not None and least > epochs:  # the stage's epochs had won without a word
+        raise ConfigError(
+            "trainer.min_epochs", f"{least} with {epochs} epochs of {stream}", "at most its epochs"
+        )
 
 
 def _patience_has_a_stopper(cfg: DictConfig, stream: str) -> None:
