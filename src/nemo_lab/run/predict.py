@@ -215,7 +215,8 @@ def predict(
     if use_flow:
         # 0 is a value (FlowConfig refuses it), not "unset": None is the automatic scale
         downscale = flow_downscale if flow_downscale is not None else flow_resolution(task, size[0])
-        dense = DenseFlow(FlowConfig("dis", flow_preset or FLOW_PRESET, downscale))
+        preset = FLOW_PRESET if flow_preset is None else flow_preset  # '' is no preset
+        dense = DenseFlow(FlowConfig("dis", preset, downscale))
         flows = track_flow(read_frames(video), list(rec.tracks), dense, progress=True)
         rec = rec.with_flow(flows)
     t_obs = int(meta["t_obs"])
