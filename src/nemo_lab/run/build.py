@@ -221,7 +221,7 @@ def train_windows(dm: WindowDataModule) -> Batch:
 STAGE_ARGUMENTS = ("version", "run_name", "name", "dirpath", "monitor", "patience", "logger")
 
 
-def _stage_needs(node: Any, key: str) -> tuple[Any, list[str]]:
+def stage_needs(node: Any, key: str) -> tuple[Any, list[str]]:
     """A logger's or callback's config without its ``_stage_`` list, and that list."""
     node = dict(plain(node))
     needs = list(node.pop("_stage_", None) or [])
@@ -267,14 +267,14 @@ def trainer(
     name = f"{stage}/attempt_{attempt}"  # each logger writes per stage and attempt
     loggers = []
     for key, node in (cfg.logger or {}).items():
-        node, needs = _stage_needs(node, f"logger.{key}")
+        node, needs = stage_needs(node, f"logger.{key}")
         loggers.append(build(node, f"logger.{key}")(**{arg: name for arg in needs}))
     callbacks: list[L.Callback] = [StepSeed(int(cfg.seed), stage)]
     if options.get("enable_progress_bar", True):
         callbacks.append(progress_bar())
     checkpoint = None
     for key, node in (cfg.callbacks or {}).items():
-        node, needs = _stage_needs(node, f"callbacks.{key}")
+        node, needs = stage_needs(node, f"callbacks.{key}")
         if ("logger" in needs and not loggers) or (monitor is None and "monitor" in needs):
             continue  # no logger to write to; nothing trains in this stage (no score to watch)
         partial = build(node, f"callbacks.{key}")

@@ -155,7 +155,7 @@ def _evaluate(
         task.use_image_size(dm.data.image_size)
         task.prior_source = PriorSource(cfg.prior)
     trainer = L.Trainer(
-        **{k: v for k, v in OmegaConf.to_container(cfg.trainer).items() if k != "max_epochs"},
+        **OmegaConf.to_container(cfg.trainer),  # no training setting (check_eval_trainer)
         logger=False,
         enable_checkpointing=False,
         enable_model_summary=False,

@@ -9,7 +9,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from nemo_lab.core.cpus import available_cpus
 from nemo_lab.core.errors import ConfigError
-from nemo_lab.run.build import STAGE_TRAINER_ARGUMENTS
+from nemo_lab.run.build import STAGE_TRAINER_ARGUMENTS, stage_needs
 from nemo_lab.run.schema import TrainerConfig
 
 # What the stage's checkpoint callback (``_stage_`` takes ``dirpath``) must do for the stage to
@@ -34,29 +34,32 @@ def check_callbacks(cfg: DictConfig) -> None:
     stage's value had replaced the given one without a word)."""
     for group in ("callbacks", "logger"):
         for key, node in (cfg.get(group) or {}).items():
-            needs = set(node.get("_stage_") or []) - {"patience"}  # its patience: read, in epochs
-            given = sorted(needs & set(node))
+            node, needs = stage_needs(node, f"{group}.{key}")
+            given = sorted(set(needs) & set(node) - {"patience"})  # its patience: read, in epochs
             if given:
                 raise ConfigError(
                     f"{group}.{key}.{given[0]}",
                     "given, but each stage supplies it",
                     f"no {given[0]} (its _stage_ list names what the stage supplies)",
                 )
-    for key, node in (cfg.callbacks or {}).items():
-        needs = list(node.get("_stage_") or [])
-        for duty, (allowed, expected) in CHECKPOINT_DUTIES.items() if "dirpath" in needs else ():
-            value = node.get(duty)
-            if not any(value is a or (type(value) is type(a) and value == a) for a in allowed):
-                raise ConfigError(f"callbacks.{key}.{duty}", f"{value!r}", expected)
-        mode = node.get("mode")
-        if "monitor" in needs and mode is not None and mode != "min":
-            raise ConfigError(
-                f"callbacks.{key}.mode", f"{mode!r}", "'min' (the score watched is an ADE)"
-            )
-        patience = node.get("patience") if "patience" in needs else None
-        whole = isinstance(patience, int) and not isinstance(patience, bool)
-        if patience is not None and not (whole and patience >= 1):
-            raise ConfigError(f"callbacks.{key}.patience", f"{patience!r}", "whole epochs >= 1")
+            if group == "callbacks":
+                _callback_duties(key, node, needs)
+
+
+def _callback_duties(key: str, node: dict, needs: list[str]) -> None:
+    for duty, (allowed, expected) in CHECKPOINT_DUTIES.items() if "dirpath" in needs else ():
+        value = node.get(duty)
+        if not any(value is a or (type(value) is type(a) and value == a) for a in allowed):
+            raise ConfigError(f"callbacks.{key}.{duty}", f"{value!r}", expected)
+    mode = node.get("mode")
+    if "monitor" in needs and mode is not None and mode != "min":
+        raise ConfigError(
+            f"callbacks.{key}.mode", f"{mode!r}", "'min' (the score watched is an ADE)"
+        )
+    patience = node.get("patience") if "patience" in needs else None
+    whole = isinstance(patience, int) and not isinstance(patience, bool)
+    if patience is not None and not (whole and patience >= 1):
+        raise ConfigError(f"callbacks.{key}.patience", f"{patience!r}", "whole epochs >= 1")
 
 
 def check_trainer(trainer: DictConfig) -> None:
